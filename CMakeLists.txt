@@ -1,0 +1,56 @@
+cmake_minimum_required(VERSION 3.25)
+project(rpl_powertrain VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(RPL_NATIVE "Tune for the building machine (-march=native); OFF for portable images" ON)
+option(RPL_BUILD_TESTS "Build the GoogleTest suites" ON)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(RPL_NATIVE)
+  add_compile_options(-march=native)
+endif()
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+find_package(absl CONFIG REQUIRED)
+find_package(yaml-cpp CONFIG REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(nlohmann_json 3 CONFIG REQUIRED)
+find_package(benchmark CONFIG REQUIRED)
+if(RPL_BUILD_TESTS)
+  find_package(GTest CONFIG REQUIRED)
+  enable_testing()
+  include(GoogleTest)
+endif()
+
+# Where the binaries find data/ when RPL_DATA_DIR is not set.
+set(RPL_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/data" CACHE PATH "Default data directory")
+
+# rpl_test(NAME SOURCES... LIBS ...): one GoogleTest binary registered with ctest.
+function(rpl_test name)
+  if(NOT RPL_BUILD_TESTS)
+    return()
+  endif()
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main GTest::gmock)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
+    PROPERTIES ENVIRONMENT "RPL_DATA_DIR=${RPL_DATA_DIR}")
+endfunction()
+
+add_subdirectory(common)
+add_subdirectory(fleet_sim)
+add_subdirectory(bench)
+add_subdirectory(cli)
+add_subdirectory(tests)

@@ -1,0 +1,2 @@
+add_executable(rpl rpl_main.cc)
+target_link_libraries(rpl PRIVATE rpl_fleet_sim rpl_bench CLI11::CLI11 nlohmann_json::nlohmann_json)

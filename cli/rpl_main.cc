@@ -1,0 +1,210 @@
+// rpl: the rpl-powertrain command line. Parses flags, loads the config, calls the library and
+// maps its Status to an exit code (0 ok, 1 runtime error, 2 bad input).
+#include <cstdio>
+#include <iostream>
+#include <string>
+
+#include "CLI/CLI.hpp"
+#include "absl/status/status.h"
+#include "bench/sim_bench.h"
+#include "fleet_sim/config.h"
+#include "fleet_sim/cycle.h"
+#include "fleet_sim/eval.h"
+#include "fleet_sim/world.h"
+#include "nlohmann/json.hpp"
+
+namespace {
+
+using namespace rpl;
+using nlohmann::json;
+
+int Fail(const absl::Status& s) {
+  std::fprintf(stderr, "rpl: %s\n", std::string(s.message()).c_str());
+  return absl::IsInvalidArgument(s) || absl::IsNotFound(s) ? 2 : 1;
+}
+
+absl::StatusOr<fleet_sim::SimConfig> LoadConfig(const std::string& path) {
+  if (path.empty()) return fleet_sim::SimConfig();
+  return fleet_sim::LoadSimConfig(path);
+}
+
+int RunEval(const std::string& config_path, const std::string& policy,
+            fleet_sim::EvalOptions options, bool as_json) {
+  auto config = LoadConfig(config_path);
+  if (!config.ok()) return Fail(config.status());
+  if (policy == "baseline") {
+    options.policy = fleet_sim::BuiltinPolicy::kBaseline;
+  } else if (policy == "shift-schedule") {
+    options.policy = fleet_sim::BuiltinPolicy::kShiftSchedule;
+  } else {
+    return Fail(absl::InvalidArgumentError(
+        "--policy " + policy +
+        ": this build evaluates the built-in policies 'baseline' and 'shift-schedule'; "
+        "trained policy files are not supported yet"));
+  }
+  auto r = fleet_sim::RunEvaluation(*config, options);
+  if (!r.ok()) return Fail(r.status());
+  if (as_json) {
+    json j = {{"cycle", r->cycle},
+              {"policy", r->policy},
+              {"runs", r->runs},
+              {"mpg_mean", r->mpg_mean},
+              {"mpg_std", r->mpg_std},
+              {"accel_rmse", r->accel_rmse},
+              {"shifts_mean", r->shifts_mean},
+              {"travel_time_s_mean", r->travel_time_s_mean},
+              {"distance_km_mean", r->distance_km_mean},
+              {"fuel_kg_mean", r->fuel_kg_mean},
+              {"collisions", r->collisions},
+              {"min_gap_m", r->min_gap_m},
+              {"noise", options.noise},
+              {"seed", options.seed}};
+    std::cout << j.dump() << "\n";
+  } else {
+    std::printf("cycle %s, policy %s, %d run(s)%s\n", r->cycle.c_str(), r->policy.c_str(),
+                r->runs, options.noise ? " with lead-vehicle noise" : "");
+    std::printf("  MPG            %.3f +- %.3f\n", r->mpg_mean, r->mpg_std);
+    std::printf("  accel RMSE     %.3f m/s^2\n", r->accel_rmse);
+    std::printf("  shifts         %.1f\n", r->shifts_mean);
+    std::printf("  travel time    %.1f s\n", r->travel_time_s_mean);
+    std::printf("  distance       %.3f km (lead's trace %.3f km)\n", r->distance_km_mean,
+                r->cycle_distance_km);
+    std::printf("  fuel           %.3f kg\n", r->fuel_kg_mean);
+    std::printf("  collisions     %d (smallest gap %.2f m)\n", r->collisions, r->min_gap_m);
+  }
+  return 0;
+}
+
+int RunBenchSim(const std::string& config_path, double min_time_s, bool as_json) {
+  auto config = LoadConfig(config_path);
+  if (!config.ok()) return Fail(config.status());
+  auto figures = bench::RunSimBench(*config, {1, 1024}, min_time_s);
+  if (!figures.ok()) return Fail(figures.status());
+  json results = json::array();
+  for (const auto& f : *figures) {
+    results.push_back({{"name", f.name},
+                       {"vehicles", f.vehicles},
+                       {"steps_per_s", f.steps_per_s},
+                       {"ns_per_step", f.ns_per_step},
+                       {"iterations", f.iterations}});
+  }
+  json j = {{"benchmark", "sim"},
+            {"threads", 1},
+            {"policy", "baseline"},
+            {"cycle", "ftp75+hudds"},
+            {"results", results}};
+  if (as_json) {
+    std::cout << j.dump() << "\n";
+  } else {
+    for (const auto& f : *figures) {
+      std::printf("%-28s %5d vehicles  %12.0f steps_per_s  %8.1f ns/step\n", f.name.c_str(),
+                  f.vehicles, f.steps_per_s, f.ns_per_step);
+    }
+  }
+  return 0;
+}
+
+int RunInspect(const std::string& what, const std::string& config_path, bool as_json) {
+  auto config = LoadConfig(config_path);
+  if (!config.ok()) return Fail(config.status());
+  const double cap = config->vehicle.max_road_speed_kmh / 3.6;
+  if (what == "cycles") {
+    json list = json::array();
+    for (const std::string& name : fleet_sim::KnownCycleNames()) {
+      auto c = fleet_sim::ResolveCycle(name, cap);
+      if (!c.ok()) return Fail(c.status());
+      list.push_back({{"name", name},
+                      {"duration_s", c->duration_s()},
+                      {"distance_km", c->DistanceM() / 1000.0},
+                      {"max_speed_kmh", c->max_speed_mps() * 3.6}});
+    }
+    if (as_json) {
+      std::cout << list.dump() << "\n";
+    } else {
+      for (const auto& c : list) {
+        std::printf("%-16s %7.0f s %9.3f km  max %6.1f km/h\n",
+                    c["name"].get<std::string>().c_str(), c["duration_s"].get<double>(),
+                    c["distance_km"].get<double>(), c["max_speed_kmh"].get<double>());
+      }
+    }
+    return 0;
+  }
+  auto world = fleet_sim::World::Create(*config, {fleet_sim::DriveCycle("none", 1.0, {0, 0})});
+  if (!world.ok()) return Fail(world.status());
+  const auto& e = (*world)->engine();
+  const auto& r = e.repair_report();
+  json j = {{"speeds", r.speeds},
+            {"dip_cells_changed", r.dip_cells_changed},
+            {"max_dip_change_g_per_s", r.max_dip_change_g_per_s},
+            {"low_region_cells_replaced", r.low_region_cells_replaced},
+            {"idle_rpm", e.idle_rpm()},
+            {"governed_rpm", e.governed_rpm()},
+            {"idle_fuel_g_per_s", r.idle_fuel_g_per_s},
+            {"source_idle_fuel_g_per_s", r.source_idle_fuel_g_per_s},
+            {"motoring_torque_at_idle_nm", r.motoring_torque_at_idle_nm},
+            {"motoring_torque_at_governed_nm", r.motoring_torque_at_governed_nm},
+            {"min_bsfc_g_per_kwh", r.min_bsfc_g_per_kwh},
+            {"min_bsfc_rpm", r.min_bsfc_rpm},
+            {"min_bsfc_torque_nm", r.min_bsfc_torque_nm},
+            {"willans_efficiency_min", r.willans_efficiency_min},
+            {"willans_efficiency_max", r.willans_efficiency_max},
+            {"max_fuel_g_per_s", e.MaxFuelRateGPerS()},
+            {"peak_torque_nm", e.PeakTorqueNm()},
+            {"max_wheel_torque_nm", (*world)->max_wheel_torque_nm()}};
+  std::cout << (as_json ? j.dump() : j.dump(2)) << "\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"rpl-powertrain: residual policy learning for truck powertrain control"};
+  app.require_subcommand(1);
+  bool as_json = false;
+
+  // rpl eval
+  CLI::App* eval = app.add_subcommand("eval", "Evaluate a policy: one Table 2 row");
+  std::string eval_config, policy = "baseline";
+  fleet_sim::EvalOptions eval_options;
+  eval->add_option("--config", eval_config, "Simulator config (YAML)");
+  eval->add_option("--policy", policy, "baseline | shift-schedule")->capture_default_str();
+  eval->add_option("--cycle", eval_options.cycle, "Cycle name, CSV path, or NAME+NAME")
+      ->capture_default_str();
+  eval->add_option("--runs", eval_options.runs, "Number of runs")->capture_default_str()
+      ->check(CLI::Range(1, 100000));
+  eval->add_flag("--noise", eval_options.noise, "Add the lead-vehicle speed noise");
+  eval->add_option("--seed", eval_options.seed, "Noise seed of run 0 (run k: seed + k)")
+      ->capture_default_str();
+  eval->add_option("--trace", eval_options.trace_path, "Write a per-step CSV of run 0");
+  eval->add_option("--upshift-rpm", eval_options.upshift_rpm, "shift-schedule: upshift above")
+      ->capture_default_str();
+  eval->add_option("--downshift-rpm", eval_options.downshift_rpm,
+                   "shift-schedule: downshift below")
+      ->capture_default_str();
+  eval->add_flag("--json", as_json, "Print JSON");
+
+  // rpl bench
+  CLI::App* bench = app.add_subcommand("bench", "Benchmarks");
+  bench->require_subcommand(1);
+  CLI::App* bench_sim = bench->add_subcommand("sim", "Simulator vehicle-steps per second");
+  std::string bench_config;
+  double min_time_s = 1.0;
+  bench_sim->add_option("--config", bench_config, "Simulator config (YAML)");
+  bench_sim->add_option("--min-time", min_time_s, "Seconds per benchmark")->capture_default_str();
+  bench_sim->add_flag("--json", as_json, "Print JSON");
+
+  // rpl inspect
+  CLI::App* inspect = app.add_subcommand("inspect", "Show the repaired engine map or the cycles");
+  std::string what = "engine", inspect_config;
+  inspect->add_option("what", what, "engine | cycles")
+      ->check(CLI::IsMember({"engine", "cycles"}))
+      ->capture_default_str();
+  inspect->add_option("--config", inspect_config, "Simulator config (YAML)");
+  inspect->add_flag("--json", as_json, "Print JSON");
+
+  CLI11_PARSE(app, argc, argv);
+  if (eval->parsed()) return RunEval(eval_config, policy, eval_options, as_json);
+  if (bench_sim->parsed()) return RunBenchSim(bench_config, min_time_s, as_json);
+  if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
+  return 2;
+}

@@ -1,0 +1,10 @@
+add_library(rpl_common
+  csv.cc
+  data_dir.cc
+  yaml_config.cc
+)
+target_include_directories(rpl_common PUBLIC ${PROJECT_SOURCE_DIR})
+target_compile_definitions(rpl_common PRIVATE RPL_DEFAULT_DATA_DIR="${RPL_DATA_DIR}")
+target_link_libraries(rpl_common PUBLIC absl::status absl::statusor absl::strings yaml-cpp)
+
+rpl_test(common_test SOURCES csv_test.cc yaml_config_test.cc LIBS rpl_common)

@@ -1,0 +1,21 @@
+add_library(rpl_fleet_sim
+  config.cc
+  cycle.cc
+  engine.cc
+  eval.cc
+  fleet.cc
+  gearbox.cc
+  road.cc
+  world.cc
+)
+target_link_libraries(rpl_fleet_sim PUBLIC rpl_common)
+
+rpl_test(fleet_sim_test
+  SOURCES
+    config_test.cc
+    cycle_test.cc
+    engine_test.cc
+    fleet_test.cc
+    gearbox_test.cc
+    physics_test.cc
+  LIBS rpl_fleet_sim)

@@ -1,0 +1,167 @@
+#include "fleet_sim/config.h"
+
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
+
+namespace rpl::fleet_sim {
+namespace {
+
+// Collects the first range violation.
+class Checker {
+ public:
+  void Positive(const char* field, double v) {
+    if (!(v > 0.0) || !std::isfinite(v)) Fail(field, v, "must be > 0");
+  }
+  void NonNegative(const char* field, double v) {
+    if (!(v >= 0.0) || !std::isfinite(v)) Fail(field, v, "must be >= 0");
+  }
+  void Range(const char* field, double v, double lo, double hi) {
+    if (!(v >= lo && v <= hi)) Fail(field, v, absl::StrCat("must be in [", lo, ", ", hi, "]"));
+  }
+  void Interval(const char* field, const std::vector<double>& v, double lo, double hi) {
+    if (v.empty()) return;
+    if (v.size() != 2 || !(v[0] <= v[1]) || !(v[0] >= lo) || !(v[1] <= hi)) {
+      Fail(field, v.empty() ? 0.0 : v[0],
+           absl::StrCat("must be a list [min, max] with ", lo, " <= min <= max <= ", hi));
+    }
+  }
+  void Fail(const char* field, double v, const std::string& what) {
+    if (error_.empty()) error_ = absl::StrCat(field, " (", v, ") ", what);
+  }
+  absl::Status status() const {
+    return error_.empty() ? absl::OkStatus() : absl::InvalidArgumentError(error_);
+  }
+
+ private:
+  std::string error_;
+};
+
+}  // namespace
+
+absl::Status SimConfig::Validate() const {
+  Checker c;
+  c.Range("dt_s", dt_s, 0.01, 1.0);
+  c.NonNegative("max_tail_s", max_tail_s);
+  c.Positive("vehicle.mass_kg", vehicle.mass_kg);
+  c.Positive("vehicle.frontal_area_m2", vehicle.frontal_area_m2);
+  c.NonNegative("vehicle.drag_coefficient", vehicle.drag_coefficient);
+  c.Range("vehicle.rolling_resistance", vehicle.rolling_resistance, 0.0, 0.2);
+  c.Positive("vehicle.wheel_radius_m", vehicle.wheel_radius_m);
+  c.Positive("vehicle.air_density_kg_m3", vehicle.air_density_kg_m3);
+  c.Positive("vehicle.gravity_mps2", vehicle.gravity_mps2);
+  c.NonNegative("vehicle.wheel_inertia_kg_m2", vehicle.wheel_inertia_kg_m2);
+  c.NonNegative("vehicle.engine_inertia_kg_m2", vehicle.engine_inertia_kg_m2);
+  c.Positive("vehicle.max_brake_torque_nm", vehicle.max_brake_torque_nm);
+  c.Range("vehicle.max_road_speed_kmh", vehicle.max_road_speed_kmh, 10.0, 200.0);
+  c.Positive("engine.displacement_l", engine.displacement_l);
+  c.Positive("engine.stroke_m", engine.stroke_m);
+  c.Positive("engine.idle_rpm", engine.idle_rpm);
+  if (!(engine.governed_rpm > engine.idle_rpm)) {
+    c.Fail("engine.governed_rpm", engine.governed_rpm, "must be > engine.idle_rpm");
+  }
+  c.Positive("engine.clean_region_min_torque_nm", engine.clean_region_min_torque_nm);
+  c.NonNegative("engine.fmep_c0_kpa", engine.fmep_c0_kpa);
+  c.NonNegative("engine.fmep_c1_kpa_per_mps", engine.fmep_c1_kpa_per_mps);
+  c.NonNegative("engine.fmep_c2_kpa_per_mps2", engine.fmep_c2_kpa_per_mps2);
+  c.Positive("engine.fuel_density_g_per_l", engine.fuel_density_g_per_l);
+  c.NonNegative("transmission.final_drive_ratio", transmission.final_drive_ratio);
+  c.Range("transmission.driveline_efficiency", transmission.driveline_efficiency, 0.5, 1.0);
+  c.Positive("driver.time_headway_s", driver.time_headway_s);
+  c.Positive("driver.min_gap_m", driver.min_gap_m);
+  c.Positive("driver.max_accel_mps2", driver.max_accel_mps2);
+  c.Positive("driver.comfortable_decel_mps2", driver.comfortable_decel_mps2);
+  c.Range("driver.accel_exponent", driver.accel_exponent, 1.0, 10.0);
+  c.Positive("driver.accel_limit_mps2", driver.accel_limit_mps2);
+  c.NonNegative("lead.noise_amplitude_mps", lead.noise_amplitude_mps);
+  c.Positive("lead.noise_window_s", lead.noise_window_s);
+  c.NonNegative("source_policy.shift_cost_g_per_s", source_policy.shift_cost_g_per_s);
+  c.NonNegative("reward.w_accel", reward.w_accel);
+  c.NonNegative("reward.w_torque", reward.w_torque);
+  c.NonNegative("reward.w_fuel", reward.w_fuel);
+  c.NonNegative("reward.w_gear", reward.w_gear);
+  c.NonNegative("reward.w_power_reserve", reward.w_power_reserve);
+  c.Positive("reward.accel_error_max_mps2", reward.accel_error_max_mps2);
+  c.Interval("fleet.mass_kg", fleet.mass_kg, 1000.0, 60000.0);
+  c.Interval("fleet.rolling_resistance", fleet.rolling_resistance, 0.0, 0.2);
+  c.Interval("fleet.drag_coefficient", fleet.drag_coefficient, 0.0, 3.0);
+  return c.status();
+}
+
+void ReadSimConfig(YamlSection s, SimConfig* c) {
+  s.Read("dt_s", &c->dt_s);
+  s.Read("grade_profile", &c->grade_profile);
+  s.Read("max_tail_s", &c->max_tail_s);
+
+  YamlSection v = s.Section("vehicle");
+  v.Read("mass_kg", &c->vehicle.mass_kg);
+  v.Read("frontal_area_m2", &c->vehicle.frontal_area_m2);
+  v.Read("drag_coefficient", &c->vehicle.drag_coefficient);
+  v.Read("rolling_resistance", &c->vehicle.rolling_resistance);
+  v.Read("wheel_radius_m", &c->vehicle.wheel_radius_m);
+  v.Read("air_density_kg_m3", &c->vehicle.air_density_kg_m3);
+  v.Read("gravity_mps2", &c->vehicle.gravity_mps2);
+  v.Read("wheel_inertia_kg_m2", &c->vehicle.wheel_inertia_kg_m2);
+  v.Read("engine_inertia_kg_m2", &c->vehicle.engine_inertia_kg_m2);
+  v.Read("max_brake_torque_nm", &c->vehicle.max_brake_torque_nm);
+  v.Read("max_road_speed_kmh", &c->vehicle.max_road_speed_kmh);
+
+  YamlSection e = s.Section("engine");
+  e.Read("fuel_map", &c->engine.fuel_map);
+  e.Read("full_load", &c->engine.full_load);
+  e.Read("displacement_l", &c->engine.displacement_l);
+  e.Read("stroke_m", &c->engine.stroke_m);
+  e.Read("idle_rpm", &c->engine.idle_rpm);
+  e.Read("governed_rpm", &c->engine.governed_rpm);
+  e.Read("clean_region_min_torque_nm", &c->engine.clean_region_min_torque_nm);
+  e.Read("fmep_c0_kpa", &c->engine.fmep_c0_kpa);
+  e.Read("fmep_c1_kpa_per_mps", &c->engine.fmep_c1_kpa_per_mps);
+  e.Read("fmep_c2_kpa_per_mps2", &c->engine.fmep_c2_kpa_per_mps2);
+  e.Read("fuel_density_g_per_l", &c->engine.fuel_density_g_per_l);
+
+  YamlSection t = s.Section("transmission");
+  t.Read("gearbox", &c->transmission.gearbox);
+  t.Read("final_drive_ratio", &c->transmission.final_drive_ratio);
+  t.Read("driveline_efficiency", &c->transmission.driveline_efficiency);
+
+  YamlSection d = s.Section("driver");
+  d.Read("time_headway_s", &c->driver.time_headway_s);
+  d.Read("min_gap_m", &c->driver.min_gap_m);
+  d.Read("max_accel_mps2", &c->driver.max_accel_mps2);
+  d.Read("comfortable_decel_mps2", &c->driver.comfortable_decel_mps2);
+  d.Read("accel_exponent", &c->driver.accel_exponent);
+  d.Read("accel_limit_mps2", &c->driver.accel_limit_mps2);
+
+  YamlSection l = s.Section("lead");
+  l.Read("noise_amplitude_mps", &c->lead.noise_amplitude_mps);
+  l.Read("noise_window_s", &c->lead.noise_window_s);
+
+  YamlSection p = s.Section("source_policy");
+  p.Read("shift_cost_g_per_s", &c->source_policy.shift_cost_g_per_s);
+
+  YamlSection r = s.Section("reward");
+  r.Read("w_accel", &c->reward.w_accel);
+  r.Read("w_torque", &c->reward.w_torque);
+  r.Read("w_fuel", &c->reward.w_fuel);
+  r.Read("w_gear", &c->reward.w_gear);
+  r.Read("w_power_reserve", &c->reward.w_power_reserve);
+  r.Read("accel_error_max_mps2", &c->reward.accel_error_max_mps2);
+
+  YamlSection f = s.Section("fleet");
+  f.Read("mass_kg", &c->fleet.mass_kg);
+  f.Read("rolling_resistance", &c->fleet.rolling_resistance);
+  f.Read("drag_coefficient", &c->fleet.drag_coefficient);
+}
+
+absl::StatusOr<SimConfig> LoadSimConfig(const std::string& path) {
+  ASSIGN_OR_RETURN(YamlDocument doc, YamlDocument::LoadFile(path));
+  SimConfig config;
+  ReadSimConfig(doc.root(), &config);
+  RETURN_IF_ERROR(doc.Finish());
+  absl::Status valid = config.Validate();
+  if (!valid.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", valid.message()));
+  return config;
+}
+
+}  // namespace rpl::fleet_sim

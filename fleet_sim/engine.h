@@ -1,0 +1,128 @@
+// The engine: a fuel-rate map over (speed, torque), the full-load (maximum torque) curve and
+// the motoring (closed-throttle) torque, on uniform grids for O(1) bilinear look-ups.
+//
+// The source map (Caterpillar 3126E from NREL ADVISOR) is not usable as it is below 101 N*m
+// and its motoring curve is a doubtful correlation (data/PROVENANCE.md). Load() repairs it:
+//  1. Clean region (torque >= clean_region_min_torque_nm): a pool-adjacent-violators pass
+//     makes fuel non-decreasing in torque at every speed (removes the extrapolation dips);
+//     any flat run it leaves is re-interpolated between its neighbours, so fuel strictly rises.
+//  2. Motoring torque from a friction-mean-effective-pressure model of the 7.2 L engine:
+//     T_mot = -FMEP * V_d / (4 pi), FMEP = c0 + c1*Sp + c2*Sp^2 (Sp mean piston speed).
+//  3. Low region (below the clean region, down to the motoring torque): a Willans line, the
+//     straight line from zero fuel at the motoring torque (where a real engine's Willans line
+//     crosses zero) to the first clean map point. The grid is extended below 0 N*m for it.
+//  4. A Willans-line least-squares fit of the clean region is kept as a diagnostic (its slope
+//     gives the marginal indicated efficiency reported in the README).
+// An EngineModel is immutable after construction and safe to share between threads.
+#ifndef RPL_FLEET_SIM_ENGINE_H_
+#define RPL_FLEET_SIM_ENGINE_H_
+
+#include <algorithm>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "fleet_sim/config.h"
+
+namespace rpl::fleet_sim {
+
+// What the repair changed, for the README and for tests.
+struct EngineRepairReport {
+  int speeds = 0;
+  int dip_cells_changed = 0;           // clean-region cells raised/lowered by the monotone pass
+  double max_dip_change_g_per_s = 0.0;
+  int low_region_cells_replaced = 0;   // cells below the clean region (incl. the new rows)
+  double idle_fuel_g_per_s = 0.0;      // repaired map at idle speed, 0 N*m
+  double source_idle_fuel_g_per_s = 0.0;  // the source's lowest-torque value at idle speed
+  double motoring_torque_at_idle_nm = 0.0;
+  double motoring_torque_at_governed_nm = 0.0;
+  double min_bsfc_g_per_kwh = 0.0;     // within the clean region at or below full load
+  double min_bsfc_rpm = 0.0;
+  double min_bsfc_torque_nm = 0.0;
+  double willans_efficiency_min = 0.0;  // marginal indicated efficiency of the clean region
+  double willans_efficiency_max = 0.0;
+};
+
+class EngineModel {
+ public:
+  // Reads the fuel map (columns rpm,torque_nm,fuel_g_per_s; a full rectangular grid) and the
+  // full-load curve (columns rpm,max_torque_nm[,...]) named in `config`, resolved against the
+  // data directory, and repairs the map as described above. Errors name the file and line.
+  static absl::StatusOr<EngineModel> Load(const EngineConfig& config);
+
+  // An empty model; only Load() and Build() make usable ones.
+  EngineModel() = default;
+
+  // Builds from in-memory tables: fuel_g_per_s[i * torque_nm.size() + j] at (rpm[i],
+  // torque_nm[j]); full_load_nm over full_load_rpm. Both axes ascending; torque uniform.
+  static absl::StatusOr<EngineModel> Build(const EngineConfig& config,
+                                           const std::vector<double>& rpm,
+                                           const std::vector<double>& torque_nm,
+                                           const std::vector<double>& fuel_g_per_s,
+                                           const std::vector<double>& full_load_rpm,
+                                           const std::vector<double>& full_load_nm);
+
+  double idle_rpm() const { return idle_rpm_; }
+  double governed_rpm() const { return governed_rpm_; }
+
+  // Full-load torque at `rpm` (clamped to the map's speed range), N*m.
+  double MaxTorqueNm(double rpm) const { return Curve(max_torque_, rpm); }
+  // Motoring torque (negative) at `rpm`, N*m.
+  double MotoringTorqueNm(double rpm) const { return Curve(motoring_torque_, rpm); }
+
+  // Fuel rate in g/s at (rpm, torque); torque is clamped to [motoring, full load] first. At or
+  // below the motoring torque the injectors are cut: 0 g/s.
+  double FuelRateGPerS(double rpm, double torque_nm) const {
+    double x = (std::clamp(rpm, rpm0_, rpm_last_) - rpm0_) * inv_drpm_;
+    int i = std::min(static_cast<int>(x), nr_ - 2);
+    double fx = x - i;
+    double tmot = motoring_torque_[i] + fx * (motoring_torque_[i + 1] - motoring_torque_[i]);
+    if (torque_nm <= tmot) return 0.0;
+    double tmax = max_torque_[i] + fx * (max_torque_[i + 1] - max_torque_[i]);
+    double y = (std::min(torque_nm, tmax) - t0_) * inv_dt_;
+    y = std::clamp(y, 0.0, static_cast<double>(nt_ - 1));
+    int j = std::min(static_cast<int>(y), nt_ - 2);
+    double fy = y - j;
+    const double* row0 = &fuel_[i * nt_ + j];
+    const double* row1 = row0 + nt_;
+    double f0 = row0[0] + fy * (row0[1] - row0[0]);
+    double f1 = row1[0] + fy * (row1[1] - row1[0]);
+    return f0 + fx * (f1 - f0);
+  }
+
+  double IdleFuelGPerS() const { return idle_fuel_g_per_s_; }
+  // Largest fuel rate on the full-load curve (the reward's normaliser), g/s.
+  double MaxFuelRateGPerS() const { return max_fuel_g_per_s_; }
+  // Largest full-load torque over speed, N*m.
+  double PeakTorqueNm() const { return peak_torque_nm_; }
+  const EngineRepairReport& repair_report() const { return report_; }
+
+  // The repaired grid, for inspection and tests.
+  int num_speeds() const { return nr_; }
+  int num_torques() const { return nt_; }
+  double grid_rpm(int i) const { return rpm0_ + i / inv_drpm_; }
+  double grid_torque_nm(int j) const { return t0_ + j / inv_dt_; }
+  double grid_fuel_g_per_s(int i, int j) const { return fuel_[i * nt_ + j]; }
+
+ private:
+  double Curve(const std::vector<double>& c, double rpm) const {
+    double x = (std::clamp(rpm, rpm0_, rpm_last_) - rpm0_) * inv_drpm_;
+    int i = std::min(static_cast<int>(x), nr_ - 2);
+    double fx = x - i;
+    return c[i] + fx * (c[i + 1] - c[i]);
+  }
+
+  double idle_rpm_ = 0, governed_rpm_ = 0;
+  double rpm0_ = 0, rpm_last_ = 0, inv_drpm_ = 0;
+  double t0_ = 0, inv_dt_ = 0;
+  int nr_ = 0, nt_ = 0;
+  std::vector<double> fuel_;             // nr_ x nt_
+  std::vector<double> max_torque_;       // nr_
+  std::vector<double> motoring_torque_;  // nr_
+  double idle_fuel_g_per_s_ = 0, max_fuel_g_per_s_ = 0, peak_torque_nm_ = 0;
+  EngineRepairReport report_;
+};
+
+}  // namespace rpl::fleet_sim
+
+#endif  // RPL_FLEET_SIM_ENGINE_H_

@@ -1,0 +1,111 @@
+#include "fleet_sim/eval.h"
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+
+#include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
+
+namespace rpl::fleet_sim {
+
+void MeanStd(const std::vector<double>& x, double* mean, double* std) {
+  double s = 0.0;
+  for (double v : x) s += v;
+  *mean = x.empty() ? 0.0 : s / x.size();
+  double ss = 0.0;
+  for (double v : x) ss += (v - *mean) * (v - *mean);
+  *std = x.size() > 1 ? std::sqrt(ss / (x.size() - 1)) : 0.0;
+}
+
+absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOptions& options) {
+  if (options.runs < 1) {
+    return absl::InvalidArgumentError(absl::StrCat("runs (", options.runs, ") must be >= 1"));
+  }
+  ASSIGN_OR_RETURN(DriveCycle cycle,
+                   ResolveCycle(options.cycle, config.vehicle.max_road_speed_kmh / 3.6));
+  const double cycle_km = cycle.DistanceM() / 1000.0;
+  ASSIGN_OR_RETURN(std::shared_ptr<const World> world, World::Create(config, {cycle}));
+
+  std::ofstream trace;
+  if (!options.trace_path.empty()) {
+    trace.open(options.trace_path);
+    if (!trace) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(options.trace_path, ": cannot write the trace file"));
+    }
+    trace << "time_s,lead_speed_mps,ego_speed_mps,gap_m,a_des_mps2,a_e_mps2,gear,engine_rpm,"
+             "engine_torque_nm,wheel_torque_nm,brake_torque_nm,fuel_rate_g_per_s,reward";
+    for (int q = 0; q < kNumRewardTerms; ++q) trace << ",term_" << RewardTermName(q);
+    trace << "\n";
+  }
+
+  Fleet fleet(world, MakeFleetSpecs(config, options.runs, 1, options.seed, options.noise),
+              /*auto_reset=*/false);
+  const int n = fleet.size();
+  std::vector<double> torque(n);
+  std::vector<int> gear_change(n);
+  StepOutputs out;
+  EvalResult result;
+  result.per_run.resize(n);
+  char line[512];
+  while (!fleet.all_finished()) {
+    if (options.policy == BuiltinPolicy::kBaseline) {
+      fleet.SourceActions(torque.data(), gear_change.data());
+    } else {
+      fleet.ScheduleActions(options.upshift_rpm, options.downshift_rpm, torque.data(),
+                            gear_change.data());
+    }
+    const double a_des0 = fleet.desired_accel_mps2(0);
+    const bool tracing = trace.is_open() && !fleet.finished(0);
+    fleet.Step(torque.data(), gear_change.data(), &out);
+    if (tracing) {
+      std::snprintf(line, sizeof(line),
+                    "%.1f,%.4f,%.4f,%.3f,%.4f,%.4f,%d,%.1f,%.2f,%.1f,%.1f,%.5f,%.6f",
+                    fleet.time_s(0), fleet.lead_speed_mps(0), fleet.speed_mps(0), fleet.gap_m(0),
+                    a_des0, fleet.accel_mps2(0), fleet.gear(0), out.engine_rpm[0],
+                    out.engine_torque_nm[0], out.applied_torque_nm[0], out.brake_torque_nm[0],
+                    out.fuel_rate_g_per_s[0], out.reward[0]);
+      trace << line;
+      for (int q = 0; q < kNumRewardTerms; ++q) {
+        std::snprintf(line, sizeof(line), ",%.6f", out.terms[q][0]);
+        trace << line;
+      }
+      trace << "\n";
+    }
+    for (auto& [i, m] : fleet.TakeFinished()) result.per_run[i] = m;
+  }
+  if (trace.is_open()) {
+    trace.close();
+    if (!trace) {
+      return absl::InternalError(absl::StrCat(options.trace_path, ": error writing the trace"));
+    }
+  }
+
+  result.cycle = options.cycle;
+  result.policy = options.policy == BuiltinPolicy::kBaseline ? "baseline" : "shift-schedule";
+  result.runs = n;
+  result.cycle_distance_km = cycle_km;
+  std::vector<double> mpg, rmse, shifts, time, dist, fuel;
+  result.min_gap_m = 1e300;
+  for (const EpisodeMetrics& m : result.per_run) {
+    mpg.push_back(m.mpg);
+    rmse.push_back(m.accel_rmse_mps2);
+    shifts.push_back(m.shifts);
+    time.push_back(m.travel_time_s);
+    dist.push_back(m.distance_m / 1000.0);
+    fuel.push_back(m.fuel_g / 1000.0);
+    result.collisions += m.collided;
+    result.min_gap_m = std::min(result.min_gap_m, m.min_gap_m);
+  }
+  double unused;
+  MeanStd(mpg, &result.mpg_mean, &result.mpg_std);
+  MeanStd(rmse, &result.accel_rmse, &unused);
+  MeanStd(shifts, &result.shifts_mean, &unused);
+  MeanStd(time, &result.travel_time_s_mean, &unused);
+  MeanStd(dist, &result.distance_km_mean, &unused);
+  MeanStd(fuel, &result.fuel_kg_mean, &unused);
+  return result;
+}
+
+}  // namespace rpl::fleet_sim

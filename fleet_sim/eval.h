@@ -1,0 +1,53 @@
+// Table 2 evaluation of a built-in policy: N runs of a cycle, batched in one Fleet, each run
+// with its own lead-vehicle noise seed.
+#ifndef RPL_FLEET_SIM_EVAL_H_
+#define RPL_FLEET_SIM_EVAL_H_
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "fleet_sim/config.h"
+#include "fleet_sim/fleet.h"
+
+namespace rpl::fleet_sim {
+
+enum class BuiltinPolicy {
+  kBaseline,       // the fuel-optimal source policy (torque inversion + fuel-optimal gear)
+  kShiftSchedule,  // torque inversion + fixed engine-speed shift schedule
+};
+
+struct EvalOptions {
+  std::string cycle = "ftp75+hudds";  // name, path, or NAME+NAME
+  int runs = 1;
+  bool noise = false;
+  uint64_t seed = 1;  // run k uses noise seed seed + k
+  BuiltinPolicy policy = BuiltinPolicy::kBaseline;
+  double upshift_rpm = 1800.0;    // kShiftSchedule only
+  double downshift_rpm = 1100.0;  // kShiftSchedule only
+  std::string trace_path;         // per-step CSV of run 0 when not empty
+};
+
+struct EvalResult {
+  std::string cycle;
+  std::string policy;
+  int runs = 0;
+  double mpg_mean = 0, mpg_std = 0, accel_rmse = 0, shifts_mean = 0, travel_time_s_mean = 0,
+         distance_km_mean = 0, fuel_kg_mean = 0;
+  int collisions = 0;        // runs in which the gap reached 0
+  double min_gap_m = 0;      // smallest gap over all runs
+  double cycle_distance_km = 0;  // the lead's trace, without noise
+  std::vector<EpisodeMetrics> per_run;
+};
+
+// Loads the world for `options.cycle` and runs the evaluation. Errors: an unknown or
+// malformed cycle, engine or gearbox file (naming it), runs < 1, an unwritable trace file.
+absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOptions& options);
+
+// Sample mean and standard deviation (n - 1).
+void MeanStd(const std::vector<double>& x, double* mean, double* std);
+
+}  // namespace rpl::fleet_sim
+
+#endif  // RPL_FLEET_SIM_EVAL_H_

@@ -1,0 +1,145 @@
+// A batch of N simulated trucks stepped together (structure of arrays). Each truck follows a
+// lead vehicle driving its own cycle (with its own noise seed) and has its own mass, rolling
+// resistance and drag coefficient. This is the environment of the agents: Step() takes a
+// requested wheel torque and gear change per truck, saturates them as the paper describes
+// (powertrain.h), integrates eq. (6) over dt, and reports what was applied and every term of
+// the reward, eq. (2).
+//
+// A step of truck i, at time t:
+//   state s_t = [V_e, A_e, A_des, n_g] (+ the source actions T_s, u_g,s for the residual agent)
+//   action -> applied gear (one change at most, engine-speed limits) -> applied torque
+//   -> V_e, A_e at t+1 -> fuel rate, reward r_t -> the lead moves -> driver's A_des at t+1.
+// A run ends once the lead's trace has ended and the truck is at rest (or max_tail_s later).
+//
+// Not thread-safe: one thread steps a Fleet. Distinct Fleets may share a World.
+#ifndef RPL_FLEET_SIM_FLEET_H_
+#define RPL_FLEET_SIM_FLEET_H_
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <utility>
+#include <vector>
+
+#include "fleet_sim/powertrain.h"
+#include "fleet_sim/source_policy.h"
+#include "fleet_sim/world.h"
+
+namespace rpl::fleet_sim {
+
+struct VehicleSpec {
+  int cycle = 0;           // index into World::cycles()
+  uint64_t seed = 0;       // lead-vehicle noise seed
+  bool noise = false;      // add the lead-vehicle speed noise
+  double mass_kg = 9070.0;
+  double rolling_resistance = 0.015;
+  double drag_coefficient = 0.8;
+};
+
+// N specs: vehicle i drives cycle i % num_cycles with noise seed seed + i, its parameters
+// drawn uniformly from the config's fleet ranges (the vehicle's values when a range is unset).
+std::vector<VehicleSpec> MakeFleetSpecs(const SimConfig& config, int n, int num_cycles,
+                                        uint64_t seed, bool noise);
+
+// The terms of eq. (2), each normalised to [0, 1]; the reward is -sum(w_k * term_k).
+enum RewardTerm : int { kAccelTerm, kTorqueTerm, kFuelTerm, kGearTerm, kPowerReserveTerm,
+                        kNumRewardTerms };
+const char* RewardTermName(int term);
+
+// Per-run results (one Table 2 sample).
+struct EpisodeMetrics {
+  double mpg = 0.0;
+  double accel_rmse_mps2 = 0.0;  // A_des_t against A_e,t+1
+  int shifts = 0;
+  double travel_time_s = 0.0;
+  double distance_m = 0.0;
+  double fuel_g = 0.0;
+  double min_gap_m = 0.0;
+  bool collided = false;
+  double total_reward = 0.0;
+  int steps = 0;
+};
+
+// Miles per US gallon from metres and grams of diesel.
+double MilesPerGallon(double distance_m, double fuel_g, double fuel_density_g_per_l);
+
+// What Step() applied and observed, one entry per truck.
+struct StepOutputs {
+  std::vector<double> applied_torque_nm, engine_rpm, engine_torque_nm, brake_torque_nm,
+      fuel_rate_g_per_s, reward;
+  std::vector<int> applied_gear_change;
+  std::array<std::vector<double>, kNumRewardTerms> terms;
+  std::vector<uint8_t> done;  // the run of this truck ended with this step
+  void Resize(int n);
+};
+
+class Fleet {
+ public:
+  // With `auto_reset`, a truck whose run ends starts a new run at once (same cycle, next
+  // seed); otherwise it stays finished and later Step() calls leave it untouched.
+  Fleet(std::shared_ptr<const World> world, std::vector<VehicleSpec> specs, bool auto_reset);
+
+  int size() const { return static_cast<int>(speed_.size()); }
+  const World& world() const { return *world_; }
+
+  // Observations.
+  double time_s(int i) const { return step_[i] * dt_; }
+  double speed_mps(int i) const { return speed_[i]; }
+  double accel_mps2(int i) const { return accel_[i]; }
+  double desired_accel_mps2(int i) const { return a_des_[i]; }
+  int gear(int i) const { return gear_[i]; }
+  double gap_m(int i) const { return lead_pos_[i] - pos_[i]; }
+  double lead_speed_mps(int i) const { return lead_speed_[i]; }
+  double position_m(int i) const { return pos_[i]; }
+  bool finished(int i) const { return finished_[i] != 0; }
+  bool all_finished() const;
+  const VehicleParams& params(int i) const { return params_[i]; }
+  // Road load at the current state of truck i, N.
+  double RoadLoad(int i) const;
+
+  // Actions of the fuel-optimal source policy for every truck.
+  void SourceActions(double* torque_nm, int* gear_change) const;
+  // Actions of the fixed engine-speed schedule.
+  void ScheduleActions(double upshift_rpm, double downshift_rpm, double* torque_nm,
+                       int* gear_change) const;
+
+  // Applies one action per truck (arrays of size()) and advances dt.
+  void Step(const double* torque_nm, const int* gear_change, StepOutputs* out);
+
+  // Runs that ended since the last call, with the truck's index.
+  std::vector<std::pair<int, EpisodeMetrics>> TakeFinished();
+
+  // Starts truck i afresh with noise seed `seed`.
+  void Reset(int i, uint64_t seed);
+
+ private:
+  double LeadSpeed(int i, double t_s);
+  double DriverAccel(int i) const;
+  void FinishRun(int i);
+
+  std::shared_ptr<const World> world_;
+  std::vector<VehicleSpec> specs_;
+  bool auto_reset_;
+  double dt_;
+
+  // Per-truck state (structure of arrays).
+  std::vector<VehicleParams> params_;
+  std::vector<int64_t> step_;
+  std::vector<double> pos_, speed_, accel_, a_des_;
+  std::vector<int> gear_;
+  std::vector<double> lead_pos_, lead_speed_;
+  std::vector<double> noise_offset_;
+  std::vector<int64_t> noise_window_;
+  std::vector<uint64_t> rng_;
+  std::vector<uint64_t> seed_;
+  std::vector<uint8_t> finished_;
+  // Per-run accumulators.
+  std::vector<double> fuel_g_, sq_err_, reward_sum_, min_gap_;
+  std::vector<int> shifts_;
+  std::vector<double> start_pos_;
+  std::vector<std::pair<int, EpisodeMetrics>> done_runs_;
+};
+
+}  // namespace rpl::fleet_sim
+
+#endif  // RPL_FLEET_SIM_FLEET_H_

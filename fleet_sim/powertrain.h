@@ -1,0 +1,113 @@
+// The truck's longitudinal model, eq. (6) of the paper, and the powertrain saturation that
+// turns a requested wheel torque and gear change into what is applied. Pure functions over a
+// World and one vehicle's parameters; the batched Fleet and the source policy share them.
+#ifndef RPL_FLEET_SIM_POWERTRAIN_H_
+#define RPL_FLEET_SIM_POWERTRAIN_H_
+
+#include <algorithm>
+#include <cmath>
+
+#include "fleet_sim/world.h"
+
+namespace rpl::fleet_sim {
+
+// The per-vehicle parameters that may vary across a fleet.
+struct VehicleParams {
+  double mass_kg = 0.0;
+  double rolling_resistance = 0.0;
+  double drag_coefficient = 0.0;
+  // Derived: weight (N) and the aerodynamic factor 1/2 rho Cd A (N per (m/s)^2).
+  double weight_n = 0.0;
+  double aero_n_per_mps2 = 0.0;
+
+  static VehicleParams Make(const VehicleConfig& v, double mass_kg, double rolling_resistance,
+                            double drag_coefficient) {
+    VehicleParams p;
+    p.mass_kg = mass_kg;
+    p.rolling_resistance = rolling_resistance;
+    p.drag_coefficient = drag_coefficient;
+    p.weight_n = mass_kg * v.gravity_mps2;
+    p.aero_n_per_mps2 = 0.5 * v.air_density_kg_m3 * drag_coefficient * v.frontal_area_m2;
+    return p;
+  }
+};
+
+// Road load: rolling + aerodynamic + grade resistance, N (positive opposes forward motion).
+inline double RoadLoadN(const VehicleParams& p, double v_mps, double sin_psi, double cos_psi) {
+  return p.weight_n * (p.rolling_resistance * cos_psi + sin_psi) + p.aero_n_per_mps2 * v_mps * v_mps;
+}
+
+// The clutch is engaged when the wheels turn the engine at or above idle in this gear.
+inline bool ClutchEngaged(const World& w, int gear, double v_mps) {
+  return v_mps * w.rpm_per_mps(gear) >= w.engine().idle_rpm();
+}
+
+// M_eff of eq. (6): the mass plus wheel inertia plus, with the clutch engaged, the engine's
+// inertia through the overall ratio of `gear`.
+inline double EffectiveMassKg(const World& w, const VehicleParams& p, int gear, double v_mps) {
+  double m = p.mass_kg + w.wheel_inertia_mass_kg();
+  if (ClutchEngaged(w, gear, v_mps)) m += w.engine_inertia_mass_kg(gear);
+  return m;
+}
+
+// Inverts eq. (6): the wheel torque that gives acceleration a in `gear` at speed v, N*m.
+inline double InverseDynamicsTorqueNm(const World& w, const VehicleParams& p, int gear,
+                                      double v_mps, double a_mps2, double road_load_n) {
+  return w.config().vehicle.wheel_radius_m *
+         (EffectiveMassKg(w, p, gear, v_mps) * a_mps2 + road_load_n);
+}
+
+// The applied gear for a request: the change is limited to one step; a target gear the engine
+// speed limits rule out at this speed is replaced by the current gear, and a current gear that
+// is itself ruled out moves one step toward a feasible one.
+inline int SaturateGear(const World& w, int gear, int requested_change, double v_mps) {
+  int target = std::clamp(gear + std::clamp(requested_change, -1, 1), 1, w.num_gears());
+  if (w.GearFeasible(target, v_mps)) return target;
+  if (w.GearFeasible(gear, v_mps)) return gear;
+  double rpm = v_mps * w.rpm_per_mps(gear);
+  return std::clamp(rpm > w.engine().governed_rpm() ? gear + 1 : gear - 1, 1, w.num_gears());
+}
+
+// What the powertrain does with a wheel-torque request in a gear.
+struct PowertrainPoint {
+  double engine_rpm = 0.0;
+  double engine_torque_nm = 0.0;   // at the flywheel
+  double wheel_torque_nm = 0.0;    // total applied at the wheels (engine + brakes)
+  double brake_torque_nm = 0.0;    // service brakes, <= 0
+  double fuel_rate_g_per_s = 0.0;
+  bool engaged = false;
+};
+
+// Saturates `request_nm` (at the wheels): positive torque up to the full-load curve; negative
+// torque first to engine braking down to the motoring torque (clutch engaged), the rest to the
+// service brakes up to their limit. Below idle in first gear the clutch slips: the engine
+// runs at idle and drives, but cannot brake.
+inline PowertrainPoint ApplyTorque(const World& w, int gear, double v_mps, double request_nm) {
+  const EngineModel& e = w.engine();
+  const double ratio = w.gearbox().OverallRatio(gear);
+  const double eta = w.gearbox().efficiency;
+  PowertrainPoint pt;
+  double rpm = v_mps * w.rpm_per_mps(gear);
+  pt.engaged = rpm >= e.idle_rpm();
+  pt.engine_rpm = std::min(std::max(rpm, e.idle_rpm()), e.governed_rpm());
+  if (request_nm >= 0.0) {
+    pt.engine_torque_nm = std::min(request_nm / (ratio * eta), e.MaxTorqueNm(pt.engine_rpm));
+    pt.wheel_torque_nm = pt.engine_torque_nm * ratio * eta;
+  } else {
+    double engine_wheel = 0.0;
+    if (pt.engaged) {
+      pt.engine_torque_nm =
+          std::max(request_nm * eta / ratio, e.MotoringTorqueNm(pt.engine_rpm));
+      engine_wheel = pt.engine_torque_nm * ratio / eta;
+    }
+    double max_brake = w.config().vehicle.max_brake_torque_nm;
+    pt.brake_torque_nm = std::max(request_nm - engine_wheel, -max_brake);
+    pt.wheel_torque_nm = engine_wheel + pt.brake_torque_nm;
+  }
+  pt.fuel_rate_g_per_s = e.FuelRateGPerS(pt.engine_rpm, pt.engine_torque_nm);
+  return pt;
+}
+
+}  // namespace rpl::fleet_sim
+
+#endif  // RPL_FLEET_SIM_POWERTRAIN_H_

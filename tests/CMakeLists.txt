@@ -1,0 +1,1 @@
+# Tests that span components live here; unit tests sit beside their code.
