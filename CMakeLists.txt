@@ -45,6 +45,8 @@ function(rpl_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main GTest::gmock)
+  target_compile_definitions(${name} PRIVATE RPL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    RPL_BINARY_DIR="${PROJECT_BINARY_DIR}")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
     PROPERTIES ENVIRONMENT "RPL_DATA_DIR=${RPL_DATA_DIR}")
 endfunction()

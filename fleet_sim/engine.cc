@@ -191,9 +191,12 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
     min_motoring = std::min(min_motoring, m.motoring_torque_[i]);
   }
 
-  // Extend the torque axis downward to cover the motoring torque.
+  // Extend the torque axis downward to cover the motoring torque, and upward by one row
+  // (linear extrapolation of the last segment) where full load exceeds the map's top torque.
   int ext = std::max(0, static_cast<int>(std::ceil((torque_nm.front() - min_motoring) / dt)));
-  m.nt_ = nts + ext;
+  double max_full_load = *std::max_element(m.max_torque_.begin(), m.max_torque_.end());
+  const int top = max_full_load > torque_nm.back() ? 1 : 0;
+  m.nt_ = nts + ext + top;
   m.t0_ = torque_nm.front() - ext * dt;
   m.inv_dt_ = 1.0 / dt;
   const int jc = ext + static_cast<int>(std::ceil(
@@ -218,6 +221,7 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
       col[ext + j] = f;
     }
     if (i == 0) rep.source_idle_fuel_g_per_s = col[ext];
+    if (top) col[ext + nts] = 2 * col[ext + nts - 1] - col[ext + nts - 2];
 
     // 1. Clean region: monotone, then strictly increasing.
     std::vector<double> clean(col.begin() + jc, col.end());

@@ -66,28 +66,42 @@ class EngineModel {
   double governed_rpm() const { return governed_rpm_; }
 
   // Full-load torque at `rpm` (clamped to the map's speed range), N*m.
-  double MaxTorqueNm(double rpm) const { return Curve(max_torque_, rpm); }
+  double MaxTorqueNm(double rpm) const { return MaxTorqueAt(Index(rpm)); }
   // Motoring torque (negative) at `rpm`, N*m.
-  double MotoringTorqueNm(double rpm) const { return Curve(motoring_torque_, rpm); }
+  double MotoringTorqueNm(double rpm) const { return MotoringTorqueAt(Index(rpm)); }
 
-  // Fuel rate in g/s at (rpm, torque); torque is clamped to [motoring, full load] first. At or
-  // below the motoring torque the injectors are cut: 0 g/s.
-  double FuelRateGPerS(double rpm, double torque_nm) const {
+  // A position on the speed axis, computed once and reused by the *At() look-ups below.
+  struct SpeedIndex {
+    int i;
+    double fx;
+  };
+  SpeedIndex Index(double rpm) const {
     double x = (std::clamp(rpm, rpm0_, rpm_last_) - rpm0_) * inv_drpm_;
     int i = std::min(static_cast<int>(x), nr_ - 2);
-    double fx = x - i;
-    double tmot = motoring_torque_[i] + fx * (motoring_torque_[i + 1] - motoring_torque_[i]);
-    if (torque_nm <= tmot) return 0.0;
-    double tmax = max_torque_[i] + fx * (max_torque_[i + 1] - max_torque_[i]);
-    double y = (std::min(torque_nm, tmax) - t0_) * inv_dt_;
+    return {i, x - i};
+  }
+  double MaxTorqueAt(SpeedIndex s) const {
+    return max_torque_[s.i] + s.fx * (max_torque_[s.i + 1] - max_torque_[s.i]);
+  }
+  double MotoringTorqueAt(SpeedIndex s) const {
+    return motoring_torque_[s.i] + s.fx * (motoring_torque_[s.i + 1] - motoring_torque_[s.i]);
+  }
+  // Fuel rate in g/s at (speed, torque); torque is clamped to [motoring, full load] first. At
+  // or below the motoring torque the injectors are cut: 0 g/s.
+  double FuelRateAt(SpeedIndex s, double torque_nm) const {
+    if (torque_nm <= MotoringTorqueAt(s)) return 0.0;
+    double y = (std::min(torque_nm, MaxTorqueAt(s)) - t0_) * inv_dt_;
     y = std::clamp(y, 0.0, static_cast<double>(nt_ - 1));
     int j = std::min(static_cast<int>(y), nt_ - 2);
     double fy = y - j;
-    const double* row0 = &fuel_[i * nt_ + j];
+    const double* row0 = &fuel_[s.i * nt_ + j];
     const double* row1 = row0 + nt_;
     double f0 = row0[0] + fy * (row0[1] - row0[0]);
     double f1 = row1[0] + fy * (row1[1] - row1[0]);
-    return f0 + fx * (f1 - f0);
+    return f0 + s.fx * (f1 - f0);
+  }
+  double FuelRateGPerS(double rpm, double torque_nm) const {
+    return FuelRateAt(Index(rpm), torque_nm);
   }
 
   double IdleFuelGPerS() const { return idle_fuel_g_per_s_; }
@@ -105,13 +119,6 @@ class EngineModel {
   double grid_fuel_g_per_s(int i, int j) const { return fuel_[i * nt_ + j]; }
 
  private:
-  double Curve(const std::vector<double>& c, double rpm) const {
-    double x = (std::clamp(rpm, rpm0_, rpm_last_) - rpm0_) * inv_drpm_;
-    int i = std::min(static_cast<int>(x), nr_ - 2);
-    double fx = x - i;
-    return c[i] + fx * (c[i + 1] - c[i]);
-  }
-
   double idle_rpm_ = 0, governed_rpm_ = 0;
   double rpm0_ = 0, rpm_last_ = 0, inv_drpm_ = 0;
   double t0_ = 0, inv_dt_ = 0;

@@ -76,6 +76,10 @@ Fleet::Fleet(std::shared_ptr<const World> world, std::vector<VehicleSpec> specs,
       specs_(std::move(specs)),
       auto_reset_(auto_reset),
       dt_(world_->config().dt_s) {
+  const DriverConfig& d = world_->config().driver;
+  idm_inv_two_sqrt_ab_ = 1.0 / (2.0 * std::sqrt(d.max_accel_mps2 * d.comfortable_decel_mps2));
+  inv_v0_ = 1.0 / world_->max_road_speed_mps();
+  inv_noise_window_ = 1.0 / world_->config().lead.noise_window_s;
   const size_t n = specs_.size();
   params_.resize(n);
   step_.assign(n, 0);
@@ -116,6 +120,15 @@ void Fleet::Reset(int i, uint64_t seed) {
   finished_[i] = 0;
 }
 
+void Fleet::SetState(int i, double v_mps, int gear, double gap_m) {
+  speed_[i] = v_mps;
+  gear_[i] = gear;
+  lead_pos_[i] = pos_[i] + gap_m;
+  lead_speed_[i] = v_mps;
+  min_gap_[i] = std::min(min_gap_[i], gap_m);
+  a_des_[i] = DriverAccel(i);
+}
+
 bool Fleet::all_finished() const {
   for (uint8_t f : finished_) {
     if (!f) return false;
@@ -127,7 +140,7 @@ double Fleet::LeadSpeed(int i, double t_s) {
   double base = world_->cycles()[specs_[i].cycle].SpeedAt(t_s);
   if (!specs_[i].noise) return base;
   const LeadConfig& lc = world_->config().lead;
-  int64_t window = static_cast<int64_t>(t_s / lc.noise_window_s);
+  int64_t window = static_cast<int64_t>(t_s * inv_noise_window_);
   if (window != noise_window_[i]) {
     noise_window_[i] = window;
     noise_offset_[i] = lc.noise_amplitude_mps * (2.0 * Uniform01(&rng_[i]) - 1.0);
@@ -141,10 +154,9 @@ double Fleet::DriverAccel(int i) const {
   double v = speed_[i];
   double dv = v - lead_speed_[i];
   double gap = std::max(lead_pos_[i] - pos_[i], 0.1);
-  double s_star = d.min_gap_m + std::max(0.0, v * d.time_headway_s +
-                                                  v * dv / (2.0 * std::sqrt(d.max_accel_mps2 *
-                                                                            d.comfortable_decel_mps2)));
-  double x = v / world_->max_road_speed_mps();
+  double s_star =
+      d.min_gap_m + std::max(0.0, v * d.time_headway_s + v * dv * idm_inv_two_sqrt_ab_);
+  double x = v * inv_v0_;
   double free = d.accel_exponent == 4.0 ? (x * x) * (x * x) : std::pow(x, d.accel_exponent);
   double ratio = s_star / gap;
   double a = d.max_accel_mps2 * (1.0 - free - ratio * ratio);
@@ -157,6 +169,8 @@ double Fleet::RoadLoad(int i) const {
   return RoadLoadN(params_[i], speed_[i], s, c);
 }
 
+// As in the paper, the source inverts eq. (6) ideally: with this truck's own parameters and
+// the grade where it is.
 void Fleet::SourceActions(double* torque_nm, int* gear_change) const {
   const World& w = *world_;
   for (int i = 0; i < size(); ++i) {
@@ -228,7 +242,7 @@ void Fleet::Step(const double* torque_nm, const int* gear_change, StepOutputs* o
     // Reward, eq. (2).
     const double omega = pt.engine_rpm * (M_PI / 30.0);
     const double reserve_w =
-        (w.engine().MaxTorqueNm(pt.engine_rpm) - std::max(pt.engine_torque_nm, 0.0)) * omega;
+        (pt.max_engine_torque_nm - std::max(pt.engine_torque_nm, 0.0)) * omega;
     const double reserve_max_w = w.MaxPowerReserveW(v);
     const double accel_err = a_des_[i] - a_e;
     double term[kNumRewardTerms];

@@ -112,6 +112,10 @@ class Fleet {
   // Starts truck i afresh with noise seed `seed`.
   void Reset(int i, uint64_t seed);
 
+  // Puts truck i at speed v in `gear` (lead ahead by `gap_m`, driving at v); the driver's
+  // A_des is recomputed. For tests and warm starts.
+  void SetState(int i, double v_mps, int gear, double gap_m);
+
  private:
   double LeadSpeed(int i, double t_s);
   double DriverAccel(int i) const;
@@ -121,6 +125,7 @@ class Fleet {
   std::vector<VehicleSpec> specs_;
   bool auto_reset_;
   double dt_;
+  double idm_inv_two_sqrt_ab_, inv_v0_, inv_noise_window_;
 
   // Per-truck state (structure of arrays).
   std::vector<VehicleParams> params_;

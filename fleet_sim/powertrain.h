@@ -11,27 +11,6 @@
 
 namespace rpl::fleet_sim {
 
-// The per-vehicle parameters that may vary across a fleet.
-struct VehicleParams {
-  double mass_kg = 0.0;
-  double rolling_resistance = 0.0;
-  double drag_coefficient = 0.0;
-  // Derived: weight (N) and the aerodynamic factor 1/2 rho Cd A (N per (m/s)^2).
-  double weight_n = 0.0;
-  double aero_n_per_mps2 = 0.0;
-
-  static VehicleParams Make(const VehicleConfig& v, double mass_kg, double rolling_resistance,
-                            double drag_coefficient) {
-    VehicleParams p;
-    p.mass_kg = mass_kg;
-    p.rolling_resistance = rolling_resistance;
-    p.drag_coefficient = drag_coefficient;
-    p.weight_n = mass_kg * v.gravity_mps2;
-    p.aero_n_per_mps2 = 0.5 * v.air_density_kg_m3 * drag_coefficient * v.frontal_area_m2;
-    return p;
-  }
-};
-
 // Road load: rolling + aerodynamic + grade resistance, N (positive opposes forward motion).
 inline double RoadLoadN(const VehicleParams& p, double v_mps, double sin_psi, double cos_psi) {
   return p.weight_n * (p.rolling_resistance * cos_psi + sin_psi) + p.aero_n_per_mps2 * v_mps * v_mps;
@@ -75,6 +54,7 @@ struct PowertrainPoint {
   double wheel_torque_nm = 0.0;    // total applied at the wheels (engine + brakes)
   double brake_torque_nm = 0.0;    // service brakes, <= 0
   double fuel_rate_g_per_s = 0.0;
+  double max_engine_torque_nm = 0.0;  // full load at engine_rpm
   bool engaged = false;
 };
 
@@ -84,27 +64,26 @@ struct PowertrainPoint {
 // runs at idle and drives, but cannot brake.
 inline PowertrainPoint ApplyTorque(const World& w, int gear, double v_mps, double request_nm) {
   const EngineModel& e = w.engine();
-  const double ratio = w.gearbox().OverallRatio(gear);
-  const double eta = w.gearbox().efficiency;
   PowertrainPoint pt;
-  double rpm = v_mps * w.rpm_per_mps(gear);
+  const double rpm = v_mps * w.rpm_per_mps(gear);
   pt.engaged = rpm >= e.idle_rpm();
   pt.engine_rpm = std::min(std::max(rpm, e.idle_rpm()), e.governed_rpm());
+  const EngineModel::SpeedIndex s = e.Index(pt.engine_rpm);
+  pt.max_engine_torque_nm = e.MaxTorqueAt(s);
   if (request_nm >= 0.0) {
-    pt.engine_torque_nm = std::min(request_nm / (ratio * eta), e.MaxTorqueNm(pt.engine_rpm));
-    pt.wheel_torque_nm = pt.engine_torque_nm * ratio * eta;
+    pt.engine_torque_nm = std::min(request_nm * w.inv_drive_factor(gear), pt.max_engine_torque_nm);
+    pt.wheel_torque_nm = pt.engine_torque_nm * w.drive_factor(gear);
   } else {
     double engine_wheel = 0.0;
     if (pt.engaged) {
       pt.engine_torque_nm =
-          std::max(request_nm * eta / ratio, e.MotoringTorqueNm(pt.engine_rpm));
-      engine_wheel = pt.engine_torque_nm * ratio / eta;
+          std::max(request_nm * w.inv_brake_factor(gear), e.MotoringTorqueAt(s));
+      engine_wheel = pt.engine_torque_nm * w.brake_factor(gear);
     }
-    double max_brake = w.config().vehicle.max_brake_torque_nm;
-    pt.brake_torque_nm = std::max(request_nm - engine_wheel, -max_brake);
+    pt.brake_torque_nm = std::max(request_nm - engine_wheel, -w.config().vehicle.max_brake_torque_nm);
     pt.wheel_torque_nm = engine_wheel + pt.brake_torque_nm;
   }
-  pt.fuel_rate_g_per_s = e.FuelRateGPerS(pt.engine_rpm, pt.engine_torque_nm);
+  pt.fuel_rate_g_per_s = e.FuelRateAt(s, pt.engine_torque_nm);
   return pt;
 }
 

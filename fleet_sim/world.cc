@@ -25,10 +25,23 @@ absl::StatusOr<std::shared_ptr<const World>> World::Create(const SimConfig& conf
   const int n = w->gearbox_.num_gears();
   w->rpm_per_mps_.assign(n + 1, 0.0);
   w->engine_mass_.assign(n + 1, 0.0);
+  w->drive_factor_.assign(n + 1, 1.0);
+  w->brake_factor_.assign(n + 1, 1.0);
+  w->nominal_ = VehicleParams::Make(config.vehicle, config.vehicle.mass_kg,
+                                    config.vehicle.rolling_resistance,
+                                    config.vehicle.drag_coefficient);
   for (int g = 1; g <= n; ++g) {
     double i = w->gearbox_.OverallRatio(g);
     w->rpm_per_mps_[g] = i / r * 30.0 / std::numbers::pi;
     w->engine_mass_[g] = config.vehicle.engine_inertia_kg_m2 * i * i / (r * r);
+    w->drive_factor_[g] = i * w->gearbox_.efficiency;
+    w->brake_factor_[g] = i / w->gearbox_.efficiency;
+  }
+  w->inv_drive_factor_.assign(n + 1, 1.0);
+  w->inv_brake_factor_.assign(n + 1, 1.0);
+  for (int g = 1; g <= n; ++g) {
+    w->inv_drive_factor_[g] = 1.0 / w->drive_factor_[g];
+    w->inv_brake_factor_[g] = 1.0 / w->brake_factor_[g];
   }
   w->wheel_mass_kg_ = config.vehicle.wheel_inertia_kg_m2 / (r * r);
   w->max_wheel_torque_nm_ =

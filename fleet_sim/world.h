@@ -13,6 +13,7 @@
 #include "fleet_sim/engine.h"
 #include "fleet_sim/gearbox.h"
 #include "fleet_sim/road.h"
+#include "fleet_sim/vehicle.h"
 
 namespace rpl::fleet_sim {
 
@@ -34,6 +35,14 @@ class World {
   double rpm_per_mps(int gear) const { return rpm_per_mps_[gear]; }
   // Engine (and gearbox input) inertia reflected to the vehicle in gear g, kg.
   double engine_inertia_mass_kg(int gear) const { return engine_mass_[gear]; }
+  // Engine torque -> wheel torque when the engine drives (ratio * efficiency) and when it
+  // brakes (ratio / efficiency), and their inverses.
+  double drive_factor(int gear) const { return drive_factor_[gear]; }
+  double inv_drive_factor(int gear) const { return inv_drive_factor_[gear]; }
+  double brake_factor(int gear) const { return brake_factor_[gear]; }
+  double inv_brake_factor(int gear) const { return inv_brake_factor_[gear]; }
+  // The configured vehicle (Table 1 by default), before any per-vehicle variation.
+  const VehicleParams& nominal_params() const { return nominal_; }
   // Wheel and axle inertia as an equivalent mass, kg.
   double wheel_inertia_mass_kg() const { return wheel_mass_kg_; }
   // T_max of eq. (2): full-load torque through first gear, at the wheels, N*m.
@@ -69,6 +78,8 @@ class World {
   std::vector<DriveCycle> cycles_;
   std::vector<double> rpm_per_mps_;  // index 1..N (0 unused)
   std::vector<double> engine_mass_;  // index 1..N
+  std::vector<double> drive_factor_, brake_factor_, inv_drive_factor_, inv_brake_factor_;
+  VehicleParams nominal_;
   double wheel_mass_kg_ = 0.0;
   double max_wheel_torque_nm_ = 0.0;
   std::vector<double> max_power_;
