@@ -1,0 +1,139 @@
+// The `rpl` binary as a user runs it: exit codes, JSON output, error messages, trace files.
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "common/csv.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "nlohmann/json.hpp"
+
+namespace {
+
+using ::testing::HasSubstr;
+
+struct Result {
+  int exit_code;
+  std::string out;  // stdout and stderr together
+};
+
+Result Rpl(const std::string& args) {
+  std::string cmd = std::string(RPL_CLI) + " " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  std::array<char, 4096> buf;
+  size_t n;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
+  int status = pclose(p);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
+
+std::string TempPath(const std::string& name) {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  auto dir = std::filesystem::path(::testing::TempDir()) / (std::string("cli_") + info->name());
+  std::filesystem::create_directories(dir);
+  return (dir / name).string();
+}
+
+TEST(CliTest, EvalPrintsATable2RowAsJson) {
+  Result r = Rpl("eval --policy baseline --cycle ftp75+hudds --runs 3 --noise --seed 5 --json");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  auto j = nlohmann::json::parse(r.out);
+  for (const char* key : {"cycle", "policy", "runs", "mpg_mean", "mpg_std", "accel_rmse",
+                          "shifts_mean", "travel_time_s_mean", "distance_km_mean",
+                          "fuel_kg_mean"}) {
+    EXPECT_TRUE(j.contains(key)) << key;
+  }
+  EXPECT_EQ(j["cycle"], "ftp75+hudds");
+  EXPECT_EQ(j["runs"], 3);
+  EXPECT_GT(j["mpg_mean"].get<double>(), 5.0);
+  EXPECT_LT(j["mpg_mean"].get<double>(), 10.0);
+  // Same seed, same numbers.
+  Result again = Rpl("eval --policy baseline --cycle ftp75+hudds --runs 3 --noise --seed 5 --json");
+  EXPECT_EQ(again.out, r.out);
+}
+
+TEST(CliTest, EvalTakesACycleCsvPathAndWritesATrace) {
+  std::string cycle = TempPath("ramp.csv");
+  {
+    std::ofstream f(cycle);
+    f << "time_s,speed_mps\n";
+    for (int t = 0; t <= 120; ++t) f << t << "," << (t < 100 ? std::min(t * 0.3, 15.0) : 0.0) << "\n";
+  }
+  std::string trace = TempPath("trace.csv");
+  Result r = Rpl("eval --cycle " + cycle + " --runs 1 --trace " + trace + " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  auto t = rpl::ReadNumericCsv(trace, {"time_s", "lead_speed_mps", "ego_speed_mps", "gap_m",
+                                       "a_des_mps2", "a_e_mps2", "gear", "engine_rpm",
+                                       "engine_torque_nm", "wheel_torque_nm", "brake_torque_nm",
+                                       "fuel_rate_g_per_s", "reward", "term_accel",
+                                       "term_torque", "term_fuel", "term_gear",
+                                       "term_power_reserve"});
+  ASSERT_TRUE(t.ok()) << t.status();
+  EXPECT_GE(t->rows.size(), 600u);  // 120 s at 0.2 s
+  EXPECT_NEAR(t->rows[0][0], 0.2, 1e-9);
+  double max_speed = 0;
+  for (const auto& row : t->rows) max_speed = std::max(max_speed, row[2]);
+  EXPECT_GT(max_speed, 10.0);
+}
+
+TEST(CliTest, MalformedCycleIsAnErrorNamingFileAndLine) {
+  std::string cycle = TempPath("bad.csv");
+  std::ofstream(cycle) << "time_s,speed_mps\n0,0\n1,1\n2,oops\n";
+  Result r = Rpl("eval --cycle " + cycle + " --json");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr(cycle + ":4: column 'speed_mps' value 'oops'"));
+}
+
+TEST(CliTest, UnknownCycleIsAnError) {
+  Result r = Rpl("eval --cycle nonesuch");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("unknown cycle 'nonesuch'"));
+}
+
+TEST(CliTest, ConfigWithUnknownKeyIsAnErrorNamingTheLine) {
+  std::string cfg = TempPath("c.yaml");
+  std::ofstream(cfg) << "vehicle:\n  mass_kg: 9000\n  wings: 2\n";
+  Result r = Rpl("eval --config " + cfg);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr(cfg + ":3: unknown key 'vehicle.wings'"));
+}
+
+TEST(CliTest, BrokenEngineMapIsAnErrorNamingTheFile) {
+  std::string map = TempPath("map.csv");
+  std::ofstream(map) << "rpm,torque_nm,fuel_g_per_s\n700,1,0.1\n";
+  std::string cfg = TempPath("c.yaml");
+  std::ofstream(cfg) << "engine:\n  fuel_map: " << map << "\n";
+  Result r = Rpl("eval --config " + cfg);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr(map));
+}
+
+TEST(CliTest, ShippedConfigRuns) {
+  Result r = Rpl(std::string("eval --runs 1 --json --config ") + RPL_SOURCE_DIR +
+                 "/deploy/config/sim.yaml");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+}
+
+TEST(CliTest, BenchSimReportsStepsPerSecond) {
+  Result r = Rpl("bench sim --json --min-time 0.05");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  auto j = nlohmann::json::parse(r.out);
+  ASSERT_EQ(j["results"].size(), 2u);
+  EXPECT_EQ(j["results"][0]["vehicles"], 1);
+  EXPECT_EQ(j["results"][1]["vehicles"], 1024);
+  EXPECT_GT(j["results"][1]["steps_per_s"].get<double>(), 1e5);
+}
+
+TEST(CliTest, UnknownPolicyIsAnError) {
+  Result r = Rpl("eval --policy /nonexistent/weights.bin");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("--policy"));
+}
+
+}  // namespace
