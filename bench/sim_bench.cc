@@ -44,22 +44,22 @@ absl::StatusOr<std::vector<BenchFigure>> RunSimBench(const fleet_sim::SimConfig&
   benchmark::Initialize(&argc, const_cast<char**>(argv));
   benchmark::ClearRegisteredBenchmarks();
   for (int n : batch_sizes) {
-    benchmark::RegisterBenchmark(
-        absl::StrCat("sim_step/vehicles:", n).c_str(),
-        [world, n, &config](benchmark::State& state) {
-          Fleet fleet(world, MakeFleetSpecs(config, n, 1, 7, /*noise=*/true),
-                      /*auto_reset=*/true);
-          std::vector<double> torque(n);
-          std::vector<int> gear(n);
-          StepOutputs out;
-          out.Resize(n);
-          for (auto _ : state) {
-            fleet.SourceActions(torque.data(), gear.data());
-            fleet.Step(torque.data(), gear.data(), &out);
-            benchmark::DoNotOptimize(out.reward.data());
-          }
-          state.SetItemsProcessed(state.iterations() * n);
-        })
+    benchmark::RegisterBenchmark(absl::StrCat("sim_step/vehicles:", n).c_str(),
+                                 [world, n, &config](benchmark::State& state) {
+                                   Fleet fleet(world,
+                                               MakeFleetSpecs(config, n, 1, 7, /*noise=*/true),
+                                               /*auto_reset=*/true);
+                                   std::vector<double> torque(n);
+                                   std::vector<int> gear(n);
+                                   StepOutputs out;
+                                   out.Resize(n);
+                                   for (auto _ : state) {
+                                     fleet.SourceActions(torque.data(), gear.data());
+                                     fleet.Step(torque.data(), gear.data(), &out);
+                                     benchmark::DoNotOptimize(out.reward.data());
+                                   }
+                                   state.SetItemsProcessed(state.iterations() * n);
+                                 })
         ->Unit(benchmark::kMicrosecond);
   }
   CollectingReporter reporter;

@@ -14,8 +14,8 @@ namespace rpl::bench {
 struct BenchFigure {
   std::string name;
   int vehicles = 0;
-  double steps_per_s = 0.0;   // vehicle-steps per second
-  double ns_per_step = 0.0;   // per vehicle-step
+  double steps_per_s = 0.0;  // vehicle-steps per second
+  double ns_per_step = 0.0;  // per vehicle-step
   long iterations = 0;
 };
 

@@ -61,8 +61,8 @@ int RunEval(const std::string& config_path, const std::string& policy,
               {"seed", options.seed}};
     std::cout << j.dump() << "\n";
   } else {
-    std::printf("cycle %s, policy %s, %d run(s)%s\n", r->cycle.c_str(), r->policy.c_str(),
-                r->runs, options.noise ? " with lead-vehicle noise" : "");
+    std::printf("cycle %s, policy %s, %d run(s)%s\n", r->cycle.c_str(), r->policy.c_str(), r->runs,
+                options.noise ? " with lead-vehicle noise" : "");
     std::printf("  MPG            %.3f +- %.3f\n", r->mpg_mean, r->mpg_std);
     std::printf("  accel RMSE     %.3f m/s^2\n", r->accel_rmse);
     std::printf("  shifts         %.1f\n", r->shifts_mean);
@@ -170,7 +170,8 @@ int main(int argc, char** argv) {
   eval->add_option("--policy", policy, "baseline | shift-schedule")->capture_default_str();
   eval->add_option("--cycle", eval_options.cycle, "Cycle name, CSV path, or NAME+NAME")
       ->capture_default_str();
-  eval->add_option("--runs", eval_options.runs, "Number of runs")->capture_default_str()
+  eval->add_option("--runs", eval_options.runs, "Number of runs")
+      ->capture_default_str()
       ->check(CLI::Range(1, 100000));
   eval->add_flag("--noise", eval_options.noise, "Add the lead-vehicle speed noise");
   eval->add_option("--seed", eval_options.seed, "Noise seed of run 0 (run k: seed + k)")
@@ -178,8 +179,7 @@ int main(int argc, char** argv) {
   eval->add_option("--trace", eval_options.trace_path, "Write a per-step CSV of run 0");
   eval->add_option("--upshift-rpm", eval_options.upshift_rpm, "shift-schedule: upshift above")
       ->capture_default_str();
-  eval->add_option("--downshift-rpm", eval_options.downshift_rpm,
-                   "shift-schedule: downshift below")
+  eval->add_option("--downshift-rpm", eval_options.downshift_rpm, "shift-schedule: downshift below")
       ->capture_default_str();
   eval->add_flag("--json", as_json, "Print JSON");
 
@@ -202,7 +202,12 @@ int main(int argc, char** argv) {
   inspect->add_option("--config", inspect_config, "Simulator config (YAML)");
   inspect->add_flag("--json", as_json, "Print JSON");
 
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    int rc = app.exit(e);  // prints help or the error
+    return rc == 0 ? 0 : 2;
+  }
   if (eval->parsed()) return RunEval(eval_config, policy, eval_options, as_json);
   if (bench_sim->parsed()) return RunBenchSim(bench_config, min_time_s, as_json);
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);

@@ -56,8 +56,7 @@ absl::StatusOr<CsvTable> ReadNumericCsv(const std::string& path,
     header_ok = table.header[i] == required_columns[i];
   }
   if (!header_ok) {
-    return absl::InvalidArgumentError(absl::StrCat(path, ":1: header is '", line,
-                                                   "', expected '",
+    return absl::InvalidArgumentError(absl::StrCat(path, ":1: header is '", line, "', expected '",
                                                    absl::StrJoin(required_columns, ","), "'"));
   }
   int line_no = 1;
@@ -74,9 +73,8 @@ absl::StatusOr<CsvTable> ReadNumericCsv(const std::string& path,
     }
     std::vector<std::string> cells = SplitCsvLine(line);
     if (cells.size() != table.header.size()) {
-      return absl::InvalidArgumentError(absl::StrCat(path, ":", line_no, ": expected ",
-                                                     table.header.size(), " columns, got ",
-                                                     cells.size()));
+      return absl::InvalidArgumentError(absl::StrCat(
+          path, ":", line_no, ": expected ", table.header.size(), " columns, got ", cells.size()));
     }
     std::vector<double> row(cells.size());
     for (size_t j = 0; j < cells.size(); ++j) {

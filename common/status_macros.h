@@ -9,10 +9,10 @@
 #define RPL_CONCAT_(a, b) RPL_CONCAT_INNER_(a, b)
 
 // Returns from the enclosing function if `expr` (an absl::Status) is not OK.
-#define RETURN_IF_ERROR(expr)                      \
-  do {                                             \
-    ::absl::Status rpl_status_ = (expr);           \
-    if (!rpl_status_.ok()) return rpl_status_;     \
+#define RETURN_IF_ERROR(expr)                  \
+  do {                                         \
+    ::absl::Status rpl_status_ = (expr);       \
+    if (!rpl_status_.ok()) return rpl_status_; \
   } while (0)
 
 // `lhs` = value of the absl::StatusOr `expr`, or returns its error.

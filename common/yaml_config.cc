@@ -20,15 +20,14 @@ std::string Describe(const YAML::Node& node) {
 }
 
 // Reports the first key under `node` (at `path`) that was never consumed.
-void FindUnknown(const YAML::Node& node, const std::string& path,
-                 const internal::YamlContext& ctx, std::string* error) {
+void FindUnknown(const YAML::Node& node, const std::string& path, const internal::YamlContext& ctx,
+                 std::string* error) {
   if (!error->empty() || !node.IsMap()) return;
   for (const auto& kv : node) {
     std::string key = kv.first.Scalar();
     std::string full = Join(path, key);
     if (ctx.consumed.count(full) == 0) {
-      *error = absl::StrCat(ctx.file, ":", kv.first.Mark().line + 1, ": unknown key '", full,
-                            "'");
+      *error = absl::StrCat(ctx.file, ":", kv.first.Mark().line + 1, ": unknown key '", full, "'");
       return;
     }
     FindUnknown(kv.second, full, ctx, error);
@@ -56,23 +55,21 @@ bool YamlSection::Take(const char* key, YAML::Node* node) {
   return true;
 }
 
-void YamlSection::Fail(const YAML::Node& at, const std::string& field,
-                       const std::string& message) {
+void YamlSection::Fail(const YAML::Node& at, const std::string& field, const std::string& message) {
   if (!ctx_->first_error.empty()) return;
-  ctx_->first_error =
-      absl::StrCat(ctx_->file, ":", at.Mark().line + 1, ": ", field, ": ", message);
+  ctx_->first_error = absl::StrCat(ctx_->file, ":", at.Mark().line + 1, ": ", field, ": ", message);
 }
 
-#define RPL_YAML_READ_SCALAR(TYPE, WHAT)                                  \
-  void YamlSection::Read(const char* key, TYPE* out) {                    \
-    YAML::Node n;                                                         \
-    if (!Take(key, &n)) return;                                           \
-    try {                                                                 \
-      if (!n.IsScalar()) throw YAML::Exception(n.Mark(), "not a scalar"); \
-      *out = n.as<TYPE>();                                                \
-    } catch (const YAML::Exception&) {                                    \
+#define RPL_YAML_READ_SCALAR(TYPE, WHAT)                                          \
+  void YamlSection::Read(const char* key, TYPE* out) {                            \
+    YAML::Node n;                                                                 \
+    if (!Take(key, &n)) return;                                                   \
+    try {                                                                         \
+      if (!n.IsScalar()) throw YAML::Exception(n.Mark(), "not a scalar");         \
+      *out = n.as<TYPE>();                                                        \
+    } catch (const YAML::Exception&) {                                            \
       Fail(n, PathOf(key), absl::StrCat("expected " WHAT ", got ", Describe(n))); \
-    }                                                                     \
+    }                                                                             \
   }
 RPL_YAML_READ_SCALAR(double, "a number")
 RPL_YAML_READ_SCALAR(int, "an integer")
@@ -140,8 +137,8 @@ absl::StatusOr<YamlDocument> YamlDocument::LoadString(const std::string& text,
   try {
     root = YAML::Load(text);
   } catch (const YAML::ParserException& e) {
-    return absl::InvalidArgumentError(absl::StrCat(name, ":", e.mark.line + 1, ":",
-                                                   e.mark.column + 1, ": ", e.msg));
+    return absl::InvalidArgumentError(
+        absl::StrCat(name, ":", e.mark.line + 1, ":", e.mark.column + 1, ": ", e.msg));
   } catch (const YAML::Exception& e) {
     return absl::InvalidArgumentError(absl::StrCat(name, ": ", e.what()));
   }

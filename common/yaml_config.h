@@ -68,8 +68,7 @@ class YamlDocument {
   // syntax error or when the top level is not a mapping. An empty file is an empty mapping.
   static absl::StatusOr<YamlDocument> LoadFile(const std::string& path);
   // Parses YAML text; `name` stands for the file in messages.
-  static absl::StatusOr<YamlDocument> LoadString(const std::string& text,
-                                                 const std::string& name);
+  static absl::StatusOr<YamlDocument> LoadString(const std::string& text, const std::string& name);
 
   YamlSection root() { return YamlSection(root_, "", ctx_); }
   const std::string& file() const { return ctx_->file; }

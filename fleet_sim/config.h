@@ -15,12 +15,12 @@
 namespace rpl::fleet_sim {
 
 struct VehicleConfig {
-  double mass_kg = 9070.0;               // Table 1.
-  double frontal_area_m2 = 7.71;         // Table 1.
-  double drag_coefficient = 0.8;         // Table 1.
-  double rolling_resistance = 0.015;     // Table 1 (C_r).
-  double wheel_radius_m = 0.498;         // Table 1.
-  double air_density_kg_m3 = 1.225;      // ISA sea level, 15 degC.
+  double mass_kg = 9070.0;            // Table 1.
+  double frontal_area_m2 = 7.71;      // Table 1.
+  double drag_coefficient = 0.8;      // Table 1.
+  double rolling_resistance = 0.015;  // Table 1 (C_r).
+  double wheel_radius_m = 0.498;      // Table 1.
+  double air_density_kg_m3 = 1.225;   // ISA sea level, 15 degC.
   double gravity_mps2 = 9.81;
   // Rotating inertia folded into the effective mass: all wheels and axles together, and the
   // engine with flywheel and gearbox input (reflected through the overall ratio when the
@@ -38,7 +38,7 @@ struct EngineConfig {
   std::string fuel_map = "engine/cat3126e_fuel_map.csv";
   std::string full_load = "engine/cat3126e_full_load.csv";
   double displacement_l = 7.2;
-  double stroke_m = 0.127;                 // Cat 3126E: 110 mm bore x 127 mm stroke.
+  double stroke_m = 0.127;  // Cat 3126E: 110 mm bore x 127 mm stroke.
   double idle_rpm = 700.0;
   double governed_rpm = 2400.0;
   // Torque below which the map is replaced (the clean region starts here).
@@ -98,9 +98,9 @@ struct RewardConfig {
 // Ranges for the per-vehicle parameters of a batched fleet; each vehicle draws uniformly
 // within [min, max]. Equal bounds (the default) keep the Table 1 value.
 struct FleetVariationConfig {
-  std::vector<double> mass_kg;               // [min, max]; empty = vehicle.mass_kg
-  std::vector<double> rolling_resistance;    // [min, max]; empty = vehicle.rolling_resistance
-  std::vector<double> drag_coefficient;      // [min, max]; empty = vehicle.drag_coefficient
+  std::vector<double> mass_kg;             // [min, max]; empty = vehicle.mass_kg
+  std::vector<double> rolling_resistance;  // [min, max]; empty = vehicle.rolling_resistance
+  std::vector<double> drag_coefficient;    // [min, max]; empty = vehicle.drag_coefficient
 };
 
 struct SimConfig {

@@ -36,8 +36,8 @@ double DriveCycle::DistanceM() const {
 absl::StatusOr<DriveCycle> DriveCycle::Then(const DriveCycle& next) const {
   if (std::abs(next.period_s_ - period_s_) > 1e-9) {
     return absl::InvalidArgumentError(absl::StrCat("cannot join cycles '", name_, "' and '",
-                                                   next.name_, "' with sample periods ",
-                                                   period_s_, " s and ", next.period_s_, " s"));
+                                                   next.name_, "' with sample periods ", period_s_,
+                                                   " s and ", next.period_s_, " s"));
   }
   std::vector<double> v = speed_mps_;
   size_t skip = std::abs(v.back() - next.speed_mps_.front()) < 1e-9 ? 1 : 0;
@@ -65,13 +65,13 @@ absl::StatusOr<DriveCycle> LoadCycleFile(const std::string& path) {
   for (size_t r = 0; r < t.rows.size(); ++r) {
     double time = t.rows[r][0], speed = t.rows[r][1];
     if (r > 0 && !(std::abs(time - t.rows[r - 1][0] - period) <= 1e-6 * period && period > 0)) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          path, ":", r + 2, ": time_s ", time, " breaks the uniform sample period of ", period,
-          " s"));
+      return absl::InvalidArgumentError(absl::StrCat(path, ":", r + 2, ": time_s ", time,
+                                                     " breaks the uniform sample period of ",
+                                                     period, " s"));
     }
     if (!(speed >= 0.0) || speed > 100.0) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          path, ":", r + 2, ": speed_mps ", speed, " must be in [0, 100] m/s"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, ":", r + 2, ": speed_mps ", speed, " must be in [0, 100] m/s"));
     }
     v.push_back(speed);
   }

@@ -18,9 +18,9 @@ struct Expected {
   double duration_s;
 };
 constexpr Expected kExpected[] = {
-    {"udds", 11.99, 1369},         {"ftp75", 17.77, 1874},        {"hudds", 8.935, 1060},
+    {"udds", 11.99, 1369},          {"ftp75", 17.77, 1874},       {"hudds", 8.935, 1060},
     {"wltc_class3b", 23.266, 1800}, {"artemis_urban", 4.87, 993}, {"artemis_road", 17.27, 1081},
-    {"hwfet", 16.5, 765},          {"us06", 12.888, 600},
+    {"hwfet", 16.5, 765},           {"us06", 12.888, 600},
 };
 
 TEST(CycleTest, DistancesMatchProvenanceWithinHalfAPercent) {

@@ -83,14 +83,13 @@ absl::StatusOr<EngineModel> EngineModel::Load(const EngineConfig& config) {
   for (size_t r = 0; r < map.rows.size(); ++r) {
     const auto& row = map.rows[r];
     if (row[0] <= 0.0 || row[2] < 0.0) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          map_path, ":", r + 2, ": rpm must be > 0 and fuel_g_per_s >= 0, got ", row[0], ", ",
-          row[2]));
+      return absl::InvalidArgumentError(
+          absl::StrCat(map_path, ":", r + 2, ": rpm must be > 0 and fuel_g_per_s >= 0, got ",
+                       row[0], ", ", row[2]));
     }
     if (!grid[row[0]].emplace(row[1], row[2]).second) {
-      return absl::InvalidArgumentError(absl::StrCat(map_path, ":", r + 2,
-                                                     ": duplicate grid point (", row[0], " rpm, ",
-                                                     row[1], " N*m)"));
+      return absl::InvalidArgumentError(absl::StrCat(
+          map_path, ":", r + 2, ": duplicate grid point (", row[0], " rpm, ", row[1], " N*m)"));
     }
   }
   std::vector<double> rpm, torque;
@@ -98,9 +97,9 @@ absl::StatusOr<EngineModel> EngineModel::Load(const EngineConfig& config) {
   std::vector<double> fuel;
   for (const auto& [n, col] : grid) {
     if (col.size() != torque.size()) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          map_path, ": not a full grid: ", col.size(), " torque points at ", n, " rpm, ",
-          torque.size(), " at ", grid.begin()->first, " rpm"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(map_path, ": not a full grid: ", col.size(), " torque points at ", n,
+                       " rpm, ", torque.size(), " at ", grid.begin()->first, " rpm"));
     }
     size_t j = 0;
     for (const auto& [t, f] : col) {
@@ -141,7 +140,8 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
                                                const std::vector<double>& full_load_nm) {
   const int nr = static_cast<int>(rpm.size());
   const int nts = static_cast<int>(torque_nm.size());
-  if (nr < 2 || nts < 3) return absl::InvalidArgumentError("the map needs >= 2 speeds, >= 3 torques");
+  if (nr < 2 || nts < 3)
+    return absl::InvalidArgumentError("the map needs >= 2 speeds, >= 3 torques");
   if (fuel_g_per_s.size() != size_t(nr) * nts) {
     return absl::InvalidArgumentError("fuel table size does not match the axes");
   }
@@ -160,12 +160,19 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
   }
   if (config.clean_region_min_torque_nm <= torque_nm.front() ||
       config.clean_region_min_torque_nm > torque_nm.back()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "engine.clean_region_min_torque_nm (", config.clean_region_min_torque_nm,
-        ") must lie inside the map's torque axis (", torque_nm.front(), ", ", torque_nm.back(),
-        "]"));
+    return absl::InvalidArgumentError(absl::StrCat("engine.clean_region_min_torque_nm (",
+                                                   config.clean_region_min_torque_nm,
+                                                   ") must lie inside the map's torque axis (",
+                                                   torque_nm.front(), ", ", torque_nm.back(), "]"));
   }
 
+  // The map's own speed grid may sit a fraction of an rpm off round numbers (the Cat file's
+  // 699.963 ... 2399.738 rpm), hence the 1 rpm tolerance.
+  if (config.idle_rpm < rpm.front() - 1.0 || config.governed_rpm > rpm.back() + 1.0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "engine.idle_rpm (", config.idle_rpm, ") and engine.governed_rpm (", config.governed_rpm,
+        ") must lie within the map's speeds [", rpm.front(), ", ", rpm.back(), "] rpm"));
+  }
   EngineModel m;
   m.idle_rpm_ = config.idle_rpm;
   m.governed_rpm_ = config.governed_rpm;
@@ -211,13 +218,14 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
   rep.min_bsfc_g_per_kwh = std::numeric_limits<double>::infinity();
   for (int i = 0; i < nr; ++i) {
     // Resample the source column onto the uniform speed.
-    int s = std::clamp(static_cast<int>(std::upper_bound(rpm.begin(), rpm.end(), urpm[i]) -
-                                        rpm.begin()) - 1, 0, nr - 2);
+    int s = std::clamp(
+        static_cast<int>(std::upper_bound(rpm.begin(), rpm.end(), urpm[i]) - rpm.begin()) - 1, 0,
+        nr - 2);
     double w = std::clamp((urpm[i] - rpm[s]) / (rpm[s + 1] - rpm[s]), 0.0, 1.0);
     std::vector<double> col(m.nt_, 0.0);
     for (int j = 0; j < nts; ++j) {
-      double f = (1 - w) * fuel_g_per_s[size_t(s) * nts + j] +
-                 w * fuel_g_per_s[size_t(s + 1) * nts + j];
+      double f =
+          (1 - w) * fuel_g_per_s[size_t(s) * nts + j] + w * fuel_g_per_s[size_t(s + 1) * nts + j];
       col[ext + j] = f;
     }
     if (i == 0) rep.source_idle_fuel_g_per_s = col[ext];
@@ -273,8 +281,7 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
 
   for (int i = 0; i < nr; ++i) {
     m.peak_torque_nm_ = std::max(m.peak_torque_nm_, m.max_torque_[i]);
-    m.max_fuel_g_per_s_ =
-        std::max(m.max_fuel_g_per_s_, m.FuelRateGPerS(urpm[i], m.max_torque_[i]));
+    m.max_fuel_g_per_s_ = std::max(m.max_fuel_g_per_s_, m.FuelRateGPerS(urpm[i], m.max_torque_[i]));
   }
   m.idle_fuel_g_per_s_ = m.FuelRateGPerS(config.idle_rpm, 0.0);
   rep.idle_fuel_g_per_s = m.idle_fuel_g_per_s_;

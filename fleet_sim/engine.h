@@ -29,14 +29,14 @@ namespace rpl::fleet_sim {
 // What the repair changed, for the README and for tests.
 struct EngineRepairReport {
   int speeds = 0;
-  int dip_cells_changed = 0;           // clean-region cells raised/lowered by the monotone pass
+  int dip_cells_changed = 0;  // clean-region cells raised/lowered by the monotone pass
   double max_dip_change_g_per_s = 0.0;
-  int low_region_cells_replaced = 0;   // cells below the clean region (incl. the new rows)
-  double idle_fuel_g_per_s = 0.0;      // repaired map at idle speed, 0 N*m
+  int low_region_cells_replaced = 0;      // cells below the clean region (incl. the new rows)
+  double idle_fuel_g_per_s = 0.0;         // repaired map at idle speed, 0 N*m
   double source_idle_fuel_g_per_s = 0.0;  // the source's lowest-torque value at idle speed
   double motoring_torque_at_idle_nm = 0.0;
   double motoring_torque_at_governed_nm = 0.0;
-  double min_bsfc_g_per_kwh = 0.0;     // within the clean region at or below full load
+  double min_bsfc_g_per_kwh = 0.0;  // within the clean region at or below full load
   double min_bsfc_rpm = 0.0;
   double min_bsfc_torque_nm = 0.0;
   double willans_efficiency_min = 0.0;  // marginal indicated efficiency of the clean region

@@ -75,8 +75,8 @@ TEST(EngineTest, MotoringTorqueFollowsTheFmepModel) {
   EngineConfig c;
   for (double rpm : {700.0, 1400.0, 2400.0}) {
     double sp = 2 * c.stroke_m * rpm / 60;
-    double fmep_pa = 1e3 * (c.fmep_c0_kpa + c.fmep_c1_kpa_per_mps * sp +
-                            c.fmep_c2_kpa_per_mps2 * sp * sp);
+    double fmep_pa =
+        1e3 * (c.fmep_c0_kpa + c.fmep_c1_kpa_per_mps * sp + c.fmep_c2_kpa_per_mps2 * sp * sp);
     double expected = -fmep_pa * c.displacement_l * 1e-3 / (4 * std::numbers::pi);
     EXPECT_NEAR(e.MotoringTorqueNm(rpm), expected, 0.5) << rpm;
   }
@@ -102,6 +102,14 @@ TEST(EngineTest, IdleAndEfficiencyArePlausible) {
   EXPECT_NEAR(r.min_bsfc_g_per_kwh, 203, 2);
   EXPECT_GT(r.willans_efficiency_min, 0.25);
   EXPECT_LT(r.willans_efficiency_max, 0.55);
+}
+
+TEST(EngineTest, GovernedSpeedBeyondTheMapIsRejected) {
+  EngineConfig c;
+  c.governed_rpm = 3000;
+  auto e = EngineModel::Load(c);
+  ASSERT_FALSE(e.ok());
+  EXPECT_THAT(std::string(e.status().message()), HasSubstr("engine.governed_rpm (3000)"));
 }
 
 TEST(EngineTest, MalformedMapNamesFileAndLine) {

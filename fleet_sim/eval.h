@@ -35,8 +35,8 @@ struct EvalResult {
   int runs = 0;
   double mpg_mean = 0, mpg_std = 0, accel_rmse = 0, shifts_mean = 0, travel_time_s_mean = 0,
          distance_km_mean = 0, fuel_kg_mean = 0;
-  int collisions = 0;        // runs in which the gap reached 0
-  double min_gap_m = 0;      // smallest gap over all runs
+  int collisions = 0;            // runs in which the gap reached 0
+  double min_gap_m = 0;          // smallest gap over all runs
   double cycle_distance_km = 0;  // the lead's trace, without noise
   std::vector<EpisodeMetrics> per_run;
 };

@@ -28,12 +28,18 @@ double Draw(const std::vector<double>& range, double fallback, uint64_t* rng) {
 
 const char* RewardTermName(int term) {
   switch (term) {
-    case kAccelTerm: return "accel";
-    case kTorqueTerm: return "torque";
-    case kFuelTerm: return "fuel";
-    case kGearTerm: return "gear";
-    case kPowerReserveTerm: return "power_reserve";
-    default: return "?";
+    case kAccelTerm:
+      return "accel";
+    case kTorqueTerm:
+      return "torque";
+    case kFuelTerm:
+      return "fuel";
+    case kGearTerm:
+      return "gear";
+    case kPowerReserveTerm:
+      return "power_reserve";
+    default:
+      return "?";
   }
 }
 
@@ -70,8 +76,7 @@ void StepOutputs::Resize(int n) {
   done.assign(n, 0);
 }
 
-Fleet::Fleet(std::shared_ptr<const World> world, std::vector<VehicleSpec> specs,
-             bool auto_reset)
+Fleet::Fleet(std::shared_ptr<const World> world, std::vector<VehicleSpec> specs, bool auto_reset)
     : world_(std::move(world)),
       specs_(std::move(specs)),
       auto_reset_(auto_reset),
@@ -154,8 +159,7 @@ double Fleet::DriverAccel(int i) const {
   double v = speed_[i];
   double dv = v - lead_speed_[i];
   double gap = std::max(lead_pos_[i] - pos_[i], 0.1);
-  double s_star =
-      d.min_gap_m + std::max(0.0, v * d.time_headway_s + v * dv * idm_inv_two_sqrt_ab_);
+  double s_star = d.min_gap_m + std::max(0.0, v * d.time_headway_s + v * dv * idm_inv_two_sqrt_ab_);
   double x = v * inv_v0_;
   double free = d.accel_exponent == 4.0 ? (x * x) * (x * x) : std::pow(x, d.accel_exponent);
   double ratio = s_star / gap;
@@ -185,8 +189,8 @@ void Fleet::ScheduleActions(double upshift_rpm, double downshift_rpm, double* to
                             int* gear_change) const {
   const World& w = *world_;
   for (int i = 0; i < size(); ++i) {
-    SourceAction a = ShiftScheduleAction(w, params_[i], gear_[i], speed_[i], a_des_[i],
-                                         RoadLoad(i), upshift_rpm, downshift_rpm);
+    SourceAction a = ShiftScheduleAction(w, params_[i], gear_[i], speed_[i], a_des_[i], RoadLoad(i),
+                                         upshift_rpm, downshift_rpm);
     torque_nm[i] = a.torque_nm;
     gear_change[i] = a.gear_change;
   }
@@ -241,8 +245,7 @@ void Fleet::Step(const double* torque_nm, const int* gear_change, StepOutputs* o
 
     // Reward, eq. (2).
     const double omega = pt.engine_rpm * (M_PI / 30.0);
-    const double reserve_w =
-        (pt.max_engine_torque_nm - std::max(pt.engine_torque_nm, 0.0)) * omega;
+    const double reserve_w = (pt.max_engine_torque_nm - std::max(pt.engine_torque_nm, 0.0)) * omega;
     const double reserve_max_w = w.MaxPowerReserveW(v);
     const double accel_err = a_des_[i] - a_e;
     double term[kNumRewardTerms];

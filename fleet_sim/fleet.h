@@ -28,9 +28,9 @@
 namespace rpl::fleet_sim {
 
 struct VehicleSpec {
-  int cycle = 0;           // index into World::cycles()
-  uint64_t seed = 0;       // lead-vehicle noise seed
-  bool noise = false;      // add the lead-vehicle speed noise
+  int cycle = 0;       // index into World::cycles()
+  uint64_t seed = 0;   // lead-vehicle noise seed
+  bool noise = false;  // add the lead-vehicle speed noise
   double mass_kg = 9070.0;
   double rolling_resistance = 0.015;
   double drag_coefficient = 0.8;
@@ -42,8 +42,14 @@ std::vector<VehicleSpec> MakeFleetSpecs(const SimConfig& config, int n, int num_
                                         uint64_t seed, bool noise);
 
 // The terms of eq. (2), each normalised to [0, 1]; the reward is -sum(w_k * term_k).
-enum RewardTerm : int { kAccelTerm, kTorqueTerm, kFuelTerm, kGearTerm, kPowerReserveTerm,
-                        kNumRewardTerms };
+enum RewardTerm : int {
+  kAccelTerm,
+  kTorqueTerm,
+  kFuelTerm,
+  kGearTerm,
+  kPowerReserveTerm,
+  kNumRewardTerms
+};
 const char* RewardTermName(int term);
 
 // Per-run results (one Table 2 sample).

@@ -1,5 +1,6 @@
 #include "fleet_sim/gearbox.h"
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
@@ -8,6 +9,7 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
 #include "common/csv.h"
 #include "common/data_dir.h"
 #include "common/status_macros.h"
@@ -20,9 +22,9 @@ absl::StatusOr<double> LookUpFinalDrive(const std::string& table_path,
                                         const std::string& gearbox_file) {
   std::ifstream in(table_path);
   if (!in) {
-    return absl::NotFoundError(absl::StrCat(
-        table_path, ": cannot open file (needed for the final drive of ", gearbox_file,
-        "; or set transmission.final_drive_ratio)"));
+    return absl::NotFoundError(
+        absl::StrCat(table_path, ": cannot open file (needed for the final drive of ", gearbox_file,
+                     "; or set transmission.final_drive_ratio)"));
   }
   std::string line;
   std::getline(in, line);
@@ -54,20 +56,35 @@ absl::StatusOr<double> LookUpFinalDrive(const std::string& table_path,
 
 absl::StatusOr<Gearbox> LoadGearbox(const TransmissionConfig& config) {
   std::string name = config.gearbox;
-  if (!absl::EndsWith(name, ".csv")) name = absl::StrCat("transmission/", name, ".csv");
+  const bool bare_name = !absl::EndsWith(name, ".csv");
+  if (bare_name) name = absl::StrCat("transmission/", name, ".csv");
   Gearbox gb;
   gb.path = ResolveDataPath(name);
+  if (bare_name && !std::filesystem::exists(gb.path)) {
+    std::vector<std::string> known;
+    std::error_code ec;
+    for (const auto& e : std::filesystem::directory_iterator(
+             std::filesystem::path(DataDir()) / "transmission", ec)) {
+      std::string stem = e.path().stem().string();
+      if (e.path().extension() == ".csv" && stem != "final_drive") known.push_back(stem);
+    }
+    std::sort(known.begin(), known.end());
+    return absl::NotFoundError(absl::StrCat("unknown gearbox '", config.gearbox,
+                                            "': known gearboxes are ", absl::StrJoin(known, ", "),
+                                            ", or give a path to a gear,ratio CSV file"));
+  }
   gb.efficiency = config.driveline_efficiency;
   ASSIGN_OR_RETURN(CsvTable t, ReadNumericCsv(gb.path, {"gear", "ratio"}));
   for (size_t r = 0; r < t.rows.size(); ++r) {
     double gear = t.rows[r][0], ratio = t.rows[r][1];
     if (gear != static_cast<double>(r + 1)) {
       return absl::InvalidArgumentError(absl::StrCat(gb.path, ":", r + 2, ": gear must be ", r + 1,
-                                                     " (gears numbered 1..N in order), got ", gear));
+                                                     " (gears numbered 1..N in order), got ",
+                                                     gear));
     }
     if (!(ratio > 0.0) || (!gb.ratios.empty() && ratio >= gb.ratios.back())) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          gb.path, ":", r + 2, ": ratio ", ratio, " must be > 0 and below the previous gear's"));
+      return absl::InvalidArgumentError(absl::StrCat(gb.path, ":", r + 2, ": ratio ", ratio,
+                                                     " must be > 0 and below the previous gear's"));
     }
     gb.ratios.push_back(ratio);
   }

@@ -36,6 +36,15 @@ TEST(GearboxTest, ConfiguredFinalDriveWins) {
   EXPECT_EQ(gb->final_drive_ratio, 3.7);
 }
 
+TEST(GearboxTest, UnknownNameListsTheShippedGearboxes) {
+  TransmissionConfig c;
+  c.gearbox = "nope";
+  auto gb = LoadGearbox(c);
+  ASSERT_FALSE(gb.ok());
+  EXPECT_THAT(std::string(gb.status().message()),
+              HasSubstr("unknown gearbox 'nope': known gearboxes are eaton_fuller_rt11710b"));
+}
+
 TEST(GearboxTest, RatiosMustFall) {
   TempDir dir;
   TransmissionConfig c;

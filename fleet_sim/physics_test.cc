@@ -12,8 +12,7 @@ namespace {
 // Analytic road load of the Table 1 truck, N.
 double AnalyticRoadLoad(double v, double grade_pct = 0.0) {
   double psi = std::atan(grade_pct / 100.0);
-  return 9070 * 9.81 * (0.015 * std::cos(psi) + std::sin(psi)) +
-         0.5 * 1.225 * 0.8 * 7.71 * v * v;
+  return 9070 * 9.81 * (0.015 * std::cos(psi) + std::sin(psi)) + 0.5 * 1.225 * 0.8 * 7.71 * v * v;
 }
 
 double EffectiveMass(const World& w, int gear) {
@@ -23,8 +22,8 @@ double EffectiveMass(const World& w, int gear) {
 }
 
 // One step of a single truck from (v, gear) with a wheel-torque request; returns A_e.
-double StepOnce(std::shared_ptr<const World> w, double v, int gear, double torque,
-                StepOutputs* out, int gear_change = 0) {
+double StepOnce(std::shared_ptr<const World> w, double v, int gear, double torque, StepOutputs* out,
+                int gear_change = 0) {
   Fleet fleet(w, MakeFleetSpecs(w->config(), 1, 1, 1, false), false);
   fleet.SetState(0, v, gear, 100.0);
   fleet.Step(&torque, &gear_change, out);
@@ -131,9 +130,9 @@ TEST(PhysicsTest, GearsRespectTheEngineSpeedLimitsAndChangeOneAtATime) {
       }
     }
   }
-  EXPECT_FALSE(w->GearFeasible(10, 5.0));   // below idle
-  EXPECT_FALSE(w->GearFeasible(1, 20.0));   // above the governed speed
-  EXPECT_TRUE(w->GearFeasible(1, 0.0));     // clutch slip
+  EXPECT_FALSE(w->GearFeasible(10, 5.0));  // below idle
+  EXPECT_FALSE(w->GearFeasible(1, 20.0));  // above the governed speed
+  EXPECT_TRUE(w->GearFeasible(1, 0.0));    // clutch slip
 }
 
 TEST(PhysicsTest, BaselineRunKeepsTheEngineInsideItsLimits) {

@@ -13,7 +13,8 @@ namespace rpl::fleet_sim {
 
 // Road load: rolling + aerodynamic + grade resistance, N (positive opposes forward motion).
 inline double RoadLoadN(const VehicleParams& p, double v_mps, double sin_psi, double cos_psi) {
-  return p.weight_n * (p.rolling_resistance * cos_psi + sin_psi) + p.aero_n_per_mps2 * v_mps * v_mps;
+  return p.weight_n * (p.rolling_resistance * cos_psi + sin_psi) +
+         p.aero_n_per_mps2 * v_mps * v_mps;
 }
 
 // The clutch is engaged when the wheels turn the engine at or above idle in this gear.
@@ -50,9 +51,9 @@ inline int SaturateGear(const World& w, int gear, int requested_change, double v
 // What the powertrain does with a wheel-torque request in a gear.
 struct PowertrainPoint {
   double engine_rpm = 0.0;
-  double engine_torque_nm = 0.0;   // at the flywheel
-  double wheel_torque_nm = 0.0;    // total applied at the wheels (engine + brakes)
-  double brake_torque_nm = 0.0;    // service brakes, <= 0
+  double engine_torque_nm = 0.0;  // at the flywheel
+  double wheel_torque_nm = 0.0;   // total applied at the wheels (engine + brakes)
+  double brake_torque_nm = 0.0;   // service brakes, <= 0
   double fuel_rate_g_per_s = 0.0;
   double max_engine_torque_nm = 0.0;  // full load at engine_rpm
   bool engaged = false;
@@ -76,11 +77,11 @@ inline PowertrainPoint ApplyTorque(const World& w, int gear, double v_mps, doubl
   } else {
     double engine_wheel = 0.0;
     if (pt.engaged) {
-      pt.engine_torque_nm =
-          std::max(request_nm * w.inv_brake_factor(gear), e.MotoringTorqueAt(s));
+      pt.engine_torque_nm = std::max(request_nm * w.inv_brake_factor(gear), e.MotoringTorqueAt(s));
       engine_wheel = pt.engine_torque_nm * w.brake_factor(gear);
     }
-    pt.brake_torque_nm = std::max(request_nm - engine_wheel, -w.config().vehicle.max_brake_torque_nm);
+    pt.brake_torque_nm =
+        std::max(request_nm - engine_wheel, -w.config().vehicle.max_brake_torque_nm);
     pt.wheel_torque_nm = engine_wheel + pt.brake_torque_nm;
   }
   pt.fuel_rate_g_per_s = e.FuelRateAt(s, pt.engine_torque_nm);

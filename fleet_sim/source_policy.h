@@ -18,8 +18,7 @@ struct SourceAction {
 // skipped; when none can, the candidate with the most wheel torque is chosen. Ties keep the
 // current gear. `road_load_n` is RoadLoadN at the current state.
 inline SourceAction FuelOptimalSourceAction(const World& w, const VehicleParams& p, int gear,
-                                            double v_mps, double a_des_mps2,
-                                            double road_load_n) {
+                                            double v_mps, double a_des_mps2, double road_load_n) {
   const double q_c = w.config().source_policy.shift_cost_g_per_s;
   SourceAction best;
   double best_cost = 1e300;

@@ -7,8 +7,8 @@
 #include <memory>
 #include <string>
 
-#include "gtest/gtest.h"
 #include "fleet_sim/world.h"
+#include "gtest/gtest.h"
 
 namespace rpl::fleet_sim {
 

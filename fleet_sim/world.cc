@@ -27,9 +27,9 @@ absl::StatusOr<std::shared_ptr<const World>> World::Create(const SimConfig& conf
   w->engine_mass_.assign(n + 1, 0.0);
   w->drive_factor_.assign(n + 1, 1.0);
   w->brake_factor_.assign(n + 1, 1.0);
-  w->nominal_ = VehicleParams::Make(config.vehicle, config.vehicle.mass_kg,
-                                    config.vehicle.rolling_resistance,
-                                    config.vehicle.drag_coefficient);
+  w->nominal_ =
+      VehicleParams::Make(config.vehicle, config.vehicle.mass_kg, config.vehicle.rolling_resistance,
+                          config.vehicle.drag_coefficient);
   for (int g = 1; g <= n; ++g) {
     double i = w->gearbox_.OverallRatio(g);
     w->rpm_per_mps_[g] = i / r * 30.0 / std::numbers::pi;

@@ -44,9 +44,9 @@ TEST(CliTest, EvalPrintsATable2RowAsJson) {
   Result r = Rpl("eval --policy baseline --cycle ftp75+hudds --runs 3 --noise --seed 5 --json");
   ASSERT_EQ(r.exit_code, 0) << r.out;
   auto j = nlohmann::json::parse(r.out);
-  for (const char* key : {"cycle", "policy", "runs", "mpg_mean", "mpg_std", "accel_rmse",
-                          "shifts_mean", "travel_time_s_mean", "distance_km_mean",
-                          "fuel_kg_mean"}) {
+  for (const char* key :
+       {"cycle", "policy", "runs", "mpg_mean", "mpg_std", "accel_rmse", "shifts_mean",
+        "travel_time_s_mean", "distance_km_mean", "fuel_kg_mean"}) {
     EXPECT_TRUE(j.contains(key)) << key;
   }
   EXPECT_EQ(j["cycle"], "ftp75+hudds");
@@ -63,17 +63,17 @@ TEST(CliTest, EvalTakesACycleCsvPathAndWritesATrace) {
   {
     std::ofstream f(cycle);
     f << "time_s,speed_mps\n";
-    for (int t = 0; t <= 120; ++t) f << t << "," << (t < 100 ? std::min(t * 0.3, 15.0) : 0.0) << "\n";
+    for (int t = 0; t <= 120; ++t)
+      f << t << "," << (t < 100 ? std::min(t * 0.3, 15.0) : 0.0) << "\n";
   }
   std::string trace = TempPath("trace.csv");
   Result r = Rpl("eval --cycle " + cycle + " --runs 1 --trace " + trace + " --json");
   ASSERT_EQ(r.exit_code, 0) << r.out;
-  auto t = rpl::ReadNumericCsv(trace, {"time_s", "lead_speed_mps", "ego_speed_mps", "gap_m",
-                                       "a_des_mps2", "a_e_mps2", "gear", "engine_rpm",
-                                       "engine_torque_nm", "wheel_torque_nm", "brake_torque_nm",
-                                       "fuel_rate_g_per_s", "reward", "term_accel",
-                                       "term_torque", "term_fuel", "term_gear",
-                                       "term_power_reserve"});
+  auto t = rpl::ReadNumericCsv(
+      trace,
+      {"time_s", "lead_speed_mps", "ego_speed_mps", "gap_m", "a_des_mps2", "a_e_mps2", "gear",
+       "engine_rpm", "engine_torque_nm", "wheel_torque_nm", "brake_torque_nm", "fuel_rate_g_per_s",
+       "reward", "term_accel", "term_torque", "term_fuel", "term_gear", "term_power_reserve"});
   ASSERT_TRUE(t.ok()) << t.status();
   EXPECT_GE(t->rows.size(), 600u);  // 120 s at 0.2 s
   EXPECT_NEAR(t->rows[0][0], 0.2, 1e-9);
