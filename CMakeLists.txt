@@ -53,6 +53,7 @@ endfunction()
 
 add_subdirectory(common)
 add_subdirectory(fleet_sim)
+add_subdirectory(policy)
 add_subdirectory(bench)
 add_subdirectory(cli)
 add_subdirectory(tests)

@@ -1,0 +1,21 @@
+find_package(Eigen3 3.4 CONFIG REQUIRED)
+
+add_library(rpl_policy
+  adam.cc
+  mlp.cc
+  weights.cc
+)
+target_link_libraries(rpl_policy PUBLIC rpl_common Eigen3::Eigen absl::status absl::statusor
+  absl::strings absl::str_format absl::span)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  # GCC 12 reports false "may be used uninitialized" inside its own AVX-512 intrinsics headers
+  # when Eigen is built with -march=native (GCC bug 105593). PUBLIC: users instantiate Eigen too.
+  target_compile_options(rpl_policy PUBLIC -Wno-maybe-uninitialized)
+endif()
+
+rpl_test(policy_test
+  SOURCES
+    adam_test.cc
+    mlp_test.cc
+    weights_test.cc
+  LIBS rpl_policy)
