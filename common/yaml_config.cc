@@ -38,13 +38,6 @@ void FindUnknown(const YAML::Node& node, const std::string& path, const internal
 
 std::string YamlSection::PathOf(const char* key) const { return Join(path_, key); }
 
-bool YamlSection::Has(const char* key) const {
-  if (!node_.IsMap()) return false;
-  const YAML::Node& map = node_;
-  YAML::Node n = map[key];
-  return n.IsDefined() && !n.IsNull();
-}
-
 bool YamlSection::Take(const char* key, YAML::Node* node) {
   if (!node_.IsMap()) return false;
   ctx_->consumed.insert(Join(path_, key));

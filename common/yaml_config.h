@@ -45,7 +45,6 @@ class YamlSection {
 
   // A nested mapping; an absent key gives an empty section.
   YamlSection Section(const char* key);
-  bool Has(const char* key) const;
   // The dotted path of `key` in this section, for error messages.
   std::string PathOf(const char* key) const;
 
