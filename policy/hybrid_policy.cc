@@ -1,0 +1,151 @@
+#include "policy/hybrid_policy.h"
+
+#include <cmath>
+#include <numbers>
+
+#include "absl/strings/str_cat.h"
+
+namespace rpl::policy {
+namespace {
+
+constexpr double kHalfLog2Pi = 0.91893853320467274178;  // log(sqrt(2 pi))
+
+}  // namespace
+
+absl::Status HybridPolicyOptions::Validate() const {
+  if (!(min_std > 0.0)) {
+    return absl::InvalidArgumentError(absl::StrCat("min_std (", min_std, ") must be > 0"));
+  }
+  if (!(max_std > min_std)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("max_std (", max_std, ") must be > min_std (", min_std, ")"));
+  }
+  return absl::OkStatus();
+}
+
+double HybridDistribution::LogProb(int i, double torque, int gear) const {
+  double z = (torque - mean[i]) / std[i];
+  return -0.5 * z * z - std::log(std[i]) - kHalfLog2Pi + log_probs(gear, i);
+}
+
+HybridDistribution MakeDistribution(const Eigen::Ref<const Eigen::MatrixXd>& raw,
+                                    const HybridPolicyOptions& options) {
+  const int b = static_cast<int>(raw.cols());
+  HybridDistribution d;
+  d.mean = raw.row(0).transpose().array().tanh();
+  d.std = options.min_std +
+          (options.max_std - options.min_std) *
+              (1.0 / (1.0 + (-raw.row(1).transpose().array()).exp()));
+  d.log_probs.resize(kNumGearActions, b);
+  for (int i = 0; i < b; ++i) {
+    auto logits = raw.col(i).segment<kNumGearActions>(2).array();
+    double m = logits.maxCoeff();
+    double lse = m + std::log((logits - m).exp().sum());
+    d.log_probs.col(i) = logits - lse;
+  }
+  return d;
+}
+
+uint64_t PolicyRng::Next() {
+  uint64_t z = (state_ += 0x9e3779b97f4a7c15ULL);
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+double PolicyRng::Uniform() { return (Next() >> 11) * 0x1.0p-53; }
+
+double PolicyRng::Normal() {
+  if (has_spare_) {
+    has_spare_ = false;
+    return spare_;
+  }
+  double u1 = Uniform(), u2 = Uniform();
+  if (u1 < 1e-300) u1 = 1e-300;
+  double r = std::sqrt(-2.0 * std::log(u1));
+  spare_ = r * std::sin(2.0 * std::numbers::pi * u2);
+  has_spare_ = true;
+  return r * std::cos(2.0 * std::numbers::pi * u2);
+}
+
+HybridAction Sample(const HybridDistribution& d, int i, PolicyRng& rng) {
+  HybridAction a;
+  a.torque = d.mean[i] + d.std[i] * rng.Normal();
+  double u = rng.Uniform(), c = 0.0;
+  a.gear = kNumGearActions - 1;
+  for (int k = 0; k < kNumGearActions; ++k) {
+    c += std::exp(d.log_probs(k, i));
+    if (u < c) {
+      a.gear = k;
+      break;
+    }
+  }
+  return a;
+}
+
+HybridAction Mode(const HybridDistribution& d, int i) {
+  HybridAction a;
+  a.torque = d.mean[i];
+  Eigen::Index k;
+  d.log_probs.col(i).maxCoeff(&k);
+  a.gear = static_cast<int>(k);
+  return a;
+}
+
+MStepResult MStepLoss(const Eigen::Ref<const Eigen::MatrixXd>& raw, const MStepBatch& batch,
+                      const MStepMultipliers& alpha, const HybridPolicyOptions& options) {
+  const int b = static_cast<int>(raw.cols());
+  const int m = static_cast<int>(batch.torque.cols());
+  const HybridDistribution online = MakeDistribution(raw, options);
+  const HybridDistribution& target = batch.target;
+  const double span = options.max_std - options.min_std;
+  const double inv_b = 1.0 / b;
+  MStepResult r;
+  r.grad_raw.setZero(kHeadSize, b);
+  for (int i = 0; i < b; ++i) {
+    const double mu = online.mean[i], sd = online.std[i];
+    const double mu_t = target.mean[i], sd_t = target.std[i];
+    double nll = 0.0, d_mu = 0.0, d_sd = 0.0;
+    double q_gear[kNumGearActions] = {0.0, 0.0, 0.0};
+    for (int j = 0; j < m; ++j) {
+      const double w = batch.weights(i, j);
+      const double t = batch.torque(i, j);
+      // Mean part: N(t; mu, sd_t).  Std part: N(t; mu_t, sd).
+      const double zm = (t - mu) / sd_t;
+      const double zs = (t - mu_t) / sd;
+      nll += w * (0.5 * zm * zm + std::log(sd_t) + kHalfLog2Pi);
+      nll += w * (0.5 * zs * zs + std::log(sd) + kHalfLog2Pi);
+      d_mu += -w * (t - mu) / (sd_t * sd_t);
+      d_sd += w * (1.0 / sd - (t - mu_t) * (t - mu_t) / (sd * sd * sd));
+      const int g = batch.gear(i, j);
+      nll -= w * online.log_probs(g, i);
+      q_gear[g] += w;
+    }
+    // Decoupled KL(target || online).
+    const double kl_mu = (mu - mu_t) * (mu - mu_t) / (2.0 * sd_t * sd_t);
+    const double kl_sd = std::log(sd / sd_t) + sd_t * sd_t / (2.0 * sd * sd) - 0.5;
+    d_mu += alpha.mean * (mu - mu_t) / (sd_t * sd_t);
+    d_sd += alpha.std * (1.0 / sd - sd_t * sd_t / (sd * sd * sd));
+    double kl_g = 0.0;
+    for (int k = 0; k < kNumGearActions; ++k) {
+      const double p_t = std::exp(target.log_probs(k, i));
+      const double p = std::exp(online.log_probs(k, i));
+      if (p_t > 0.0) kl_g += p_t * (target.log_probs(k, i) - online.log_probs(k, i));
+      // d/dlogit_k of -sum_j w_j log p(g_j) (weights sum to 1) and of alpha * KL.
+      double wsum = q_gear[0] + q_gear[1] + q_gear[2];
+      r.grad_raw(2 + k, i) = inv_b * ((wsum * p - q_gear[k]) + alpha.gear * (p - p_t));
+    }
+    // Chain rule to the raw outputs.
+    r.grad_raw(0, i) = inv_b * d_mu * (1.0 - mu * mu);
+    const double s = (sd - options.min_std) / span;  // sigmoid(raw_std)
+    r.grad_raw(1, i) = inv_b * d_sd * span * s * (1.0 - s);
+    r.nll += inv_b * nll;
+    r.kl_mean += inv_b * kl_mu;
+    r.kl_std += inv_b * kl_sd;
+    r.kl_gear += inv_b * kl_g;
+  }
+  r.loss = r.nll + alpha.mean * r.kl_mean + alpha.std * r.kl_std + alpha.gear * r.kl_gear;
+  return r;
+}
+
+}  // namespace rpl::policy

@@ -1,0 +1,102 @@
+// The hybrid action distribution of the residual and the from-scratch agents: a Gaussian over
+// the (normalised) traction torque, with a tanh mean and a sigmoid standard deviation with a
+// floor, and a 3-way categorical over the gear change {-1, 0, +1}, both read from one network
+// output and treated as independent (Neunert et al. 2020). Sampling, log-probability and mode
+// are used by the vehicles; the MPO M-step loss and its gradient by the learner.
+//
+// All functions are pure; batches are column-major (one state per column).
+#ifndef RPL_POLICY_HYBRID_POLICY_H_
+#define RPL_POLICY_HYBRID_POLICY_H_
+
+#include <cstdint>
+
+#include "Eigen/Core"
+#include "absl/status/status.h"
+
+namespace rpl::policy {
+
+// Rows of the network output per state: raw mean, raw std, logits of u = -1, 0, +1.
+inline constexpr int kHeadSize = 5;
+inline constexpr int kNumGearActions = 3;  // index = gear change + 1
+
+struct HybridPolicyOptions {
+  // std = min_std + (max_std - min_std) * sigmoid(raw_std), in normalised torque units.
+  double min_std = 0.01;
+  double max_std = 1.0;
+  absl::Status Validate() const;
+};
+
+// A batch of B factorised distributions.
+struct HybridDistribution {
+  Eigen::ArrayXd mean;        // B, in (-1, 1)
+  Eigen::ArrayXd std;         // B, in (min_std, max_std)
+  Eigen::ArrayXXd log_probs;  // kNumGearActions x B, log softmax of the logits
+  int size() const { return static_cast<int>(mean.size()); }
+  // log N(torque; mean_i, std_i) + log p_i(gear).
+  double LogProb(int i, double torque, int gear) const;
+};
+
+// From network outputs (kHeadSize x B).
+HybridDistribution MakeDistribution(const Eigen::Ref<const Eigen::MatrixXd>& raw,
+                                    const HybridPolicyOptions& options);
+
+struct HybridAction {
+  double torque = 0.0;  // normalised; unbounded sample (clip it before applying)
+  int gear = 1;         // 0, 1, 2 = gear change -1, 0, +1
+};
+
+// A small, portable random source (splitmix64; normals by Box-Muller) so that a seed gives the
+// same actions on every platform.
+class PolicyRng {
+ public:
+  explicit PolicyRng(uint64_t seed) : state_(seed) {}
+  uint64_t Next();
+  double Uniform();  // [0, 1)
+  double Normal();
+  uint64_t state() const { return state_; }
+  void set_state(uint64_t s) { state_ = s; has_spare_ = false; }
+
+ private:
+  uint64_t state_;
+  bool has_spare_ = false;
+  double spare_ = 0.0;
+};
+
+HybridAction Sample(const HybridDistribution& d, int i, PolicyRng& rng);
+// The most probable action: the mean torque and the most probable gear change.
+HybridAction Mode(const HybridDistribution& d, int i);
+
+// The MPO M-step for B states with M actions each, sampled from the target (old) policy and
+// weighted by the E-step. Decoupled (Abdolmaleki et al. 2018): the mean is fitted with the
+// target's std and the std with the target's mean, each under its own KL constraint; the
+// categorical under a third.
+struct MStepBatch {
+  Eigen::ArrayXXd torque;   // B x M sampled torques
+  Eigen::ArrayXXi gear;     // B x M sampled gear indices
+  Eigen::ArrayXXd weights;  // B x M, each row sums to 1
+  HybridDistribution target;
+};
+
+struct MStepMultipliers {
+  double mean = 1.0;  // alpha_mu
+  double std = 1.0;   // alpha_sigma
+  double gear = 1.0;  // alpha_d
+};
+
+struct MStepResult {
+  double loss = 0.0;      // weighted NLL terms + alpha * KL terms, mean over states
+  double nll = 0.0;       // the three weighted negative log-likelihoods, mean over states
+  double kl_mean = 0.0;   // mean over states of KL(target || online) of the mean part
+  double kl_std = 0.0;    // ... of the std part
+  double kl_gear = 0.0;   // ... of the categorical
+  Eigen::MatrixXd grad_raw;  // d loss / d raw online output, kHeadSize x B
+};
+
+// Loss and gradient at the online network's output `raw` (kHeadSize x B). The multipliers
+// are constants here (their own loss is alpha * (epsilon - KL), see learner/).
+MStepResult MStepLoss(const Eigen::Ref<const Eigen::MatrixXd>& raw, const MStepBatch& batch,
+                      const MStepMultipliers& alpha, const HybridPolicyOptions& options);
+
+}  // namespace rpl::policy
+
+#endif  // RPL_POLICY_HYBRID_POLICY_H_
