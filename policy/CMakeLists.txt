@@ -2,6 +2,7 @@ find_package(Eigen3 3.4 CONFIG REQUIRED)
 
 add_library(rpl_policy
   adam.cc
+  controller.cc
   hybrid_policy.cc
   mlp.cc
   weights.cc
@@ -17,6 +18,7 @@ endif()
 rpl_test(policy_test
   SOURCES
     adam_test.cc
+    controller_test.cc
     hybrid_policy_test.cc
     mlp_test.cc
     weights_test.cc

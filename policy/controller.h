@@ -1,0 +1,84 @@
+// How an agent sees the truck and how its action reaches the truck. Shared by the vehicle
+// actor and the learner's training loop, so that both build exactly the same observations.
+//
+// RL agent (from scratch):  s = [V_e, A_e, A_des, n_g]; the action is applied as it is.
+// RPL agent (residual):     s = [V_e, A_e, A_des, n_g, T_s, u_g,s]; the applied action is the
+//                           source action plus the residual, eq. (1), the gear change limited to
+//                           one step. Until the residual is switched on (the critic-loss guard)
+//                           the source action is applied alone.
+#ifndef RPL_POLICY_CONTROLLER_H_
+#define RPL_POLICY_CONTROLLER_H_
+
+#include <algorithm>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "policy/hybrid_policy.h"
+
+namespace rpl::policy {
+
+enum class AgentKind { kRl, kRpl };
+const char* AgentKindName(AgentKind kind);  // "rl", "rpl"
+absl::StatusOr<AgentKind> ParseAgentKind(const std::string& name);
+
+struct ControllerConfig {
+  // N*m at the wheels per unit of normalised torque action: the whole request for the RL
+  // agent, the residual for the RPL agent. Actions are clipped to [-1, 1] before scaling.
+  double rl_torque_scale_nm = 25000.0;
+  double rpl_torque_scale_nm = 5000.0;
+  // Observation scaling: speed / speed_scale, accelerations / accel_scale, torque / torque.
+  double speed_scale_mps = 30.0;
+  double accel_scale_mps2 = 2.0;
+  double source_torque_scale_nm = 20000.0;
+  int num_gears = 10;
+  absl::Status Validate() const;
+};
+
+// What the vehicle reports each step.
+struct VehicleObservation {
+  double speed_mps = 0.0;
+  double accel_mps2 = 0.0;
+  double desired_accel_mps2 = 0.0;
+  int gear = 1;
+  double source_torque_nm = 0.0;  // T_s
+  int source_gear_change = 0;     // u_g,s
+};
+
+inline int ObservationSize(AgentKind kind) { return kind == AgentKind::kRl ? 4 : 6; }
+
+// Writes ObservationSize(kind) values to `out`.
+template <typename Scalar>
+void BuildObservation(AgentKind kind, const ControllerConfig& c, const VehicleObservation& v,
+                      Scalar* out) {
+  out[0] = static_cast<Scalar>(v.speed_mps / c.speed_scale_mps);
+  out[1] = static_cast<Scalar>(v.accel_mps2 / c.accel_scale_mps2);
+  out[2] = static_cast<Scalar>(v.desired_accel_mps2 / c.accel_scale_mps2);
+  const double mid = 0.5 * (c.num_gears + 1);
+  out[3] = static_cast<Scalar>((v.gear - mid) / (mid - 1.0));
+  if (kind == AgentKind::kRpl) {
+    out[4] = static_cast<Scalar>(v.source_torque_nm / c.source_torque_scale_nm);
+    out[5] = static_cast<Scalar>(v.source_gear_change);
+  }
+}
+
+struct TruckCommand {
+  double torque_nm = 0.0;
+  int gear_change = 0;
+};
+
+// The command sent to the truck for an agent action (normalised torque, gear index 0..2).
+inline TruckCommand MixAction(AgentKind kind, const ControllerConfig& c,
+                              const VehicleObservation& v, const HybridAction& a,
+                              bool residual_active) {
+  const double t = std::clamp(a.torque, -1.0, 1.0);
+  const int u = a.gear - 1;
+  if (kind == AgentKind::kRl) return {t * c.rl_torque_scale_nm, u};
+  if (!residual_active) return {v.source_torque_nm, v.source_gear_change};
+  return {v.source_torque_nm + t * c.rpl_torque_scale_nm,
+          std::clamp(v.source_gear_change + u, -1, 1)};
+}
+
+}  // namespace rpl::policy
+
+#endif  // RPL_POLICY_CONTROLLER_H_
