@@ -46,8 +46,7 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
   std::vector<double> torque(n);
   std::vector<int> gear_change(n);
   StepOutputs out;
-  EvalResult result;
-  result.per_run.resize(n);
+  std::vector<EpisodeMetrics> per_run(n);
   char line[512];
   while (!fleet.all_finished()) {
     if (options.policy == BuiltinPolicy::kBaseline) {
@@ -73,7 +72,7 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
       }
       trace << "\n";
     }
-    for (auto& [i, m] : fleet.TakeFinished()) result.per_run[i] = m;
+    for (auto& [i, m] : fleet.TakeFinished()) per_run[i] = m;
   }
   if (trace.is_open()) {
     trace.close();
@@ -82,10 +81,19 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
     }
   }
 
-  result.cycle = options.cycle;
-  result.policy = options.policy == BuiltinPolicy::kBaseline ? "baseline" : "shift-schedule";
-  result.runs = n;
-  result.cycle_distance_km = cycle_km;
+  return Summarize(options.cycle,
+                   options.policy == BuiltinPolicy::kBaseline ? "baseline" : "shift-schedule",
+                   cycle_km, std::move(per_run));
+}
+
+EvalResult Summarize(std::string cycle, std::string policy, double cycle_distance_km,
+                     std::vector<EpisodeMetrics> runs) {
+  EvalResult result;
+  result.cycle = std::move(cycle);
+  result.policy = std::move(policy);
+  result.runs = static_cast<int>(runs.size());
+  result.cycle_distance_km = cycle_distance_km;
+  result.per_run = std::move(runs);
   std::vector<double> mpg, rmse, shifts, time, dist, fuel;
   result.min_gap_m = 1e300;
   for (const EpisodeMetrics& m : result.per_run) {

@@ -45,6 +45,10 @@ struct EvalResult {
 // malformed cycle, engine or gearbox file (naming it), runs < 1, an unwritable trace file.
 absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOptions& options);
 
+// The Table 2 row of finished runs: means, MPG's standard deviation, collisions, least gap.
+EvalResult Summarize(std::string cycle, std::string policy, double cycle_distance_km,
+                     std::vector<EpisodeMetrics> runs);
+
 // Sample mean and standard deviation (n - 1).
 void MeanStd(const std::vector<double>& x, double* mean, double* std);
 
