@@ -1,0 +1,19 @@
+find_package(Eigen3 3.4 CONFIG REQUIRED)
+
+add_library(rpl_learner_math
+  mpo_math.cc
+  retrace.cc
+)
+target_link_libraries(rpl_learner_math PUBLIC rpl_common Eigen3::Eigen absl::status
+  absl::statusor absl::strings)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  # GCC 12 false "may be used uninitialized" inside its AVX-512 intrinsics with -march=native
+  # (GCC bug 105593); see policy/CMakeLists.txt.
+  target_compile_options(rpl_learner_math PUBLIC -Wno-maybe-uninitialized)
+endif()
+
+rpl_test(learner_math_test
+  SOURCES
+    mpo_math_test.cc
+    retrace_test.cc
+  LIBS rpl_learner_math rpl_policy)  # rpl_policy: the Adam-on-duals test only
