@@ -17,3 +17,15 @@ rpl_test(learner_math_test
     mpo_math_test.cc
     retrace_test.cc
   LIBS rpl_learner_math rpl_policy)  # rpl_policy: the Adam-on-duals test only
+
+# The learner proper: MPO with a Retrace critic, agent evaluation, the training loop.
+add_library(rpl_learner
+  agent_eval.cc
+  mpo_learner.cc
+)
+target_link_libraries(rpl_learner PUBLIC rpl_learner_math rpl_policy rpl_fleet_sim)
+
+rpl_test(learner_test
+  SOURCES
+    mpo_learner_test.cc
+  LIBS rpl_learner)

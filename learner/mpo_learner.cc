@@ -1,0 +1,472 @@
+#include "learner/mpo_learner.h"
+
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
+#include "learner/retrace.h"
+#include "policy/weights.h"
+
+namespace rpl::learner {
+namespace {
+
+using policy::HybridDistribution;
+using policy::kHeadSize;
+using policy::kNumGearActions;
+
+constexpr double kMinDual = 1e-8;
+
+constexpr char kStateMagic[4] = {'R', 'P', 'L', 'S'};
+constexpr uint32_t kStateVersion = 1;
+
+template <typename T>
+void Put(std::string* out, const T& v) {
+  out->append(reinterpret_cast<const char*>(&v), sizeof(T));
+}
+
+template <typename Scalar>
+void PutAdam(std::string* out, const policy::AdamStateT<Scalar>& s) {
+  Put<int64_t>(out, s.step);
+  Put<uint64_t>(out, s.m.size());
+  out->append(reinterpret_cast<const char*>(s.m.data()), s.m.size() * sizeof(Scalar));
+  out->append(reinterpret_cast<const char*>(s.v.data()), s.v.size() * sizeof(Scalar));
+}
+
+class Reader {
+ public:
+  Reader(const std::string& bytes, std::string name) : b_(bytes), name_(std::move(name)) {}
+  template <typename T>
+  absl::Status Get(T* v) {
+    if (pos_ + sizeof(T) > b_.size()) return Truncated();
+    std::memcpy(v, b_.data() + pos_, sizeof(T));
+    pos_ += sizeof(T);
+    return absl::OkStatus();
+  }
+  template <typename Scalar>
+  absl::Status GetAdam(policy::AdamStateT<Scalar>* s, uint64_t expected_size) {
+    uint64_t n;
+    RETURN_IF_ERROR(Get(&s->step));
+    RETURN_IF_ERROR(Get(&n));
+    if (n != expected_size) {
+      return absl::InvalidArgumentError(absl::StrCat(name_, ": optimiser state has ", n,
+                                                     " parameters, this learner ",
+                                                     expected_size));
+    }
+    if (pos_ + 2 * n * sizeof(Scalar) > b_.size()) return Truncated();
+    s->m.resize(n);
+    s->v.resize(n);
+    std::memcpy(s->m.data(), b_.data() + pos_, n * sizeof(Scalar));
+    pos_ += n * sizeof(Scalar);
+    std::memcpy(s->v.data(), b_.data() + pos_, n * sizeof(Scalar));
+    pos_ += n * sizeof(Scalar);
+    return absl::OkStatus();
+  }
+  size_t pos() const { return pos_; }
+
+ private:
+  absl::Status Truncated() const {
+    return absl::InvalidArgumentError(absl::StrCat(name_, ": truncated at byte ", pos_));
+  }
+  const std::string& b_;
+  std::string name_;
+  size_t pos_ = 0;
+};
+
+absl::Status WriteAtomically(const std::string& path, const std::string& bytes) {
+  std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) return absl::InternalError(absl::StrCat(tmp, ": cannot write"));
+    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    out.flush();
+    if (!out) return absl::InternalError(absl::StrCat(tmp, ": write failed"));
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) return absl::InternalError(absl::StrCat(path, ": rename failed: ", ec.message()));
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status MpoConfig::Validate() const {
+  auto fail = [](const std::string& field, double v, const char* what) {
+    return absl::InvalidArgumentError(absl::StrCat(field, " (", v, ") ", what));
+  };
+  if (hidden_sizes.empty()) return absl::InvalidArgumentError("mpo.hidden_sizes is empty");
+  for (int64_t h : hidden_sizes) {
+    if (h < 1) return fail("mpo.hidden_sizes entry", h, "must be >= 1");
+  }
+  if (!(actor_learning_rate > 0)) return fail("mpo.actor_learning_rate", actor_learning_rate, "must be > 0");
+  if (!(critic_learning_rate > 0)) return fail("mpo.critic_learning_rate", critic_learning_rate, "must be > 0");
+  if (!(dual_learning_rate > 0)) return fail("mpo.dual_learning_rate", dual_learning_rate, "must be > 0");
+  if (!(discount >= 0 && discount <= 1)) return fail("mpo.discount", discount, "must be in [0, 1]");
+  if (!(retrace_lambda >= 0 && retrace_lambda <= 1)) return fail("mpo.retrace_lambda", retrace_lambda, "must be in [0, 1]");
+  if (num_samples < 1) return fail("mpo.num_samples", num_samples, "must be >= 1");
+  for (auto [f, v] : {std::pair<const char*, double>{"mpo.epsilon", epsilon},
+                      {"mpo.epsilon_mean", epsilon_mean},
+                      {"mpo.epsilon_std", epsilon_std},
+                      {"mpo.epsilon_gear", epsilon_gear},
+                      {"mpo.initial_temperature", initial_temperature},
+                      {"mpo.initial_alpha_mean", initial_alpha_mean},
+                      {"mpo.initial_alpha_std", initial_alpha_std},
+                      {"mpo.initial_alpha_gear", initial_alpha_gear}}) {
+    if (!(v > 0)) return fail(f, v, "must be > 0");
+  }
+  if (target_update_period < 1) return fail("mpo.target_update_period", target_update_period, "must be >= 1");
+  if (!(initial_std > policy.min_std && initial_std < policy.max_std)) {
+    return fail("mpo.initial_std", initial_std, "must lie strictly between min_std and max_std");
+  }
+  if (critic_block_columns < 1) return fail("mpo.critic_block_columns", critic_block_columns, "must be >= 1");
+  return policy.Validate();
+}
+
+absl::StatusOr<std::unique_ptr<MpoLearner>> MpoLearner::Create(int obs_size,
+                                                               const MpoConfig& config,
+                                                               bool residual) {
+  RETURN_IF_ERROR(config.Validate());
+  if (obs_size < 1) return absl::InvalidArgumentError("obs_size must be >= 1");
+  std::unique_ptr<MpoLearner> l(new MpoLearner());
+  l->config_ = config;
+  l->layout_.obs_size = obs_size;
+  std::vector<int64_t> actor_sizes = {obs_size};
+  std::vector<int64_t> critic_sizes = {obs_size + 4};
+  for (int64_t h : config.hidden_sizes) {
+    actor_sizes.push_back(h);
+    critic_sizes.push_back(h);
+  }
+  actor_sizes.push_back(kHeadSize);
+  critic_sizes.push_back(1);
+  policy::MlpOptions ao;
+  ao.seed = config.seed;
+  ao.zero_last_layer = residual;
+  ASSIGN_OR_RETURN(l->actor_, policy::Mlp::Create(actor_sizes, ao));
+  // Where exploration starts: std = initial_std, "keep gear" favoured.
+  {
+    auto& b = l->actor_.mutable_biases(l->actor_.num_layers() - 1);
+    const auto& p = config.policy;
+    double s = (config.initial_std - p.min_std) / (p.max_std - p.min_std);
+    b(1) = static_cast<float>(std::log(s / (1 - s)));
+    b(3) = static_cast<float>(config.initial_keep_gear_logit);
+  }
+  policy::MlpOptions co;
+  co.seed = config.seed + 1;
+  ASSIGN_OR_RETURN(l->critic_, policy::Mlp::Create(critic_sizes, co));
+  l->target_actor_ = l->actor_;
+  l->target_critic_ = l->critic_;
+  policy::AdamOptions a;
+  a.learning_rate = config.actor_learning_rate;
+  ASSIGN_OR_RETURN(l->actor_opt_, policy::Adam::Create(l->actor_.num_parameters(), a));
+  a.learning_rate = config.critic_learning_rate;
+  ASSIGN_OR_RETURN(l->critic_opt_, policy::Adam::Create(l->critic_.num_parameters(), a));
+  a.learning_rate = config.dual_learning_rate;
+  ASSIGN_OR_RETURN(l->dual_opt_, policy::AdamT<double>::Create(4, a));
+  l->dual_raw_ = {InverseSoftplus(config.initial_temperature),
+                  InverseSoftplus(config.initial_alpha_mean),
+                  InverseSoftplus(config.initial_alpha_std),
+                  InverseSoftplus(config.initial_alpha_gear)};
+  l->rng_ = policy::PolicyRng(config.seed * 7919 + 17);
+  return l;
+}
+
+HybridDistribution MpoLearner::Policy(const Eigen::MatrixXf& obs) const {
+  Eigen::MatrixXd raw = actor_.Predict(obs).cast<double>();
+  return policy::MakeDistribution(raw, config_.policy);
+}
+
+Eigen::VectorXf MpoLearner::EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
+                                           const std::vector<int>& obs_column,
+                                           const Eigen::VectorXf& torque,
+                                           const Eigen::VectorXi& gear) const {
+  const int n = static_cast<int>(obs_column.size());
+  const int rows = critic_input_size();
+  const int os = layout_.obs_size;
+  Eigen::VectorXf q(n);
+  Eigen::MatrixXf x;
+  for (int k0 = 0; k0 < n; k0 += config_.critic_block_columns) {
+    const int k1 = std::min(n, k0 + config_.critic_block_columns);
+    x.setZero(rows, k1 - k0);
+    for (int k = k0; k < k1; ++k) {
+      auto col = x.col(k - k0);
+      col.head(os) = obs.col(obs_column[k]);
+      col(os) = std::clamp(torque[k], -1.0f, 1.0f);
+      col(os + 1 + gear[k]) = 1.0f;
+    }
+    q.segment(k0, k1 - k0) = net.Predict(x).row(0).transpose();
+  }
+  return q;
+}
+
+absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch) {
+  const int b = batch.num_sequences, len = batch.length, t_len = len - 1;
+  const int w = layout_.width(), os = layout_.obs_size, m = config_.num_samples;
+  if (b < 1 || len < 2 || batch.data.size() != size_t(b) * len * w) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "batch of ", b, " sequences x ", len, " steps holds ", batch.data.size(),
+        " floats, expected ", size_t(b) * len * w, " (", w, " per step)"));
+  }
+  const int n = b * len;
+  auto at = [&](int s, int t, int k) { return batch.data[(size_t(s) * len + t) * w + k]; };
+
+  Eigen::MatrixXf obs(os, n);
+  Eigen::VectorXf rep_torque(n);
+  Eigen::VectorXi rep_gear(n);
+  Eigen::VectorXd mu_logp(n);
+  Eigen::ArrayXXd reward(b, t_len), disc(b, t_len);
+  for (int s = 0; s < b; ++s) {
+    for (int t = 0; t < len; ++t) {
+      const int c = s * len + t;
+      for (int k = 0; k < os; ++k) obs(k, c) = at(s, t, k);
+      rep_torque[c] = at(s, t, layout_.torque());
+      rep_gear[c] = std::clamp(static_cast<int>(at(s, t, layout_.gear())), 0, kNumGearActions - 1);
+      mu_logp[c] = at(s, t, layout_.log_prob());
+      if (t < t_len) {
+        reward(s, t) = at(s, t, layout_.reward());
+        disc(s, t) = at(s, t, layout_.discount());
+      }
+    }
+  }
+
+  // 1. Target policy and M samples per state, valued by the target critic.
+  Eigen::MatrixXd raw_target = target_actor_.Predict(obs).cast<double>();
+  HybridDistribution target = policy::MakeDistribution(raw_target, config_.policy);
+  Eigen::ArrayXXd s_torque(n, m);
+  Eigen::ArrayXXi s_gear(n, m);
+  std::vector<int> sample_col(size_t(n) * m);
+  Eigen::VectorXf sample_torque(size_t(n) * m);
+  Eigen::VectorXi sample_gear(size_t(n) * m);
+  for (int c = 0; c < n; ++c) {
+    for (int j = 0; j < m; ++j) {
+      policy::HybridAction a = policy::Sample(target, c, rng_);
+      s_torque(c, j) = a.torque;
+      s_gear(c, j) = a.gear;
+      size_t k = size_t(c) * m + j;
+      sample_col[k] = c;
+      sample_torque[k] = static_cast<float>(a.torque);
+      sample_gear[k] = a.gear;
+    }
+  }
+  Eigen::VectorXf q_samples = EvaluateCritic(target_critic_, obs, sample_col, sample_torque,
+                                             sample_gear);
+  auto q_sample = [&](int c, int j) { return double(q_samples[size_t(c) * m + j]); };
+
+  // 2. Critic with Retrace targets.
+  Eigen::ArrayXXd v_t(b, t_len), q_t(b, std::max(0, t_len - 1)), log_rho(b, std::max(0, t_len - 1));
+  for (int s = 0; s < b; ++s) {
+    for (int t = 1; t <= t_len; ++t) {
+      const int c = s * len + t;
+      double v = 0.0;
+      for (int j = 0; j < m; ++j) v += q_sample(c, j);
+      v_t(s, t - 1) = v / m;
+      if (t < t_len) {
+        log_rho(s, t - 1) = target.LogProb(c, rep_torque[c], rep_gear[c]) - mu_logp[c];
+      }
+    }
+  }
+  std::vector<int> rep_col, next_col;
+  for (int s = 0; s < b; ++s) {
+    for (int t = 0; t < t_len; ++t) rep_col.push_back(s * len + t);
+    for (int t = 1; t < t_len; ++t) next_col.push_back(s * len + t);
+  }
+  auto gather = [&](const std::vector<int>& cols, Eigen::VectorXf* tq, Eigen::VectorXi* gq) {
+    tq->resize(cols.size());
+    gq->resize(cols.size());
+    for (size_t k = 0; k < cols.size(); ++k) {
+      (*tq)[k] = rep_torque[cols[k]];
+      (*gq)[k] = rep_gear[cols[k]];
+    }
+  };
+  Eigen::VectorXf tq;
+  Eigen::VectorXi gq;
+  if (t_len > 1) {
+    gather(next_col, &tq, &gq);
+    Eigen::VectorXf qn = EvaluateCritic(target_critic_, obs, next_col, tq, gq);
+    for (int s = 0; s < b; ++s) {
+      for (int t = 0; t < t_len - 1; ++t) q_t(s, t) = qn[s * (t_len - 1) + t];
+    }
+  }
+  ASSIGN_OR_RETURN(Eigen::ArrayXXd g_target,
+                   RetraceTargets(q_t, v_t, reward, disc, log_rho, config_.retrace_lambda));
+
+  gather(rep_col, &tq, &gq);
+  Eigen::MatrixXf x(critic_input_size(), rep_col.size());
+  x.setZero();
+  for (size_t k = 0; k < rep_col.size(); ++k) {
+    x.col(k).head(os) = obs.col(rep_col[k]);
+    x(os, k) = std::clamp(tq[k], -1.0f, 1.0f);
+    x(os + 1 + gq[k], k) = 1.0f;
+  }
+  critic_.ZeroGradients();
+  const Eigen::MatrixXf& q_online = critic_.Forward(x);
+  const int bt = static_cast<int>(rep_col.size());
+  Eigen::MatrixXf dq(1, bt);
+  UpdateStats st;
+  for (int s = 0; s < b; ++s) {
+    for (int t = 0; t < t_len; ++t) {
+      const int k = s * t_len + t;
+      double err = q_online(0, k) - g_target(s, t);
+      st.critic_loss += 0.5 * err * err / bt;
+      st.q_mean += q_online(0, k) / bt;
+      dq(0, k) = static_cast<float>(err / bt);
+    }
+  }
+  critic_.Backward(dq);
+  std::vector<float> grads = critic_.Gradients();
+  st.critic_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
+  RETURN_IF_ERROR(critic_opt_->Step(&critic_, grads));
+
+  // 3. E-step on the first T states of each sequence.
+  Eigen::ArrayXXd q_e(bt, m);
+  for (int k = 0; k < bt; ++k) {
+    for (int j = 0; j < m; ++j) q_e(k, j) = q_sample(rep_col[k], j);
+  }
+  const double eta = Softplus(dual_raw_[0]) + kMinDual;
+  EStepResult e = TemperatureEStep(q_e, eta, config_.epsilon);
+
+  // 4. M-step.
+  policy::MStepBatch mb;
+  mb.torque.resize(bt, m);
+  mb.gear.resize(bt, m);
+  mb.weights = e.weights;
+  mb.target.mean.resize(bt);
+  mb.target.std.resize(bt);
+  mb.target.log_probs.resize(kNumGearActions, bt);
+  Eigen::MatrixXf obs_e(os, bt);
+  for (int k = 0; k < bt; ++k) {
+    const int c = rep_col[k];
+    mb.torque.row(k) = s_torque.row(c);
+    mb.gear.row(k) = s_gear.row(c);
+    mb.target.mean[k] = target.mean[c];
+    mb.target.std[k] = target.std[c];
+    mb.target.log_probs.col(k) = target.log_probs.col(c);
+    obs_e.col(k) = obs.col(c);
+  }
+  policy::MStepMultipliers alpha{Softplus(dual_raw_[1]) + kMinDual,
+                                 Softplus(dual_raw_[2]) + kMinDual,
+                                 Softplus(dual_raw_[3]) + kMinDual};
+  actor_.ZeroGradients();
+  Eigen::MatrixXd raw_online = actor_.Forward(obs_e).cast<double>();
+  policy::MStepResult mr = policy::MStepLoss(raw_online, mb, alpha, config_.policy);
+  actor_.Backward(mr.grad_raw.cast<float>());
+  grads = actor_.Gradients();
+  st.actor_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
+  RETURN_IF_ERROR(actor_opt_->Step(&actor_, grads));
+
+  // 5. Duals: d/d raw of eta * (eps + ...) and of alpha * (eps_x - KL_x).
+  std::vector<double> dual_grad = {
+      e.grad_eta * Sigmoid(dual_raw_[0]),
+      (config_.epsilon_mean - mr.kl_mean) * Sigmoid(dual_raw_[1]),
+      (config_.epsilon_std - mr.kl_std) * Sigmoid(dual_raw_[2]),
+      (config_.epsilon_gear - mr.kl_gear) * Sigmoid(dual_raw_[3])};
+  RETURN_IF_ERROR(dual_opt_->Step(absl::MakeSpan(dual_raw_), dual_grad));
+
+  ++updates_;
+  if (updates_ % config_.target_update_period == 0) {
+    RETURN_IF_ERROR(target_actor_.CopyFrom(actor_));
+    RETURN_IF_ERROR(target_critic_.CopyFrom(critic_));
+  }
+  st.update = updates_;
+  st.temperature = Softplus(dual_raw_[0]) + kMinDual;
+  st.alpha_mean = Softplus(dual_raw_[1]) + kMinDual;
+  st.alpha_std = Softplus(dual_raw_[2]) + kMinDual;
+  st.alpha_gear = Softplus(dual_raw_[3]) + kMinDual;
+  st.kl_mean = mr.kl_mean;
+  st.kl_std = mr.kl_std;
+  st.kl_gear = mr.kl_gear;
+  return st;
+}
+
+absl::Status MpoLearner::Save(const std::string& dir) const {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) return absl::InternalError(absl::StrCat(dir, ": cannot create: ", ec.message()));
+  policy::WeightSet ws;
+  ws.version = static_cast<uint64_t>(updates_);
+  ws.metadata["obs_size"] = std::to_string(layout_.obs_size);
+  ws.networks["actor"] = actor_;
+  ws.networks["critic"] = critic_;
+  ws.networks["target_actor"] = target_actor_;
+  ws.networks["target_critic"] = target_critic_;
+  RETURN_IF_ERROR(policy::SaveWeights(dir + "/networks.rplw", ws));
+
+  std::string state(kStateMagic, 4);
+  Put<uint32_t>(&state, kStateVersion);
+  Put<int64_t>(&state, updates_);
+  Put<uint64_t>(&state, rng_.state());
+  for (double d : dual_raw_) Put<double>(&state, d);
+  PutAdam(&state, actor_opt_->ExportState());
+  PutAdam(&state, critic_opt_->ExportState());
+  PutAdam(&state, dual_opt_->ExportState());
+  Put<uint64_t>(&state, policy::Fnv1a64(state));
+  return WriteAtomically(dir + "/learner_state.bin", state);
+}
+
+absl::Status MpoLearner::Restore(const std::string& dir) {
+  ASSIGN_OR_RETURN(policy::WeightSet ws, policy::LoadWeights(dir + "/networks.rplw"));
+  policy::Mlp actor = actor_, critic = critic_, ta = target_actor_, tc = target_critic_;
+  RETURN_IF_ERROR(policy::AssignNetwork(ws, "actor", &actor));
+  RETURN_IF_ERROR(policy::AssignNetwork(ws, "critic", &critic));
+  RETURN_IF_ERROR(policy::AssignNetwork(ws, "target_actor", &ta));
+  RETURN_IF_ERROR(policy::AssignNetwork(ws, "target_critic", &tc));
+
+  const std::string path = dir + "/learner_state.bin";
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string bytes = ss.str();
+  if (bytes.size() < 4 + 8 || std::memcmp(bytes.data(), kStateMagic, 4) != 0) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": not an rpl learner state file"));
+  }
+  uint64_t stored;
+  std::memcpy(&stored, bytes.data() + bytes.size() - 8, 8);
+  if (stored != policy::Fnv1a64(absl::string_view(bytes.data(), bytes.size() - 8))) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": checksum mismatch (corrupt file)"));
+  }
+  Reader r(bytes, path);
+  char magic[4];
+  for (char& ch : magic) RETURN_IF_ERROR(r.Get(&ch));
+  uint32_t version;
+  RETURN_IF_ERROR(r.Get(&version));
+  if (version != kStateVersion) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": unsupported learner state version ", version));
+  }
+  int64_t updates;
+  uint64_t rng_state;
+  std::vector<double> duals(4);
+  RETURN_IF_ERROR(r.Get(&updates));
+  RETURN_IF_ERROR(r.Get(&rng_state));
+  for (double& d : duals) RETURN_IF_ERROR(r.Get(&d));
+  policy::AdamState a_state, c_state;
+  policy::AdamStateT<double> d_state;
+  RETURN_IF_ERROR(r.GetAdam(&a_state, actor.num_parameters()));
+  RETURN_IF_ERROR(r.GetAdam(&c_state, critic.num_parameters()));
+  RETURN_IF_ERROR(r.GetAdam(&d_state, 4));
+  if (r.pos() + 8 != bytes.size()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": unexpected trailing bytes"));
+  }
+  policy::Adam a_opt = *actor_opt_, c_opt = *critic_opt_;
+  policy::AdamT<double> d_opt = *dual_opt_;
+  RETURN_IF_ERROR(a_opt.ImportState(std::move(a_state)));
+  RETURN_IF_ERROR(c_opt.ImportState(std::move(c_state)));
+  RETURN_IF_ERROR(d_opt.ImportState(std::move(d_state)));
+  // Everything checked: commit.
+  actor_ = std::move(actor);
+  critic_ = std::move(critic);
+  target_actor_ = std::move(ta);
+  target_critic_ = std::move(tc);
+  actor_opt_ = std::move(a_opt);
+  critic_opt_ = std::move(c_opt);
+  dual_opt_ = std::move(d_opt);
+  dual_raw_ = duals;
+  rng_.set_state(rng_state);
+  updates_ = updates;
+  return absl::OkStatus();
+}
+
+}  // namespace rpl::learner

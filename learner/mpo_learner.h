@@ -1,0 +1,138 @@
+// MPO (Abdolmaleki et al. 2018) with a Retrace critic (Munos et al. 2016) for the hybrid
+// torque x gear action, as in the paper (Section 3). One class serves both agents: the RL agent
+// (observation s, its action applied as it is) and the RPL agent (s augmented with the source
+// actions; the action is a residual, its output initialised to zero).
+//
+// An update, on a batch of replayed sequences of L = T + 1 steps:
+//  1. Target actor at every state; M actions sampled per state; target critic on them.
+//  2. Critic: Retrace targets on the T transitions (V from the sampled Q, truncated importance
+//     weights c = lambda * min(1, pi/mu)), squared loss, Adam, global-norm clipping.
+//  3. E-step on the first T states: weights softmax(Q/eta), temperature dual on eta.
+//  4. M-step: weighted maximum likelihood with decoupled KL constraints on the mean, the std
+//     and the categorical; Lagrange multipliers through softplus with their own Adam.
+//  5. Every target_update_period updates the target networks copy the online ones.
+//
+// Not thread-safe: one thread calls Update(); Policy() may not run concurrently with it.
+#ifndef RPL_LEARNER_MPO_LEARNER_H_
+#define RPL_LEARNER_MPO_LEARNER_H_
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "Eigen/Core"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "learner/mpo_math.h"
+#include "policy/adam.h"
+#include "policy/hybrid_policy.h"
+#include "policy/mlp.h"
+
+namespace rpl::learner {
+
+struct MpoConfig {
+  std::vector<int64_t> hidden_sizes = {256, 256, 256};  // actor and critic torsos (paper)
+  double actor_learning_rate = 5e-5;                    // Table 1
+  double critic_learning_rate = 1e-4;                   // Table 1
+  double dual_learning_rate = 1e-2;                     // temperature and KL multipliers
+  double discount = 0.99;                               // gamma, Table 1
+  double retrace_lambda = 0.9;                          // Table 1
+  int num_samples = 40;                                 // M, Table 1
+  double epsilon = 0.1;                                 // E-step KL bound
+  double epsilon_mean = 0.1;                            // Table 1
+  double epsilon_std = 0.001;                           // Table 1
+  double epsilon_gear = 0.1;                            // Table 1
+  double initial_temperature = 1.0;
+  double initial_alpha_mean = 1.0;
+  double initial_alpha_std = 10.0;
+  double initial_alpha_gear = 1.0;
+  int target_update_period = 100;  // updates between target-network copies
+  double max_grad_norm = 40.0;     // global-norm clipping of each network's gradient
+  // Initial std of the torque action (normalised units) and initial logit advantage of
+  // "no gear change" over the others: where the policy starts exploring.
+  double initial_std = 0.2;
+  double initial_keep_gear_logit = 2.0;
+  policy::HybridPolicyOptions policy;
+  int critic_block_columns = 16384;  // columns per block when evaluating many samples
+  uint64_t seed = 1;
+  absl::Status Validate() const;
+};
+
+// Replayed sequences, contiguous: data[(s * length + t) * width + k]. Each step holds the
+// observation (obs_size floats), then torque, gear index, reward, discount, behaviour
+// log-probability of the stored action (see StepLayout).
+struct StepLayout {
+  int obs_size = 0;
+  int width() const { return obs_size + 5; }
+  int torque() const { return obs_size; }
+  int gear() const { return obs_size + 1; }
+  int reward() const { return obs_size + 2; }
+  int discount() const { return obs_size + 3; }
+  int log_prob() const { return obs_size + 4; }
+};
+
+struct SequenceBatch {
+  int num_sequences = 0;
+  int length = 0;  // L = T + 1 steps
+  std::vector<float> data;
+};
+
+struct UpdateStats {
+  int64_t update = 0;
+  double critic_loss = 0.0;
+  double q_mean = 0.0;
+  double temperature = 0.0;
+  double alpha_mean = 0.0, alpha_std = 0.0, alpha_gear = 0.0;
+  double kl_mean = 0.0, kl_std = 0.0, kl_gear = 0.0;
+  double critic_grad_norm = 0.0, actor_grad_norm = 0.0;
+};
+
+class MpoLearner {
+ public:
+  // `residual`: zero-initialise the actor's mean output (RPL). InvalidArgument for a bad config.
+  static absl::StatusOr<std::unique_ptr<MpoLearner>> Create(int obs_size, const MpoConfig& config,
+                                                            bool residual);
+
+  // One gradient update. InvalidArgument if the batch's shape does not match.
+  absl::StatusOr<UpdateStats> Update(const SequenceBatch& batch);
+
+  // The online policy at observations (obs_size x B).
+  policy::HybridDistribution Policy(const Eigen::MatrixXf& obs) const;
+  // The raw actor outputs, for shipping weights: the online actor.
+  const policy::Mlp& actor() const { return actor_; }
+  const policy::Mlp& critic() const { return critic_; }
+  const StepLayout& layout() const { return layout_; }
+  const MpoConfig& config() const { return config_; }
+  int64_t num_updates() const { return updates_; }
+
+  // Checkpoint: DIR/networks.rplw (online and target networks) and DIR/learner_state.bin
+  // (optimiser moments, multipliers, counters), each written atomically.
+  absl::Status Save(const std::string& dir) const;
+  // Restores a checkpoint made by a learner of the same architecture; on error nothing changes.
+  absl::Status Restore(const std::string& dir);
+
+ private:
+  MpoLearner() = default;
+  // Critic input rows: observation, clipped torque, one-hot gear.
+  int critic_input_size() const { return layout_.obs_size + 4; }
+  // Q of `net` at (obs column, torque, gear) for every column, in blocks.
+  Eigen::VectorXf EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
+                                 const std::vector<int>& obs_column, const Eigen::VectorXf& torque,
+                                 const Eigen::VectorXi& gear) const;
+
+  MpoConfig config_;
+  StepLayout layout_;
+  policy::Mlp actor_, critic_, target_actor_, target_critic_;
+  // Optional only because Adam has no empty state; always set after Create().
+  std::optional<policy::Adam> actor_opt_, critic_opt_;
+  std::optional<policy::AdamT<double>> dual_opt_;
+  std::vector<double> dual_raw_;  // temperature, alpha_mean, alpha_std, alpha_gear (softplus)
+  policy::PolicyRng rng_{1};
+  int64_t updates_ = 0;
+};
+
+}  // namespace rpl::learner
+
+#endif  // RPL_LEARNER_MPO_LEARNER_H_

@@ -1,0 +1,142 @@
+#include "learner/mpo_learner.h"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+
+namespace rpl::learner {
+namespace {
+
+using ::testing::HasSubstr;
+
+// A one-step problem: reward -(torque - 0.4)^2 - 0.5 * [gear != +1], no bootstrapping. Every
+// batch is sampled from the learner's current policy.
+SequenceBatch ToyBatch(MpoLearner& l, policy::PolicyRng& rng, int sequences) {
+  const StepLayout& lay = l.layout();
+  SequenceBatch b;
+  b.num_sequences = sequences;
+  b.length = 2;
+  b.data.assign(size_t(sequences) * 2 * lay.width(), 0.0f);
+  Eigen::MatrixXf obs = Eigen::MatrixXf::Constant(lay.obs_size, 1, 0.5f);
+  policy::HybridDistribution d = l.Policy(obs);
+  for (int s = 0; s < sequences; ++s) {
+    float* step = &b.data[size_t(s) * 2 * lay.width()];
+    policy::HybridAction a = policy::Sample(d, 0, rng);
+    for (int k = 0; k < lay.obs_size; ++k) step[k] = step[lay.width() + k] = 0.5f;
+    step[lay.torque()] = static_cast<float>(a.torque);
+    step[lay.gear()] = static_cast<float>(a.gear);
+    double t = std::clamp(a.torque, -1.0, 1.0);
+    step[lay.reward()] = static_cast<float>(-(t - 0.4) * (t - 0.4) - (a.gear != 2 ? 0.5 : 0.0));
+    step[lay.discount()] = 0.0f;
+    step[lay.log_prob()] = static_cast<float>(d.LogProb(0, a.torque, a.gear));
+    step[lay.width() + lay.gear()] = 1.0f;
+  }
+  return b;
+}
+
+MpoConfig ToyConfig() {
+  MpoConfig c;
+  c.hidden_sizes = {32, 32};
+  c.actor_learning_rate = 3e-3;
+  c.critic_learning_rate = 3e-3;
+  c.num_samples = 20;
+  c.target_update_period = 10;
+  c.initial_std = 0.3;
+  c.initial_keep_gear_logit = 0.0;
+  c.epsilon_std = 0.01;
+  c.seed = 3;
+  return c;
+}
+
+TEST(MpoLearnerTest, ConvergesToTheKnownOptimumOfAOneStepProblem) {
+  auto l = MpoLearner::Create(2, ToyConfig(), /*residual=*/false);
+  ASSERT_TRUE(l.ok()) << l.status();
+  policy::PolicyRng rng(5);
+  for (int u = 0; u < 600; ++u) {
+    auto st = (*l)->Update(ToyBatch(**l, rng, 64));
+    ASSERT_TRUE(st.ok()) << st.status();
+  }
+  Eigen::MatrixXf obs = Eigen::MatrixXf::Constant(2, 1, 0.5f);
+  policy::HybridAction mode = policy::Mode((*l)->Policy(obs), 0);
+  EXPECT_NEAR(mode.torque, 0.4, 0.05);
+  EXPECT_EQ(mode.gear, 2);
+}
+
+TEST(MpoLearnerTest, ResidualActorStartsAtZeroMean) {
+  MpoConfig c = ToyConfig();
+  c.initial_keep_gear_logit = 2.0;
+  auto l = MpoLearner::Create(6, c, /*residual=*/true);
+  ASSERT_TRUE(l.ok());
+  Eigen::MatrixXf obs = Eigen::MatrixXf::Random(6, 4);
+  policy::HybridDistribution d = (*l)->Policy(obs);
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_EQ(d.mean[i], 0.0);
+    EXPECT_NEAR(d.std[i], ToyConfig().initial_std, 1e-6);
+    EXPECT_EQ(policy::Mode(d, i).gear, 1);
+  }
+}
+
+TEST(MpoLearnerTest, CheckpointRestoresExactlyAndRejectsCorruption) {
+  const std::string dir =
+      (std::filesystem::path(::testing::TempDir()) / "mpo_learner_ckpt").string();
+  std::filesystem::remove_all(dir);
+  auto a = MpoLearner::Create(2, ToyConfig(), false);
+  ASSERT_TRUE(a.ok());
+  policy::PolicyRng rng(9);
+  for (int u = 0; u < 5; ++u) ASSERT_TRUE((*a)->Update(ToyBatch(**a, rng, 16)).ok());
+  ASSERT_TRUE((*a)->Save(dir).ok());
+  auto b = MpoLearner::Create(2, ToyConfig(), false);
+  ASSERT_TRUE(b.ok());
+  ASSERT_TRUE((*b)->Restore(dir).ok());
+  EXPECT_EQ((*b)->num_updates(), 5);
+  policy::PolicyRng r1(11), r2(11);
+  SequenceBatch batch = ToyBatch(**a, r1, 16);
+  auto sa = (*a)->Update(batch);
+  auto sb = (*b)->Update(batch);
+  ASSERT_TRUE(sa.ok() && sb.ok());
+  EXPECT_EQ(sa->critic_loss, sb->critic_loss);
+  EXPECT_EQ((*a)->actor().Parameters(), (*b)->actor().Parameters());
+
+  // A flipped byte in the learner state is a checksum error; nothing changes.
+  {
+    std::fstream f(dir + "/learner_state.bin", std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(20);
+    f.put('\x7f');
+  }
+  auto before = (*b)->actor().Parameters();
+  absl::Status s = (*b)->Restore(dir);
+  EXPECT_THAT(std::string(s.message()), HasSubstr("checksum"));
+  EXPECT_EQ((*b)->actor().Parameters(), before);
+  // Another architecture is refused.
+  MpoConfig other = ToyConfig();
+  other.hidden_sizes = {16};
+  auto c = MpoLearner::Create(2, other, false);
+  ASSERT_TRUE(c.ok());
+  EXPECT_FALSE((*c)->Restore(dir).ok());
+  std::filesystem::remove_all(dir);
+}
+
+TEST(MpoLearnerTest, BatchOfTheWrongShapeIsAnError) {
+  auto l = MpoLearner::Create(2, ToyConfig(), false);
+  ASSERT_TRUE(l.ok());
+  SequenceBatch b;
+  b.num_sequences = 2;
+  b.length = 3;
+  b.data.assign(10, 0.0f);
+  EXPECT_THAT(std::string((*l)->Update(b).status().message()), HasSubstr("expected"));
+}
+
+TEST(MpoConfigTest, ValidateNamesTheField) {
+  MpoConfig c;
+  c.epsilon_std = 0;
+  EXPECT_THAT(std::string(c.Validate().message()), HasSubstr("mpo.epsilon_std"));
+  c = MpoConfig();
+  c.initial_std = 5;
+  EXPECT_THAT(std::string(c.Validate().message()), HasSubstr("mpo.initial_std"));
+}
+
+}  // namespace
+}  // namespace rpl::learner
