@@ -1,0 +1,17 @@
+find_package(Threads REQUIRED)
+
+add_library(rpl_replay
+  rate_limiter.cc
+  selectors.cc
+  sequence.cc
+  table.cc
+)
+target_link_libraries(rpl_replay PUBLIC rpl_common absl::status absl::statusor absl::strings
+  absl::str_format absl::time Threads::Threads)
+
+rpl_test(replay_test
+  SOURCES
+    rate_limiter_test.cc
+    selectors_test.cc
+    table_test.cc
+  LIBS rpl_replay)
