@@ -11,6 +11,9 @@
 #include "fleet_sim/cycle.h"
 #include "fleet_sim/eval.h"
 #include "fleet_sim/world.h"
+#include "learner/agent_eval.h"
+#include "learner/train.h"
+#include <filesystem>
 #include "nlohmann/json.hpp"
 
 namespace {
@@ -32,17 +35,27 @@ int RunEval(const std::string& config_path, const std::string& policy,
             fleet_sim::EvalOptions options, bool as_json) {
   auto config = LoadConfig(config_path);
   if (!config.ok()) return Fail(config.status());
-  if (policy == "baseline") {
-    options.policy = fleet_sim::BuiltinPolicy::kBaseline;
-  } else if (policy == "shift-schedule") {
-    options.policy = fleet_sim::BuiltinPolicy::kShiftSchedule;
+  absl::StatusOr<fleet_sim::EvalResult> r;
+  if (policy == "baseline" || policy == "shift-schedule") {
+    options.policy = policy == "baseline" ? fleet_sim::BuiltinPolicy::kBaseline
+                                          : fleet_sim::BuiltinPolicy::kShiftSchedule;
+    r = fleet_sim::RunEvaluation(*config, options);
   } else {
-    return Fail(absl::InvalidArgumentError(
-        "--policy " + policy +
-        ": this build evaluates the built-in policies 'baseline' and 'shift-schedule'; "
-        "trained policy files are not supported yet"));
+    // A policy file, or a training output directory holding policy.rplw.
+    std::string path = policy;
+    if (std::filesystem::is_directory(path)) path += "/policy.rplw";
+    if (!std::filesystem::exists(path)) {
+      return Fail(absl::InvalidArgumentError(
+          "--policy " + policy +
+          ": not 'baseline', 'shift-schedule', a policy file or a training directory"));
+    }
+    if (!options.trace_path.empty()) {
+      return Fail(absl::InvalidArgumentError("--trace is available for the built-in policies"));
+    }
+    auto agent = learner::LoadAgentPolicy(path);
+    if (!agent.ok()) return Fail(agent.status());
+    r = learner::EvaluateAgent(*config, *agent, options);
   }
-  auto r = fleet_sim::RunEvaluation(*config, options);
   if (!r.ok()) return Fail(r.status());
   if (as_json) {
     json j = {{"cycle", r->cycle},
@@ -72,6 +85,44 @@ int RunEval(const std::string& config_path, const std::string& policy,
     std::printf("  fuel           %.3f kg\n", r->fuel_kg_mean);
     std::printf("  collisions     %d (smallest gap %.2f m)\n", r->collisions, r->min_gap_m);
   }
+  return 0;
+}
+
+int RunTrain(const std::string& agent_name, const std::string& config_path,
+             const std::string& out_dir, bool resume, int cycles, bool as_json) {
+  learner::TrainConfig config;
+  if (!config_path.empty()) {
+    auto loaded = learner::LoadTrainConfig(config_path);
+    if (!loaded.ok()) return Fail(loaded.status());
+    config = *loaded;
+  }
+  if (!agent_name.empty()) {
+    auto kind = policy::ParseAgentKind(agent_name);
+    if (!kind.ok()) return Fail(kind.status());
+    config.agent = *kind;
+  }
+  if (cycles > 0) config.cycles = cycles;
+  std::fprintf(stderr, "rpl train: agent %s, %d cycles on %s, output %s\n",
+               policy::AgentKindName(config.agent), config.cycles, config.train_cycle.c_str(),
+               out_dir.c_str());
+  absl::Status s = learner::RunTraining(config, out_dir, resume, [&](const learner::CurveRow& r) {
+    if (as_json) {
+      json j = {{"cycle", r.cycle},         {"updates", r.updates},
+                {"eval_mpg", r.eval_mpg},   {"eval_accel_rmse", r.eval_accel_rmse},
+                {"eval_shifts", r.eval_shifts}, {"residual_active", r.residual_active},
+                {"train_mpg", r.train_mpg}, {"critic_loss", r.critic_loss},
+                {"wall_s", r.wall_s}};
+      std::cout << j.dump() << std::endl;
+    } else {
+      std::printf("cycle %4d  updates %7lld  eval MPG %.3f  RMSE %.3f  shifts %4.0f  %s  "
+                  "critic loss %.4g  %.0f s\n",
+                  r.cycle, static_cast<long long>(r.updates), r.eval_mpg, r.eval_accel_rmse,
+                  r.eval_shifts, r.residual_active ? "residual on " : "residual off",
+                  r.critic_loss, r.wall_s);
+      std::fflush(stdout);
+    }
+  });
+  if (!s.ok()) return Fail(s);
   return 0;
 }
 
@@ -167,7 +218,9 @@ int main(int argc, char** argv) {
   std::string eval_config, policy = "baseline";
   fleet_sim::EvalOptions eval_options;
   eval->add_option("--config", eval_config, "Simulator config (YAML)");
-  eval->add_option("--policy", policy, "baseline | shift-schedule")->capture_default_str();
+  eval->add_option("--policy", policy,
+                   "baseline | shift-schedule | a policy file | a training directory")
+      ->capture_default_str();
   eval->add_option("--cycle", eval_options.cycle, "Cycle name, CSV path, or NAME+NAME")
       ->capture_default_str();
   eval->add_option("--runs", eval_options.runs, "Number of runs")
@@ -182,6 +235,18 @@ int main(int argc, char** argv) {
   eval->add_option("--downshift-rpm", eval_options.downshift_rpm, "shift-schedule: downshift below")
       ->capture_default_str();
   eval->add_flag("--json", as_json, "Print JSON");
+
+  // rpl train
+  CLI::App* train = app.add_subcommand("train", "Train an RL or RPL agent (the paper's protocol)");
+  std::string agent_name, train_config, out_dir;
+  bool resume = false;
+  int train_cycles = 0;
+  train->add_option("--agent", agent_name, "rl | rpl (default: the config's, else rpl)");
+  train->add_option("--config", train_config, "Training config (YAML)");
+  train->add_option("--out", out_dir, "Output directory")->required();
+  train->add_flag("--resume", resume, "Continue from DIR/checkpoint when there is one");
+  train->add_option("--cycles", train_cycles, "Override the number of training cycles");
+  train->add_flag("--json", as_json, "Print one JSON object per cycle");
 
   // rpl bench
   CLI::App* bench = app.add_subcommand("bench", "Benchmarks");
@@ -209,6 +274,9 @@ int main(int argc, char** argv) {
     return rc == 0 ? 0 : 2;
   }
   if (eval->parsed()) return RunEval(eval_config, policy, eval_options, as_json);
+  if (train->parsed()) {
+    return RunTrain(agent_name, train_config, out_dir, resume, train_cycles, as_json);
+  }
   if (bench_sim->parsed()) return RunBenchSim(bench_config, min_time_s, as_json);
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
   return 2;

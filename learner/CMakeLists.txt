@@ -29,3 +29,7 @@ rpl_test(learner_test
   SOURCES
     mpo_learner_test.cc
   LIBS rpl_learner)
+
+# rpl train: the protocol loop over the in-process replay table.
+add_library(rpl_learner_train train.cc)
+target_link_libraries(rpl_learner_train PUBLIC rpl_learner rpl_replay)

@@ -1,0 +1,439 @@
+#include "learner/train.h"
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
+#include "common/yaml_config.h"
+#include "fleet_sim/eval.h"
+#include "fleet_sim/fleet.h"
+#include "learner/agent_eval.h"
+#include "replay/table.h"
+
+namespace rpl::learner {
+
+const char kCurveHeader[] =
+    "cycle,updates,eval_mpg,eval_accel_rmse,eval_shifts,eval_mean_reward,residual_active,"
+    "train_mpg,critic_loss,temperature,wall_s";
+
+namespace {
+
+namespace fs = std::filesystem;
+
+absl::Status Positive(const char* field, double v) {
+  return v > 0 ? absl::OkStatus()
+               : absl::InvalidArgumentError(absl::StrCat(field, " (", v, ") must be > 0"));
+}
+
+// Gathers a step into sequences of `length` steps; consecutive sequences share one step.
+class SequenceAdder {
+ public:
+  SequenceAdder(int length, int width) : length_(length), width_(width) {}
+  void Clear() { steps_.clear(); }
+  // Appends one step; returns true and fills `out` when a sequence is complete.
+  bool Add(const float* step, replay::Sequence* out) {
+    steps_.insert(steps_.end(), step, step + width_);
+    if (static_cast<int>(steps_.size()) < length_ * width_) return false;
+    out->length = length_;
+    out->width = width_;
+    out->data = steps_;
+    steps_.erase(steps_.begin(), steps_.end() - width_);
+    return true;
+  }
+
+ private:
+  int length_, width_;
+  std::vector<float> steps_;
+};
+
+struct TrainerState {
+  int next_cycle = 1;
+  bool residual_active = false;
+  double critic_loss_ema = -1.0;  // < 0: no update yet
+  uint64_t rng_state = 0;
+};
+
+absl::Status SaveTrainerState(const std::string& path, const TrainerState& s) {
+  std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    out.precision(17);
+    out << "next_cycle " << s.next_cycle << "\nresidual_active " << s.residual_active
+        << "\ncritic_loss_ema " << s.critic_loss_ema << "\nrng_state " << s.rng_state << "\n";
+    if (!out) return absl::InternalError(absl::StrCat(tmp, ": cannot write"));
+  }
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  if (ec) return absl::InternalError(absl::StrCat(path, ": ", ec.message()));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<TrainerState> LoadTrainerState(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
+  TrainerState s;
+  std::string key;
+  int seen = 0;
+  while (in >> key) {
+    if (key == "next_cycle") {
+      in >> s.next_cycle;
+    } else if (key == "residual_active") {
+      in >> s.residual_active;
+    } else if (key == "critic_loss_ema") {
+      in >> s.critic_loss_ema;
+    } else if (key == "rng_state") {
+      in >> s.rng_state;
+    } else {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": unknown entry '", key, "'"));
+    }
+    if (!in) return absl::InvalidArgumentError(absl::StrCat(path, ": bad value for '", key, "'"));
+    ++seen;
+  }
+  if (seen != 4 || s.next_cycle < 1) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": incomplete trainer state"));
+  }
+  return s;
+}
+
+std::string Row(const CurveRow& r) {
+  char buf[512];
+  std::snprintf(buf, sizeof(buf), "%d,%lld,%.6f,%.6f,%.1f,%.6f,%d,%.6f,%.6g,%.6g,%.2f", r.cycle,
+                static_cast<long long>(r.updates), r.eval_mpg, r.eval_accel_rmse, r.eval_shifts,
+                r.eval_mean_reward, r.residual_active ? 1 : 0, r.train_mpg, r.critic_loss,
+                r.temperature, r.wall_s);
+  return buf;
+}
+
+std::string Table2Markdown(const std::vector<std::pair<fleet_sim::EvalResult,
+                                                       fleet_sim::EvalResult>>& rows) {
+  std::ostringstream md;
+  md << "| cycle | policy | runs | MPG | vs baseline | accel RMSE (m/s^2) | shifts | "
+        "travel time (s) |\n|---|---|---|---|---|---|---|---|\n";
+  char buf[512];
+  for (const auto& [base, agent] : rows) {
+    for (const auto* r : {&base, &agent}) {
+      double diff = 100.0 * (r->mpg_mean / base.mpg_mean - 1.0);
+      std::snprintf(buf, sizeof(buf), "| %s | %s | %d | %.3f ± %.3f | %+.2f %% | %.3f | %.1f | %.1f |\n",
+                    r->cycle.c_str(), r->policy.c_str(), r->runs, r->mpg_mean, r->mpg_std, diff,
+                    r->accel_rmse, r->shifts_mean, r->travel_time_s_mean);
+      md << buf;
+    }
+  }
+  return md.str();
+}
+
+std::string RowJson(const fleet_sim::EvalResult& r) {
+  char buf[1024];
+  std::snprintf(buf, sizeof(buf),
+                "{\"cycle\":\"%s\",\"policy\":\"%s\",\"runs\":%d,\"mpg_mean\":%.6f,\"mpg_std\":%.6f,"
+                "\"accel_rmse\":%.6f,\"shifts_mean\":%.3f,\"travel_time_s_mean\":%.3f,"
+                "\"distance_km_mean\":%.6f,\"fuel_kg_mean\":%.6f}",
+                r.cycle.c_str(), r.policy.c_str(), r.runs, r.mpg_mean, r.mpg_std, r.accel_rmse,
+                r.shifts_mean, r.travel_time_s_mean, r.distance_km_mean, r.fuel_kg_mean);
+  return buf;
+}
+
+}  // namespace
+
+absl::Status TrainConfig::Validate() const {
+  RETURN_IF_ERROR(sim.Validate());
+  RETURN_IF_ERROR(controller.Validate());
+  RETURN_IF_ERROR(mpo.Validate());
+  RETURN_IF_ERROR(Positive("cycles", cycles));
+  RETURN_IF_ERROR(Positive("learn_every_steps", learn_every_steps));
+  RETURN_IF_ERROR(Positive("updates_per_learn", updates_per_learn));
+  RETURN_IF_ERROR(Positive("batch_transitions", batch_transitions));
+  if (sequence_length < 2) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("sequence_length (", sequence_length, ") must be >= 2"));
+  }
+  RETURN_IF_ERROR(Positive("replay_max_sequences", replay_max_sequences));
+  RETURN_IF_ERROR(Positive("min_replay_sequences", min_replay_sequences));
+  if (min_replay_sequences > replay_max_sequences) {
+    return absl::InvalidArgumentError("min_replay_sequences must be <= replay_max_sequences");
+  }
+  RETURN_IF_ERROR(Positive("critic_loss_threshold", critic_loss_threshold));
+  if (!(critic_loss_ema_rate > 0 && critic_loss_ema_rate <= 1)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("critic_loss_ema_rate (", critic_loss_ema_rate, ") must be in (0, 1]"));
+  }
+  RETURN_IF_ERROR(Positive("checkpoint_every", checkpoint_every));
+  RETURN_IF_ERROR(Positive("final_eval_runs", final_eval_runs));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
+  ASSIGN_OR_RETURN(YamlDocument doc, YamlDocument::LoadFile(path));
+  TrainConfig c;
+  YamlSection root = doc.root();
+  std::string agent = policy::AgentKindName(c.agent);
+  root.Read("agent", &agent);
+  root.Read("train_cycle", &c.train_cycle);
+  root.Read("eval_cycle", &c.eval_cycle);
+  root.Read("train_noise", &c.train_noise);
+  root.Read("cycles", &c.cycles);
+  root.Read("learn_every_steps", &c.learn_every_steps);
+  root.Read("updates_per_learn", &c.updates_per_learn);
+  root.Read("batch_transitions", &c.batch_transitions);
+  root.Read("sequence_length", &c.sequence_length);
+  int replay_max = static_cast<int>(c.replay_max_sequences);
+  int replay_min = static_cast<int>(c.min_replay_sequences);
+  root.Read("replay_max_sequences", &replay_max);
+  root.Read("min_replay_sequences", &replay_min);
+  c.replay_max_sequences = replay_max;
+  c.min_replay_sequences = replay_min;
+  root.Read("critic_loss_threshold", &c.critic_loss_threshold);
+  root.Read("critic_loss_ema_rate", &c.critic_loss_ema_rate);
+  root.Read("checkpoint_every", &c.checkpoint_every);
+  root.Read("final_eval_runs", &c.final_eval_runs);
+  root.Read("final_eval_cycles", &c.final_eval_cycles);
+  root.Read("seed", &c.seed);
+  fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
+
+  YamlSection ctl = root.Section("controller");
+  ctl.Read("rl_torque_scale_nm", &c.controller.rl_torque_scale_nm);
+  ctl.Read("rpl_torque_scale_nm", &c.controller.rpl_torque_scale_nm);
+  ctl.Read("speed_scale_mps", &c.controller.speed_scale_mps);
+  ctl.Read("accel_scale_mps2", &c.controller.accel_scale_mps2);
+  ctl.Read("source_torque_scale_nm", &c.controller.source_torque_scale_nm);
+
+  YamlSection m = root.Section("mpo");
+  std::vector<double> hidden(c.mpo.hidden_sizes.begin(), c.mpo.hidden_sizes.end());
+  m.Read("hidden_sizes", &hidden);
+  c.mpo.hidden_sizes.clear();
+  for (double h : hidden) c.mpo.hidden_sizes.push_back(static_cast<int64_t>(h));
+  m.Read("actor_learning_rate", &c.mpo.actor_learning_rate);
+  m.Read("critic_learning_rate", &c.mpo.critic_learning_rate);
+  m.Read("dual_learning_rate", &c.mpo.dual_learning_rate);
+  m.Read("discount", &c.mpo.discount);
+  m.Read("retrace_lambda", &c.mpo.retrace_lambda);
+  m.Read("num_samples", &c.mpo.num_samples);
+  m.Read("epsilon", &c.mpo.epsilon);
+  m.Read("epsilon_mean", &c.mpo.epsilon_mean);
+  m.Read("epsilon_std", &c.mpo.epsilon_std);
+  m.Read("epsilon_gear", &c.mpo.epsilon_gear);
+  m.Read("initial_temperature", &c.mpo.initial_temperature);
+  m.Read("initial_alpha_mean", &c.mpo.initial_alpha_mean);
+  m.Read("initial_alpha_std", &c.mpo.initial_alpha_std);
+  m.Read("initial_alpha_gear", &c.mpo.initial_alpha_gear);
+  m.Read("target_update_period", &c.mpo.target_update_period);
+  m.Read("max_grad_norm", &c.mpo.max_grad_norm);
+  m.Read("initial_std", &c.mpo.initial_std);
+  m.Read("initial_keep_gear_logit", &c.mpo.initial_keep_gear_logit);
+  m.Read("min_std", &c.mpo.policy.min_std);
+  m.Read("max_std", &c.mpo.policy.max_std);
+  RETURN_IF_ERROR(doc.Finish());
+  auto kind = policy::ParseAgentKind(agent);
+  if (!kind.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", kind.status().message()));
+  c.agent = *kind;
+  c.mpo.seed = c.seed;
+  absl::Status valid = c.Validate();
+  if (!valid.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", valid.message()));
+  return c;
+}
+
+absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, bool resume,
+                         const std::function<void(const CurveRow&)>& progress) {
+  using namespace fleet_sim;
+  RETURN_IF_ERROR(config.Validate());
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) return absl::InvalidArgumentError(absl::StrCat(out_dir, ": cannot create: ", ec.message()));
+  const std::string ckpt = out_dir + "/checkpoint";
+  const std::string curve_path = out_dir + "/curve.csv";
+
+  const policy::AgentKind kind = config.agent;
+  const int obs_size = policy::ObservationSize(kind);
+  MpoConfig mpo = config.mpo;
+  mpo.seed = config.seed;
+  ASSIGN_OR_RETURN(std::unique_ptr<MpoLearner> learner,
+                   MpoLearner::Create(obs_size, mpo, kind == policy::AgentKind::kRpl));
+  const StepLayout layout = learner->layout();
+
+  ASSIGN_OR_RETURN(DriveCycle train_cycle,
+                   ResolveCycle(config.train_cycle, config.sim.vehicle.max_road_speed_kmh / 3.6));
+  ASSIGN_OR_RETURN(std::shared_ptr<const World> world, World::Create(config.sim, {train_cycle}));
+  policy::ControllerConfig controller = config.controller;
+  controller.num_gears = world->num_gears();
+
+  replay::TableOptions topt;
+  topt.max_size = config.replay_max_sequences;
+  topt.spec = {config.sequence_length, layout.width()};
+  topt.rate_limiter.min_size_to_sample = config.min_replay_sequences;
+  topt.seed = config.seed;
+  std::unique_ptr<replay::Table> table;
+
+  TrainerState state;
+  state.rng_state = config.seed * 0x9E3779B97F4A7C15ULL + 5;
+  const bool have_ckpt = fs::exists(ckpt + "/trainer_state.txt");
+  if (resume && have_ckpt) {
+    ASSIGN_OR_RETURN(state, LoadTrainerState(ckpt + "/trainer_state.txt"));
+    RETURN_IF_ERROR(learner->Restore(ckpt));
+    ASSIGN_OR_RETURN(table, replay::Table::Load(ckpt + "/replay.rplr", topt));
+    // Keep the curve rows of the cycles the checkpoint covers.
+    std::ifstream in(curve_path);
+    std::vector<std::string> keep;
+    std::string line;
+    while (std::getline(in, line)) {
+      if (keep.empty() || std::atoi(line.c_str()) < state.next_cycle) keep.push_back(line);
+    }
+    std::ofstream out(curve_path, std::ios::trunc);
+    for (const auto& l : keep) out << l << "\n";
+  } else {
+    ASSIGN_OR_RETURN(table, replay::Table::Create(topt));
+    std::ofstream out(curve_path, std::ios::trunc);
+    out << kCurveHeader << "\n";
+    if (!out) return absl::InvalidArgumentError(absl::StrCat(curve_path, ": cannot write"));
+  }
+  policy::PolicyRng rng(0);
+  rng.set_state(state.rng_state);
+
+  const int seq_per_batch =
+      (config.batch_transitions + config.sequence_length - 2) / (config.sequence_length - 1);
+  SequenceAdder adder(config.sequence_length, layout.width());
+  std::vector<float> step(layout.width());
+  Eigen::MatrixXf obs(obs_size, 1);
+  const auto start = std::chrono::steady_clock::now();
+  double last_critic_loss = 0.0, last_temperature = mpo.initial_temperature;
+
+  for (int cycle = state.next_cycle; cycle <= config.cycles; ++cycle) {
+    VehicleSpec spec;
+    spec.cycle = 0;
+    spec.noise = config.train_noise;
+    spec.seed = config.seed * 100003 + cycle;
+    spec.mass_kg = config.sim.vehicle.mass_kg;
+    spec.rolling_resistance = config.sim.vehicle.rolling_resistance;
+    spec.drag_coefficient = config.sim.vehicle.drag_coefficient;
+    Fleet fleet(world, {spec}, false);
+    adder.Clear();
+    StepOutputs out;
+    EpisodeMetrics train_metrics;
+    int64_t steps = 0;
+    replay::Sequence seq;
+    while (!fleet.all_finished()) {
+      double src_torque;
+      int src_gear;
+      fleet.SourceActions(&src_torque, &src_gear);
+      policy::VehicleObservation v{fleet.speed_mps(0), fleet.accel_mps2(0),
+                                   fleet.desired_accel_mps2(0), fleet.gear(0), src_torque,
+                                   src_gear};
+      policy::BuildObservation(kind, controller, v, obs.data());
+      policy::HybridDistribution d = learner->Policy(obs);
+      policy::HybridAction a;
+      if (kind == policy::AgentKind::kRpl && !state.residual_active) {
+        a = {0.0, 1};  // the source alone: the stored residual is zero
+      } else {
+        a = policy::Sample(d, 0, rng);
+      }
+      policy::TruckCommand cmd = policy::MixAction(kind, controller, v, a, state.residual_active);
+      fleet.Step(&cmd.torque_nm, &cmd.gear_change, &out);
+      std::copy(obs.data(), obs.data() + obs_size, step.begin());
+      step[layout.torque()] = static_cast<float>(a.torque);
+      step[layout.gear()] = static_cast<float>(a.gear);
+      step[layout.reward()] = static_cast<float>(out.reward[0]);
+      step[layout.discount()] = static_cast<float>(mpo.discount);
+      step[layout.log_prob()] = static_cast<float>(d.LogProb(0, a.torque, a.gear));
+      if (adder.Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
+      if (fleet.all_finished()) {
+        // The last state, for bootstrapping; its action fields are unused.
+        policy::VehicleObservation last{fleet.speed_mps(0), fleet.accel_mps2(0),
+                                        fleet.desired_accel_mps2(0), fleet.gear(0), 0.0, 0};
+        fleet.SourceActions(&last.source_torque_nm, &last.source_gear_change);
+        policy::BuildObservation(kind, controller, last, step.data());
+        std::fill(step.begin() + obs_size, step.end(), 0.0f);
+        step[layout.gear()] = 1.0f;
+        if (adder.Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
+        for (auto& [i, m] : fleet.TakeFinished()) train_metrics = m;
+      }
+      ++steps;
+      if (steps % config.learn_every_steps == 0 && table->size() >= config.min_replay_sequences) {
+        for (int u = 0; u < config.updates_per_learn; ++u) {
+          ASSIGN_OR_RETURN(std::vector<replay::Sequence> sample, table->TrySample(seq_per_batch));
+          SequenceBatch batch;
+          batch.num_sequences = static_cast<int>(sample.size());
+          batch.length = config.sequence_length;
+          batch.data.reserve(size_t(batch.num_sequences) * batch.length * layout.width());
+          for (const auto& s : sample) batch.data.insert(batch.data.end(), s.data.begin(), s.data.end());
+          ASSIGN_OR_RETURN(UpdateStats st, learner->Update(batch));
+          last_critic_loss = st.critic_loss;
+          last_temperature = st.temperature;
+          state.critic_loss_ema =
+              state.critic_loss_ema < 0
+                  ? st.critic_loss
+                  : (1 - config.critic_loss_ema_rate) * state.critic_loss_ema +
+                        config.critic_loss_ema_rate * st.critic_loss;
+          if (kind == policy::AgentKind::kRpl && !state.residual_active &&
+              state.critic_loss_ema < config.critic_loss_threshold) {
+            state.residual_active = true;
+          }
+        }
+      }
+    }
+
+    AgentPolicy agent{kind, learner->actor(), controller, mpo.policy,
+                      kind == policy::AgentKind::kRl || state.residual_active};
+    EvalOptions eo;
+    eo.cycle = config.eval_cycle;
+    eo.runs = 1;
+    eo.noise = false;
+    ASSIGN_OR_RETURN(EvalResult eval, EvaluateAgent(config.sim, agent, eo));
+    CurveRow row;
+    row.cycle = cycle;
+    row.updates = learner->num_updates();
+    row.eval_mpg = eval.mpg_mean;
+    row.eval_accel_rmse = eval.accel_rmse;
+    row.eval_shifts = eval.shifts_mean;
+    row.eval_mean_reward = eval.per_run[0].total_reward / std::max(1, eval.per_run[0].steps);
+    row.residual_active = agent.residual_active;
+    row.train_mpg = train_metrics.mpg;
+    row.critic_loss = state.critic_loss_ema < 0 ? last_critic_loss : state.critic_loss_ema;
+    row.temperature = last_temperature;
+    row.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    {
+      std::ofstream out(curve_path, std::ios::app);
+      out << Row(row) << "\n";
+      if (!out) return absl::InternalError(absl::StrCat(curve_path, ": cannot append"));
+    }
+    RETURN_IF_ERROR(policy::SaveWeights(out_dir + "/policy.rplw",
+                                        PolicyToWeights(agent, learner->num_updates())));
+    state.next_cycle = cycle + 1;
+    state.rng_state = rng.state();
+    if (cycle % config.checkpoint_every == 0 || cycle == config.cycles) {
+      RETURN_IF_ERROR(learner->Save(ckpt));
+      RETURN_IF_ERROR(table->Save(ckpt + "/replay.rplr"));
+      RETURN_IF_ERROR(SaveTrainerState(ckpt + "/trainer_state.txt", state));
+    }
+    if (progress) progress(row);
+  }
+
+  // Final Table 2: the baseline and the agent on each cycle, noisy runs.
+  AgentPolicy agent{kind, learner->actor(), controller, mpo.policy,
+                    kind == policy::AgentKind::kRl || state.residual_active};
+  std::vector<std::pair<EvalResult, EvalResult>> rows;
+  for (const std::string& c : config.final_eval_cycles) {
+    EvalOptions eo;
+    eo.cycle = c;
+    eo.runs = config.final_eval_runs;
+    eo.noise = true;
+    eo.seed = 1;
+    ASSIGN_OR_RETURN(EvalResult base, RunEvaluation(config.sim, eo));
+    ASSIGN_OR_RETURN(EvalResult mine, EvaluateAgent(config.sim, agent, eo));
+    rows.emplace_back(std::move(base), std::move(mine));
+  }
+  std::ofstream md(out_dir + "/table2.md", std::ios::trunc);
+  md << Table2Markdown(rows);
+  std::ofstream js(out_dir + "/table2.json", std::ios::trunc);
+  js << "[";
+  for (size_t k = 0; k < rows.size(); ++k) {
+    js << (k ? "," : "") << RowJson(rows[k].first) << "," << RowJson(rows[k].second);
+  }
+  js << "]\n";
+  if (!md || !js) return absl::InternalError(absl::StrCat(out_dir, ": cannot write table2"));
+  return absl::OkStatus();
+}
+
+}  // namespace rpl::learner

@@ -1,0 +1,75 @@
+// `rpl train`: the paper's protocol in one process. One truck drives training cycles on the
+// noisy training route (FTP-75+HUDDS by default), exploring with the stochastic policy; every
+// learn_every_steps steps the learner makes updates_per_learn MPO updates from the replay
+// table; after each training cycle the policy's mode is evaluated on the noise-free route.
+// For the RPL agent the residual is applied only once the critic loss (an exponential moving
+// average over updates) falls below critic_loss_threshold (beta of Table 1).
+//
+// Writes into the output directory:
+//   curve.csv            one row per training cycle (see kCurveHeader)
+//   checkpoint/          networks, optimiser state, duals, counters, replay, trainer state
+//   policy.rplw          the latest actor with its metadata (what vehicles download)
+//   table2.md, table2.json   final Table 2 rows of the baseline and the agent
+#ifndef RPL_LEARNER_TRAIN_H_
+#define RPL_LEARNER_TRAIN_H_
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "fleet_sim/config.h"
+#include "learner/mpo_learner.h"
+#include "policy/controller.h"
+
+namespace rpl::learner {
+
+struct TrainConfig {
+  policy::AgentKind agent = policy::AgentKind::kRpl;
+  fleet_sim::SimConfig sim;
+  policy::ControllerConfig controller;
+  MpoConfig mpo;
+  std::string train_cycle = "ftp75+hudds";
+  std::string eval_cycle = "ftp75+hudds";
+  bool train_noise = true;
+  int cycles = 100;                  // training cycles
+  int learn_every_steps = 250;       // paper: learn every 250 simulation steps
+  int updates_per_learn = 1;         // gradient updates per learning phase
+  int batch_transitions = 3072;      // Table 1; drawn as sequences of sequence_length - 1
+  int sequence_length = 16;          // steps per replayed sequence: 15 transitions (Table 1)
+  int64_t replay_max_sequences = 200000;
+  int64_t min_replay_sequences = 100;
+  double critic_loss_threshold = 0.1;   // beta, Table 1
+  double critic_loss_ema_rate = 0.05;   // weight of the newest update in the moving average
+  int checkpoint_every = 5;             // cycles
+  // Final Table 2: runs per cycle (noisy) and the cycles.
+  int final_eval_runs = 25;
+  std::vector<std::string> final_eval_cycles = {"ftp75+hudds", "artemis_urban", "wltc3b_hd"};
+  uint64_t seed = 1;
+  absl::Status Validate() const;
+};
+
+// Reads a YAML file: top-level keys of TrainConfig, with sections sim (a SimConfig), controller
+// and mpo. Unknown keys are rejected; errors name the file, line and field.
+absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path);
+
+// One row of curve.csv.
+struct CurveRow {
+  int cycle = 0;
+  int64_t updates = 0;
+  double eval_mpg = 0, eval_accel_rmse = 0, eval_shifts = 0, eval_mean_reward = 0;
+  bool residual_active = false;
+  double train_mpg = 0, critic_loss = 0, temperature = 0, wall_s = 0;
+};
+extern const char kCurveHeader[];
+
+// Runs (or, with `resume` and a checkpoint in out_dir, continues) training. `progress` is
+// called after every cycle. Errors: a bad config, an unwritable out_dir, a corrupt or
+// mismatched checkpoint (named), and any simulator error.
+absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, bool resume,
+                         const std::function<void(const CurveRow&)>& progress);
+
+}  // namespace rpl::learner
+
+#endif  // RPL_LEARNER_TRAIN_H_
