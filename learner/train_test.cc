@@ -1,0 +1,122 @@
+// The training loop end to end on a short cycle with tiny networks: outputs, resume, errors.
+#include "learner/train.h"
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "learner/agent_eval.h"
+
+namespace rpl::learner {
+namespace {
+
+using ::testing::HasSubstr;
+
+TrainConfig Tiny(policy::AgentKind kind) {
+  TrainConfig c;
+  c.agent = kind;
+  c.train_cycle = "artemis_urban";
+  c.eval_cycle = "artemis_urban";
+  c.cycles = 2;
+  c.learn_every_steps = 250;
+  c.batch_transitions = 60;
+  c.min_replay_sequences = 10;
+  c.checkpoint_every = 1;
+  c.final_eval_runs = 2;
+  c.final_eval_cycles = {"artemis_urban"};
+  c.critic_loss_threshold = 1e9;  // switch the residual on at the first update
+  c.mpo.hidden_sizes = {16};
+  c.mpo.num_samples = 4;
+  c.seed = 5;
+  return c;
+}
+
+std::vector<std::string> Lines(const std::string& path) {
+  std::ifstream in(path);
+  std::vector<std::string> lines;
+  std::string l;
+  while (std::getline(in, l)) lines.push_back(l);
+  return lines;
+}
+
+std::string OutDir() {
+  auto d = std::filesystem::path(::testing::TempDir()) /
+           (std::string("train_") + ::testing::UnitTest::GetInstance()->current_test_info()->name());
+  std::filesystem::remove_all(d);
+  return d.string();
+}
+
+TEST(TrainTest, WritesCurvePolicyCheckpointAndTable2) {
+  const std::string out = OutDir();
+  int rows = 0;
+  ASSERT_TRUE(RunTraining(Tiny(policy::AgentKind::kRpl), out, false,
+                          [&](const CurveRow& r) {
+                            ++rows;
+                            EXPECT_GT(r.eval_mpg, 3.0);
+                            EXPECT_GT(r.updates, 0);
+                          })
+                  .ok());
+  EXPECT_EQ(rows, 2);
+  std::vector<std::string> curve = Lines(out + "/curve.csv");
+  ASSERT_EQ(curve.size(), 3u);
+  EXPECT_EQ(curve[0], kCurveHeader);
+  EXPECT_THAT(curve[2], ::testing::StartsWith("2,"));
+  auto p = LoadAgentPolicy(out + "/policy.rplw");
+  ASSERT_TRUE(p.ok()) << p.status();
+  EXPECT_EQ(p->kind, policy::AgentKind::kRpl);
+  EXPECT_TRUE(p->residual_active);
+  for (const char* f : {"/checkpoint/networks.rplw", "/checkpoint/learner_state.bin",
+                        "/checkpoint/replay.rplr", "/checkpoint/trainer_state.txt",
+                        "/table2.md", "/table2.json"}) {
+    EXPECT_TRUE(std::filesystem::exists(out + f)) << f;
+  }
+  EXPECT_THAT(Lines(out + "/table2.md")[2], HasSubstr("| artemis_urban | baseline | 2 |"));
+}
+
+TEST(TrainTest, ResumeContinuesWhereTheCheckpointStopped) {
+  const std::string out = OutDir();
+  TrainConfig c = Tiny(policy::AgentKind::kRl);
+  ASSERT_TRUE(RunTraining(c, out, false, nullptr).ok());
+  std::vector<std::string> first = Lines(out + "/curve.csv");
+  c.cycles = 3;
+  ASSERT_TRUE(RunTraining(c, out, /*resume=*/true, nullptr).ok());
+  std::vector<std::string> resumed = Lines(out + "/curve.csv");
+  ASSERT_EQ(resumed.size(), 4u);
+  EXPECT_EQ(resumed[1], first[1]);
+  EXPECT_EQ(resumed[2], first[2]);
+  EXPECT_THAT(resumed[3], ::testing::StartsWith("3,"));
+}
+
+TEST(TrainTest, CorruptCheckpointIsAClearError) {
+  const std::string out = OutDir();
+  TrainConfig c = Tiny(policy::AgentKind::kRl);
+  c.cycles = 1;
+  ASSERT_TRUE(RunTraining(c, out, false, nullptr).ok());
+  std::ofstream(out + "/checkpoint/networks.rplw", std::ios::trunc) << "garbage";
+  absl::Status s = RunTraining(c, out, true, nullptr);
+  ASSERT_FALSE(s.ok());
+  EXPECT_THAT(std::string(s.message()), HasSubstr("networks.rplw"));
+}
+
+TEST(TrainTest, ConfigFileIsStrict) {
+  const std::string dir = OutDir();
+  std::filesystem::create_directories(dir);
+  std::string p = dir + "/t.yaml";
+  std::ofstream(p) << "agent: rpl\nmpo:\n  hidden_sizes: [32, 32]\n  num_sample: 4\n";
+  auto c = LoadTrainConfig(p);
+  ASSERT_FALSE(c.ok());
+  EXPECT_THAT(std::string(c.status().message()), HasSubstr(":4: unknown key 'mpo.num_sample'"));
+  std::ofstream(p, std::ios::trunc) << "agent: ppo\n";
+  EXPECT_THAT(std::string(LoadTrainConfig(p).status().message()), HasSubstr("'ppo'"));
+  std::ofstream(p, std::ios::trunc) << "cycles: 3\nsim:\n  reward:\n    w_fuel: 2\nmpo:\n  hidden_sizes: [8]\n";
+  auto ok = LoadTrainConfig(p);
+  ASSERT_TRUE(ok.ok()) << ok.status();
+  EXPECT_EQ(ok->cycles, 3);
+  EXPECT_EQ(ok->sim.reward.w_fuel, 2.0);
+  EXPECT_EQ(ok->mpo.hidden_sizes, (std::vector<int64_t>{8}));
+}
+
+}  // namespace
+}  // namespace rpl::learner
