@@ -65,6 +65,72 @@ TEST(MpoLearnerTest, ConvergesToTheKnownOptimumOfAOneStepProblem) {
   EXPECT_EQ(mode.gear, 2);
 }
 
+// A contextual bandit seen through multi-step sequences: the observation is random each step
+// and independent of the actions, reward -(torque - 0.5 obs)^2 - 0.5 [gear != +1], bootstrapped
+// with discount gamma through Retrace. The optimum depends on the state.
+double ContextualError(double gamma, int length, int updates, int* gear_ok) {
+  MpoConfig c = ToyConfig();
+  c.hidden_sizes = {64, 64};
+  c.actor_learning_rate = 1e-3;
+  c.critic_learning_rate = 1e-3;
+  c.target_update_period = 20;
+  c.discount = gamma;
+  auto made = MpoLearner::Create(2, c, false);
+  EXPECT_TRUE(made.ok());
+  MpoLearner& l = **made;
+  policy::PolicyRng rng(1);
+  const StepLayout& lay = l.layout();
+  const int seqs = 32;
+  for (int u = 0; u < updates; ++u) {
+    SequenceBatch b;
+    b.num_sequences = seqs;
+    b.length = length;
+    b.data.assign(size_t(seqs) * length * lay.width(), 0.0f);
+    Eigen::MatrixXf obs(2, seqs * length);
+    for (int k = 0; k < seqs * length; ++k) {
+      obs(0, k) = static_cast<float>(2 * rng.Uniform() - 1);
+      obs(1, k) = 0.3f;
+    }
+    policy::HybridDistribution d = l.Policy(obs);
+    for (int k = 0; k < seqs * length; ++k) {
+      float* st = &b.data[size_t(k) * lay.width()];
+      policy::HybridAction a = policy::Sample(d, k, rng);
+      double t = std::clamp(a.torque, -1.0, 1.0);
+      st[0] = obs(0, k);
+      st[1] = obs(1, k);
+      st[lay.torque()] = static_cast<float>(a.torque);
+      st[lay.gear()] = static_cast<float>(a.gear);
+      st[lay.reward()] = static_cast<float>(-(t - 0.5 * obs(0, k)) * (t - 0.5 * obs(0, k)) -
+                                            (a.gear != 2 ? 0.5 : 0.0));
+      st[lay.discount()] = static_cast<float>(gamma);
+      st[lay.log_prob()] = static_cast<float>(d.LogProb(k, a.torque, a.gear));
+    }
+    EXPECT_TRUE(l.Update(b).ok());
+  }
+  double err = 0;
+  *gear_ok = 0;
+  for (int k = 0; k <= 20; ++k) {
+    Eigen::MatrixXf o(2, 1);
+    o << -1.0f + 0.1f * k, 0.3f;
+    policy::HybridAction m = policy::Mode(l.Policy(o), 0);
+    err += std::abs(m.torque - 0.5 * o(0, 0)) / 21;
+    *gear_ok += m.gear == 2;
+  }
+  return err;
+}
+
+TEST(MpoLearnerTest, LearnsAStateDependentOptimumFromOneStepSequences) {
+  int gear_ok;
+  EXPECT_LT(ContextualError(0.0, 2, 800, &gear_ok), 0.06);
+  EXPECT_EQ(gear_ok, 21);
+}
+
+TEST(MpoLearnerTest, LearnsTheSameOptimumThroughBootstrappedMultiStepReturns) {
+  int gear_ok;
+  EXPECT_LT(ContextualError(0.9, 8, 800, &gear_ok), 0.08);
+  EXPECT_EQ(gear_ok, 21);
+}
+
 TEST(MpoLearnerTest, ResidualActorStartsAtZeroMean) {
   MpoConfig c = ToyConfig();
   c.initial_keep_gear_logit = 2.0;
