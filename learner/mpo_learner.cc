@@ -201,7 +201,7 @@ Eigen::VectorXf MpoLearner::EvaluateCritic(const policy::Mlp& net, const Eigen::
   return q;
 }
 
-absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch) {
+absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool train_policy) {
   const int b = batch.num_sequences, len = batch.length, t_len = len - 1;
   const int w = layout_.width(), os = layout_.obs_size, m = config_.num_samples;
   if (b < 1 || len < 2 || batch.data.size() != size_t(b) * len * w) {
@@ -318,6 +318,19 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch) {
   std::vector<float> grads = critic_.Gradients();
   st.critic_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
   RETURN_IF_ERROR(critic_opt_->Step(&critic_, grads));
+
+  if (!train_policy) {
+    ++updates_;
+    if (updates_ % config_.target_update_period == 0) {
+      RETURN_IF_ERROR(target_critic_.CopyFrom(critic_));
+    }
+    st.update = updates_;
+    st.temperature = Softplus(dual_raw_[0]) + kMinDual;
+    st.alpha_mean = Softplus(dual_raw_[1]) + kMinDual;
+    st.alpha_std = Softplus(dual_raw_[2]) + kMinDual;
+    st.alpha_gear = Softplus(dual_raw_[3]) + kMinDual;
+    return st;
+  }
 
   // 3. E-step on the first T states of each sequence.
   Eigen::ArrayXXd q_e(bt, m);

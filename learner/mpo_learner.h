@@ -95,8 +95,10 @@ class MpoLearner {
   static absl::StatusOr<std::unique_ptr<MpoLearner>> Create(int obs_size, const MpoConfig& config,
                                                             bool residual);
 
-  // One gradient update. InvalidArgument if the batch's shape does not match.
-  absl::StatusOr<UpdateStats> Update(const SequenceBatch& batch);
+  // One gradient update. With `train_policy` false only the critic learns (the RPL agent before
+  // its residual is applied: the replay holds no information about the residual's effect yet).
+  // InvalidArgument if the batch's shape does not match.
+  absl::StatusOr<UpdateStats> Update(const SequenceBatch& batch, bool train_policy = true);
 
   // The online policy at observations (obs_size x B).
   policy::HybridDistribution Policy(const Eigen::MatrixXf& obs) const;

@@ -358,7 +358,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
           batch.length = config.sequence_length;
           batch.data.reserve(size_t(batch.num_sequences) * batch.length * layout.width());
           for (const auto& s : sample) batch.data.insert(batch.data.end(), s.data.begin(), s.data.end());
-          ASSIGN_OR_RETURN(UpdateStats st, learner->Update(batch));
+          const bool train_policy = kind == policy::AgentKind::kRl || state.residual_active;
+          ASSIGN_OR_RETURN(UpdateStats st, learner->Update(batch, train_policy));
           last_critic_loss = st.critic_loss;
           last_temperature = st.temperature;
           state.critic_loss_ema =
