@@ -36,9 +36,10 @@ int RunEval(const std::string& config_path, const std::string& policy,
   auto config = LoadConfig(config_path);
   if (!config.ok()) return Fail(config.status());
   absl::StatusOr<fleet_sim::EvalResult> r;
-  if (policy == "baseline" || policy == "shift-schedule") {
-    options.policy = policy == "baseline" ? fleet_sim::BuiltinPolicy::kBaseline
-                                          : fleet_sim::BuiltinPolicy::kShiftSchedule;
+  if (policy == "baseline" || policy == "shift-schedule" || policy == "gear-oracle") {
+    options.policy = policy == "baseline"         ? fleet_sim::BuiltinPolicy::kBaseline
+                     : policy == "shift-schedule" ? fleet_sim::BuiltinPolicy::kShiftSchedule
+                                                  : fleet_sim::BuiltinPolicy::kGearOracle;
     r = fleet_sim::RunEvaluation(*config, options);
   } else {
     // A policy file, or a training output directory holding policy.rplw.
@@ -47,7 +48,8 @@ int RunEval(const std::string& config_path, const std::string& policy,
     if (!std::filesystem::exists(path)) {
       return Fail(absl::InvalidArgumentError(
           "--policy " + policy +
-          ": not 'baseline', 'shift-schedule', a policy file or a training directory"));
+          ": not 'baseline', 'shift-schedule', 'gear-oracle', a policy file or a training "
+            "directory"));
     }
     if (!options.trace_path.empty()) {
       return Fail(absl::InvalidArgumentError("--trace is available for the built-in policies"));
@@ -219,7 +221,7 @@ int main(int argc, char** argv) {
   fleet_sim::EvalOptions eval_options;
   eval->add_option("--config", eval_config, "Simulator config (YAML)");
   eval->add_option("--policy", policy,
-                   "baseline | shift-schedule | a policy file | a training directory")
+                   "baseline | shift-schedule | gear-oracle | a policy file | a training directory")
       ->capture_default_str();
   eval->add_option("--cycle", eval_options.cycle, "Cycle name, CSV path, or NAME+NAME")
       ->capture_default_str();
@@ -234,6 +236,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   eval->add_option("--downshift-rpm", eval_options.downshift_rpm, "shift-schedule: downshift below")
       ->capture_default_str();
+  eval->add_option("--oracle-shift-cost", eval_options.oracle_shift_cost_g,
+                   "gear-oracle: grams of fuel one shift is worth (default: the source's q_c * dt)");
   eval->add_flag("--json", as_json, "Print JSON");
 
   // rpl train

@@ -4,6 +4,7 @@ add_library(rpl_fleet_sim
   engine.cc
   eval.cc
   fleet.cc
+  gear_oracle.cc
   gearbox.cc
   road.cc
   world.cc
@@ -16,6 +17,7 @@ rpl_test(fleet_sim_test
     cycle_test.cc
     engine_test.cc
     fleet_test.cc
+    gear_oracle_test.cc
     gearbox_test.cc
     physics_test.cc
   LIBS rpl_fleet_sim)

@@ -6,6 +6,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
+#include "fleet_sim/gear_oracle.h"
+#include "fleet_sim/powertrain.h"
 
 namespace rpl::fleet_sim {
 
@@ -17,6 +19,55 @@ void MeanStd(const std::vector<double>& x, double* mean, double* std) {
   for (double v : x) ss += (v - *mean) * (v - *mean);
   *std = x.size() > 1 ? std::sqrt(ss / (x.size() - 1)) : 0.0;
 }
+
+const char* BuiltinPolicyName(BuiltinPolicy policy) {
+  switch (policy) {
+    case BuiltinPolicy::kBaseline:
+      return "baseline";
+    case BuiltinPolicy::kShiftSchedule:
+      return "shift-schedule";
+    case BuiltinPolicy::kGearOracle:
+      return "gear-oracle";
+  }
+  return "?";
+}
+
+namespace {
+
+// The gear oracle's plans: drive the source once, then plan each truck's gears offline.
+std::vector<GearPlan> PlanOracleGears(std::shared_ptr<const World> world,
+                                      const std::vector<VehicleSpec>& specs,
+                                      double shift_cost_g) {
+  Fleet fleet(world, specs, /*auto_reset=*/false);
+  const int n = fleet.size();
+  std::vector<std::vector<TrajectoryStep>> traj(n);
+  std::vector<int> start_gear(n);
+  for (int i = 0; i < n; ++i) start_gear[i] = fleet.gear(i);
+  std::vector<double> torque(n), speed(n), load(n);
+  std::vector<int> gear_change(n);
+  StepOutputs out;
+  while (!fleet.all_finished()) {
+    fleet.SourceActions(torque.data(), gear_change.data());
+    for (int i = 0; i < n; ++i) {
+      speed[i] = fleet.speed_mps(i);
+      load[i] = fleet.RoadLoad(i);
+    }
+    std::vector<uint8_t> was_finished(n);
+    for (int i = 0; i < n; ++i) was_finished[i] = fleet.finished(i);
+    fleet.Step(torque.data(), gear_change.data(), &out);
+    for (int i = 0; i < n; ++i) {
+      if (!was_finished[i]) traj[i].push_back({speed[i], fleet.accel_mps2(i), load[i]});
+    }
+    fleet.TakeFinished();
+  }
+  std::vector<GearPlan> plans(n);
+  for (int i = 0; i < n; ++i) {
+    plans[i] = PlanGears(*world, fleet.params(i), start_gear[i], traj[i], shift_cost_g);
+  }
+  return plans;
+}
+
+}  // namespace
 
 absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOptions& options) {
   if (options.runs < 1) {
@@ -40,17 +91,36 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
     trace << "\n";
   }
 
-  Fleet fleet(world, MakeFleetSpecs(config, options.runs, 1, options.seed, options.noise),
-              /*auto_reset=*/false);
+  const std::vector<VehicleSpec> specs =
+      MakeFleetSpecs(config, options.runs, 1, options.seed, options.noise);
+  std::vector<GearPlan> plans;
+  if (options.policy == BuiltinPolicy::kGearOracle) {
+    const double q =
+        options.oracle_shift_cost_g >= 0.0
+            ? options.oracle_shift_cost_g
+            : config.source_policy.shift_cost_g_per_s * config.dt_s;
+    plans = PlanOracleGears(world, specs, q);
+  }
+  Fleet fleet(world, specs, /*auto_reset=*/false);
   const int n = fleet.size();
   std::vector<double> torque(n);
   std::vector<int> gear_change(n);
   StepOutputs out;
   std::vector<EpisodeMetrics> per_run(n);
   char line[512];
+  size_t step = 0;
   while (!fleet.all_finished()) {
     if (options.policy == BuiltinPolicy::kBaseline) {
       fleet.SourceActions(torque.data(), gear_change.data());
+    } else if (options.policy == BuiltinPolicy::kGearOracle) {
+      for (int i = 0; i < n; ++i) {
+        const auto& plan = plans[i].gear_change;
+        const int u = step < plan.size() ? plan[step] : 0;
+        const int g = SaturateGear(*world, fleet.gear(i), u, fleet.speed_mps(i));
+        gear_change[i] = g - fleet.gear(i);
+        torque[i] = InverseDynamicsTorqueNm(*world, fleet.params(i), g, fleet.speed_mps(i),
+                                            fleet.desired_accel_mps2(i), fleet.RoadLoad(i));
+      }
     } else {
       fleet.ScheduleActions(options.upshift_rpm, options.downshift_rpm, torque.data(),
                             gear_change.data());
@@ -73,6 +143,7 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
       trace << "\n";
     }
     for (auto& [i, m] : fleet.TakeFinished()) per_run[i] = m;
+    ++step;
   }
   if (trace.is_open()) {
     trace.close();
@@ -81,9 +152,8 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
     }
   }
 
-  return Summarize(options.cycle,
-                   options.policy == BuiltinPolicy::kBaseline ? "baseline" : "shift-schedule",
-                   cycle_km, std::move(per_run));
+  return Summarize(options.cycle, BuiltinPolicyName(options.policy), cycle_km,
+                   std::move(per_run));
 }
 
 EvalResult Summarize(std::string cycle, std::string policy, double cycle_distance_km,

@@ -16,6 +16,7 @@ namespace rpl::fleet_sim {
 enum class BuiltinPolicy {
   kBaseline,       // the fuel-optimal source policy (torque inversion + fuel-optimal gear)
   kShiftSchedule,  // torque inversion + fixed engine-speed shift schedule
+  kGearOracle,     // torque inversion + the offline fuel-optimal gear plan (gear_oracle.h)
 };
 
 struct EvalOptions {
@@ -26,6 +27,7 @@ struct EvalOptions {
   BuiltinPolicy policy = BuiltinPolicy::kBaseline;
   double upshift_rpm = 1800.0;    // kShiftSchedule only
   double downshift_rpm = 1100.0;  // kShiftSchedule only
+  double oracle_shift_cost_g = -1.0;  // kGearOracle only; < 0: the source's q_c * dt
   std::string trace_path;         // per-step CSV of run 0 when not empty
 };
 
@@ -43,6 +45,8 @@ struct EvalResult {
 
 // Loads the world for `options.cycle` and runs the evaluation. Errors: an unknown or
 // malformed cycle, engine or gearbox file (naming it), runs < 1, an unwritable trace file.
+const char* BuiltinPolicyName(BuiltinPolicy policy);  // baseline, shift-schedule, gear-oracle
+
 absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOptions& options);
 
 // The Table 2 row of finished runs: means, MPG's standard deviation, collisions, least gap.
