@@ -86,11 +86,12 @@ struct SourcePolicyConfig {
 
 struct RewardConfig {
   // Weights of eq. (2). Each term is normalised to [0, 1] before weighting.
-  double w_accel = 1.0;
+  // Chosen so that what the reward prefers is what saves fuel in this model (fleet_sim/README.md).
+  double w_accel = 4.0;
   double w_torque = 0.05;
   double w_fuel = 0.5;
-  double w_gear = 0.05;
-  double w_power_reserve = 0.1;
+  double w_gear = 0.01;
+  double w_power_reserve = 0.005;
   // Delta A_max of eq. (2).
   double accel_error_max_mps2 = 2.0;
 };

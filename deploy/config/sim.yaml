@@ -44,11 +44,11 @@ lead:
 source_policy:
   shift_cost_g_per_s: 0.2
 reward:
-  w_accel: 1.0
+  w_accel: 4.0            # see fleet_sim/README.md, "Reward weights"
   w_torque: 0.05
   w_fuel: 0.5
-  w_gear: 0.05
-  w_power_reserve: 0.1
+  w_gear: 0.01
+  w_power_reserve: 0.005
   accel_error_max_mps2: 2.0
 fleet:
   mass_kg: []               # [min, max] per-vehicle range for batched fleets; [] = mass_kg
