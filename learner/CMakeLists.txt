@@ -35,3 +35,6 @@ add_library(rpl_learner_train train.cc)
 target_link_libraries(rpl_learner_train PUBLIC rpl_learner rpl_replay)
 
 rpl_test(learner_train_test SOURCES train_test.cc LIBS rpl_learner_train)
+
+# Learning on the truck (about a minute on two cores).
+rpl_test(learner_learning_test SOURCES learning_test.cc LIBS rpl_learner_train)

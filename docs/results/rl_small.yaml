@@ -1,0 +1,17 @@
+# RL agent from scratch, the settings behind docs/results.md (small networks).
+# rpl train --config docs/results/rl_small.yaml --out runs/rl_small
+agent: rl
+cycles: 100
+learn_every_steps: 250
+updates_per_learn: 1
+batch_transitions: 1024        # paper: 3072
+sequence_length: 16
+replay_max_sequences: 20000
+min_replay_sequences: 100
+final_eval_runs: 25
+final_eval_cycles: [ftp75+hudds, artemis_urban, wltc3b_hd]
+checkpoint_every: 10
+seed: 1
+mpo:
+  hidden_sizes: [128, 128]     # paper: 3 x 256
+  num_samples: 20              # paper: 40

@@ -1,0 +1,63 @@
+// Learning on the truck: the RPL agent with the settings of docs/results.md, a few training
+// cycles of noisy FTP-75+HUDDS, fixed seed.
+//
+// What it checks is what this simulator allows (docs/results.md, "How much there is to gain"):
+// the gear oracle bounds any gear policy's gain at +0.46 %, and torque deviations only lose, so
+// the test asks for no negative transfer once the residual is on: every evaluation within
+// 0.1 % of the baseline's MPG, acceleration tracking kept, the critic learning. An agent that
+// optimises the wrong objective fails it within these cycles (checked: the myopic gamma = 0
+// agent on the reward weights this project started from drops 0.6 % by cycle 4).
+#include <filesystem>
+
+#include "fleet_sim/eval.h"
+#include "gtest/gtest.h"
+#include "learner/train.h"
+
+namespace rpl::learner {
+namespace {
+
+TrainConfig ResultsSettings() {
+  TrainConfig c;
+  c.agent = policy::AgentKind::kRpl;
+  c.cycles = 8;
+  c.batch_transitions = 1024;
+  c.replay_max_sequences = 20000;
+  c.final_eval_runs = 2;
+  c.final_eval_cycles = {"ftp75+hudds"};
+  c.checkpoint_every = 100;
+  c.mpo.hidden_sizes = {128, 128};
+  c.mpo.num_samples = 20;
+  c.mpo.discount = 0.95;
+  c.mpo.epsilon_mean = 0.001;
+  c.mpo.initial_std = 0.011;
+  c.seed = 1;
+  return c;
+}
+
+TEST(LearningTest, RplOnTheTruckKeepsTheBaselineOnceTheResidualIsOn) {
+  const std::string out =
+      (std::filesystem::path(::testing::TempDir()) / "learning_rpl").string();
+  std::filesystem::remove_all(out);
+  const TrainConfig c = ResultsSettings();
+  auto base = fleet_sim::RunEvaluation(c.sim, fleet_sim::EvalOptions());
+  ASSERT_TRUE(base.ok()) << base.status();
+  std::vector<CurveRow> rows;
+  absl::Status s = RunTraining(c, out, false, [&](const CurveRow& r) { rows.push_back(r); });
+  ASSERT_TRUE(s.ok()) << s;
+  ASSERT_EQ(rows.size(), 8u);
+  int active = 0;
+  double first_active_loss = -1.0;
+  for (const CurveRow& r : rows) {
+    if (!r.residual_active) continue;
+    ++active;
+    if (first_active_loss < 0) first_active_loss = r.critic_loss;
+    EXPECT_GT(r.eval_mpg, base->mpg_mean * 0.999) << "cycle " << r.cycle;
+    EXPECT_LT(r.eval_accel_rmse, 0.03) << "cycle " << r.cycle;
+  }
+  EXPECT_GE(active, 6) << "the critic-loss guard never let the residual on";
+  EXPECT_LT(rows.back().critic_loss, first_active_loss);
+  std::filesystem::remove_all(out);
+}
+
+}  // namespace
+}  // namespace rpl::learner

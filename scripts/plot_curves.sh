@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Plots evaluated MPG per training cycle (the paper's Figure 3) from rpl train outputs.
+#   scripts/plot_curves.sh OUT.png BASELINE_MPG LABEL=DIR [LABEL=DIR ...]
+# Each DIR holds the curve.csv that `rpl train --out DIR` writes. Needs gnuplot.
+set -euo pipefail
+if [ $# -lt 3 ]; then
+  echo "usage: $0 OUT.png BASELINE_MPG LABEL=DIR [LABEL=DIR ...]" >&2
+  exit 2
+fi
+out=$1 baseline=$2
+shift 2
+command -v gnuplot >/dev/null || { echo "plot_curves: gnuplot is not installed (apt-get install gnuplot-nox)" >&2; exit 1; }
+plots="${baseline} with lines dt 2 lw 2 lc rgb 'black' title 'baseline (source policy)'"
+for spec in "$@"; do
+  label=${spec%%=*} dir=${spec#*=}
+  [ -f "$dir/curve.csv" ] || { echo "plot_curves: $dir/curve.csv not found" >&2; exit 2; }
+  plots+=", '$dir/curve.csv' using 1:3 with linespoints pt 7 ps 0.5 lw 1.5 title '$label'"
+done
+gnuplot <<GP
+set terminal pngcairo size 900,500 font 'Sans,11'
+set output '$out'
+set datafile separator ','
+set key bottom right
+set grid
+set xlabel 'training cycle (noisy FTP-75+HUDDS)'
+set ylabel 'evaluated MPG (noise-free FTP-75+HUDDS, mode action)'
+plot $plots
+GP
+echo "plot_curves: wrote $out"
