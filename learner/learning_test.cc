@@ -6,7 +6,7 @@
 // the test asks for no negative transfer once the residual is on: every evaluation within
 // 0.1 % of the baseline's MPG, acceleration tracking kept, the critic learning. An agent that
 // optimises the wrong objective fails it within these cycles (checked: the myopic gamma = 0
-// agent on the reward weights this project started from drops 0.6 % by cycle 4).
+// agent on the reward weights this project started from fails it from cycle 4 on).
 #include <filesystem>
 
 #include "fleet_sim/eval.h"
