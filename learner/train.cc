@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
@@ -55,6 +56,8 @@ struct TrainerState {
   bool residual_active = false;
   double critic_loss_ema = -1.0;  // < 0: no update yet
   uint64_t rng_state = 0;
+  int best_cycle = 0;  // 0: none selected yet
+  double best_mpg = 0.0;
 };
 
 absl::Status SaveTrainerState(const std::string& path, const TrainerState& s) {
@@ -63,7 +66,8 @@ absl::Status SaveTrainerState(const std::string& path, const TrainerState& s) {
     std::ofstream out(tmp, std::ios::trunc);
     out.precision(17);
     out << "next_cycle " << s.next_cycle << "\nresidual_active " << s.residual_active
-        << "\ncritic_loss_ema " << s.critic_loss_ema << "\nrng_state " << s.rng_state << "\n";
+        << "\ncritic_loss_ema " << s.critic_loss_ema << "\nrng_state " << s.rng_state
+        << "\nbest_cycle " << s.best_cycle << "\nbest_mpg " << s.best_mpg << "\n";
     if (!out) return absl::InternalError(absl::StrCat(tmp, ": cannot write"));
   }
   std::error_code ec;
@@ -87,13 +91,17 @@ absl::StatusOr<TrainerState> LoadTrainerState(const std::string& path) {
       in >> s.critic_loss_ema;
     } else if (key == "rng_state") {
       in >> s.rng_state;
+    } else if (key == "best_cycle") {
+      in >> s.best_cycle;
+    } else if (key == "best_mpg") {
+      in >> s.best_mpg;
     } else {
       return absl::InvalidArgumentError(absl::StrCat(path, ": unknown entry '", key, "'"));
     }
     if (!in) return absl::InvalidArgumentError(absl::StrCat(path, ": bad value for '", key, "'"));
     ++seen;
   }
-  if (seen != 4 || s.next_cycle < 1) {
+  if (seen != 6 || s.next_cycle < 1 || s.best_cycle < 0 || s.best_cycle >= s.next_cycle) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": incomplete trainer state"));
   }
   return s;
@@ -108,18 +116,19 @@ std::string Row(const CurveRow& r) {
   return buf;
 }
 
-std::string Table2Markdown(const std::vector<std::pair<fleet_sim::EvalResult,
-                                                       fleet_sim::EvalResult>>& rows) {
+// Rows grouped per cycle: the baseline first, then the agents.
+std::string Table2Markdown(const std::vector<std::vector<fleet_sim::EvalResult>>& groups) {
   std::ostringstream md;
   md << "| cycle | policy | runs | MPG | vs baseline | accel RMSE (m/s^2) | shifts | "
         "travel time (s) |\n|---|---|---|---|---|---|---|---|\n";
   char buf[512];
-  for (const auto& [base, agent] : rows) {
-    for (const auto* r : {&base, &agent}) {
-      double diff = 100.0 * (r->mpg_mean / base.mpg_mean - 1.0);
+  for (const auto& group : groups) {
+    const fleet_sim::EvalResult& base = group.front();
+    for (const auto& r : group) {
+      double diff = 100.0 * (r.mpg_mean / base.mpg_mean - 1.0);
       std::snprintf(buf, sizeof(buf), "| %s | %s | %d | %.3f ± %.3f | %+.2f %% | %.3f | %.1f | %.1f |\n",
-                    r->cycle.c_str(), r->policy.c_str(), r->runs, r->mpg_mean, r->mpg_std, diff,
-                    r->accel_rmse, r->shifts_mean, r->travel_time_s_mean);
+                    r.cycle.c_str(), r.policy.c_str(), r.runs, r.mpg_mean, r.mpg_std, diff,
+                    r.accel_rmse, r.shifts_mean, r.travel_time_s_mean);
       md << buf;
     }
   }
@@ -163,6 +172,7 @@ absl::Status TrainConfig::Validate() const {
   }
   RETURN_IF_ERROR(Positive("checkpoint_every", checkpoint_every));
   RETURN_IF_ERROR(Positive("final_eval_runs", final_eval_runs));
+  RETURN_IF_ERROR(Positive("select_max_accel_rmse", select_max_accel_rmse));
   return absl::OkStatus();
 }
 
@@ -191,6 +201,7 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   root.Read("checkpoint_every", &c.checkpoint_every);
   root.Read("final_eval_runs", &c.final_eval_runs);
   root.Read("final_eval_cycles", &c.final_eval_cycles);
+  root.Read("select_max_accel_rmse", &c.select_max_accel_rmse);
   root.Read("seed", &c.seed);
   fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
 
@@ -401,6 +412,13 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     }
     RETURN_IF_ERROR(policy::SaveWeights(out_dir + "/policy.rplw",
                                         PolicyToWeights(agent, learner->num_updates())));
+    if (eval.accel_rmse <= config.select_max_accel_rmse &&
+        (state.best_cycle == 0 || eval.mpg_mean > state.best_mpg)) {
+      state.best_cycle = cycle;
+      state.best_mpg = eval.mpg_mean;
+      RETURN_IF_ERROR(policy::SaveWeights(out_dir + "/best_policy.rplw",
+                                          PolicyToWeights(agent, learner->num_updates())));
+    }
     state.next_cycle = cycle + 1;
     state.rng_state = rng.state();
     if (cycle % config.checkpoint_every == 0 || cycle == config.cycles) {
@@ -414,23 +432,41 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   // Final Table 2: the baseline and the agent on each cycle, noisy runs.
   AgentPolicy agent{kind, learner->actor(), controller, mpo.policy,
                     kind == policy::AgentKind::kRl || state.residual_active};
-  std::vector<std::pair<EvalResult, EvalResult>> rows;
+  std::optional<AgentPolicy> best;
+  if (state.best_cycle > 0) {
+    ASSIGN_OR_RETURN(AgentPolicy b, LoadAgentPolicy(out_dir + "/best_policy.rplw"));
+    best = std::move(b);
+  }
+  std::vector<std::vector<EvalResult>> rows;
   for (const std::string& c : config.final_eval_cycles) {
     EvalOptions eo;
     eo.cycle = c;
     eo.runs = config.final_eval_runs;
     eo.noise = true;
     eo.seed = 1;
+    std::vector<EvalResult> group;
     ASSIGN_OR_RETURN(EvalResult base, RunEvaluation(config.sim, eo));
+    group.push_back(std::move(base));
     ASSIGN_OR_RETURN(EvalResult mine, EvaluateAgent(config.sim, agent, eo));
-    rows.emplace_back(std::move(base), std::move(mine));
+    mine.policy = absl::StrCat(mine.policy, " (final, cycle ", config.cycles, ")");
+    group.push_back(std::move(mine));
+    if (best) {
+      ASSIGN_OR_RETURN(EvalResult sel, EvaluateAgent(config.sim, *best, eo));
+      sel.policy = absl::StrCat(sel.policy, " (selected, cycle ", state.best_cycle, ")");
+      group.push_back(std::move(sel));
+    }
+    rows.push_back(std::move(group));
   }
   std::ofstream md(out_dir + "/table2.md", std::ios::trunc);
   md << Table2Markdown(rows);
   std::ofstream js(out_dir + "/table2.json", std::ios::trunc);
   js << "[";
-  for (size_t k = 0; k < rows.size(); ++k) {
-    js << (k ? "," : "") << RowJson(rows[k].first) << "," << RowJson(rows[k].second);
+  bool first = true;
+  for (const auto& group : rows) {
+    for (const auto& r : group) {
+      js << (first ? "" : ",") << RowJson(r);
+      first = false;
+    }
   }
   js << "]\n";
   if (!md || !js) return absl::InternalError(absl::StrCat(out_dir, ": cannot write table2"));

@@ -43,6 +43,10 @@ struct TrainConfig {
   double critic_loss_threshold = 0.1;   // beta, Table 1
   double critic_loss_ema_rate = 0.05;   // weight of the newest update in the moving average
   int checkpoint_every = 5;             // cycles
+  // Version selection, as a fleet operator would gate a rollout: the policy of the cycle with
+  // the best evaluated MPG whose accel RMSE is at most this is kept as best_policy.rplw and
+  // gets its own Table 2 rows.
+  double select_max_accel_rmse = 0.55;
   // Final Table 2: runs per cycle (noisy) and the cycles.
   int final_eval_runs = 25;
   std::vector<std::string> final_eval_cycles = {"ftp75+hudds", "artemis_urban", "wltc3b_hd"};
@@ -64,7 +68,9 @@ struct CurveRow {
 };
 extern const char kCurveHeader[];
 
-// Runs (or, with `resume` and a checkpoint in out_dir, continues) training. `progress` is
+// Runs (or, with `resume` and a checkpoint in out_dir, continues) training. Writes
+// out_dir/curve.csv, policy.rplw (the latest policy), best_policy.rplw (the selected one),
+// checkpoint/, table2.md and table2.json. `progress` is
 // called after every cycle. Errors: a bad config, an unwritable out_dir, a corrupt or
 // mismatched checkpoint (named), and any simulator error.
 absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, bool resume,

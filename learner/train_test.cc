@@ -1,6 +1,7 @@
 // The training loop end to end on a short cycle with tiny networks: outputs, resume, errors.
 #include "learner/train.h"
 
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -69,10 +70,24 @@ TEST(TrainTest, WritesCurvePolicyCheckpointAndTable2) {
   EXPECT_TRUE(p->residual_active);
   for (const char* f : {"/checkpoint/networks.rplw", "/checkpoint/learner_state.bin",
                         "/checkpoint/replay.rplr", "/checkpoint/trainer_state.txt",
-                        "/table2.md", "/table2.json"}) {
+                        "/table2.md", "/table2.json", "/best_policy.rplw"}) {
     EXPECT_TRUE(std::filesystem::exists(out + f)) << f;
   }
-  EXPECT_THAT(Lines(out + "/table2.md")[2], HasSubstr("| artemis_urban | baseline | 2 |"));
+  std::vector<std::string> table = Lines(out + "/table2.md");
+  ASSERT_EQ(table.size(), 5u);
+  EXPECT_THAT(table[2], HasSubstr("| artemis_urban | baseline | 2 |"));
+  EXPECT_THAT(table[3], HasSubstr("| rpl (final, cycle 2) | 2 |"));
+  // The selected version is the cycle with the best evaluated MPG.
+  int best_cycle = 0;
+  double best_mpg = -1.0;
+  for (size_t k = 1; k < curve.size(); ++k) {
+    int cycle;
+    long long updates;
+    double mpg;
+    ASSERT_EQ(std::sscanf(curve[k].c_str(), "%d,%lld,%lf", &cycle, &updates, &mpg), 3);
+    if (mpg > best_mpg) best_mpg = mpg, best_cycle = cycle;
+  }
+  EXPECT_THAT(table[4], HasSubstr("| rpl (selected, cycle " + std::to_string(best_cycle) + ") |"));
 }
 
 TEST(TrainTest, ResumeContinuesWhereTheCheckpointStopped) {
