@@ -90,7 +90,7 @@ struct RewardConfig {
   double w_accel = 4.0;
   double w_torque = 0.05;
   double w_fuel = 0.5;
-  double w_gear = 0.01;
+  double w_gear = 0.03;
   double w_power_reserve = 0.005;
   // Delta A_max of eq. (2).
   double accel_error_max_mps2 = 2.0;

@@ -47,7 +47,7 @@ reward:
   w_accel: 4.0            # see fleet_sim/README.md, "Reward weights"
   w_torque: 0.05
   w_fuel: 0.5
-  w_gear: 0.01
+  w_gear: 0.03
   w_power_reserve: 0.005
   accel_error_max_mps2: 2.0
 fleet:
