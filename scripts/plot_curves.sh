@@ -8,6 +8,7 @@ if [ $# -lt 3 ]; then
   exit 2
 fi
 out=$1 baseline=$2
+# YRANGE=lo:hi in the environment fixes the y axis.
 shift 2
 command -v gnuplot >/dev/null || { echo "plot_curves: gnuplot is not installed (apt-get install gnuplot-nox)" >&2; exit 1; }
 plots="${baseline} with lines dt 2 lw 2 lc rgb 'black' title 'baseline (source policy)'"
@@ -17,11 +18,12 @@ for spec in "$@"; do
   plots+=", '$dir/curve.csv' using 1:3 with linespoints pt 7 ps 0.5 lw 1.5 title '$label'"
 done
 gnuplot <<GP
-set terminal pngcairo size 900,500 font 'Sans,11'
+set terminal pngcairo noenhanced size 900,500 font 'Sans,11'
 set output '$out'
 set datafile separator ','
 set key bottom right
 set grid
+${YRANGE:+set yrange [$YRANGE]}
 set xlabel 'training cycle (noisy FTP-75+HUDDS)'
 set ylabel 'evaluated MPG (noise-free FTP-75+HUDDS, mode action)'
 plot $plots
