@@ -36,5 +36,5 @@ target_link_libraries(rpl_learner_train PUBLIC rpl_learner rpl_replay)
 
 rpl_test(learner_train_test SOURCES train_test.cc LIBS rpl_learner_train)
 
-# Learning on the truck (about a minute on two cores).
+# Learning on the truck (20 training cycles, about a minute).
 rpl_test(learner_learning_test SOURCES learning_test.cc LIBS rpl_learner_train)

@@ -3,10 +3,13 @@
 //
 // What it checks is what this simulator allows (docs/results.md, "How much there is to gain"):
 // the gear oracle bounds any gear policy's gain at +0.46 %, and torque deviations only lose, so
-// the test asks for no negative transfer once the residual is on: every evaluation within
-// 0.1 % of the baseline's MPG, acceleration tracking kept, the critic learning. An agent that
+// the test asks for no negative transfer once the residual is on (every evaluation within
+// 0.1 % of the baseline's MPG, acceleration tracking kept, the critic learning) and for the
+// best evaluation to beat the baseline, by at least 0.005 % (the runs in docs/results.md are
+// +0.016 % by cycle 20 and +0.046 % at their best, cycle 47). An agent that
 // optimises the wrong objective fails it within these cycles (checked: the myopic gamma = 0
 // agent on the reward weights this project started from fails it from cycle 4 on).
+#include <algorithm>
 #include <filesystem>
 
 #include "fleet_sim/eval.h"
@@ -19,7 +22,7 @@ namespace {
 TrainConfig ResultsSettings() {
   TrainConfig c;
   c.agent = policy::AgentKind::kRpl;
-  c.cycles = 8;
+  c.cycles = 20;
   c.batch_transitions = 1024;
   c.replay_max_sequences = 20000;
   c.final_eval_runs = 2;
@@ -34,7 +37,7 @@ TrainConfig ResultsSettings() {
   return c;
 }
 
-TEST(LearningTest, RplOnTheTruckKeepsTheBaselineOnceTheResidualIsOn) {
+TEST(LearningTest, RplOnTheTruckKeepsTheBaselineAndBeatsIt) {
   const std::string out =
       (std::filesystem::path(::testing::TempDir()) / "learning_rpl").string();
   std::filesystem::remove_all(out);
@@ -44,17 +47,19 @@ TEST(LearningTest, RplOnTheTruckKeepsTheBaselineOnceTheResidualIsOn) {
   std::vector<CurveRow> rows;
   absl::Status s = RunTraining(c, out, false, [&](const CurveRow& r) { rows.push_back(r); });
   ASSERT_TRUE(s.ok()) << s;
-  ASSERT_EQ(rows.size(), 8u);
+  ASSERT_EQ(rows.size(), 20u);
   int active = 0;
-  double first_active_loss = -1.0;
+  double first_active_loss = -1.0, best_mpg = 0.0;
   for (const CurveRow& r : rows) {
     if (!r.residual_active) continue;
     ++active;
     if (first_active_loss < 0) first_active_loss = r.critic_loss;
+    best_mpg = std::max(best_mpg, r.eval_mpg);
     EXPECT_GT(r.eval_mpg, base->mpg_mean * 0.999) << "cycle " << r.cycle;
     EXPECT_LT(r.eval_accel_rmse, 0.03) << "cycle " << r.cycle;
   }
-  EXPECT_GE(active, 6) << "the critic-loss guard never let the residual on";
+  EXPECT_GE(active, 15) << "the critic-loss guard kept the residual off";
+  EXPECT_GT(best_mpg, base->mpg_mean * 1.00005) << "baseline " << base->mpg_mean;
   EXPECT_LT(rows.back().critic_loss, first_active_loss);
   std::filesystem::remove_all(out);
 }
