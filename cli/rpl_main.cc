@@ -5,6 +5,7 @@
 #include <string>
 
 #include "CLI/CLI.hpp"
+#include "common/allocator.h"
 #include "absl/status/status.h"
 #include "bench/sim_bench.h"
 #include "fleet_sim/config.h"
@@ -211,6 +212,7 @@ int RunInspect(const std::string& what, const std::string& config_path, bool as_
 }  // namespace
 
 int main(int argc, char** argv) {
+  rpl::TuneAllocatorForLargeBatches();
   CLI::App app{"rpl-powertrain: residual policy learning for truck powertrain control"};
   app.require_subcommand(1);
   bool as_json = false;

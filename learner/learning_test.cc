@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <filesystem>
 
+#include "common/allocator.h"
 #include "fleet_sim/eval.h"
 #include "gtest/gtest.h"
 #include "learner/train.h"
@@ -41,6 +42,7 @@ TEST(LearningTest, RplOnTheTruckKeepsTheBaselineAndBeatsIt) {
   const std::string out =
       (std::filesystem::path(::testing::TempDir()) / "learning_rpl").string();
   std::filesystem::remove_all(out);
+  TuneAllocatorForLargeBatches();
   const TrainConfig c = ResultsSettings();
   auto base = fleet_sim::RunEvaluation(c.sim, fleet_sim::EvalOptions());
   ASSERT_TRUE(base.ok()) << base.status();
