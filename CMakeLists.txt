@@ -47,8 +47,11 @@ function(rpl_test name)
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main GTest::gmock)
   target_compile_definitions(${name} PRIVATE RPL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     RPL_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  # Each build tree has its own temp dir (::testing::TempDir()), so that test runs in two
+  # checkouts on one machine never share files.
+  file(MAKE_DIRECTORY "${PROJECT_BINARY_DIR}/test_tmp")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
-    PROPERTIES ENVIRONMENT "RPL_DATA_DIR=${RPL_DATA_DIR}")
+    PROPERTIES ENVIRONMENT "RPL_DATA_DIR=${RPL_DATA_DIR};TEST_TMPDIR=${PROJECT_BINARY_DIR}/test_tmp")
 endfunction()
 
 add_subdirectory(common)

@@ -10,6 +10,8 @@
 // optimises the wrong objective fails it within these cycles (checked: the myopic gamma = 0
 // agent on the reward weights this project started from fails it from cycle 4 on).
 #include <algorithm>
+#include <unistd.h>
+
 #include <filesystem>
 
 #include "common/allocator.h"
@@ -40,7 +42,9 @@ TrainConfig ResultsSettings() {
 
 TEST(LearningTest, RplOnTheTruckKeepsTheBaselineAndBeatsIt) {
   const std::string out =
-      (std::filesystem::path(::testing::TempDir()) / "learning_rpl").string();
+      (std::filesystem::path(::testing::TempDir()) /
+       ("learning_rpl_" + std::to_string(::getpid())))
+          .string();
   std::filesystem::remove_all(out);
   TuneAllocatorForLargeBatches();
   const TrainConfig c = ResultsSettings();

@@ -1,6 +1,8 @@
 // The training loop end to end on a short cycle with tiny networks: outputs, resume, errors.
 #include "learner/train.h"
 
+#include <unistd.h>
+
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -44,7 +46,8 @@ std::vector<std::string> Lines(const std::string& path) {
 
 std::string OutDir() {
   auto d = std::filesystem::path(::testing::TempDir()) /
-           (std::string("train_") + ::testing::UnitTest::GetInstance()->current_test_info()->name());
+           (std::string("train_") + ::testing::UnitTest::GetInstance()->current_test_info()->name() +
+            "_" + std::to_string(::getpid()));
   std::filesystem::remove_all(d);
   return d.string();
 }
