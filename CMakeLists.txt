@@ -51,7 +51,8 @@ function(rpl_test name)
   # checkouts on one machine never share files.
   file(MAKE_DIRECTORY "${PROJECT_BINARY_DIR}/test_tmp")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
-    PROPERTIES ENVIRONMENT "RPL_DATA_DIR=${RPL_DATA_DIR};TEST_TMPDIR=${PROJECT_BINARY_DIR}/test_tmp")
+    PROPERTIES ENVIRONMENT "RPL_DATA_DIR=${RPL_DATA_DIR}"
+               ENVIRONMENT_MODIFICATION "TEST_TMPDIR=set:${PROJECT_BINARY_DIR}/test_tmp")
 endfunction()
 
 add_subdirectory(common)
