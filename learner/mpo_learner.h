@@ -29,6 +29,7 @@
 #include "policy/adam.h"
 #include "policy/hybrid_policy.h"
 #include "policy/mlp.h"
+#include "replay/step_layout.h"
 
 namespace rpl::learner {
 
@@ -63,15 +64,7 @@ struct MpoConfig {
 // Replayed sequences, contiguous: data[(s * length + t) * width + k]. Each step holds the
 // observation (obs_size floats), then torque, gear index, reward, discount, behaviour
 // log-probability of the stored action (see StepLayout).
-struct StepLayout {
-  int obs_size = 0;
-  int width() const { return obs_size + 5; }
-  int torque() const { return obs_size; }
-  int gear() const { return obs_size + 1; }
-  int reward() const { return obs_size + 2; }
-  int discount() const { return obs_size + 3; }
-  int log_prob() const { return obs_size + 4; }
-};
+using StepLayout = replay::StepLayout;  // replay/step_layout.h
 
 struct SequenceBatch {
   int num_sequences = 0;

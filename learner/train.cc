@@ -13,6 +13,8 @@
 #include "fleet_sim/eval.h"
 #include "fleet_sim/fleet.h"
 #include "learner/agent_eval.h"
+#include "replay/sequence_adder.h"
+#include "replay/step_layout.h"
 #include "replay/table.h"
 
 namespace rpl::learner {
@@ -29,27 +31,6 @@ absl::Status Positive(const char* field, double v) {
   return v > 0 ? absl::OkStatus()
                : absl::InvalidArgumentError(absl::StrCat(field, " (", v, ") must be > 0"));
 }
-
-// Gathers a step into sequences of `length` steps; consecutive sequences share one step.
-class SequenceAdder {
- public:
-  SequenceAdder(int length, int width) : length_(length), width_(width) {}
-  void Clear() { steps_.clear(); }
-  // Appends one step; returns true and fills `out` when a sequence is complete.
-  bool Add(const float* step, replay::Sequence* out) {
-    steps_.insert(steps_.end(), step, step + width_);
-    if (static_cast<int>(steps_.size()) < length_ * width_) return false;
-    out->length = length_;
-    out->width = width_;
-    out->data = steps_;
-    steps_.erase(steps_.begin(), steps_.end() - width_);
-    return true;
-  }
-
- private:
-  int length_, width_;
-  std::vector<float> steps_;
-};
 
 struct TrainerState {
   int next_cycle = 1;
@@ -305,7 +286,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
 
   const int seq_per_batch =
       (config.batch_transitions + config.sequence_length - 2) / (config.sequence_length - 1);
-  SequenceAdder adder(config.sequence_length, layout.width());
+  replay::SequenceAdder adder(config.sequence_length, layout.width());
   std::vector<float> step(layout.width());
   Eigen::MatrixXf obs(obs_size, 1);
   const auto start = std::chrono::steady_clock::now();
@@ -342,21 +323,16 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
       }
       policy::TruckCommand cmd = policy::MixAction(kind, controller, v, a, state.residual_active);
       fleet.Step(&cmd.torque_nm, &cmd.gear_change, &out);
-      std::copy(obs.data(), obs.data() + obs_size, step.begin());
-      step[layout.torque()] = static_cast<float>(a.torque);
-      step[layout.gear()] = static_cast<float>(a.gear);
-      step[layout.reward()] = static_cast<float>(out.reward[0]);
-      step[layout.discount()] = static_cast<float>(mpo.discount);
-      step[layout.log_prob()] = static_cast<float>(d.LogProb(0, a.torque, a.gear));
+      replay::EncodeStep(layout, obs.data(), a.torque, a.gear, out.reward[0], mpo.discount,
+                         d.LogProb(0, a.torque, a.gear), step.data());
       if (adder.Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
       if (fleet.all_finished()) {
         // The last state, for bootstrapping; its action fields are unused.
         policy::VehicleObservation last{fleet.speed_mps(0), fleet.accel_mps2(0),
                                         fleet.desired_accel_mps2(0), fleet.gear(0), 0.0, 0};
         fleet.SourceActions(&last.source_torque_nm, &last.source_gear_change);
-        policy::BuildObservation(kind, controller, last, step.data());
-        std::fill(step.begin() + obs_size, step.end(), 0.0f);
-        step[layout.gear()] = 1.0f;
+        policy::BuildObservation(kind, controller, last, obs.data());
+        replay::EncodeFinalStep(layout, obs.data(), mpo.discount, step.data());
         if (adder.Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
         for (auto& [i, m] : fleet.TakeFinished()) train_metrics = m;
       }

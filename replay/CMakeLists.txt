@@ -4,6 +4,7 @@ add_library(rpl_replay
   rate_limiter.cc
   selectors.cc
   sequence.cc
+  sequence_adder.cc
   table.cc
 )
 target_link_libraries(rpl_replay PUBLIC rpl_common absl::status absl::statusor absl::strings
@@ -13,5 +14,6 @@ rpl_test(replay_test
   SOURCES
     rate_limiter_test.cc
     selectors_test.cc
+    sequence_adder_test.cc
     table_test.cc
   LIBS rpl_replay)
