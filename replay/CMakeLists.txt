@@ -17,3 +17,7 @@ rpl_test(replay_test
     sequence_adder_test.cc
     table_test.cc
   LIBS rpl_replay)
+
+# The DDS reader of the experience stream (replay service side).
+add_library(rpl_replay_dds dds_ingest.cc)
+target_link_libraries(rpl_replay_dds PUBLIC rpl_replay PRIVATE rpl_dds_types CycloneDDS::ddsc)

@@ -4,3 +4,6 @@ if(TARGET cli_test)
   add_dependencies(cli_test rpl)
   target_compile_definitions(cli_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
+
+# The experience stream over real Cyclone DDS on loopback (writer -> ingest -> table).
+rpl_test(dds_experience_test SOURCES dds_experience_test.cc LIBS rpl_actor_dds rpl_replay_dds)

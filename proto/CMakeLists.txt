@@ -1,0 +1,2 @@
+# Wire formats: the DDS IDL of the experience stream.
+add_subdirectory(dds)

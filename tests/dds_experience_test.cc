@@ -1,0 +1,403 @@
+// The experience stream end to end over real Cyclone DDS on loopback: actor/'s
+// ExperienceWriter publishes, replay/'s ExperienceIngest validates, accounts and inserts into a
+// replay::Table. Each test uses its own DDS domain id and topic, so parallel tests never meet.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <map>
+#include <memory>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "absl/time/time.h"
+#include "actor/experience_writer.h"
+#include "gtest/gtest.h"
+#include "replay/dds_ingest.h"
+#include "replay/step_layout.h"
+#include "replay/table.h"
+
+namespace rpl {
+namespace {
+
+using actor::ExperienceChunkRecord;
+using actor::ExperienceStepRecord;
+using actor::ExperienceWriter;
+using actor::ExperienceWriterOptions;
+using replay::ExperienceIngest;
+using replay::IngestOptions;
+using replay::RejectReason;
+
+constexpr int kObsSize = 6;
+constexpr char kLoopbackConfig[] = R"(<CycloneDDS xmlns="https://cdds.io/config">
+  <Domain Id="any">
+    <General>
+      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
+      <AllowMulticast>false</AllowMulticast>
+    </General>
+    <Discovery>
+      <ParticipantIndex>auto</ParticipantIndex>
+      <MaxAutoParticipantIndex>50</MaxAutoParticipantIndex>
+      <Peers><Peer address="127.0.0.1"/></Peers>
+    </Discovery>
+  </Domain>
+</CycloneDDS>
+)";
+
+// A recognisable, valid step: vehicle v, step number t of the vehicle.
+ExperienceStepRecord MakeStep(int v, int t, bool done) {
+  ExperienceStepRecord s;
+  for (int k = 0; k < kObsSize; ++k) s.observation.push_back(v * 1000.0f + t + 0.125f * k);
+  s.source_torque_nm = 1000.0f + t;
+  s.source_gear_change = (t % 3) - 1;
+  s.applied_torque_nm = 1100.0f + t;
+  s.applied_gear_change = ((t + 1) % 3) - 1;
+  s.action_torque = 0.01f * t;
+  s.action_gear = t % 3;
+  s.log_prob = -0.5f - 0.001f * t;
+  s.reward = -0.001f * t;
+  s.reward_terms = {0.1f, 0.2f, 0.3f, 0.4f, 0.5f};
+  s.done = done;
+  return s;
+}
+
+// The row the ingest has to store for `s` (the same encoding as the training loop).
+std::vector<float> ExpectedRow(const ExperienceStepRecord& s, double discount) {
+  replay::StepLayout layout{kObsSize};
+  std::vector<float> row(layout.width());
+  if (s.done) {
+    replay::EncodeFinalStep(layout, s.observation.data(), discount, row.data());
+  } else {
+    replay::EncodeStep(layout, s.observation.data(), s.action_torque, s.action_gear, s.reward,
+                       discount, s.log_prob, row.data());
+  }
+  return row;
+}
+
+class DdsExperienceTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    const std::string path =
+        ::testing::TempDir() + "/rpl_cyclonedds_" + std::to_string(getpid()) + ".xml";
+    std::ofstream(path) << kLoopbackConfig;
+    setenv("CYCLONEDDS_URI", path.c_str(), 1);
+  }
+
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    const std::string name = std::string(info->test_suite_name()) + "." + info->name();
+    const size_t h = std::hash<std::string>()(name) ^ (static_cast<size_t>(getpid()) * 2654435761u);
+    domain_id_ = 1 + static_cast<int>(h % 229);
+    topic_ = "rpl_experience_test_" + std::to_string(getpid());
+  }
+
+  void Start(int sequence_length, int chunk_steps) {
+    replay::TableOptions topt;
+    topt.max_size = 10000;
+    topt.spec = {sequence_length, kObsSize + 5};
+    topt.seed = 7;
+    auto table = replay::Table::Create(topt);
+    ASSERT_TRUE(table.ok()) << table.status();
+    table_ = std::move(*table);
+    IngestOptions io;
+    io.domain_id = domain_id_;
+    io.topic = topic_;
+    io.obs_size = kObsSize;
+    io.sequence_length = sequence_length;
+    io.discount = discount_;
+    auto ingest = ExperienceIngest::Create(io, table_.get());
+    ASSERT_TRUE(ingest.ok()) << ingest.status();
+    ingest_ = std::move(*ingest);
+    ExperienceWriterOptions wo;
+    wo.domain_id = domain_id_;
+    wo.topic = topic_;
+    wo.chunk_steps = chunk_steps;
+    wo.match_timeout = absl::Seconds(5);
+    auto writer = ExperienceWriter::Create(wo);
+    ASSERT_TRUE(writer.ok()) << writer.status();
+    writer_ = std::move(*writer);
+  }
+
+  // Waits until the ingest has taken every chunk written so far.
+  void Drain() {
+    ASSERT_TRUE(writer_->WaitForAcks(absl::Seconds(5)).ok());
+    ASSERT_TRUE(ingest_->WaitForChunks(writer_->chunks_written(), absl::Seconds(5)))
+        << "received " << ingest_->counters().chunks_received << " of "
+        << writer_->chunks_written();
+  }
+
+  void TearDown() override {
+    writer_.reset();
+    if (ingest_) ingest_->Stop();
+    ingest_.reset();
+  }
+
+  int domain_id_ = 0;
+  std::string topic_;
+  double discount_ = 0.97;
+  std::unique_ptr<replay::Table> table_;
+  std::unique_ptr<ExperienceIngest> ingest_;
+  std::unique_ptr<ExperienceWriter> writer_;
+};
+
+TEST_F(DdsExperienceTest, EveryStepOfThreeVehiclesArrivesOnceAndFillsTheTable) {
+  constexpr int kLength = 16, kSteps = 100, kEpisodeEnd = 59;  // steps 0..59, then 60..99
+  Start(kLength, /*chunk_steps=*/7);
+  const std::vector<std::string> ids = {"truck-0", "truck-1", "truck-2"};
+  // What each vehicle wrote: its rows per episode.
+  std::map<std::string, std::vector<std::vector<std::vector<float>>>> episodes;
+  for (int t = 0; t < kSteps; ++t) {
+    for (int v = 0; v < 3; ++v) {
+      const bool done = t == kEpisodeEnd || t == kSteps - 1;
+      const uint64_t episode = t <= kEpisodeEnd ? 0 : 1;
+      ExperienceStepRecord s = MakeStep(v, t, done);
+      ASSERT_TRUE(writer_->Add(ids[v], episode, /*policy_version=*/3, s).ok());
+      auto& eps = episodes[ids[v]];
+      if (eps.size() <= episode) eps.emplace_back();
+      eps[episode].push_back(ExpectedRow(s, discount_));
+    }
+  }
+  ASSERT_TRUE(writer_->Flush().ok());
+  EXPECT_EQ(writer_->next_step("truck-1"), uint64_t{kSteps});
+  Drain();
+
+  // Expected sequences: per episode of m rows, rows [15j, 15j + 16) while they fit.
+  std::map<std::pair<std::string, float>, std::vector<float>> expected;  // by first obs value
+  for (const auto& [id, eps] : episodes) {
+    for (const auto& rows : eps) {
+      for (size_t start = 0; start + kLength <= rows.size(); start += kLength - 1) {
+        std::vector<float> data;
+        for (int k = 0; k < kLength; ++k) {
+          data.insert(data.end(), rows[start + k].begin(), rows[start + k].end());
+        }
+        expected[{id, data[0]}] = data;
+      }
+    }
+  }
+  ASSERT_EQ(expected.size(), 15u);  // per vehicle: 3 from 60 rows, 2 from 40 rows
+
+  replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.steps_accepted, 3 * kSteps);
+  EXPECT_EQ(c.chunks_rejected, 0);
+  EXPECT_EQ(c.missing_steps, 0);
+  EXPECT_EQ(c.gaps, 0);
+  EXPECT_EQ(c.duplicate_steps, 0);
+  EXPECT_EQ(c.duplicate_chunks, 0);
+  EXPECT_EQ(c.vehicles, 3);
+  EXPECT_EQ(c.insert_failures, 0);
+  EXPECT_EQ(c.sequences_inserted, static_cast<int64_t>(expected.size()));
+  EXPECT_EQ(table_->size(), static_cast<int64_t>(expected.size()));
+
+  // Uniform draws with replacement: 600 draws miss one of 15 sequences with p < 1e-15.
+  auto sample = table_->TrySample(600);
+  ASSERT_TRUE(sample.ok()) << sample.status();
+  std::set<uint64_t> keys;
+  for (const replay::Sequence& s : *sample) {
+    keys.insert(s.key);
+    auto it = expected.find({s.source, s.data[0]});
+    ASSERT_NE(it, expected.end()) << s.source << " " << s.data[0];
+    EXPECT_EQ(s.data, it->second) << s.source << " from " << s.data[0];
+  }
+  EXPECT_EQ(keys.size(), expected.size());
+}
+
+TEST_F(DdsExperienceTest, RejectsBadChunksByReasonAndKeepsTheVehiclesState) {
+  Start(/*sequence_length=*/4, /*chunk_steps=*/8);
+  auto chunk = [](const std::string& id, uint64_t first, int n) {
+    ExperienceChunkRecord c;
+    c.vehicle_id = id;
+    c.first_step = first;
+    for (int t = 0; t < n; ++t) c.steps.push_back(MakeStep(0, static_cast<int>(first) + t, false));
+    return c;
+  };
+  ExperienceChunkRecord nan_reward = chunk("v", 0, 5);
+  nan_reward.steps[2].reward = std::numeric_limits<float>::quiet_NaN();
+  ExperienceChunkRecord bad_gear = chunk("v", 0, 5);
+  bad_gear.steps[4].action_gear = 3;
+  ExperienceChunkRecord short_obs = chunk("v", 0, 5);
+  short_obs.steps[1].observation.resize(5);
+  ExperienceChunkRecord bad_term = chunk("v", 0, 5);
+  bad_term.steps[0].reward_terms[3] = 1.5f;
+  ExperienceChunkRecord bad_shift = chunk("v", 0, 5);
+  bad_shift.steps[3].applied_gear_change = 2;
+  ExperienceChunkRecord inf_obs = chunk("v", 0, 5);
+  inf_obs.steps[0].observation[0] = std::numeric_limits<float>::infinity();
+  ExperienceChunkRecord no_id = chunk("", 0, 5);
+  for (const auto* c :
+       {&nan_reward, &bad_gear, &short_obs, &bad_term, &bad_shift, &inf_obs, &no_id}) {
+    ASSERT_TRUE(writer_->WriteChunk(*c).ok());
+  }
+  ASSERT_TRUE(writer_->WriteChunk(chunk("v", 0, 5)).ok());  // valid: the vehicle starts here
+  Drain();
+
+  replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.chunks_received, 8);
+  EXPECT_EQ(c.chunks_rejected, 7);
+  EXPECT_EQ(c.rejected(RejectReason::kNonFinite), 2);
+  EXPECT_EQ(c.rejected(RejectReason::kGearIndex), 1);
+  EXPECT_EQ(c.rejected(RejectReason::kObservationSize), 1);
+  EXPECT_EQ(c.rejected(RejectReason::kRewardTerm), 1);
+  EXPECT_EQ(c.rejected(RejectReason::kGearChange), 1);
+  EXPECT_EQ(c.rejected(RejectReason::kVehicleId), 1);
+  EXPECT_EQ(c.chunks_accepted, 1);
+  EXPECT_EQ(c.steps_accepted, 5);
+  EXPECT_EQ(c.vehicles, 1);
+  EXPECT_EQ(c.gaps, 0);
+  EXPECT_EQ(c.duplicate_steps, 0);
+  EXPECT_EQ(c.sequences_inserted, 1);  // rows 0..3 (4..7 incomplete)
+  EXPECT_EQ(table_->size(), 1);
+}
+
+TEST_F(DdsExperienceTest, DropsDuplicatesAndOverlapsAndCountsGaps) {
+  Start(/*sequence_length=*/4, /*chunk_steps=*/8);
+  auto chunk = [](uint64_t first, int n) {
+    ExperienceChunkRecord c;
+    c.vehicle_id = "truck-7";
+    c.first_step = first;
+    for (int t = 0; t < n; ++t) c.steps.push_back(MakeStep(7, static_cast<int>(first) + t, false));
+    return c;
+  };
+  ASSERT_TRUE(writer_->WriteChunk(chunk(0, 10)).ok());  // steps 0..9
+  ASSERT_TRUE(writer_->WriteChunk(chunk(0, 10)).ok());  // the same again: dropped
+  ASSERT_TRUE(writer_->WriteChunk(chunk(5, 10)).ok());  // 5..9 again, 10..14 new
+  ASSERT_TRUE(writer_->WriteChunk(chunk(20, 5)).ok());  // 15..19 missing
+  ASSERT_TRUE(writer_->WriteChunk(chunk(22, 2)).ok());  // inside what was taken: dropped
+  Drain();
+
+  replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.chunks_received, 5);
+  EXPECT_EQ(c.chunks_accepted, 3);
+  EXPECT_EQ(c.steps_accepted, 20);
+  EXPECT_EQ(c.duplicate_chunks, 2);
+  EXPECT_EQ(c.duplicate_steps, 10 + 5 + 2);
+  EXPECT_EQ(c.gaps, 1);
+  EXPECT_EQ(c.missing_steps, 5);
+  EXPECT_EQ(c.chunks_rejected, 0);
+  // Rows 0..14 give sequences ending at 3, 6, 9, 12; the gap drops 12..14; rows 20..24 give one.
+  EXPECT_EQ(c.sequences_inserted, 5);
+  EXPECT_EQ(table_->size(), 5);
+  auto sample = table_->TrySample(200);
+  ASSERT_TRUE(sample.ok());
+  for (const replay::Sequence& s : *sample) {
+    // Every sequence holds consecutive steps: obs[0] = 7000 + step number.
+    for (int t = 1; t < s.length; ++t) EXPECT_EQ(s.at(t, 0), s.at(0, 0) + t) << s.at(0, 0);
+  }
+}
+
+TEST_F(DdsExperienceTest, WriterSplitsChunksAtSizeEpisodeAndPolicyVersion) {
+  Start(/*sequence_length=*/4, /*chunk_steps=*/4);
+  for (int t = 0; t < 10; ++t) ASSERT_TRUE(writer_->Add("a", 0, 1, MakeStep(0, t, false)).ok());
+  EXPECT_EQ(writer_->chunks_written(), 2);                            // 0..3, 4..7; 8..9 buffered
+  ASSERT_TRUE(writer_->Add("a", 0, 2, MakeStep(0, 10, false)).ok());  // new version: 8..9 out
+  EXPECT_EQ(writer_->chunks_written(), 3);
+  ASSERT_TRUE(writer_->Add("a", 1, 2, MakeStep(0, 11, false)).ok());  // new episode: 10 out
+  EXPECT_EQ(writer_->chunks_written(), 4);
+  ASSERT_TRUE(writer_->Add("a", 1, 2, MakeStep(0, 12, true)).ok());  // done: 11..12 out
+  EXPECT_EQ(writer_->chunks_written(), 5);
+  ASSERT_TRUE(writer_->Flush().ok());  // nothing left
+  EXPECT_EQ(writer_->chunks_written(), 5);
+  EXPECT_EQ(writer_->steps_written(), 13);
+  EXPECT_EQ(writer_->next_step("a"), 13u);
+  Drain();
+  replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.steps_accepted, 13);
+  EXPECT_EQ(c.gaps, 0);
+  EXPECT_EQ(c.duplicate_steps, 0);
+  // Episode 0: rows 0..10 give sequences ending at 3, 6, 9; episode 1 has 2 rows.
+  EXPECT_EQ(c.sequences_inserted, 3);
+}
+
+TEST_F(DdsExperienceTest, StopsPromptlyAndTwice) {
+  Start(/*sequence_length=*/4, /*chunk_steps=*/4);
+  ASSERT_TRUE(writer_->WaitForReader(absl::Seconds(5)));
+  const absl::Time start = absl::Now();
+  ingest_->Stop();
+  ingest_->Stop();
+  EXPECT_LT(absl::Now() - start, absl::Seconds(2));
+  EXPECT_EQ(ingest_->counters().chunks_received, 0);
+}
+
+// Writer and ingest in two processes: the samples cross the loopback network (within one
+// process Cyclone delivers locally).
+TEST_F(DdsExperienceTest, ChunksFromAnotherProcessCrossLoopback) {
+  constexpr int kSteps = 61;  // 4 sequences of 16 per vehicle
+  // Fork before this process creates any DDS entity.
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    ExperienceWriterOptions wo;
+    wo.domain_id = domain_id_;
+    wo.topic = topic_;
+    wo.chunk_steps = 10;
+    wo.match_timeout = absl::Seconds(8);
+    auto writer = ExperienceWriter::Create(wo);
+    if (!writer.ok()) _exit(2);
+    for (int t = 0; t < kSteps; ++t) {
+      for (int v = 0; v < 3; ++v) {
+        if (!(*writer)->Add("remote-" + std::to_string(v), 0, 1, MakeStep(v, t, false)).ok()) {
+          _exit(3);
+        }
+      }
+    }
+    if (!(*writer)->Flush().ok()) _exit(4);
+    if (!(*writer)->WaitForAcks(absl::Seconds(8)).ok()) _exit(5);
+    writer->reset();
+    _exit(0);
+  }
+  replay::TableOptions topt;
+  topt.spec = {16, kObsSize + 5};
+  auto table = replay::Table::Create(topt);
+  ASSERT_TRUE(table.ok());
+  table_ = std::move(*table);
+  IngestOptions io;
+  io.domain_id = domain_id_;
+  io.topic = topic_;
+  auto ingest = ExperienceIngest::Create(io, table_.get());
+  ASSERT_TRUE(ingest.ok()) << ingest.status();
+  ingest_ = std::move(*ingest);
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  // 7 chunks per vehicle: 6 of 10 steps and a flushed one of 1.
+  ASSERT_TRUE(ingest_->WaitForChunks(21, absl::Seconds(5)));
+  replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.steps_accepted, 3 * kSteps);
+  EXPECT_EQ(c.missing_steps, 0);
+  EXPECT_EQ(c.duplicate_steps, 0);
+  EXPECT_EQ(c.vehicles, 3);
+  EXPECT_EQ(c.sequences_inserted, 12);
+  EXPECT_EQ(table_->size(), 12);
+}
+
+TEST(DdsIngestOptionsTest, RejectsBadOptionsAndAMismatchedTable) {
+  IngestOptions o;
+  o.obs_size = 5;
+  EXPECT_EQ(o.Validate().code(), absl::StatusCode::kInvalidArgument);
+  o = IngestOptions();
+  o.domain_id = 231;
+  EXPECT_EQ(o.Validate().code(), absl::StatusCode::kInvalidArgument);
+  replay::TableOptions topt;
+  topt.spec = {16, 7};  // not 6 + 5
+  auto table = replay::Table::Create(topt);
+  ASSERT_TRUE(table.ok());
+  auto ingest = ExperienceIngest::Create(IngestOptions(), table->get());
+  EXPECT_EQ(ingest.status().code(), absl::StatusCode::kInvalidArgument);
+  ExperienceWriterOptions wo;
+  wo.chunk_steps = 0;
+  EXPECT_EQ(wo.Validate().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(DdsIngestOptionsTest, ReasonNamesAreMetricLabels) {
+  EXPECT_STREQ(replay::RejectReasonName(RejectReason::kNonFinite), "non_finite");
+  EXPECT_STREQ(replay::RejectReasonName(RejectReason::kObservationSize), "observation_size");
+  EXPECT_STREQ(replay::RejectReasonName(RejectReason::kGearIndex), "gear_index");
+}
+
+}  // namespace
+}  // namespace rpl
