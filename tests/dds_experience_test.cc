@@ -322,6 +322,56 @@ TEST_F(DdsExperienceTest, StopsPromptlyAndTwice) {
   EXPECT_EQ(ingest_->counters().chunks_received, 0);
 }
 
+// A full rate limiter backs the stream up: the ingest waits in Table::Insert, proceeds when a
+// sample makes room, and Stop() still returns promptly, counting the sequence it gave up.
+TEST_F(DdsExperienceTest, WaitsForTheRateLimiterAndStillStopsPromptly) {
+  replay::TableOptions topt;
+  topt.spec = {4, kObsSize + 5};
+  topt.rate_limiter.samples_per_insert = 1.0;
+  topt.rate_limiter.error_buffer = 1.0;
+  auto table = replay::Table::Create(topt);
+  ASSERT_TRUE(table.ok()) << table.status();
+  table_ = std::move(*table);
+  IngestOptions io;
+  io.domain_id = domain_id_;
+  io.topic = topic_;
+  io.sequence_length = 4;
+  auto ingest = ExperienceIngest::Create(io, table_.get());
+  ASSERT_TRUE(ingest.ok()) << ingest.status();
+  ingest_ = std::move(*ingest);
+  ExperienceWriterOptions wo;
+  wo.domain_id = domain_id_;
+  wo.topic = topic_;
+  auto writer = ExperienceWriter::Create(wo);
+  ASSERT_TRUE(writer.ok());
+  writer_ = std::move(*writer);
+
+  ExperienceChunkRecord c;
+  c.vehicle_id = "slow";
+  for (int t = 0; t < 10; ++t) c.steps.push_back(MakeStep(1, t, false));  // 3 sequences
+  ASSERT_TRUE(writer_->WriteChunk(c).ok());
+  // Waits until the table holds `size` sequences and the next insert is blocked.
+  auto blocked_at = [&](int64_t size) {
+    const absl::Time deadline = absl::Now() + absl::Seconds(5);
+    auto done = [&] {
+      replay::TableInfo info = table_->Info();
+      return info.size == size && info.waiting_inserters == 1;
+    };
+    while (!done() && absl::Now() < deadline) absl::SleepFor(absl::Milliseconds(2));
+    return done();
+  };
+  ASSERT_TRUE(blocked_at(1));              // the second sequence waits
+  ASSERT_TRUE(table_->TrySample(1).ok());  // room for one more
+  ASSERT_TRUE(blocked_at(2));              // now the third waits
+  const absl::Time start = absl::Now();
+  ingest_->Stop();
+  EXPECT_LT(absl::Now() - start, absl::Seconds(2));
+  replay::IngestCounters counters = ingest_->counters();
+  EXPECT_EQ(counters.chunks_received, 1);
+  EXPECT_EQ(counters.sequences_inserted, 2);
+  EXPECT_EQ(counters.insert_failures, 1);
+}
+
 // Writer and ingest in two processes: the samples cross the loopback network (within one
 // process Cyclone delivers locally).
 TEST_F(DdsExperienceTest, ChunksFromAnotherProcessCrossLoopback) {
