@@ -79,8 +79,8 @@ class ExperienceWriter {
 
   ExperienceWriter(const ExperienceWriter&) = delete;
   ExperienceWriter& operator=(const ExperienceWriter&) = delete;
-  // Deletes the participant and everything under it; buffered steps not yet written are lost
-  // (call Flush() first).
+  // Deletes the participant and everything under it; buffered steps not yet written, and
+  // written chunks not yet acknowledged, may be lost (call Flush() and WaitForAcks() first).
   ~ExperienceWriter();
 
   // Buffers one step of `vehicle_id` (1..64 bytes) and writes a chunk when one is complete (see

@@ -312,6 +312,16 @@ TEST_F(DdsExperienceTest, WriterSplitsChunksAtSizeEpisodeAndPolicyVersion) {
   EXPECT_EQ(c.sequences_inserted, 3);
 }
 
+TEST_F(DdsExperienceTest, CarriesAChunkOfTheMostSteps) {
+  Start(/*sequence_length=*/16, /*chunk_steps=*/4096);
+  for (int t = 0; t < 4096; ++t) ASSERT_TRUE(writer_->Add("big", 0, 0, MakeStep(2, t, false)).ok());
+  EXPECT_EQ(writer_->chunks_written(), 1);  // about 270 kB
+  Drain();
+  replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.steps_accepted, 4096);
+  EXPECT_EQ(c.sequences_inserted, 4095 / 15);
+}
+
 TEST_F(DdsExperienceTest, StopsPromptlyAndTwice) {
   Start(/*sequence_length=*/4, /*chunk_steps=*/4);
   ASSERT_TRUE(writer_->WaitForReader(absl::Seconds(5)));
@@ -395,6 +405,11 @@ TEST_F(DdsExperienceTest, ChunksFromAnotherProcessCrossLoopback) {
       }
     }
     if (!(*writer)->Flush().ok()) _exit(4);
+    // One chunk of the most steps: about 270 kB, which DDS sends in fragments.
+    ExperienceChunkRecord big;
+    big.vehicle_id = "remote-big";
+    for (int t = 0; t < 4096; ++t) big.steps.push_back(MakeStep(9, t, false));
+    if (!(*writer)->WriteChunk(big).ok()) _exit(6);
     if (!(*writer)->WaitForAcks(absl::Seconds(8)).ok()) _exit(5);
     writer->reset();
     _exit(0);
@@ -414,15 +429,16 @@ TEST_F(DdsExperienceTest, ChunksFromAnotherProcessCrossLoopback) {
   ASSERT_EQ(waitpid(child, &status, 0), child);
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 0);
-  // 7 chunks per vehicle: 6 of 10 steps and a flushed one of 1.
-  ASSERT_TRUE(ingest_->WaitForChunks(21, absl::Seconds(5)));
+  // 7 chunks per vehicle (6 of 10 steps and a flushed one of 1), and the big one.
+  ASSERT_TRUE(ingest_->WaitForChunks(22, absl::Seconds(5)));
   replay::IngestCounters c = ingest_->counters();
-  EXPECT_EQ(c.steps_accepted, 3 * kSteps);
+  EXPECT_EQ(c.steps_accepted, 3 * kSteps + 4096);
   EXPECT_EQ(c.missing_steps, 0);
   EXPECT_EQ(c.duplicate_steps, 0);
-  EXPECT_EQ(c.vehicles, 3);
-  EXPECT_EQ(c.sequences_inserted, 12);
-  EXPECT_EQ(table_->size(), 12);
+  EXPECT_EQ(c.chunks_rejected, 0);
+  EXPECT_EQ(c.vehicles, 4);
+  EXPECT_EQ(c.sequences_inserted, 12 + 4095 / 15);
+  EXPECT_EQ(table_->size(), 12 + 4095 / 15);
 }
 
 TEST(DdsIngestOptionsTest, RejectsBadOptionsAndAMismatchedTable) {
