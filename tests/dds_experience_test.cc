@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -82,10 +83,16 @@ std::vector<float> ExpectedRow(const ExperienceStepRecord& s, double discount) {
 class DdsExperienceTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    const std::string path =
-        ::testing::TempDir() + "/rpl_cyclonedds_" + std::to_string(getpid()) + ".xml";
-    std::ofstream(path) << kLoopbackConfig;
-    setenv("CYCLONEDDS_URI", path.c_str(), 1);
+    config_path_ = new std::string((std::filesystem::path(::testing::TempDir()) /
+                                    ("rpl_cyclonedds_" + std::to_string(getpid()) + ".xml"))
+                                       .string());
+    std::ofstream(*config_path_) << kLoopbackConfig;
+    setenv("CYCLONEDDS_URI", config_path_->c_str(), 1);
+  }
+  static void TearDownTestSuite() {
+    std::filesystem::remove(*config_path_);
+    delete config_path_;
+    config_path_ = nullptr;
   }
 
   void SetUp() override {
@@ -137,6 +144,7 @@ class DdsExperienceTest : public ::testing::Test {
     ingest_.reset();
   }
 
+  static std::string* config_path_;  // the CYCLONEDDS_URI file of this process
   int domain_id_ = 0;
   std::string topic_;
   double discount_ = 0.97;
@@ -144,6 +152,8 @@ class DdsExperienceTest : public ::testing::Test {
   std::unique_ptr<ExperienceIngest> ingest_;
   std::unique_ptr<ExperienceWriter> writer_;
 };
+
+std::string* DdsExperienceTest::config_path_ = nullptr;
 
 TEST_F(DdsExperienceTest, EveryStepOfThreeVehiclesArrivesOnceAndFillsTheTable) {
   constexpr int kLength = 16, kSteps = 100, kEpisodeEnd = 59;  // steps 0..59, then 60..99
