@@ -1,0 +1,23 @@
+# RPL agent with the paper's network, sample and batch sizes (Table 1: 3 x 256, M = 40,
+# batch 3,072) and this project's RPL settings (gamma 0.95, epsilon_mean 0.001, residual
+# torque std 0.011). 80 training cycles.
+# rpl train --config docs/results/rpl_paper_nets.yaml --out runs/rpl_paper_nets
+agent: rpl
+cycles: 80
+learn_every_steps: 250
+updates_per_learn: 1
+batch_transitions: 3072
+sequence_length: 16
+replay_max_sequences: 200000
+min_replay_sequences: 100
+critic_loss_threshold: 0.1
+final_eval_runs: 25
+final_eval_cycles: [ftp75+hudds, artemis_urban, wltc3b_hd]
+checkpoint_every: 10
+seed: 1
+mpo:
+  hidden_sizes: [256, 256, 256]
+  num_samples: 40
+  discount: 0.95
+  epsilon_mean: 0.001
+  initial_std: 0.011
