@@ -6,6 +6,12 @@ add_library(rpl_learner_math
 )
 target_link_libraries(rpl_learner_math PUBLIC rpl_common Eigen3::Eigen absl::status
   absl::statusor absl::strings)
+# RPL_OPENMP (policy/CMakeLists.txt, OFF by default): Eigen's threads. PUBLIC, and rpl_learner
+# gets it from here and from rpl_policy.
+if(RPL_OPENMP)
+  find_package(OpenMP REQUIRED)
+  target_link_libraries(rpl_learner_math PUBLIC OpenMP::OpenMP_CXX)
+endif()
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
   # GCC 12 false "may be used uninitialized" inside its AVX-512 intrinsics with -march=native
   # (GCC bug 105593); see policy/CMakeLists.txt.

@@ -9,6 +9,15 @@ add_library(rpl_policy
 )
 target_link_libraries(rpl_policy PUBLIC rpl_common Eigen3::Eigen absl::status absl::statusor
   absl::strings absl::str_format absl::span)
+# Eigen runs its matrix products on several threads (Eigen::setNbThreads) only when built with
+# OpenMP. OFF by default: with OpenMP every Eigen product uses all cores unless told otherwise,
+# which made the small-network tests several times slower (see docs/benchmarks.md, "Learner").
+# PUBLIC: Eigen is header-only, so every user must compile with the same flag.
+option(RPL_OPENMP "Build Eigen users (rpl_policy, rpl_learner) with OpenMP threads" OFF)
+if(RPL_OPENMP)
+  find_package(OpenMP REQUIRED)
+  target_link_libraries(rpl_policy PUBLIC OpenMP::OpenMP_CXX)
+endif()
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
   # GCC 12 reports false "may be used uninitialized" inside its own AVX-512 intrinsics headers
   # when Eigen is built with -march=native (GCC bug 105593). PUBLIC: users instantiate Eigen too.
