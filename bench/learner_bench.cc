@@ -4,7 +4,9 @@
 #include <sys/wait.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <memory>
 #include <random>
@@ -115,29 +117,54 @@ std::string ShellQuote(const std::string& s) {
   return out + "'";
 }
 
-// Runs the PyTorch reference and fills the pytorch_* fields, or pytorch_not_run_reason.
+// The script's answer: its last output line that parses as a JSON object.
+bool LastJsonLine(const std::string& out, nlohmann::json* j) {
+  size_t end = out.size();
+  while (end > 0) {
+    size_t start = out.rfind('\n', end - 1);
+    start = start == std::string::npos ? 0 : start + 1;
+    if (start < end && out[start] == '{') {
+      *j = nlohmann::json::parse(out.substr(start, end - start), nullptr,
+                                 /*allow_exceptions=*/false);
+      if (j->is_object()) return true;
+    }
+    end = start == 0 ? 0 : start - 1;
+  }
+  return false;
+}
+
+// Runs the PyTorch reference and fills the pytorch_* fields (pytorch_status always).
 void RunPytorch(const LearnerBenchOptions& o, LearnerBenchResult* r) {
-  const std::string script =
-      o.pytorch_script.empty() ? std::string(RPL_BENCH_PYTORCH_SCRIPT) : o.pytorch_script;
+  r->pytorch_python = o.pytorch_python.empty() ? DefaultPythonInterpreter() : o.pytorch_python;
+  r->pytorch_script = o.pytorch_script.empty() ? FindPytorchReference() : o.pytorch_script;
   std::error_code ec;
-  if (!std::filesystem::exists(o.pytorch_python, ec)) {
-    r->pytorch_not_run_reason = absl::StrCat(o.pytorch_python, " not found");
+  if (!std::filesystem::exists(r->pytorch_python, ec)) {
+    r->pytorch_status = "no_python";
+    r->pytorch_not_run_reason = absl::StrCat("Python interpreter ", r->pytorch_python,
+                                             " not found (set RPL_PYTHON or --python)");
     return;
   }
-  if (!std::filesystem::exists(script, ec)) {
-    r->pytorch_not_run_reason = absl::StrCat(script, " not found");
+  if (r->pytorch_script.empty() || !std::filesystem::exists(r->pytorch_script, ec)) {
+    r->pytorch_status = "no_script";
+    r->pytorch_not_run_reason =
+        r->pytorch_script.empty()
+            ? std::string(
+                  "pytorch_mpo_reference.py not found beside the executable or in the "
+                  "source tree")
+            : absl::StrCat(r->pytorch_script, " not found");
     return;
   }
   std::string cmd = absl::StrCat(
-      ShellQuote(o.pytorch_python), " ", ShellQuote(script),
-      " --batch-transitions ", r->batch_transitions, " --sequence-length ", r->sequence_length,
-      " --num-samples ", r->num_samples, " --obs-size ", r->obs_size, " --hidden ",
-      absl::StrJoin(r->hidden_sizes, ","), " --threads ", o.threads, " --min-time ",
-      o.min_time_s, " --iterations ", o.pytorch_iterations, " --warmup ", o.pytorch_warmup,
-      " --critic-block ", r->critic_block_columns, " --seed ", o.seed, " 2>&1");
+      ShellQuote(r->pytorch_python), " ", ShellQuote(r->pytorch_script), " --batch-transitions ",
+      r->batch_transitions, " --sequence-length ", r->sequence_length, " --num-samples ",
+      r->num_samples, " --obs-size ", r->obs_size, " --hidden ",
+      absl::StrJoin(r->hidden_sizes, ","), " --threads ", o.threads, " --min-time ", o.min_time_s,
+      " --iterations ", o.pytorch_iterations, " --warmup ", o.pytorch_warmup, " --critic-block ",
+      r->critic_block_columns, " --seed ", o.seed, " 2>&1");
   std::fflush(stdout);
   FILE* p = popen(cmd.c_str(), "r");
   if (p == nullptr) {
+    r->pytorch_status = "failed";
     r->pytorch_not_run_reason = absl::StrCat("cannot start: ", cmd);
     return;
   }
@@ -147,63 +174,90 @@ void RunPytorch(const LearnerBenchOptions& o, LearnerBenchResult* r) {
   while ((got = std::fread(buf, 1, sizeof(buf), p)) > 0) out.append(buf, got);
   const int status = pclose(p);
   const int code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  // The script's answer is its last line that parses as a JSON object.
-  nlohmann::json j;
-  bool parsed = false;
-  size_t end = out.size();
-  while (end > 0 && !parsed) {
-    size_t start = out.rfind('\n', end - 1);
-    start = start == std::string::npos ? 0 : start + 1;
-    std::string line = out.substr(start, end - start);
-    if (!line.empty() && line[0] == '{') {
-      j = nlohmann::json::parse(line, nullptr, /*allow_exceptions=*/false);
-      parsed = j.is_object();
-    }
-    end = start == 0 ? 0 : start - 1;
-  }
   auto tail = [&] { return out.size() > 600 ? out.substr(out.size() - 600) : out; };
-  if (!parsed) {
+  nlohmann::json j;
+  if (!LastJsonLine(out, &j)) {
+    r->pytorch_status = "failed";
     r->pytorch_not_run_reason = absl::StrCat("exit code ", code, ", no JSON: ", tail());
     return;
   }
   if (j.contains("error")) {
-    r->pytorch_not_run_reason = j["error"].get<std::string>();
+    r->pytorch_status = j.value("missing", std::string()) == "torch" ? "no_torch" : "failed";
+    r->pytorch_not_run_reason = j["error"].is_string() ? j["error"].get<std::string>() : tail();
     return;
   }
-  if (code != 0 || !j.contains("updates_per_s")) {
-    r->pytorch_not_run_reason = absl::StrCat("exit code ", code, ": ", tail());
+  r->pytorch_updates_per_s = j.value("updates_per_s", 0.0);
+  r->pytorch_ms_per_update = j.value("ms_per_update", 0.0);
+  r->pytorch_update_iterations = j.value("update_iterations", 0L);
+  r->pytorch_estep_critic_forward_ms = j.value("estep_critic_forward_ms", 0.0);
+  r->pytorch_threads = j.value("threads", 0);
+  r->torch_version = j.value("torch_version", std::string());
+  r->pytorch_blas = j.value("blas", std::string());
+  r->pytorch_blas_library = j.value("blas_library", std::string());
+  // The script must have run the shapes asked for.
+  const bool same_shapes = j.value("num_sequences", 0) == r->num_sequences &&
+                           j.value("sequence_length", 0) == r->sequence_length &&
+                           j.value("num_samples", 0) == r->num_samples &&
+                           j.value("estep_critic_samples", int64_t{0}) == r->estep_critic_samples;
+  if (code != 0 || !same_shapes || !(r->pytorch_updates_per_s > 0) ||
+      !std::isfinite(r->pytorch_updates_per_s) || !(r->pytorch_estep_critic_forward_ms > 0)) {
+    r->pytorch_status = "failed";
+    r->pytorch_not_run_reason =
+        absl::StrCat("exit code ", code, same_shapes ? "" : ", other shapes", ": ", tail());
     return;
   }
   r->pytorch_ran = true;
-  r->pytorch_updates_per_s = j.value("updates_per_s", 0.0);
-  r->pytorch_ms_per_update = j.value("ms_per_update", 0.0);
-  r->pytorch_critic_forward_ms = j.value("critic_forward_ms", 0.0);
-  r->pytorch_threads = j.value("threads", 0);
-  r->torch_version = j.value("torch_version", std::string());
-  if (r->pytorch_updates_per_s > 0) {
-    r->speedup_vs_pytorch = r->updates_per_s / r->pytorch_updates_per_s;
-  }
+  r->pytorch_status = "ran";
+  r->speedup_vs_pytorch = r->updates_per_s / r->pytorch_updates_per_s;
+  r->estep_critic_forward_speedup_vs_pytorch =
+      r->pytorch_estep_critic_forward_ms / r->estep_critic_forward_ms;
 }
 
 }  // namespace
 
+std::string DefaultPythonInterpreter() {
+  const char* env = std::getenv("RPL_PYTHON");
+  return env != nullptr && *env != '\0' ? std::string(env) : std::string("/usr/bin/python3");
+}
+
+std::string FindPytorchReference() {
+  namespace fs = std::filesystem;
+  constexpr char kName[] = "pytorch_mpo_reference.py";
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec && !exe.empty()) {
+    const fs::path dir = exe.parent_path();
+    for (const fs::path& p : {dir / kName, dir / ".." / "bench" / kName,
+                              dir / ".." / "share" / "rpl-powertrain" / kName}) {
+      if (fs::is_regular_file(p, ec)) return p.lexically_normal().string();
+    }
+  }
+  if (fs::is_regular_file(RPL_BENCH_PYTORCH_SCRIPT, ec)) return RPL_BENCH_PYTORCH_SCRIPT;
+  return std::string();
+}
+
 absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o) {
-  if (o.batch_transitions < 1 || o.sequence_length < 2 || o.num_samples < 1 ||
-      o.obs_size < 1 || o.threads < 1 || !(o.min_time_s > 0) || o.hidden_sizes.empty()) {
+  if (o.batch_transitions < 1 || o.sequence_length < 2 || o.num_samples < 1 || o.obs_size < 1 ||
+      o.threads < 1 || !(o.min_time_s > 0) || o.hidden_sizes.empty() ||
+      o.critic_block_columns < 0 || o.pytorch_iterations < 0 || o.pytorch_warmup < 0) {
     return absl::InvalidArgumentError(absl::StrCat(
         "learner bench: need batch_transitions >= 1 (", o.batch_transitions,
         "), sequence_length >= 2 (", o.sequence_length, "), num_samples >= 1 (", o.num_samples,
-        "), obs_size >= 1 (", o.obs_size, "), threads >= 1 (", o.threads,
-        "), min_time_s > 0 (", o.min_time_s, ") and hidden sizes"));
+        "), obs_size >= 1 (", o.obs_size, "), threads >= 1 (", o.threads, "), min_time_s > 0 (",
+        o.min_time_s, "), critic_block_columns >= 0 (", o.critic_block_columns,
+        "), hidden sizes and non-negative PyTorch iterations"));
   }
   LearnerBenchResult r;
   r.sequence_length = o.sequence_length;
-  r.num_sequences = (o.batch_transitions + o.sequence_length - 1) / o.sequence_length;
-  r.batch_transitions = r.num_sequences * r.sequence_length;
+  // As learner/train.cc draws a batch: sequences of sequence_length - 1 transitions.
+  r.num_sequences = (o.batch_transitions + o.sequence_length - 2) / (o.sequence_length - 1);
+  r.batch_transitions = o.batch_transitions;
+  r.num_states = r.num_sequences * r.sequence_length;
   r.num_samples = o.num_samples;
   r.obs_size = o.obs_size;
   r.hidden_sizes = o.hidden_sizes;
-  r.critic_samples = int64_t(r.batch_transitions) * o.num_samples;
+  r.update_critic_samples = int64_t(r.num_states) * o.num_samples;
+  r.estep_critic_samples = int64_t(r.batch_transitions) * o.num_samples;
   r.threads = o.threads;
 #ifdef _OPENMP
   r.openmp = true;
@@ -221,7 +275,8 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
   const SequenceBatch batch = SyntheticBatch(*learner, r.num_sequences, r.sequence_length, o.seed);
   RETURN_IF_ERROR(learner->Update(batch).status());  // shape check, and one warm-up update
   const policy::Mlp critic = learner->critic();
-  const Eigen::MatrixXf critic_x = CriticInputs(batch, learner->layout(), o.num_samples, o.seed);
+  const Eigen::MatrixXf critic_x = CriticInputs(batch, learner->layout(), o.num_samples, o.seed)
+                                       .leftCols(r.estep_critic_samples);
   const int64_t block = config.critic_block_columns;
 
   const int previous_threads = Eigen::nbThreads();
@@ -234,26 +289,35 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
   benchmark::Initialize(&argc, const_cast<char**>(argv));
   benchmark::ClearRegisteredBenchmarks();
   absl::Status update_status;
-  benchmark::RegisterBenchmark("learner/update", [&](benchmark::State& state) {
-    for (auto _ : state) {
-      auto st = learner->Update(batch);
-      if (!st.ok()) {
-        update_status = st.status();
-        state.SkipWithError("Update failed");
-        break;
-      }
-      benchmark::DoNotOptimize(st->critic_loss);
-    }
-  })->Unit(benchmark::kMillisecond)->UseRealTime();
-  benchmark::RegisterBenchmark("learner/critic_forward", [&](benchmark::State& state) {
-    for (auto _ : state) {
-      for (int64_t k0 = 0; k0 < critic_x.cols(); k0 += block) {
-        const int64_t cols = std::min(block, critic_x.cols() - k0);
-        Eigen::MatrixXf q = critic.Predict(critic_x.middleCols(k0, cols));
-        benchmark::DoNotOptimize(q.data());
-      }
-    }
-  })->Unit(benchmark::kMillisecond)->UseRealTime();
+  benchmark::RegisterBenchmark("learner/update",
+                               [&](benchmark::State& state) {
+                                 for (auto _ : state) {
+                                   auto st = learner->Update(batch);
+                                   if (!st.ok()) {
+                                     update_status = st.status();
+                                     state.SkipWithError("Update failed");
+                                     break;
+                                   }
+                                   benchmark::DoNotOptimize(st->critic_loss);
+                                 }
+                               })
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime();
+  benchmark::RegisterBenchmark(
+      "learner/estep_critic_forward",
+      [&](benchmark::State& state) {
+        Eigen::VectorXf q(critic_x.cols());
+        for (auto _ : state) {
+          for (int64_t k0 = 0; k0 < critic_x.cols(); k0 += block) {
+            const int64_t cols = std::min(block, critic_x.cols() - k0);
+            q.segment(k0, cols) = critic.Predict(critic_x.middleCols(k0, cols)).row(0).transpose();
+          }
+          benchmark::DoNotOptimize(q.data());
+          benchmark::ClobberMemory();
+        }
+      })
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime();
   CollectingReporter reporter;
   benchmark::RunSpecifiedBenchmarks(&reporter);
   benchmark::ClearRegisteredBenchmarks();
@@ -265,16 +329,17 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
       r.ms_per_update = 1e3 * f.seconds_per_iteration;
       r.updates_per_s = f.seconds_per_iteration > 0 ? 1.0 / f.seconds_per_iteration : 0.0;
       r.update_iterations = f.iterations;
-    } else if (f.name.starts_with("learner/critic_forward")) {
-      r.critic_forward_ms = 1e3 * f.seconds_per_iteration;
-      r.critic_forward_iterations = f.iterations;
+    } else if (f.name.starts_with("learner/estep_critic_forward")) {
+      r.estep_critic_forward_ms = 1e3 * f.seconds_per_iteration;
+      r.estep_critic_forward_iterations = f.iterations;
     }
   }
-  if (r.update_iterations == 0 || r.critic_forward_iterations == 0) {
+  if (r.update_iterations == 0 || r.estep_critic_forward_iterations == 0) {
     return absl::InternalError("learner bench: Google Benchmark reported no runs");
   }
 
   if (o.skip_pytorch) {
+    r.pytorch_status = "skipped";
     r.pytorch_not_run_reason = "skipped (skip_pytorch)";
   } else {
     RunPytorch(o, &r);
@@ -285,32 +350,43 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
 std::string LearnerBenchResultToJson(const LearnerBenchResult& r) {
   nlohmann::json j = {
       {"benchmark", "learner"},
+      {"updates_per_s", r.updates_per_s},
+      {"ms_per_update", r.ms_per_update},
+      {"estep_critic_forward_ms", r.estep_critic_forward_ms},
+      {"pytorch_updates_per_s", r.pytorch_updates_per_s},
+      {"pytorch_ms_per_update", r.pytorch_ms_per_update},
+      {"pytorch_estep_critic_forward_ms", r.pytorch_estep_critic_forward_ms},
+      {"speedup_vs_pytorch", r.speedup_vs_pytorch},
+      {"estep_critic_forward_speedup_vs_pytorch", r.estep_critic_forward_speedup_vs_pytorch},
+      {"goal_speedup_vs_pytorch", kLearnerGoalSpeedupVsPytorch},
+      {"meets_goal", r.pytorch_ran && r.speedup_vs_pytorch >= kLearnerGoalSpeedupVsPytorch},
+      {"update_iterations", r.update_iterations},
+      {"estep_critic_forward_iterations", r.estep_critic_forward_iterations},
       {"shapes",
-       {{"num_sequences", r.num_sequences},
+       {{"batch_transitions", r.batch_transitions},
+        {"num_sequences", r.num_sequences},
         {"sequence_length", r.sequence_length},
-        {"batch_transitions", r.batch_transitions},
+        {"num_states", r.num_states},
         {"num_samples", r.num_samples},
         {"obs_size", r.obs_size},
         {"hidden_sizes", r.hidden_sizes},
-        {"critic_samples", r.critic_samples},
+        {"update_critic_samples", r.update_critic_samples},
+        {"estep_critic_samples", r.estep_critic_samples},
         {"critic_block_columns", r.critic_block_columns}}},
       {"threads", r.threads},
       {"eigen_threads", r.eigen_threads},
       {"openmp", r.openmp},
-      {"eigen",
-       {{"updates_per_s", r.updates_per_s},
-        {"ms_per_update", r.ms_per_update},
-        {"iterations", r.update_iterations},
-        {"critic_forward_ms", r.critic_forward_ms}}},
       {"pytorch",
        {{"ran", r.pytorch_ran},
+        {"status", r.pytorch_status},
         {"reason", r.pytorch_not_run_reason},
-        {"updates_per_s", r.pytorch_updates_per_s},
-        {"ms_per_update", r.pytorch_ms_per_update},
-        {"critic_forward_ms", r.pytorch_critic_forward_ms},
+        {"python", r.pytorch_python},
+        {"script", r.pytorch_script},
+        {"torch_version", r.torch_version},
+        {"blas", r.pytorch_blas},
+        {"blas_library", r.pytorch_blas_library},
         {"threads", r.pytorch_threads},
-        {"torch_version", r.torch_version}}},
-      {"speedup_vs_pytorch", r.speedup_vs_pytorch}};
+        {"update_iterations", r.pytorch_update_iterations}}}};
   return j.dump();
 }
 

@@ -5,7 +5,11 @@ A reference for `rpl bench learner`: the same shapes and the same work per updat
 MpoLearner::Update(), so that the two can be timed side by side with the same thread count.
 It is written for clarity, in idiomatic PyTorch, not tuned beyond that.
 
-One update, on a batch of B replayed sequences of L = T + 1 steps (N = B * L states):
+Shapes as `rpl train` draws a batch (learner/train.cc): --batch-transitions transitions as
+B = ceil(batch_transitions / T) sequences of L = T + 1 steps (3072 -> 205 sequences of 16 steps,
+N = B * L = 3280 states).
+
+One update:
   1. Target actor at all N states; M actions sampled per state (Normal torque, Categorical
      gear); the target critic on all N * M samples, in column blocks like the C++ learner.
   2. Critic: Retrace targets on the T transitions of each sequence, with V from the sampled Q
@@ -18,9 +22,17 @@ One update, on a batch of B replayed sequences of L = T + 1 steps (N = B * L sta
   5. Dual Adam step on the softplus-parameterised eta, alpha_mean, alpha_std, alpha_gear.
   6. Every 100 updates the target networks copy the online ones.
 
+Also timed, alone: the target critic on batch_transitions * M (state, sampled action) rows
+(3072 x 40), in the same blocks ("estep_critic_forward_ms").
+
 Prints one JSON line on stdout:
-  {"updates_per_s", "ms_per_update", "critic_forward_ms", "threads", "torch_version", ...}
-or, when torch cannot be imported, {"error": "..."} and exits with status 2.
+  {"updates_per_s", "ms_per_update", "estep_critic_forward_ms", "threads", "torch_version",
+   "blas", "blas_library", ...}
+or, when torch cannot be imported, {"error": "...", "missing": "torch"} and exits with status 2.
+
+torch's matrix products run in the BLAS it was linked against; Debian's python3-torch takes the
+system's libblas.so.3, which is the slow reference (netlib) implementation unless an optimised
+one is installed (apt-get install libopenblas0-pthread). "blas" says which one was loaded.
 
 Run with Debian's interpreter (python3-torch is a Debian package):
   /usr/bin/python3 bench/pytorch_mpo_reference.py --threads 1
@@ -37,20 +49,23 @@ import time
 def parse_args():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch-transitions", type=int, default=3072,
-                   help="states per update N = sequences * sequence length (rounded up)")
+                   help="transitions per update, drawn as sequences of sequence-length - 1")
     p.add_argument("--sequence-length", type=int, default=16, help="L = T + 1 steps")
     p.add_argument("--num-samples", type=int, default=40, help="M actions per state")
     p.add_argument("--obs-size", type=int, default=6, help="observation size (RPL agent: 6)")
     p.add_argument("--hidden", default="256,256,256", help="hidden sizes, comma-separated")
     p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
-    p.add_argument("--critic-block", type=int, default=16384,
+    p.add_argument("--critic-block", type=int, default=1024,
                    help="columns per target-critic block (MpoConfig::critic_block_columns)")
-    p.add_argument("--warmup", type=int, default=2, help="untimed updates first")
+    p.add_argument("--warmup", type=int, default=1, help="untimed updates first")
     p.add_argument("--iterations", type=int, default=0,
                    help="timed updates; 0: as many as fit in --min-time (at least 1)")
     p.add_argument("--min-time", type=float, default=2.0, help="seconds, when --iterations 0")
     p.add_argument("--seed", type=int, default=1)
-    return p.parse_args()
+    args = p.parse_args()
+    if args.sequence_length < 2 or args.batch_transitions < 1 or args.num_samples < 1:
+        p.error("need --sequence-length >= 2, --batch-transitions >= 1, --num-samples >= 1")
+    return args
 
 
 ARGS = parse_args()
@@ -63,7 +78,8 @@ try:
     import torch.nn.functional as F
 except ImportError as e:  # python3-torch not installed: say so, the C++ side reports it
     print(json.dumps({"error": f"cannot import torch with {sys.executable}: {e} "
-                               "(apt-get install python3-torch libopenblas0-pthread)"}))
+                               "(apt-get install python3-torch libopenblas0-pthread)",
+                      "missing": "torch"}))
     sys.exit(2)
 
 # Hyperparameters: MpoConfig's defaults (learner/mpo_learner.h).
@@ -241,13 +257,13 @@ class Mpo:
         return critic_loss.item()
 
     def critic_forward(self, batch):
-        """The target critic alone on B * L * M samples (what `critic_forward_ms` times)."""
+        """The target critic alone on batch_transitions * M samples (estep_critic_forward_ms)."""
         x = batch["critic_x"]
         with torch.no_grad():
             return critic_in_blocks(self.target_critic, x, self.block)
 
 
-def synthetic_batch(mpo, sequences, length, obs_size, m):
+def synthetic_batch(mpo, sequences, length, obs_size, m, critic_rows):
     """Like bench/learner_bench.cc: uniform observations, actions from the online policy with
     their log-probs as behaviour log-probs, rewards ~ N(-1, 0.5), discount 0.99."""
     obs = torch.rand(sequences, length, obs_size) * 2 - 1
@@ -260,10 +276,38 @@ def synthetic_batch(mpo, sequences, length, obs_size, m):
         s_gear = torch.randint(0, NUM_GEARS, (sequences, length, m))
         critic_x = critic_input(obs.unsqueeze(2).expand(sequences, length, m, obs_size),
                                 s_torque, s_gear).reshape(-1, obs_size + 1 + NUM_GEARS)
+        critic_x = critic_x[:critic_rows]
     return {"obs": obs, "torque": torque, "gear": gear,
             "reward": -1.0 + 0.5 * torch.randn(sequences, length),
             "discount": torch.full((sequences, length), DISCOUNT), "log_prob": log_prob,
             "critic_x": critic_x.contiguous()}
+
+
+def blas_in_use():
+    """(kind, path) of the BLAS shared object mapped into this process once torch has run a
+    matrix product: "openblas", "mkl", "blis", "reference (netlib)" or "unknown"."""
+    torch.ones(64, 64) @ torch.ones(64, 64)
+    paths = set()
+    try:
+        with open("/proc/self/maps") as maps:
+            for line in maps:
+                path = line.split()[-1] if len(line.split()) >= 6 else ""
+                name = os.path.basename(path).lower()
+                if "blas" in name or "mkl" in name or "blis" in name:
+                    paths.add(os.path.realpath(path))
+    except OSError:
+        return "unknown", ""
+    for kind, key in (("openblas", "openblas"), ("mkl", "mkl"), ("blis", "blis")):
+        hits = sorted(p for p in paths if key in os.path.basename(p).lower())
+        if hits:
+            return kind, hits[0]
+    hits = sorted(p for p in paths if os.path.basename(p).startswith("libblas.so"))
+    if hits:
+        # Debian's libblas3 (the reference implementation) lives in .../blas/; an optimised
+        # alternative (OpenBLAS, BLIS, ATLAS) installs its own libblas.so.3 under its own name.
+        return ("reference (netlib)" if os.path.basename(os.path.dirname(hits[0])) == "blas"
+                else "unknown"), hits[0]
+    return "unknown", ""
 
 
 def timed(fn, warmup, iterations, min_time):
@@ -284,9 +328,13 @@ def main():
     torch.set_num_threads(ARGS.threads)
     torch.set_num_interop_threads(1)
     hidden = [int(h) for h in ARGS.hidden.split(",")]
-    sequences = -(-ARGS.batch_transitions // ARGS.sequence_length)
+    # As learner/train.cc draws a batch: sequences of sequence_length - 1 transitions.
+    sequences = -(-ARGS.batch_transitions // (ARGS.sequence_length - 1))
+    estep_rows = ARGS.batch_transitions * ARGS.num_samples
     mpo = Mpo(ARGS.obs_size, hidden, ARGS.num_samples, ARGS.critic_block)
-    batch = synthetic_batch(mpo, sequences, ARGS.sequence_length, ARGS.obs_size, ARGS.num_samples)
+    batch = synthetic_batch(mpo, sequences, ARGS.sequence_length, ARGS.obs_size, ARGS.num_samples,
+                            estep_rows)
+    blas, blas_library = blas_in_use()
 
     s_update, n_update = timed(lambda: mpo.update(batch), ARGS.warmup, ARGS.iterations,
                                ARGS.min_time)
@@ -296,10 +344,13 @@ def main():
         "updates_per_s": 1.0 / s_update,
         "ms_per_update": 1e3 * s_update,
         "update_iterations": n_update,
-        "critic_forward_ms": 1e3 * s_critic,
-        "critic_forward_iterations": n_critic,
+        "estep_critic_forward_ms": 1e3 * s_critic,
+        "estep_critic_forward_iterations": n_critic,
+        "estep_critic_samples": int(batch["critic_x"].shape[0]),
         "threads": torch.get_num_threads(),
         "torch_version": torch.__version__,
+        "blas": blas,
+        "blas_library": blas_library,
         "num_sequences": sequences,
         "sequence_length": ARGS.sequence_length,
         "num_samples": ARGS.num_samples,

@@ -1,11 +1,13 @@
 // rpl: the rpl-powertrain command line. Parses flags, loads the config, calls the library and
 // maps its Status to an exit code (0 ok, 1 runtime error, 2 bad input).
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <string>
 
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
+#include "bench/learner_bench.h"
 #include "bench/sim_bench.h"
 #include "fleet_sim/config.h"
 #include "fleet_sim/cycle.h"
@@ -13,7 +15,6 @@
 #include "fleet_sim/world.h"
 #include "learner/agent_eval.h"
 #include "learner/train.h"
-#include <filesystem>
 #include "nlohmann/json.hpp"
 
 namespace {
@@ -155,6 +156,62 @@ int RunBenchSim(const std::string& config_path, double min_time_s, bool as_json)
   return 0;
 }
 
+// `rpl bench learner`. Exit 0 with the Eigen figures when the PyTorch reference could not run
+// (a warning on stderr says why), unless require_pytorch: then 1.
+int RunBenchLearner(const bench::LearnerBenchOptions& options, bool require_pytorch, bool as_json) {
+  auto r = bench::RunLearnerBench(options);
+  if (!r.ok()) return Fail(r.status());
+  if (!r->pytorch_ran && r->pytorch_status != "skipped") {
+    std::fprintf(
+        stderr, "rpl bench learner: PyTorch reference not run (%s): %s; %s\n",
+        r->pytorch_status.c_str(), r->pytorch_not_run_reason.c_str(),
+        require_pytorch ? "failing (--require-pytorch)" : "reporting the Eigen figures only");
+  }
+  if (r->pytorch_ran && r->pytorch_blas != "openblas" && r->pytorch_blas != "mkl" &&
+      r->pytorch_blas != "blis") {
+    std::fprintf(stderr,
+                 "rpl bench learner: warning: torch runs its matrix products in %s BLAS (%s), "
+                 "which is far slower than an optimised one; the PyTorch figures are not "
+                 "representative (apt-get install libopenblas0-pthread)\n",
+                 r->pytorch_blas.empty() ? "an unknown" : r->pytorch_blas.c_str(),
+                 r->pytorch_blas_library.empty() ? "?" : r->pytorch_blas_library.c_str());
+  }
+  if (as_json) {
+    std::cout << bench::LearnerBenchResultToJson(*r) << std::endl;
+  } else {
+    std::printf(
+        "MPO learner update: %d transitions as %d sequences x %d steps, M = %d, "
+        "hidden %s, %d thread(s)\n",
+        r->batch_transitions, r->num_sequences, r->sequence_length, r->num_samples,
+        json(r->hidden_sizes).dump().c_str(), r->threads);
+    std::printf("  %-34s %12s %12s\n", "", "ours (Eigen)", "PyTorch");
+    auto pt = [&](double v, const char* fmt) {
+      if (!r->pytorch_ran) return std::string("-");
+      char buf[64];
+      std::snprintf(buf, sizeof(buf), fmt, v);
+      return std::string(buf);
+    };
+    std::printf("  %-34s %12.3f %12s\n", "updates_per_s", r->updates_per_s,
+                pt(r->pytorch_updates_per_s, "%.3f").c_str());
+    std::printf("  %-34s %12.1f %12s\n", "ms_per_update", r->ms_per_update,
+                pt(r->pytorch_ms_per_update, "%.1f").c_str());
+    std::printf(
+        "  %-34s %12.1f %12s\n",
+        ("estep_critic_forward_ms (" + std::to_string(r->estep_critic_samples) + ")").c_str(),
+        r->estep_critic_forward_ms, pt(r->pytorch_estep_critic_forward_ms, "%.1f").c_str());
+    if (r->pytorch_ran) {
+      std::printf(
+          "  speedup_vs_pytorch %.2fx (goal %.0fx: %s); E-step critic forward %.2fx; "
+          "torch %s, %s BLAS\n",
+          r->speedup_vs_pytorch, bench::kLearnerGoalSpeedupVsPytorch,
+          r->speedup_vs_pytorch >= bench::kLearnerGoalSpeedupVsPytorch ? "met" : "not met",
+          r->estep_critic_forward_speedup_vs_pytorch, r->torch_version.c_str(),
+          r->pytorch_blas.c_str());
+    }
+  }
+  return require_pytorch && !r->pytorch_ran ? 1 : 0;
+}
+
 int RunInspect(const std::string& what, const std::string& config_path, bool as_json) {
   auto config = LoadConfig(config_path);
   if (!config.ok()) return Fail(config.status());
@@ -257,6 +314,48 @@ int main(int argc, char** argv) {
   bench_sim->add_option("--config", bench_config, "Simulator config (YAML)");
   bench_sim->add_option("--min-time", min_time_s, "Seconds per benchmark")->capture_default_str();
   bench_sim->add_flag("--json", as_json, "Print JSON");
+  CLI::App* bench_learner = bench->add_subcommand(
+      "learner", "MPO learner updates per second, next to the same update in PyTorch");
+  bench::LearnerBenchOptions learner_options;
+  bool no_pytorch = false, require_pytorch = false;
+  bench_learner->add_option("--min-time", learner_options.min_time_s, "Seconds per benchmark")
+      ->capture_default_str();
+  bench_learner
+      ->add_option("--threads", learner_options.threads,
+                   "Threads (PyTorch; Eigen only when built with RPL_OPENMP)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  bench_learner->add_option("--python", learner_options.pytorch_python,
+                            "Interpreter with torch (default: $RPL_PYTHON, else /usr/bin/python3)");
+  bench_learner->add_option("--reference", learner_options.pytorch_script,
+                            "The PyTorch reference script (default: pytorch_mpo_reference.py "
+                            "beside the binary or in the source tree)");
+  bench_learner->add_flag("--no-pytorch", no_pytorch, "Time the Eigen learner only");
+  bench_learner->add_flag("--require-pytorch", require_pytorch,
+                          "Exit 1 if the PyTorch reference cannot run");
+  bench_learner
+      ->add_option("--batch-transitions", learner_options.batch_transitions,
+                   "Transitions per update")
+      ->capture_default_str();
+  bench_learner
+      ->add_option("--sequence-length", learner_options.sequence_length,
+                   "Steps per replayed sequence")
+      ->capture_default_str();
+  bench_learner->add_option("--samples", learner_options.num_samples, "M, actions per state")
+      ->capture_default_str();
+  bench_learner
+      ->add_option("--hidden", learner_options.hidden_sizes, "Hidden sizes, e.g. 256,256,256")
+      ->delimiter(',')
+      ->capture_default_str();
+  bench_learner
+      ->add_option("--critic-block", learner_options.critic_block_columns,
+                   "Critic columns per block (0: the learner's default)")
+      ->capture_default_str();
+  bench_learner
+      ->add_option("--pytorch-iterations", learner_options.pytorch_iterations,
+                   "Timed PyTorch iterations (0: from --min-time)")
+      ->capture_default_str();
+  bench_learner->add_flag("--json", as_json, "Print JSON");
 
   // rpl inspect
   CLI::App* inspect = app.add_subcommand("inspect", "Show the repaired engine map or the cycles");
@@ -278,6 +377,10 @@ int main(int argc, char** argv) {
     return RunTrain(agent_name, train_config, out_dir, resume, train_cycles, as_json);
   }
   if (bench_sim->parsed()) return RunBenchSim(bench_config, min_time_s, as_json);
+  if (bench_learner->parsed()) {
+    learner_options.skip_pytorch = no_pytorch;
+    return RunBenchLearner(learner_options, require_pytorch, as_json);
+  }
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
   return 2;
 }

@@ -130,6 +130,32 @@ TEST(CliTest, BenchSimReportsStepsPerSecond) {
   EXPECT_GT(j["results"][1]["steps_per_s"].get<double>(), 1e5);
 }
 
+constexpr char kTinyLearnerBench[] =
+    "bench learner --json --batch-transitions 60 --samples 4 --hidden 16,16,16 --min-time 0.01";
+
+TEST(CliTest, BenchLearnerReportsUpdatesPerSecond) {
+  Result r = Rpl(std::string(kTinyLearnerBench) + " --no-pytorch");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["benchmark"], "learner");
+  EXPECT_GT(j["updates_per_s"].get<double>(), 0);
+  EXPECT_GT(j["estep_critic_forward_ms"].get<double>(), 0);
+  EXPECT_EQ(j["shapes"]["num_sequences"], 4);
+  EXPECT_EQ(j["shapes"]["hidden_sizes"], nlohmann::json({16, 16, 16}));
+  EXPECT_EQ(j["pytorch"]["status"], "skipped");
+}
+
+TEST(CliTest, BenchLearnerWithoutPythonReportsOursAndFailsOnlyWhenRequired) {
+  const std::string args = std::string(kTinyLearnerBench) + " --python /nonexistent/python3";
+  Result r = Rpl(args);
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("/nonexistent/python3 not found"));
+  EXPECT_THAT(r.out, HasSubstr("\"updates_per_s\""));
+  r = Rpl(args + " --require-pytorch");
+  EXPECT_EQ(r.exit_code, 1) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("--require-pytorch"));
+}
+
 TEST(CliTest, UnknownPolicyIsAnError) {
   Result r = Rpl("eval --policy /nonexistent/weights.bin");
   EXPECT_EQ(r.exit_code, 2);
