@@ -55,7 +55,11 @@ struct MpoConfig {
   double initial_std = 0.2;
   double initial_keep_gear_logit = 2.0;
   policy::HybridPolicyOptions policy;
-  int critic_block_columns = 16384;  // columns per block when evaluating many samples
+  // Columns per block when the target critic values many samples (N * M per update). Blocks
+  // of about a thousand keep each layer's activations (256 x block floats) in the L2 cache and
+  // their buffers off the page-fault path: 16384 took four times as long (docs/benchmarks.md).
+  // Only speed depends on it: every column is valued on its own.
+  int critic_block_columns = 1024;
   uint64_t seed = 1;
   absl::Status Validate() const;
 };

@@ -185,6 +185,30 @@ TEST(MpoLearnerTest, CheckpointRestoresExactlyAndRejectsCorruption) {
   std::filesystem::remove_all(dir);
 }
 
+// critic_block_columns is a speed setting: blocks of 7 columns (many, the last one short) and
+// one block for all N * M = 640 samples give the same updates.
+TEST(MpoLearnerTest, CriticBlockSizeOnlyChangesSpeed) {
+  MpoConfig small = ToyConfig(), large = ToyConfig();
+  small.critic_block_columns = 7;
+  large.critic_block_columns = 1 << 20;
+  auto a = MpoLearner::Create(2, small, false);
+  auto b = MpoLearner::Create(2, large, false);
+  ASSERT_TRUE(a.ok() && b.ok());
+  policy::PolicyRng rng(13);
+  for (int u = 0; u < 3; ++u) {
+    SequenceBatch batch = ToyBatch(**a, rng, 16);
+    auto sa = (*a)->Update(batch);
+    auto sb = (*b)->Update(batch);
+    ASSERT_TRUE(sa.ok() && sb.ok());
+    EXPECT_NEAR(sa->critic_loss, sb->critic_loss, 1e-6 * std::abs(sb->critic_loss)) << u;
+    EXPECT_NEAR(sa->q_mean, sb->q_mean, 1e-6 * (1 + std::abs(sb->q_mean))) << u;
+    EXPECT_NEAR(sa->temperature, sb->temperature, 1e-9) << u;
+  }
+  const std::vector<float> pa = (*a)->actor().Parameters(), pb = (*b)->actor().Parameters();
+  ASSERT_EQ(pa.size(), pb.size());
+  for (size_t i = 0; i < pa.size(); ++i) ASSERT_NEAR(pa[i], pb[i], 1e-6f) << i;
+}
+
 TEST(MpoLearnerTest, BatchOfTheWrongShapeIsAnError) {
   auto l = MpoLearner::Create(2, ToyConfig(), false);
   ASSERT_TRUE(l.ok());

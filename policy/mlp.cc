@@ -150,18 +150,40 @@ void MlpT<Scalar>::Activate(Matrix& z) const {
 }
 
 template <typename Scalar>
+void MlpT<Scalar>::AddBiasAndActivate(const Vector& bias, Matrix& z) const {
+  // One pass over z instead of two; the same operations in the same order, so the same result.
+  switch (activation_) {
+    case Activation::kRelu:
+      z = (z.colwise() + bias).cwiseMax(Scalar(0));
+      break;
+    case Activation::kElu:
+    case Activation::kTanh:
+      z.colwise() += bias;
+      Activate(z);
+      break;
+  }
+}
+
+template <typename Scalar>
 typename MlpT<Scalar>::Matrix MlpT<Scalar>::Predict(const Eigen::Ref<const Matrix>& input) const {
   if (num_layers() == 0) Die("Predict on an empty network");
   if (input.rows() != input_size()) {
     Die(absl::StrCat("Predict: input has ", input.rows(), " rows, network ", ArchitectureString(),
                      " expects ", input_size()));
   }
-  Matrix a = input;
+  Matrix a;  // the first layer reads `input` in place
   Matrix z;
   for (int l = 0; l < num_layers(); ++l) {
-    z.noalias() = weights_[l] * a;
-    z.colwise() += biases_[l];
-    if (l + 1 < num_layers()) Activate(z);
+    if (l == 0) {
+      z.noalias() = weights_[l] * input;
+    } else {
+      z.noalias() = weights_[l] * a;
+    }
+    if (l + 1 < num_layers()) {
+      AddBiasAndActivate(biases_[l], z);
+    } else {
+      z.colwise() += biases_[l];
+    }
     a.swap(z);
   }
   return a;
@@ -179,8 +201,12 @@ const typename MlpT<Scalar>::Matrix& MlpT<Scalar>::Forward(const Eigen::Ref<cons
     pre_[l].noalias() = weights_[l] * inputs_[l];
     pre_[l].colwise() += biases_[l];
     if (l + 1 < num_layers()) {
-      inputs_[l + 1] = pre_[l];
-      Activate(inputs_[l + 1]);
+      if (activation_ == Activation::kRelu) {
+        inputs_[l + 1] = pre_[l].cwiseMax(Scalar(0));  // one pass: copy and activate
+      } else {
+        inputs_[l + 1] = pre_[l];
+        Activate(inputs_[l + 1]);
+      }
     }
   }
   return pre_.back();

@@ -143,6 +143,8 @@ class MlpT {
   void Initialise(const MlpOptions& options);
   // act(z), in place on `z`.
   void Activate(Matrix& z) const;
+  // act(z + bias) per column, in place on `z`.
+  void AddBiasAndActivate(const Vector& bias, Matrix& z) const;
 
   std::vector<int64_t> layer_sizes_;
   Activation activation_ = Activation::kRelu;
