@@ -289,33 +289,35 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
   benchmark::Initialize(&argc, const_cast<char**>(argv));
   benchmark::ClearRegisteredBenchmarks();
   absl::Status update_status;
-  benchmark::RegisterBenchmark("learner/update",
-                               [&](benchmark::State& state) {
-                                 for (auto _ : state) {
-                                   auto st = learner->Update(batch);
-                                   if (!st.ok()) {
-                                     update_status = st.status();
-                                     state.SkipWithError("Update failed");
-                                     break;
-                                   }
-                                   benchmark::DoNotOptimize(st->critic_loss);
-                                 }
-                               })
+  auto update = [&](benchmark::State& state) {
+    for (auto _ : state) {
+      auto st = learner->Update(batch);
+      if (!st.ok()) {
+        update_status = st.status();
+        state.SkipWithError("Update failed");
+        break;
+      }
+      benchmark::DoNotOptimize(st->critic_loss);
+    }
+  };
+  // As MpoLearner::EvaluateCritic does it: block by block into reused buffers.
+  auto estep_critic_forward = [&](benchmark::State& state) {
+    Eigen::VectorXf q(critic_x.cols());
+    Eigen::MatrixXf out, scratch;
+    for (auto _ : state) {
+      for (int64_t k0 = 0; k0 < critic_x.cols(); k0 += block) {
+        const int64_t cols = std::min(block, critic_x.cols() - k0);
+        critic.PredictInto(critic_x.middleCols(k0, cols), &out, &scratch);
+        q.segment(k0, cols) = out.row(0).transpose();
+      }
+      benchmark::DoNotOptimize(q.data());
+      benchmark::ClobberMemory();
+    }
+  };
+  benchmark::RegisterBenchmark("learner/update", update)
       ->Unit(benchmark::kMillisecond)
       ->UseRealTime();
-  benchmark::RegisterBenchmark(
-      "learner/estep_critic_forward",
-      [&](benchmark::State& state) {
-        Eigen::VectorXf q(critic_x.cols());
-        for (auto _ : state) {
-          for (int64_t k0 = 0; k0 < critic_x.cols(); k0 += block) {
-            const int64_t cols = std::min(block, critic_x.cols() - k0);
-            q.segment(k0, cols) = critic.Predict(critic_x.middleCols(k0, cols)).row(0).transpose();
-          }
-          benchmark::DoNotOptimize(q.data());
-          benchmark::ClobberMemory();
-        }
-      })
+  benchmark::RegisterBenchmark("learner/estep_critic_forward", estep_critic_forward)
       ->Unit(benchmark::kMillisecond)
       ->UseRealTime();
   CollectingReporter reporter;

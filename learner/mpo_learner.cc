@@ -181,12 +181,12 @@ HybridDistribution MpoLearner::Policy(const Eigen::MatrixXf& obs) const {
 Eigen::VectorXf MpoLearner::EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
                                            const std::vector<int>& obs_column,
                                            const Eigen::VectorXf& torque,
-                                           const Eigen::VectorXi& gear) const {
+                                           const Eigen::VectorXi& gear) {
   const int n = static_cast<int>(obs_column.size());
   const int rows = critic_input_size();
   const int os = layout_.obs_size;
   Eigen::VectorXf q(n);
-  Eigen::MatrixXf x;
+  Eigen::MatrixXf& x = critic_block_.x;
   for (int k0 = 0; k0 < n; k0 += config_.critic_block_columns) {
     const int k1 = std::min(n, k0 + config_.critic_block_columns);
     x.setZero(rows, k1 - k0);
@@ -196,7 +196,8 @@ Eigen::VectorXf MpoLearner::EvaluateCritic(const policy::Mlp& net, const Eigen::
       col(os) = std::clamp(torque[k], -1.0f, 1.0f);
       col(os + 1 + gear[k]) = 1.0f;
     }
-    q.segment(k0, k1 - k0) = net.Predict(x).row(0).transpose();
+    net.PredictInto(x, &critic_block_.q, &critic_block_.scratch);
+    q.segment(k0, k1 - k0) = critic_block_.q.row(0).transpose();
   }
   return q;
 }

@@ -123,10 +123,10 @@ class MpoLearner {
   MpoLearner() = default;
   // Critic input rows: observation, clipped torque, one-hot gear.
   int critic_input_size() const { return layout_.obs_size + 4; }
-  // Q of `net` at (obs column, torque, gear) for every column, in blocks.
+  // Q of `net` at (obs column, torque, gear) for every column, in blocks (critic_block_).
   Eigen::VectorXf EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
                                  const std::vector<int>& obs_column, const Eigen::VectorXf& torque,
-                                 const Eigen::VectorXi& gear) const;
+                                 const Eigen::VectorXi& gear);
 
   MpoConfig config_;
   StepLayout layout_;
@@ -137,6 +137,11 @@ class MpoLearner {
   std::vector<double> dual_raw_;  // temperature, alpha_mean, alpha_std, alpha_gear (softplus)
   policy::PolicyRng rng_{1};
   int64_t updates_ = 0;
+  // EvaluateCritic's block buffers (input, output, hidden layers), kept between updates: fresh
+  // memory for each block cost page faults.
+  struct CriticBlock {
+    Eigen::MatrixXf x, q, scratch;
+  } critic_block_;
 };
 
 }  // namespace rpl::learner

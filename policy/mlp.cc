@@ -166,27 +166,38 @@ void MlpT<Scalar>::AddBiasAndActivate(const Vector& bias, Matrix& z) const {
 
 template <typename Scalar>
 typename MlpT<Scalar>::Matrix MlpT<Scalar>::Predict(const Eigen::Ref<const Matrix>& input) const {
+  Matrix output, scratch;
+  PredictInto(input, &output, &scratch);
+  return output;
+}
+
+template <typename Scalar>
+void MlpT<Scalar>::PredictInto(const Eigen::Ref<const Matrix>& input, Matrix* output,
+                               Matrix* scratch) const {
   if (num_layers() == 0) Die("Predict on an empty network");
   if (input.rows() != input_size()) {
     Die(absl::StrCat("Predict: input has ", input.rows(), " rows, network ", ArchitectureString(),
                      " expects ", input_size()));
   }
-  Matrix a;  // the first layer reads `input` in place
-  Matrix z;
-  for (int l = 0; l < num_layers(); ++l) {
+  if (output == scratch) Die("PredictInto: output and scratch are the same matrix");
+  // Layers alternate between the two buffers so that the last one writes *output; the first
+  // layer reads `input` in place.
+  const int n = num_layers();
+  const Matrix* a = nullptr;
+  for (int l = 0; l < n; ++l) {
+    Matrix& z = (n - 1 - l) % 2 == 0 ? *output : *scratch;
     if (l == 0) {
       z.noalias() = weights_[l] * input;
     } else {
-      z.noalias() = weights_[l] * a;
+      z.noalias() = weights_[l] * *a;
     }
-    if (l + 1 < num_layers()) {
+    if (l + 1 < n) {
       AddBiasAndActivate(biases_[l], z);
     } else {
       z.colwise() += biases_[l];
     }
-    a.swap(z);
+    a = &z;
   }
-  return a;
 }
 
 template <typename Scalar>
@@ -221,32 +232,42 @@ typename MlpT<Scalar>::Matrix MlpT<Scalar>::Backward(const Eigen::Ref<const Matr
     Die(absl::StrCat("Backward: grad_output is ", grad_output.rows(), "x", grad_output.cols(),
                      ", the last Forward output is ", out.rows(), "x", out.cols()));
   }
-  Matrix g = grad_output;  // dloss/dz_l
-  Matrix g_in;
-  for (int l = num_layers() - 1; l >= 0; --l) {
-    grad_weights_[l].noalias() += g * inputs_[l].transpose();
-    grad_biases_[l].noalias() += g.rowwise().sum();
-    g_in.noalias() = weights_[l].transpose() * g;  // dloss/da_l
-    if (l > 0) {
-      // a_l = act(z_{l-1}): multiply by act'(z_{l-1}) elementwise.
-      const auto z = pre_[l - 1].array();
-      const auto a = inputs_[l].array();
-      switch (activation_) {
-        case Activation::kRelu:
-          g_in = (z > Scalar(0)).select(g_in.array(), Scalar(0)).matrix();
-          break;
-        case Activation::kElu:
-          // For z <= 0, d/dz (exp(z) - 1) = exp(z) = a + 1.
-          g_in.array() *= (z > Scalar(0)).select(Scalar(1), a + Scalar(1));
-          break;
-        case Activation::kTanh:
-          g_in.array() *= Scalar(1) - a.square();
-          break;
-      }
+  // Layer l writes dloss/dz_{l-1} into the hidden buffer l % 2, which layer l - 1 reads;
+  // layer 0 writes dloss/dinput.
+  Matrix* hidden[2] = {&grad_z_, &grad_in_};
+  const int n = num_layers();
+  for (int l = n - 1; l >= 0; --l) {
+    Matrix* g_in = l == 0 ? &grad_input_ : hidden[l % 2];
+    if (l == n - 1) {
+      BackwardLayer(l, grad_output, g_in);
+    } else {
+      BackwardLayer(l, *hidden[(l + 1) % 2], g_in);
     }
-    g.swap(g_in);
   }
-  return g;
+  return grad_input_;
+}
+
+template <typename Scalar>
+void MlpT<Scalar>::BackwardLayer(int l, const Eigen::Ref<const Matrix>& g, Matrix* g_in) {
+  grad_weights_[l].noalias() += g * inputs_[l].transpose();
+  grad_biases_[l].noalias() += g.rowwise().sum();
+  g_in->noalias() = weights_[l].transpose() * g;  // dloss/da_l
+  if (l == 0) return;
+  // a_l = act(z_{l-1}): multiply by act'(z_{l-1}) elementwise.
+  const auto z = pre_[l - 1].array();
+  const auto a = inputs_[l].array();
+  switch (activation_) {
+    case Activation::kRelu:
+      *g_in = (z > Scalar(0)).select(g_in->array(), Scalar(0)).matrix();
+      break;
+    case Activation::kElu:
+      // For z <= 0, d/dz (exp(z) - 1) = exp(z) = a + 1.
+      g_in->array() *= (z > Scalar(0)).select(Scalar(1), a + Scalar(1));
+      break;
+    case Activation::kTanh:
+      g_in->array() *= Scalar(1) - a.square();
+      break;
+  }
 }
 
 template <typename Scalar>

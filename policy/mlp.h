@@ -98,6 +98,11 @@ class MlpT {
   // Inference without touching the cache: returns the output for `input`
   // (input_size() x B). Aborts if input.rows() != input_size().
   Matrix Predict(const Eigen::Ref<const Matrix>& input) const;
+  // Predict into caller-owned buffers: the output lands in *output (output_size() x B), and
+  // *scratch holds the hidden layers. Both keep their storage between calls, so repeated calls
+  // with the same batch size allocate nothing (fresh memory costs page faults). Same result as
+  // Predict. Aborts like Predict; output and scratch must be distinct.
+  void PredictInto(const Eigen::Ref<const Matrix>& input, Matrix* output, Matrix* scratch) const;
 
   // Training forward pass: computes the output and caches every layer's input and
   // pre-activation for Backward. The returned reference is valid until the next Forward.
@@ -145,6 +150,9 @@ class MlpT {
   void Activate(Matrix& z) const;
   // act(z + bias) per column, in place on `z`.
   void AddBiasAndActivate(const Vector& bias, Matrix& z) const;
+  // Backward through layer l given g = dloss/dz_l: adds to its gradients and writes
+  // dloss/dz_{l-1} (dloss/dinput for l = 0) into *g_in.
+  void BackwardLayer(int l, const Eigen::Ref<const Matrix>& g, Matrix* g_in);
 
   std::vector<int64_t> layer_sizes_;
   Activation activation_ = Activation::kRelu;
@@ -157,6 +165,9 @@ class MlpT {
   // input), pre_[l] its pre-activation; pre_.back() is the output.
   std::vector<Matrix> inputs_;
   std::vector<Matrix> pre_;
+  // Backward's buffers, kept between calls: dloss/dz of the hidden layers (in turn) and
+  // dloss/dinput.
+  Matrix grad_z_, grad_in_, grad_input_;
 };
 
 extern template class MlpT<float>;

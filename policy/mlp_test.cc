@@ -155,6 +155,36 @@ TEST(MlpTest, PredictEqualsForwardForAFloatNetworkOfTheActorSize) {
   EXPECT_EQ(grad_x.cols(), 64);
 }
 
+// PredictInto and the buffers that Backward keeps give the same numbers as fresh ones, for odd
+// and even layer counts, every activation and batch sizes that change between calls.
+TEST(MlpTest, ReusedBuffersGiveTheSameResults) {
+  for (Activation act : {Activation::kRelu, Activation::kElu, Activation::kTanh}) {
+    for (const std::vector<int64_t>& sizes :
+         std::vector<std::vector<int64_t>>{{4, 3}, {4, 8, 3}, {4, 8, 6, 3}, {4, 8, 8, 8, 3}}) {
+      SCOPED_TRACE(::testing::Message() << ActivationName(act) << " " << sizes.size() - 1
+                                        << " layers");
+      auto net = MlpT<double>::Create(sizes, {.activation = act, .seed = 21});
+      ASSERT_TRUE(net.ok());
+      std::mt19937_64 rng(4);
+      MatrixD out, scratch;
+      for (int cols : {5, 9, 5}) {
+        const MatrixD x = RandomMatrix(4, cols, rng);
+        const MatrixD g = RandomMatrix(3, cols, rng);
+        net->PredictInto(x, &out, &scratch);
+        EXPECT_EQ(out, net->Predict(x));
+        net->ZeroGradients();
+        net->Forward(x);
+        const MatrixD grad_x = net->Backward(g);
+        auto other = MlpT<double>::Create(sizes, {.activation = act, .seed = 21});  // new buffers
+        ASSERT_TRUE(other.ok());
+        other->Forward(x);
+        EXPECT_EQ(grad_x, other->Backward(g));
+        EXPECT_EQ(net->Gradients(), other->Gradients());
+      }
+    }
+  }
+}
+
 TEST(MlpTest, BackwardAccumulatesUntilZeroGradients) {
   auto net = MlpT<double>::Create({3, 4, 2}, {.activation = Activation::kElu, .seed = 5});
   ASSERT_TRUE(net.ok());
