@@ -194,6 +194,8 @@ void RunPytorch(const LearnerBenchOptions& o, LearnerBenchResult* r) {
   r->torch_version = j.value("torch_version", std::string());
   r->pytorch_blas = j.value("blas", std::string());
   r->pytorch_blas_library = j.value("blas_library", std::string());
+  r->pytorch_blas_optimised =
+      r->pytorch_blas == "openblas" || r->pytorch_blas == "mkl" || r->pytorch_blas == "blis";
   // The script must have run the shapes asked for.
   const bool same_shapes = j.value("num_sequences", 0) == r->num_sequences &&
                            j.value("sequence_length", 0) == r->sequence_length &&
@@ -211,6 +213,8 @@ void RunPytorch(const LearnerBenchOptions& o, LearnerBenchResult* r) {
   r->speedup_vs_pytorch = r->updates_per_s / r->pytorch_updates_per_s;
   r->estep_critic_forward_speedup_vs_pytorch =
       r->pytorch_estep_critic_forward_ms / r->estep_critic_forward_ms;
+  r->meets_goal =
+      r->pytorch_blas_optimised && r->speedup_vs_pytorch >= kLearnerGoalSpeedupVsPytorch;
 }
 
 }  // namespace
@@ -361,7 +365,7 @@ std::string LearnerBenchResultToJson(const LearnerBenchResult& r) {
       {"speedup_vs_pytorch", r.speedup_vs_pytorch},
       {"estep_critic_forward_speedup_vs_pytorch", r.estep_critic_forward_speedup_vs_pytorch},
       {"goal_speedup_vs_pytorch", kLearnerGoalSpeedupVsPytorch},
-      {"meets_goal", r.pytorch_ran && r.speedup_vs_pytorch >= kLearnerGoalSpeedupVsPytorch},
+      {"meets_goal", r.meets_goal},
       {"update_iterations", r.update_iterations},
       {"estep_critic_forward_iterations", r.estep_critic_forward_iterations},
       {"shapes",
@@ -387,6 +391,7 @@ std::string LearnerBenchResultToJson(const LearnerBenchResult& r) {
         {"torch_version", r.torch_version},
         {"blas", r.pytorch_blas},
         {"blas_library", r.pytorch_blas_library},
+        {"blas_optimised", r.pytorch_blas_optimised},
         {"threads", r.pytorch_threads},
         {"update_iterations", r.pytorch_update_iterations}}}};
   return j.dump();

@@ -27,9 +27,9 @@
 // python3-torch is installed for the system interpreter). A missing interpreter or a missing
 // torch is not an error: the Eigen figures come back with pytorch_status naming what is missing.
 // The script reports which BLAS torch loaded (`pytorch_blas`): Debian's python3-torch uses whatever
-// libblas.so.3 the system provides, and the reference (netlib) BLAS makes PyTorch's matrix
-// products roughly 50 times slower than OpenBLAS; `apt-get install libopenblas0-pthread` gives a
-// representative reference.
+// libblas.so.3 the system provides, and with the reference (netlib) BLAS its update is about 20
+// times slower than with OpenBLAS (docs/benchmarks.md); `apt-get install libopenblas0-pthread`
+// gives a representative reference. The goal (meets_goal) counts only against an optimised BLAS.
 //
 // Not thread-safe (Google Benchmark's registry is global): one call at a time.
 #ifndef RPL_BENCH_LEARNER_BENCH_H_
@@ -105,12 +105,15 @@ struct LearnerBenchResult {
   double pytorch_estep_critic_forward_ms = 0.0;
   int pytorch_threads = 0;
   std::string torch_version;
-  std::string pytorch_blas;          // "openblas", "mkl", "reference (netlib)" or "unknown"
-  std::string pytorch_blas_library;  // the shared object torch's products run in
+  std::string pytorch_blas;             // "openblas", "mkl", "reference (netlib)" or "unknown"
+  std::string pytorch_blas_library;     // the shared object torch's products run in
+  bool pytorch_blas_optimised = false;  // openblas, mkl or blis: a representative reference
   // updates_per_s / pytorch_updates_per_s (> 1: ours is faster); 0 when PyTorch did not run.
   double speedup_vs_pytorch = 0.0;
   // pytorch_estep_critic_forward_ms / estep_critic_forward_ms; 0 when PyTorch did not run.
   double estep_critic_forward_speedup_vs_pytorch = 0.0;
+  // PyTorch ran with an optimised BLAS and speedup_vs_pytorch >= kLearnerGoalSpeedupVsPytorch.
+  bool meets_goal = false;
 };
 
 // The interpreter for the PyTorch reference: $RPL_PYTHON when set and not empty, else
@@ -133,7 +136,7 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& op
 // pytorch_updates_per_s, pytorch_ms_per_update, pytorch_estep_critic_forward_ms,
 // speedup_vs_pytorch, estep_critic_forward_speedup_vs_pytorch, goal_speedup_vs_pytorch,
 // meets_goal), then "shapes", the thread counts and "pytorch" (ran, status, reason, python,
-// script, torch_version, blas, blas_library, threads, iterations).
+// script, torch_version, blas, blas_library, blas_optimised, threads, update_iterations).
 std::string LearnerBenchResultToJson(const LearnerBenchResult& result);
 
 // The speedup over the PyTorch reference that the learner is meant to reach.

@@ -85,6 +85,8 @@ TEST(LearnerBenchTest, PytorchReferenceAtTinyShapes) {
   EXPECT_EQ(r->pytorch_threads, 1);
   EXPECT_FALSE(r->torch_version.empty());
   EXPECT_FALSE(r->pytorch_blas.empty());
+  // The goal is judged only against an optimised BLAS.
+  EXPECT_EQ(r->meets_goal, r->pytorch_blas_optimised && r->speedup_vs_pytorch >= 2.0);
 }
 
 TEST(LearnerBenchTest, ReferenceScriptIsFoundBesideTheBinaryOrInTheSourceTree) {

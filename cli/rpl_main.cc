@@ -167,12 +167,11 @@ int RunBenchLearner(const bench::LearnerBenchOptions& options, bool require_pyto
         r->pytorch_status.c_str(), r->pytorch_not_run_reason.c_str(),
         require_pytorch ? "failing (--require-pytorch)" : "reporting the Eigen figures only");
   }
-  if (r->pytorch_ran && r->pytorch_blas != "openblas" && r->pytorch_blas != "mkl" &&
-      r->pytorch_blas != "blis") {
+  if (r->pytorch_ran && !r->pytorch_blas_optimised) {
     std::fprintf(stderr,
                  "rpl bench learner: warning: torch runs its matrix products in %s BLAS (%s), "
-                 "which is far slower than an optimised one; the PyTorch figures are not "
-                 "representative (apt-get install libopenblas0-pthread)\n",
+                 "far slower than an optimised one: the PyTorch figures are not representative "
+                 "and meets_goal stays false (apt-get install libopenblas0-pthread)\n",
                  r->pytorch_blas.empty() ? "an unknown" : r->pytorch_blas.c_str(),
                  r->pytorch_blas_library.empty() ? "?" : r->pytorch_blas_library.c_str());
   }
@@ -204,7 +203,9 @@ int RunBenchLearner(const bench::LearnerBenchOptions& options, bool require_pyto
           "  speedup_vs_pytorch %.2fx (goal %.0fx: %s); E-step critic forward %.2fx; "
           "torch %s, %s BLAS\n",
           r->speedup_vs_pytorch, bench::kLearnerGoalSpeedupVsPytorch,
-          r->speedup_vs_pytorch >= bench::kLearnerGoalSpeedupVsPytorch ? "met" : "not met",
+          r->meets_goal               ? "met"
+          : r->pytorch_blas_optimised ? "not met"
+                                      : "not judged, reference BLAS",
           r->estep_critic_forward_speedup_vs_pytorch, r->torch_version.c_str(),
           r->pytorch_blas.c_str());
     }

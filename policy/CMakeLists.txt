@@ -11,7 +11,8 @@ target_link_libraries(rpl_policy PUBLIC rpl_common Eigen3::Eigen absl::status ab
   absl::strings absl::str_format absl::span)
 # Eigen runs its matrix products on several threads (Eigen::setNbThreads) only when built with
 # OpenMP. OFF by default: with OpenMP every Eigen product uses all cores unless told otherwise,
-# which made the small-network tests several times slower (see docs/benchmarks.md, "Learner").
+# which oversubscribes the machine when tests, actors or the simulator run beside the learner;
+# the paper's settings and `rpl bench learner` use one thread.
 # PUBLIC: Eigen is header-only, so every user must compile with the same flag.
 option(RPL_OPENMP "Build Eigen users (rpl_policy, rpl_learner) with OpenMP threads" OFF)
 if(RPL_OPENMP)
