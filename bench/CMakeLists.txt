@@ -1,5 +1,18 @@
-add_library(rpl_bench sim_bench.cc)
-target_link_libraries(rpl_bench PUBLIC rpl_fleet_sim benchmark::benchmark)
+add_library(rpl_bench sim_bench.cc learner_bench.cc)
+target_link_libraries(rpl_bench PUBLIC rpl_fleet_sim rpl_learner benchmark::benchmark
+  PRIVATE nlohmann_json::nlohmann_json absl::strings)
+# The PyTorch reference of `rpl bench learner`: found beside the executable (the build tree gets
+# a copy in build/bench/, next to what build/cli/rpl looks for as ../bench/), else in this source
+# tree (FindPytorchReference in learner_bench.h).
+target_compile_definitions(rpl_bench PRIVATE
+  RPL_BENCH_PYTORCH_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/pytorch_mpo_reference.py")
+configure_file(pytorch_mpo_reference.py ${CMAKE_CURRENT_BINARY_DIR}/pytorch_mpo_reference.py
+  COPYONLY)
+
+rpl_test(bench_test
+  SOURCES
+    learner_bench_test.cc
+  LIBS rpl_bench)
 
 # docs/results.md, "How much there is to gain".
 add_executable(rpl_headroom_probe headroom_probe.cc)

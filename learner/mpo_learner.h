@@ -56,7 +56,11 @@ struct MpoConfig {
   double initial_std = 0.2;
   double initial_keep_gear_logit = 2.0;
   policy::HybridPolicyOptions policy;
-  int critic_block_columns = 16384;  // columns per block when evaluating many samples
+  // Columns per block when the target critic values many samples (N * M per update). Blocks
+  // of about a thousand keep each layer's activations (256 x block floats) in the L2 cache and
+  // their buffers off the page-fault path: 16384 took four times as long (docs/benchmarks.md).
+  // Only speed depends on it: every column is valued on its own.
+  int critic_block_columns = 1024;
   uint64_t seed = 1;
   absl::Status Validate() const;
 };
@@ -112,10 +116,10 @@ class MpoLearner {
   MpoLearner() = default;
   // Critic input rows: observation, clipped torque, one-hot gear.
   int critic_input_size() const { return layout_.obs_size + 4; }
-  // Q of `net` at (obs column, torque, gear) for every column, in blocks.
+  // Q of `net` at (obs column, torque, gear) for every column, in blocks (critic_block_).
   Eigen::VectorXf EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
                                  const std::vector<int>& obs_column, const Eigen::VectorXf& torque,
-                                 const Eigen::VectorXi& gear) const;
+                                 const Eigen::VectorXi& gear);
 
   MpoConfig config_;
   StepLayout layout_;
@@ -126,6 +130,11 @@ class MpoLearner {
   std::vector<double> dual_raw_;  // temperature, alpha_mean, alpha_std, alpha_gear (softplus)
   policy::PolicyRng rng_{1};
   int64_t updates_ = 0;
+  // EvaluateCritic's block buffers (input, output, hidden layers), kept between updates: fresh
+  // memory for each block cost page faults.
+  struct CriticBlock {
+    Eigen::MatrixXf x, q, scratch;
+  } critic_block_;
 };
 
 }  // namespace rpl::learner
