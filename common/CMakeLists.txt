@@ -8,3 +8,8 @@ target_compile_definitions(rpl_common PRIVATE RPL_DEFAULT_DATA_DIR="${RPL_DATA_D
 target_link_libraries(rpl_common PUBLIC absl::status absl::statusor absl::strings yaml-cpp)
 
 rpl_test(common_test SOURCES csv_test.cc yaml_config_test.cc LIBS rpl_common)
+
+# SHA-256 (OpenSSL EVP) for the policy API's weight digests.
+find_package(OpenSSL REQUIRED)
+add_library(rpl_sha256 sha256.cc)
+target_link_libraries(rpl_sha256 PUBLIC rpl_common PRIVATE OpenSSL::Crypto)

@@ -38,3 +38,14 @@ rpl_test(learner_train_test SOURCES train_test.cc LIBS rpl_learner_train)
 
 # Learning on the truck (20 training cycles, about a minute).
 rpl_test(learner_learning_test SOURCES learning_test.cc LIBS rpl_learner_train)
+
+# The store of published policy versions, and the gRPC PolicyService over it.
+add_library(rpl_policy_store policy_store.cc)
+target_link_libraries(rpl_policy_store PUBLIC rpl_learner rpl_sha256 absl::time)
+
+find_package(gRPC CONFIG REQUIRED)
+add_library(rpl_policy_service policy_service.cc)
+target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto gRPC::grpc++
+  PRIVATE gRPC::grpc++_reflection)
+
+rpl_test(policy_store_test SOURCES policy_store_test.cc LIBS rpl_policy_store)

@@ -1,0 +1,94 @@
+// The vehicle's side of the policy API: fetches (or watches for) published policy versions,
+// verifies them and hands back a ready-to-use AgentPolicy.
+//
+// Every version is checked before it is returned: the SHA-256 of the weight bytes equals the
+// advertised digest, the bytes parse as a policy file (policy::ParseWeights), the version,
+// agent kind, residual flag and actor layer sizes inside them equal the advertised metadata,
+// and every parameter is finite. Anything else is rejected with a status naming the reason
+// (DataLoss for damaged bytes, FailedPrecondition for metadata that does not match); a
+// rejected version is never returned in part.
+//
+// Thread-safe: a PolicyClient may be used from several threads at once.
+#ifndef RPL_ACTOR_POLICY_CLIENT_H_
+#define RPL_ACTOR_POLICY_CLIENT_H_
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "grpcpp/grpcpp.h"
+#include "learner/agent_eval.h"
+#include "rpl/v1/policy.grpc.pb.h"
+
+namespace rpl::actor {
+
+struct PolicyClientOptions {
+  // The policy server, "host:port"; required.
+  std::string server_address;
+  // This vehicle's id, sent with every request; required.
+  std::string vehicle_id;
+  // Deadline of each unary call. Default 5 s.
+  absl::Duration rpc_timeout = absl::Seconds(5);
+
+  // InvalidArgument naming the first bad field.
+  absl::Status Validate() const;
+};
+
+// A verified policy version.
+struct FetchedPolicy {
+  uint64_t version = 0;
+  int64_t create_time_unix_ms = 0;
+  std::string weights;         // the policy file's bytes, verbatim
+  std::string weights_sha256;  // lowercase hex
+  learner::AgentPolicy policy;
+};
+
+// Verifies `message` as described above and returns the policy it carries.
+absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& message);
+
+class PolicyClient {
+ public:
+  // A client over an insecure channel to options.server_address.
+  static absl::StatusOr<std::unique_ptr<PolicyClient>> Create(const PolicyClientOptions& options);
+  // A client over `channel` (e.g. one with credentials).
+  PolicyClient(std::shared_ptr<grpc::Channel> channel, PolicyClientOptions options);
+
+  // The newest version. Errors: the server's status (e.g. NotFound when nothing is published,
+  // Unavailable when it cannot be reached), or a verification error.
+  absl::StatusOr<FetchedPolicy> FetchLatest();
+  // A given version.
+  absl::StatusOr<FetchedPolicy> Fetch(uint64_t version);
+  // The newest published version number when it is newer than `current_version`, else 0.
+  absl::StatusOr<uint64_t> CheckForUpdate(uint64_t current_version);
+
+  // Streams versions newer than `after_version` (the current one first) and calls
+  // `on_policy` with each verified version, or with the verification error of a rejected one
+  // (the stream goes on). Returns when `on_policy` returns false (OkStatus), when `Cancel()`
+  // is called (Cancelled), or when the server ends the stream (its status; Unavailable on
+  // server shutdown).
+  absl::Status Watch(uint64_t after_version,
+                     const std::function<bool(absl::StatusOr<FetchedPolicy>)>& on_policy);
+  // Ends a Watch() in progress, from any thread.
+  void Cancel();
+
+ private:
+  std::unique_ptr<grpc::ClientContext> NewContext(bool with_deadline) const;
+
+  PolicyClientOptions options_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<rpl::v1::PolicyService::Stub> stub_;
+  std::mutex mutex_;
+  grpc::ClientContext* watch_context_ = nullptr;  // guarded by mutex_
+  bool cancelled_ = false;                        // guarded by mutex_
+};
+
+// gRPC status → absl::Status, with `what` (e.g. "GetLatestPolicy") prefixed to the message.
+absl::Status FromGrpc(const grpc::Status& s, absl::string_view what);
+
+}  // namespace rpl::actor
+
+#endif  // RPL_ACTOR_POLICY_CLIENT_H_

@@ -1,0 +1,108 @@
+// The gRPC PolicyService (proto/rpl/v1/policy.proto) over a PolicyStore, with gRPC health
+// checking and server reflection, and PolicyServer: a server on one address that reports the
+// port it bound and shuts down cleanly (open WatchPolicies streams end with UNAVAILABLE).
+//
+// This is the learner's only code that sees protobuf types.
+#ifndef RPL_LEARNER_POLICY_SERVICE_H_
+#define RPL_LEARNER_POLICY_SERVICE_H_
+
+#include <atomic>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "grpcpp/grpcpp.h"
+#include "learner/policy_store.h"
+#include "rpl/v1/policy.grpc.pb.h"
+
+namespace rpl::learner {
+
+// The fully qualified service name, as health checks and reflection list it.
+inline constexpr char kPolicyServiceName[] = "rpl.v1.PolicyService";
+
+// Fills `out` from `p`; with `with_weights` false the weight bytes are left out (the digest
+// and size are still set).
+void ToProto(const PublishedPolicy& p, bool with_weights, rpl::v1::PolicyVersion* out);
+
+// The service. Thread-safe (gRPC calls it from many threads). `store` must outlive it.
+class PolicyServiceImpl : public rpl::v1::PolicyService::Service {
+ public:
+  // `watch_poll_period`: how often a WatchPolicies stream re-checks for cancellation and
+  // shutdown while no new version arrives.
+  explicit PolicyServiceImpl(PolicyStore* store,
+                             absl::Duration watch_poll_period = absl::Milliseconds(100))
+      : store_(store), watch_poll_period_(watch_poll_period) {}
+
+  grpc::Status GetLatestPolicy(grpc::ServerContext* context,
+                               const rpl::v1::GetLatestPolicyRequest* request,
+                               rpl::v1::PolicyVersion* response) override;
+  grpc::Status GetPolicy(grpc::ServerContext* context, const rpl::v1::GetPolicyRequest* request,
+                         rpl::v1::PolicyVersion* response) override;
+  grpc::Status CheckForUpdate(grpc::ServerContext* context,
+                              const rpl::v1::CheckForUpdateRequest* request,
+                              rpl::v1::CheckForUpdateResponse* response) override;
+  grpc::Status WatchPolicies(grpc::ServerContext* context,
+                             const rpl::v1::WatchPoliciesRequest* request,
+                             grpc::ServerWriter<rpl::v1::PolicyVersion>* writer) override;
+  grpc::Status ListVersions(grpc::ServerContext* context,
+                            const rpl::v1::ListVersionsRequest* request,
+                            rpl::v1::ListVersionsResponse* response) override;
+
+  // Makes open and future WatchPolicies calls end (UNAVAILABLE) within about a poll period.
+  void BeginShutdown();
+
+ private:
+  PolicyStore* const store_;
+  const absl::Duration watch_poll_period_;
+  std::atomic<bool> shutting_down_{false};
+};
+
+struct PolicyServerOptions {
+  // Where to listen, "host:port"; port 0 picks a free port (see PolicyServer::port()).
+  // Default "127.0.0.1:0". Port reuse is off: binding a port in use fails.
+  std::string listen_address = "127.0.0.1:0";
+  // How often a WatchPolicies stream re-checks for cancellation and shutdown while no new
+  // version arrives. Default 100 ms.
+  absl::Duration watch_poll_period = absl::Milliseconds(100);
+  // How long Shutdown() waits for calls in progress before cancelling them. Default 2 s.
+  absl::Duration shutdown_grace = absl::Seconds(2);
+};
+
+// A running policy server. Not copyable; Shutdown() (or the destructor) stops it.
+class PolicyServer {
+ public:
+  // Starts serving `store` (which must outlive the server). Unavailable naming the address
+  // when it cannot be bound.
+  static absl::StatusOr<std::unique_ptr<PolicyServer>> Start(PolicyStore* store,
+                                                             const PolicyServerOptions& options);
+  ~PolicyServer();
+  PolicyServer(const PolicyServer&) = delete;
+  PolicyServer& operator=(const PolicyServer&) = delete;
+
+  // The bound port, and "host:port" with it (the host of listen_address).
+  int port() const { return port_; }
+  const std::string& address() const { return address_; }
+
+  // Marks the health status NOT_SERVING, ends Watch streams, then stops the server (waiting
+  // up to shutdown_grace for calls in progress). Idempotent; thread-safe.
+  void Shutdown();
+  // Blocks until the server has shut down.
+  void Wait();
+
+ private:
+  PolicyServer() = default;
+
+  PolicyStore* store_ = nullptr;
+  PolicyServerOptions options_;
+  std::unique_ptr<PolicyServiceImpl> service_;
+  std::unique_ptr<grpc::Server> server_;
+  int port_ = 0;
+  std::string address_;
+  std::once_flag shutdown_once_;
+};
+
+}  // namespace rpl::learner
+
+#endif  // RPL_LEARNER_POLICY_SERVICE_H_
