@@ -8,7 +8,8 @@
 // (DataLoss for damaged bytes, FailedPrecondition for metadata that does not match); a
 // rejected version is never returned in part.
 //
-// Thread-safe: a PolicyClient may be used from several threads at once.
+// Thread-safe: a PolicyClient may be used from several threads at once, with at most one
+// Watch() in progress (Cancel() ends that one).
 #ifndef RPL_ACTOR_POLICY_CLIENT_H_
 #define RPL_ACTOR_POLICY_CLIENT_H_
 

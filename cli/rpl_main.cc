@@ -1,19 +1,29 @@
 // rpl: the rpl-powertrain command line. Parses flags, loads the config, calls the library and
 // maps its Status to an exit code (0 ok, 1 runtime error, 2 bad input).
+#include <pthread.h>
+#include <signal.h>
+
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <iostream>
+#include <sstream>
 #include <string>
 
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
+#include "absl/strings/str_join.h"
+#include "actor/policy_client.h"
 #include "bench/sim_bench.h"
+#include "common/atomic_file.h"
 #include "fleet_sim/config.h"
 #include "fleet_sim/cycle.h"
 #include "fleet_sim/eval.h"
 #include "fleet_sim/world.h"
 #include "learner/agent_eval.h"
+#include "learner/policy_service.h"
+#include "learner/policy_store.h"
 #include "learner/train.h"
-#include <filesystem>
 #include "nlohmann/json.hpp"
 
 namespace {
@@ -208,6 +218,81 @@ int RunInspect(const std::string& what, const std::string& config_path, bool as_
   return 0;
 }
 
+// Publishes a policy file and serves it until SIGINT or SIGTERM.
+int RunServePolicy(const std::string& policy_path, const std::string& listen,
+                   const std::string& store_dir, bool as_json) {
+  // Block the stop signals in every thread (gRPC's inherit this mask) and wait for them here.
+  sigset_t stop;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGINT);
+  sigaddset(&stop, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
+
+  // A policy file, or a training output directory holding policy.rplw (as for rpl eval).
+  const std::string path =
+      std::filesystem::is_directory(policy_path) ? policy_path + "/policy.rplw" : policy_path;
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Fail(absl::NotFoundError("--policy " + path + ": cannot open"));
+  std::ostringstream bytes;
+  bytes << in.rdbuf();
+  auto store = learner::PolicyStore::Open({.directory = store_dir});
+  if (!store.ok()) return Fail(store.status());
+  auto published = (*store)->PublishBytes(bytes.str(), path);
+  if (!published.ok()) return Fail(published.status());
+  auto server = learner::PolicyServer::Start(store->get(), {.listen_address = listen});
+  if (!server.ok()) return Fail(server.status());
+  const auto& p = **published;
+  if (as_json) {
+    json j = {{"address", (*server)->address()},
+              {"version", p.version},
+              {"agent", policy::AgentKindName(p.kind)},
+              {"layer_sizes", p.layer_sizes},
+              {"sha256", p.weights_sha256}};
+    std::cout << j.dump() << std::endl;
+  } else {
+    std::cout << "rpl serve-policy: listening on " << (*server)->address() << std::endl;
+    std::fprintf(stderr, "rpl serve-policy: version %llu (%s, actor %s, sha256 %s) from %s\n",
+                 static_cast<unsigned long long>(p.version), policy::AgentKindName(p.kind),
+                 absl::StrJoin(p.layer_sizes, "x").c_str(), p.weights_sha256.c_str(),
+                 path.c_str());
+  }
+  int sig = 0;
+  sigwait(&stop, &sig);
+  std::fprintf(stderr, "rpl serve-policy: %s, shutting down\n", sig == SIGINT ? "SIGINT" : "SIGTERM");
+  (*server)->Shutdown();
+  (*store)->Close();
+  return 0;
+}
+
+// Downloads the latest (or a given) version and writes it as a policy file.
+int RunFetchPolicy(const std::string& server, const std::string& vehicle, const std::string& out,
+                   uint64_t version, double timeout_s, bool as_json) {
+  auto client = actor::PolicyClient::Create({.server_address = server,
+                                             .vehicle_id = vehicle,
+                                             .rpc_timeout = absl::Seconds(timeout_s)});
+  if (!client.ok()) return Fail(client.status());
+  auto got = version > 0 ? (*client)->Fetch(version) : (*client)->FetchLatest();
+  if (!got.ok()) return Fail(got.status());
+  if (absl::Status s = WriteFileAtomically(out, got->weights); !s.ok()) return Fail(s);
+  if (as_json) {
+    json j = {{"version", got->version},
+              {"agent", policy::AgentKindName(got->policy.kind)},
+              {"layer_sizes", got->policy.actor.layer_sizes()},
+              {"residual_active", got->policy.residual_active},
+              {"sha256", got->weights_sha256},
+              {"bytes", got->weights.size()},
+              {"out", out}};
+    std::cout << j.dump() << "\n";
+  } else {
+    std::printf("fetched version %llu (%s, actor %s, sha256 %s) from %s -> %s\n",
+                static_cast<unsigned long long>(got->version),
+                policy::AgentKindName(got->policy.kind),
+                absl::StrJoin(got->policy.actor.layer_sizes(), "x").c_str(),
+                got->weights_sha256.c_str(), server.c_str(), out.c_str());
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -271,6 +356,33 @@ int main(int argc, char** argv) {
   inspect->add_option("--config", inspect_config, "Simulator config (YAML)");
   inspect->add_flag("--json", as_json, "Print JSON");
 
+  // rpl serve-policy
+  CLI::App* serve = app.add_subcommand(
+      "serve-policy", "Publish a policy file (version 1) and serve it over gRPC until Ctrl-C");
+  std::string serve_policy, listen = "127.0.0.1:0", store_dir;
+  serve->add_option("--policy", serve_policy, "Policy file (.rplw) or training directory")
+      ->required();
+  serve->add_option("--listen", listen, "host:port; port 0 picks one (printed)")
+      ->capture_default_str();
+  serve->add_option("--store-dir", store_dir,
+                    "Persist versions here and continue their numbering (default: memory only)");
+  serve->add_flag("--json", as_json, "Print the bound address as JSON");
+
+  // rpl fetch-policy
+  CLI::App* fetch = app.add_subcommand("fetch-policy", "Download a policy version to a file");
+  std::string fetch_server, vehicle, fetch_out;
+  uint64_t fetch_version = 0;
+  double fetch_timeout_s = 5.0;
+  fetch->add_option("--server", fetch_server, "Policy server host:port")->required();
+  fetch->add_option("--vehicle", vehicle, "This vehicle's id")->required();
+  fetch->add_option("--out", fetch_out, "Policy file to write (for rpl eval --policy)")
+      ->required();
+  fetch->add_option("--version", fetch_version, "A given version (default: the latest)");
+  fetch->add_option("--timeout", fetch_timeout_s, "Seconds per call")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  fetch->add_flag("--json", as_json, "Print JSON");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -283,5 +395,10 @@ int main(int argc, char** argv) {
   }
   if (bench_sim->parsed()) return RunBenchSim(bench_config, min_time_s, as_json);
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
+  if (serve->parsed()) return RunServePolicy(serve_policy, listen, store_dir, as_json);
+  if (fetch->parsed()) {
+    return RunFetchPolicy(fetch_server, vehicle, fetch_out, fetch_version, fetch_timeout_s,
+                          as_json);
+  }
   return 2;
 }

@@ -1,4 +1,5 @@
 add_library(rpl_common
+  atomic_file.cc
   csv.cc
   data_dir.cc
   yaml_config.cc

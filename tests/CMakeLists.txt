@@ -1,5 +1,6 @@
 # Tests that span components live here; unit tests sit beside their code.
-rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common nlohmann_json::nlohmann_json)
+rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner
+  nlohmann_json::nlohmann_json)  # rpl_learner: writes a policy file for serve-policy
 if(TARGET cli_test)
   add_dependencies(cli_test rpl)
   target_compile_definitions(cli_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")

@@ -1,5 +1,7 @@
 // The `rpl` binary as a user runs it: exit codes, JSON output, error messages, trace files.
+#include <signal.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <array>
 #include <cstdio>
@@ -11,6 +13,8 @@
 #include "common/csv.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "learner/agent_eval.h"
+#include "policy/weights.h"
 #include "nlohmann/json.hpp"
 
 namespace {
@@ -134,6 +138,80 @@ TEST(CliTest, UnknownPolicyIsAnError) {
   Result r = Rpl("eval --policy /nonexistent/weights.bin");
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_THAT(r.out, HasSubstr("--policy"));
+}
+
+// A small RPL policy file, as `rpl train` writes one.
+std::string WriteSmallPolicy(const std::string& path) {
+  rpl::learner::AgentPolicy p;
+  p.kind = rpl::policy::AgentKind::kRpl;
+  p.actor = *rpl::policy::Mlp::Create(
+      {rpl::policy::ObservationSize(p.kind), 8, rpl::policy::kHeadSize}, {.seed = 3});
+  EXPECT_TRUE(rpl::policy::SaveWeights(path, rpl::learner::PolicyToWeights(p, 42)).ok());
+  return path;
+}
+
+TEST(CliTest, ServePolicyThenFetchPolicyGivesAFileThatEvalReads) {
+  const std::string policy = WriteSmallPolicy(TempPath("policy.rplw"));
+  int out[2];
+  ASSERT_EQ(pipe(out), 0);
+  pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    dup2(out[1], STDOUT_FILENO);
+    close(out[0]);
+    close(out[1]);
+    execl(RPL_CLI, RPL_CLI, "serve-policy", "--policy", policy.c_str(), "--listen",
+          "127.0.0.1:0", "--json", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  close(out[1]);
+  FILE* server_out = fdopen(out[0], "r");
+  char line[4096] = {0};
+  const bool got_line = fgets(line, sizeof line, server_out) != nullptr;
+  if (!got_line) {
+    kill(pid, SIGKILL);
+    waitpid(pid, nullptr, 0);
+    FAIL() << "serve-policy printed nothing";
+  }
+  auto started = nlohmann::json::parse(line);
+  const std::string address = started["address"];
+  EXPECT_EQ(started["version"], 1);
+  EXPECT_EQ(address.rfind("127.0.0.1:", 0), 0u) << address;
+
+  const std::string fetched = TempPath("fetched.rplw");
+  Result r = Rpl("fetch-policy --server " + address + " --vehicle truck-7 --out " + fetched +
+                 " --json");
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  if (r.exit_code == 0) {
+    auto j = nlohmann::json::parse(r.out);
+    EXPECT_EQ(j["version"], 1);
+    EXPECT_EQ(j["sha256"], started["sha256"]);
+    EXPECT_EQ(j["agent"], "rpl");
+  }
+
+  std::string cycle = TempPath("short.csv");
+  {
+    std::ofstream f(cycle);
+    f << "time_s,speed_mps\n";
+    for (int t = 0; t <= 60; ++t) f << t << "," << (t < 50 ? std::min(t * 0.3, 10.0) : 0.0) << "\n";
+  }
+  Result e = Rpl("eval --policy " + fetched + " --cycle " + cycle + " --runs 1 --json");
+  EXPECT_EQ(e.exit_code, 0) << e.out;
+  EXPECT_THAT(e.out, HasSubstr("\"policy\":\"rpl\""));
+
+  kill(pid, SIGTERM);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  fclose(server_out);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+}
+
+TEST(CliTest, FetchPolicyWithNoServerIsAnErrorNamingTheCall) {
+  // Port 1 on loopback: nothing listens there.
+  Result r = Rpl("fetch-policy --server 127.0.0.1:1 --vehicle t --timeout 2 --out " +
+                 TempPath("x.rplw"));
+  EXPECT_EQ(r.exit_code, 1) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("GetLatestPolicy"));
 }
 
 }  // namespace
