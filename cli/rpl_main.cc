@@ -253,12 +253,12 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
     std::cout << "rpl serve-policy: listening on " << (*server)->address() << std::endl;
     std::fprintf(stderr, "rpl serve-policy: version %llu (%s, actor %s, sha256 %s) from %s\n",
                  static_cast<unsigned long long>(p.version), policy::AgentKindName(p.kind),
-                 absl::StrJoin(p.layer_sizes, "x").c_str(), p.weights_sha256.c_str(),
-                 path.c_str());
+                 absl::StrJoin(p.layer_sizes, "x").c_str(), p.weights_sha256.c_str(), path.c_str());
   }
   int sig = 0;
   sigwait(&stop, &sig);
-  std::fprintf(stderr, "rpl serve-policy: %s, shutting down\n", sig == SIGINT ? "SIGINT" : "SIGTERM");
+  std::fprintf(stderr, "rpl serve-policy: %s, shutting down\n",
+               sig == SIGINT ? "SIGINT" : "SIGTERM");
   (*server)->Shutdown();
   (*store)->Close();
   return 0;
@@ -267,9 +267,8 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
 // Downloads the latest (or a given) version and writes it as a policy file.
 int RunFetchPolicy(const std::string& server, const std::string& vehicle, const std::string& out,
                    uint64_t version, double timeout_s, bool as_json) {
-  auto client = actor::PolicyClient::Create({.server_address = server,
-                                             .vehicle_id = vehicle,
-                                             .rpc_timeout = absl::Seconds(timeout_s)});
+  auto client = actor::PolicyClient::Create(
+      {.server_address = server, .vehicle_id = vehicle, .rpc_timeout = absl::Seconds(timeout_s)});
   if (!client.ok()) return Fail(client.status());
   auto got = version > 0 ? (*client)->Fetch(version) : (*client)->FetchLatest();
   if (!got.ok()) return Fail(got.status());
@@ -375,8 +374,7 @@ int main(int argc, char** argv) {
   double fetch_timeout_s = 5.0;
   fetch->add_option("--server", fetch_server, "Policy server host:port")->required();
   fetch->add_option("--vehicle", vehicle, "This vehicle's id")->required();
-  fetch->add_option("--out", fetch_out, "Policy file to write (for rpl eval --policy)")
-      ->required();
+  fetch->add_option("--out", fetch_out, "Policy file to write (for rpl eval --policy)")->required();
   fetch->add_option("--version", fetch_version, "A given version (default: the latest)");
   fetch->add_option("--timeout", fetch_timeout_s, "Seconds per call")
       ->capture_default_str()

@@ -14,8 +14,8 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "learner/agent_eval.h"
-#include "policy/weights.h"
 #include "nlohmann/json.hpp"
+#include "policy/weights.h"
 
 namespace {
 
@@ -160,8 +160,8 @@ TEST(CliTest, ServePolicyThenFetchPolicyGivesAFileThatEvalReads) {
     dup2(out[1], STDOUT_FILENO);
     close(out[0]);
     close(out[1]);
-    execl(RPL_CLI, RPL_CLI, "serve-policy", "--policy", policy.c_str(), "--listen",
-          "127.0.0.1:0", "--json", static_cast<char*>(nullptr));
+    execl(RPL_CLI, RPL_CLI, "serve-policy", "--policy", policy.c_str(), "--listen", "127.0.0.1:0",
+          "--json", static_cast<char*>(nullptr));
     _exit(127);
   }
   close(out[1]);
@@ -179,8 +179,8 @@ TEST(CliTest, ServePolicyThenFetchPolicyGivesAFileThatEvalReads) {
   EXPECT_EQ(address.rfind("127.0.0.1:", 0), 0u) << address;
 
   const std::string fetched = TempPath("fetched.rplw");
-  Result r = Rpl("fetch-policy --server " + address + " --vehicle truck-7 --out " + fetched +
-                 " --json");
+  Result r =
+      Rpl("fetch-policy --server " + address + " --vehicle truck-7 --out " + fetched + " --json");
   EXPECT_EQ(r.exit_code, 0) << r.out;
   if (r.exit_code == 0) {
     auto j = nlohmann::json::parse(r.out);
@@ -208,8 +208,8 @@ TEST(CliTest, ServePolicyThenFetchPolicyGivesAFileThatEvalReads) {
 
 TEST(CliTest, FetchPolicyWithNoServerIsAnErrorNamingTheCall) {
   // Port 1 on loopback: nothing listens there.
-  Result r = Rpl("fetch-policy --server 127.0.0.1:1 --vehicle t --timeout 2 --out " +
-                 TempPath("x.rplw"));
+  Result r =
+      Rpl("fetch-policy --server 127.0.0.1:1 --vehicle t --timeout 2 --out " + TempPath("x.rplw"));
   EXPECT_EQ(r.exit_code, 1) << r.out;
   EXPECT_THAT(r.out, HasSubstr("GetLatestPolicy"));
 }
