@@ -14,6 +14,7 @@ command -v gnuplot >/dev/null || { echo "plot_curves: gnuplot is not installed (
 plots="${baseline} with lines dt 2 lw 2 lc rgb 'black' title 'baseline (source policy)'"
 for spec in "$@"; do
   label=${spec%%=*} dir=${spec#*=}
+  label=${label//\'/\'\'}  # a quote inside a gnuplot '...' string is doubled
   [ -f "$dir/curve.csv" ] || { echo "plot_curves: $dir/curve.csv not found" >&2; exit 2; }
   plots+=", '$dir/curve.csv' using 1:3 with linespoints pt 7 ps 0.5 lw 1.5 title '$label'"
 done
