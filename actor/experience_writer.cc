@@ -8,13 +8,12 @@
 #include "absl/strings/str_cat.h"
 #include "dds/dds.h"
 #include "experience.h"
+#include "experience_topic.h"
 
 namespace rpl::actor {
 namespace {
 
-absl::Status DdsError(const char* call, dds_return_t rc) {
-  return absl::UnavailableError(absl::StrCat(call, " failed: ", dds_strretcode(rc)));
-}
+using ::rpl::dds::DdsError;
 
 dds_duration_t ToDds(absl::Duration d) {
   if (d == absl::InfiniteDuration()) return DDS_INFINITY;
@@ -52,17 +51,12 @@ absl::StatusOr<std::unique_ptr<ExperienceWriter>> ExperienceWriter::Create(
 }
 
 absl::Status ExperienceWriter::Init() {
-  participant_ =
-      dds_create_participant(static_cast<dds_domainid_t>(options_.domain_id), nullptr, nullptr);
-  if (participant_ < 0) return DdsError("dds_create_participant", participant_);
-  dds_qos_t* qos = dds_create_qos();
-  dds_qset_reliability(qos, DDS_RELIABILITY_RELIABLE, ToDds(options_.max_blocking));
-  dds_qset_history(qos, DDS_HISTORY_KEEP_ALL, 0);
-  topic_ = dds_create_topic(participant_, &rpl_ExperienceChunk_desc, options_.topic.c_str(), qos,
-                            nullptr);
-  if (topic_ < 0) {
-    dds_delete_qos(qos);
-    return DdsError("dds_create_topic", topic_);
+  dds_qos_t* qos = nullptr;
+  if (absl::Status st = dds::OpenExperienceTopic(options_.domain_id, options_.topic,
+                                                 ToDds(options_.max_blocking), &participant_,
+                                                 &topic_, &qos);
+      !st.ok()) {
+    return st;
   }
   writer_ = dds_create_writer(participant_, topic_, qos, nullptr);
   dds_delete_qos(qos);

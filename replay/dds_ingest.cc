@@ -9,13 +9,12 @@
 #include "absl/strings/str_cat.h"
 #include "dds/dds.h"
 #include "experience.h"
+#include "experience_topic.h"
 
 namespace rpl::replay {
 namespace {
 
-absl::Status DdsError(const char* call, dds_return_t rc) {
-  return absl::UnavailableError(absl::StrCat(call, " failed: ", dds_strretcode(rc)));
-}
+using ::rpl::dds::DdsError;
 
 bool Finite(float v) { return std::isfinite(v); }
 
@@ -125,17 +124,11 @@ absl::StatusOr<std::unique_ptr<ExperienceIngest>> ExperienceIngest::Create(
 }
 
 absl::Status ExperienceIngest::Init() {
-  participant_ =
-      dds_create_participant(static_cast<dds_domainid_t>(options_.domain_id), nullptr, nullptr);
-  if (participant_ < 0) return DdsError("dds_create_participant", participant_);
-  dds_qos_t* qos = dds_create_qos();
-  dds_qset_reliability(qos, DDS_RELIABILITY_RELIABLE, DDS_SECS(10));
-  dds_qset_history(qos, DDS_HISTORY_KEEP_ALL, 0);
-  topic_ = dds_create_topic(participant_, &rpl_ExperienceChunk_desc, options_.topic.c_str(), qos,
-                            nullptr);
-  if (topic_ < 0) {
-    dds_delete_qos(qos);
-    return DdsError("dds_create_topic", topic_);
+  dds_qos_t* qos = nullptr;
+  if (absl::Status st = dds::OpenExperienceTopic(options_.domain_id, options_.topic,
+                                                 DDS_SECS(10), &participant_, &topic_, &qos);
+      !st.ok()) {
+    return st;
   }
   reader_ = dds_create_reader(participant_, topic_, qos, nullptr);
   dds_delete_qos(qos);
