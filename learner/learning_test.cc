@@ -2,7 +2,7 @@
 // cycles of noisy FTP-75+HUDDS, fixed seed.
 //
 // What it checks is what this simulator allows (docs/results.md, "How much there is to gain"):
-// the gear oracle bounds any gear policy's gain at +0.46 %, and torque deviations only lose, so
+// the gear oracle bounds any gear policy's gain at +0.46 %, and torque rules gain 0.1 % at most, so
 // the test asks for no negative transfer once the residual is on (every evaluation within
 // 0.1 % of the baseline's MPG, acceleration tracking kept, the critic learning) and for the
 // best evaluation to beat the baseline, by at least 0.005 % (the runs in docs/results.md are
