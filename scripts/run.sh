@@ -8,4 +8,4 @@ bash scripts/build.sh
 if [ $# -eq 0 ]; then
   set -- eval --policy baseline --cycle ftp75+hudds --runs 25 --noise
 fi
-exec "${BUILD_DIR:-build}/rpl" "$@"
+exec "${BUILD_DIR:-build}/cli/rpl" "$@"
