@@ -3,20 +3,23 @@
 #include <pthread.h>
 #include <signal.h>
 
+#include <atomic>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <sstream>
 #include <string>
+#include <thread>
 
 #include "CLI/CLI.hpp"
-#include "common/allocator.h"
 #include "absl/status/status.h"
-#include "bench/learner_bench.h"
 #include "absl/strings/str_join.h"
 #include "actor/policy_client.h"
+#include "bench/learner_bench.h"
 #include "bench/sim_bench.h"
+#include "common/allocator.h"
 #include "common/atomic_file.h"
 #include "fleet_sim/config.h"
 #include "fleet_sim/cycle.h"
@@ -102,8 +105,46 @@ int RunEval(const std::string& config_path, const std::string& policy,
   return 0;
 }
 
+// Stop signals during `rpl train`: blocked in every thread (gRPC's inherit the mask) and taken
+// by one thread. The first sets `stop` (the loop finishes the cycle and its checkpoint); a
+// second ends the process at once.
+class TrainSignals {
+ public:
+  TrainSignals() {
+    sigemptyset(&set_);
+    sigaddset(&set_, SIGINT);
+    sigaddset(&set_, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &set_, nullptr);
+    thread_ = std::thread([this] {
+      const timespec period{0, 200 * 1000 * 1000};
+      while (!done_.load()) {
+        int sig = sigtimedwait(&set_, nullptr, &period);
+        if (sig <= 0) continue;
+        if (stop_.exchange(true)) std::_Exit(128 + sig);
+        signal_ = sig;
+        std::fprintf(stderr,
+                     "rpl train: %s, stopping after this cycle's checkpoint (again: at once)\n",
+                     sig == SIGINT ? "SIGINT" : "SIGTERM");
+      }
+    });
+  }
+  ~TrainSignals() {
+    done_.store(true);
+    thread_.join();
+  }
+  const std::atomic<bool>* stop() const { return &stop_; }
+  bool stopped() const { return stop_.load(); }
+
+ private:
+  sigset_t set_;
+  std::atomic<bool> stop_{false}, done_{false};
+  std::atomic<int> signal_{0};
+  std::thread thread_;
+};
+
 int RunTrain(const std::string& agent_name, const std::string& config_path,
-             const std::string& out_dir, bool resume, int cycles, bool as_json) {
+             const std::string& out_dir, bool resume, int cycles, int publish_every,
+             const std::string& serve, bool as_json) {
   learner::TrainConfig config;
   if (!config_path.empty()) {
     auto loaded = learner::LoadTrainConfig(config_path);
@@ -116,27 +157,79 @@ int RunTrain(const std::string& agent_name, const std::string& config_path,
     config.agent = *kind;
   }
   if (cycles > 0) config.cycles = cycles;
+  if (publish_every >= 0) config.publish_every_updates = publish_every;
+  if (!serve.empty() && config.publish_every_updates <= 0) {
+    return Fail(absl::InvalidArgumentError(
+        "--serve needs publishing: set publish_every_updates in the config or --publish-every"));
+  }
+  if (absl::Status v = config.Validate(); !v.ok()) return Fail(v);
   std::fprintf(stderr, "rpl train: agent %s, %d cycles on %s, output %s\n",
                policy::AgentKindName(config.agent), config.cycles, config.train_cycle.c_str(),
                out_dir.c_str());
-  absl::Status s = learner::RunTraining(config, out_dir, resume, [&](const learner::CurveRow& r) {
+  TrainSignals signals;
+  learner::TrainHooks hooks{.stop = signals.stop()};
+  std::unique_ptr<learner::PolicyStore> store;
+  std::unique_ptr<learner::PolicyServer> server;
+  if (config.publish_every_updates > 0) {
+    auto opened = learner::PolicyStore::Open({.directory = learner::PolicyVersionsDir(out_dir)});
+    if (!opened.ok()) return Fail(opened.status());
+    store = std::move(*opened);
+    hooks.store = store.get();
+  }
+  if (!serve.empty()) {
+    auto started = learner::PolicyServer::Start(store.get(), {.listen_address = serve});
+    if (!started.ok()) return Fail(started.status());
+    server = std::move(*started);
     if (as_json) {
-      json j = {{"cycle", r.cycle},         {"updates", r.updates},
-                {"eval_mpg", r.eval_mpg},   {"eval_accel_rmse", r.eval_accel_rmse},
-                {"eval_shifts", r.eval_shifts}, {"residual_active", r.residual_active},
-                {"train_mpg", r.train_mpg}, {"critic_loss", r.critic_loss},
-                {"wall_s", r.wall_s}};
-      std::cout << j.dump() << std::endl;
+      std::cout << json{{"policy_service", server->address()}}.dump() << std::endl;
     } else {
-      std::printf("cycle %4d  updates %7lld  eval MPG %.3f  RMSE %.3f  shifts %4.0f  %s  "
-                  "critic loss %.4g  %.0f s\n",
-                  r.cycle, static_cast<long long>(r.updates), r.eval_mpg, r.eval_accel_rmse,
-                  r.eval_shifts, r.residual_active ? "residual on " : "residual off",
-                  r.critic_loss, r.wall_s);
-      std::fflush(stdout);
+      std::cout << "policy service listening on " << server->address() << std::endl;
     }
-  });
+    std::fprintf(stderr, "rpl train: serving versions from %s (latest now %llu)\n",
+                 learner::PolicyVersionsDir(out_dir).c_str(),
+                 static_cast<unsigned long long>(store->latest_version()));
+  }
+  auto stop_serving = [&] {
+    if (server) server->Shutdown();
+    if (store) store->Close();
+  };
+  absl::Status s = learner::RunTraining(
+      config, out_dir, resume,
+      [&](const learner::CurveRow& r) {
+        if (as_json) {
+          json j = {{"cycle", r.cycle},
+                    {"updates", r.updates},
+                    {"eval_mpg", r.eval_mpg},
+                    {"eval_accel_rmse", r.eval_accel_rmse},
+                    {"eval_shifts", r.eval_shifts},
+                    {"residual_active", r.residual_active},
+                    {"train_mpg", r.train_mpg},
+                    {"critic_loss", r.critic_loss},
+                    {"wall_s", r.wall_s}};
+          std::cout << j.dump() << std::endl;
+        } else {
+          std::printf(
+              "cycle %4d  updates %7lld  eval MPG %.3f  RMSE %.3f  shifts %4.0f  %s  "
+              "critic loss %.4g  %.0f s\n",
+              r.cycle, static_cast<long long>(r.updates), r.eval_mpg, r.eval_accel_rmse,
+              r.eval_shifts, r.residual_active ? "residual on " : "residual off", r.critic_loss,
+              r.wall_s);
+          std::fflush(stdout);
+        }
+      },
+      hooks);
+  stop_serving();
+  if (s.code() == absl::StatusCode::kCancelled && signals.stopped()) {
+    // A clean stop on request, as serve-policy's: exit 0.
+    std::fprintf(stderr, "rpl train: %s\n", std::string(s.message()).c_str());
+    return 0;
+  }
   if (!s.ok()) return Fail(s);
+  if (store) {
+    std::fprintf(stderr, "rpl train: published versions up to %llu in %s\n",
+                 static_cast<unsigned long long>(store->latest_version()),
+                 learner::PolicyVersionsDir(out_dir).c_str());
+  }
   return 0;
 }
 
@@ -395,6 +488,16 @@ int main(int argc, char** argv) {
   train->add_flag("--resume", resume, "Continue from DIR/checkpoint when there is one");
   train->add_option("--cycles", train_cycles, "Override the number of training cycles");
   train->add_flag("--json", as_json, "Print one JSON object per cycle");
+  int publish_every = -1;
+  std::string train_serve;
+  train
+      ->add_option("--publish-every", publish_every,
+                   "Publish the current policy every K updates and after each cycle to "
+                   "DIR/policy_versions (overrides publish_every_updates; 0: off)")
+      ->check(CLI::NonNegativeNumber);
+  train->add_option("--serve", train_serve,
+                    "Serve the published versions over gRPC on host:port while training "
+                    "(port 0 picks one; the address is printed)");
 
   // rpl bench
   CLI::App* bench = app.add_subcommand("bench", "Benchmarks");
@@ -491,7 +594,8 @@ int main(int argc, char** argv) {
   }
   if (eval->parsed()) return RunEval(eval_config, policy, eval_options, as_json);
   if (train->parsed()) {
-    return RunTrain(agent_name, train_config, out_dir, resume, train_cycles, as_json);
+    return RunTrain(agent_name, train_config, out_dir, resume, train_cycles, publish_every,
+                    train_serve, as_json);
   }
   if (bench_sim->parsed()) return RunBenchSim(bench_config, min_time_s, as_json);
   if (bench_learner->parsed()) {

@@ -38,7 +38,7 @@ rpl_test(learner_test
 
 # rpl train: the protocol loop over the in-process replay table.
 add_library(rpl_learner_train train.cc)
-target_link_libraries(rpl_learner_train PUBLIC rpl_learner rpl_replay)
+target_link_libraries(rpl_learner_train PUBLIC rpl_learner rpl_replay rpl_policy_store)
 
 rpl_test(learner_train_test SOURCES train_test.cc LIBS rpl_learner_train)
 

@@ -154,6 +154,10 @@ absl::Status TrainConfig::Validate() const {
   RETURN_IF_ERROR(Positive("checkpoint_every", checkpoint_every));
   RETURN_IF_ERROR(Positive("final_eval_runs", final_eval_runs));
   RETURN_IF_ERROR(Positive("select_max_accel_rmse", select_max_accel_rmse));
+  if (publish_every_updates < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("publish_every_updates (", publish_every_updates, ") must be >= 0 (0: off)"));
+  }
   return absl::OkStatus();
 }
 
@@ -183,6 +187,7 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   root.Read("final_eval_runs", &c.final_eval_runs);
   root.Read("final_eval_cycles", &c.final_eval_cycles);
   root.Read("select_max_accel_rmse", &c.select_max_accel_rmse);
+  root.Read("publish_every_updates", &c.publish_every_updates);
   root.Read("seed", &c.seed);
   fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
 
@@ -228,13 +233,31 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   return c;
 }
 
+std::string PolicyVersionsDir(const std::string& out_dir) { return out_dir + "/policy_versions"; }
+
 absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, bool resume,
                          const std::function<void(const CurveRow&)>& progress) {
+  return RunTraining(config, out_dir, resume, progress, TrainHooks{});
+}
+
+absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, bool resume,
+                         const std::function<void(const CurveRow&)>& progress,
+                         const TrainHooks& hooks) {
   using namespace fleet_sim;
   RETURN_IF_ERROR(config.Validate());
   std::error_code ec;
   fs::create_directories(out_dir, ec);
   if (ec) return absl::InvalidArgumentError(absl::StrCat(out_dir, ": cannot create: ", ec.message()));
+  // The store that published versions go to (publishing off: none).
+  std::unique_ptr<PolicyStore> own_store;
+  PolicyStore* store = nullptr;
+  if (config.publish_every_updates > 0) {
+    store = hooks.store;
+    if (store == nullptr) {
+      ASSIGN_OR_RETURN(own_store, PolicyStore::Open({.directory = PolicyVersionsDir(out_dir)}));
+      store = own_store.get();
+    }
+  }
   const std::string ckpt = out_dir + "/checkpoint";
   const std::string curve_path = out_dir + "/curve.csv";
 
@@ -283,6 +306,15 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   }
   policy::PolicyRng rng(0);
   rng.set_state(state.rng_state);
+  // The policy vehicles would run now: the current actor with the residual gate.
+  auto current_agent = [&] {
+    return AgentPolicy{kind, learner->actor(), controller, mpo.policy,
+                       kind == policy::AgentKind::kRl || state.residual_active};
+  };
+  auto publish = [&]() -> absl::Status {
+    if (store == nullptr) return absl::OkStatus();
+    return store->Publish(current_agent()).status();
+  };
 
   const int seq_per_batch =
       (config.batch_transitions + config.sequence_length - 2) / (config.sequence_length - 1);
@@ -358,17 +390,20 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
               state.critic_loss_ema < config.critic_loss_threshold) {
             state.residual_active = true;
           }
+          if (store != nullptr && learner->num_updates() % config.publish_every_updates == 0) {
+            RETURN_IF_ERROR(publish());
+          }
         }
       }
     }
 
-    AgentPolicy agent{kind, learner->actor(), controller, mpo.policy,
-                      kind == policy::AgentKind::kRl || state.residual_active};
+    AgentPolicy agent = current_agent();
     EvalOptions eo;
     eo.cycle = config.eval_cycle;
     eo.runs = 1;
     eo.noise = false;
     ASSIGN_OR_RETURN(EvalResult eval, EvaluateAgent(config.sim, agent, eo));
+    RETURN_IF_ERROR(publish());
     CurveRow row;
     row.cycle = cycle;
     row.updates = learner->num_updates();
@@ -397,12 +432,18 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     }
     state.next_cycle = cycle + 1;
     state.rng_state = rng.state();
-    if (cycle % config.checkpoint_every == 0 || cycle == config.cycles) {
+    const bool stopping = hooks.stop != nullptr && hooks.stop->load();
+    if (cycle % config.checkpoint_every == 0 || cycle == config.cycles || stopping) {
       RETURN_IF_ERROR(learner->Save(ckpt));
       RETURN_IF_ERROR(table->Save(ckpt + "/replay.rplr"));
       RETURN_IF_ERROR(SaveTrainerState(ckpt + "/trainer_state.txt", state));
     }
     if (progress) progress(row);
+    if (stopping && cycle < config.cycles) {
+      return absl::CancelledError(absl::StrCat("stopped after cycle ", cycle, " of ", config.cycles,
+                                               " (checkpoint written; --resume "
+                                               "continues)"));
+    }
   }
 
   // Final Table 2: the baseline and the agent on each cycle, noisy runs.

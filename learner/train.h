@@ -10,9 +10,12 @@
 //   checkpoint/          networks, optimiser state, duals, counters, replay, trainer state
 //   policy.rplw          the latest actor with its metadata (what vehicles download)
 //   table2.md, table2.json   final Table 2 rows of the baseline and the agent
+//   policy_versions/     with publish_every_updates > 0: the published versions (a PolicyStore
+//                        directory, policy_vNNNNNNNN.rplw), numbered on across --resume
 #ifndef RPL_LEARNER_TRAIN_H_
 #define RPL_LEARNER_TRAIN_H_
 
+#include <atomic>
 #include <functional>
 #include <string>
 #include <vector>
@@ -21,6 +24,7 @@
 #include "absl/status/statusor.h"
 #include "fleet_sim/config.h"
 #include "learner/mpo_learner.h"
+#include "learner/policy_store.h"
 #include "policy/controller.h"
 
 namespace rpl::learner {
@@ -50,6 +54,11 @@ struct TrainConfig {
   // Final Table 2: runs per cycle (noisy) and the cycles.
   int final_eval_runs = 25;
   std::vector<std::string> final_eval_cycles = {"ftp75+hudds", "artemis_urban", "wltc3b_hd"};
+  // Publishing, as the learner serves weights to the fleet: every this many updates, and after
+  // each cycle's evaluation, the current actor (the AgentPolicy that is evaluated, with its
+  // residual flag) is published as the next version to a PolicyStore over
+  // out_dir/policy_versions/. 0 (the default): no publishing.
+  int publish_every_updates = 0;
   uint64_t seed = 1;
   absl::Status Validate() const;
 };
@@ -75,6 +84,23 @@ extern const char kCurveHeader[];
 // mismatched checkpoint (named), and any simulator error.
 absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, bool resume,
                          const std::function<void(const CurveRow&)>& progress);
+
+// What a caller may hand the training loop besides the config.
+struct TrainHooks {
+  // Where versions are published when config.publish_every_updates > 0. Null: the loop opens
+  // its own store over out_dir/policy_versions/. A given store should persist to that
+  // directory too, so that numbering continues across resume; it must outlive the call.
+  PolicyStore* store = nullptr;
+  // Checked after every cycle: when set, the loop writes a checkpoint of that cycle and returns
+  // Cancelled (naming the cycle) without the final Table 2; `--resume` continues from there.
+  const std::atomic<bool>* stop = nullptr;
+};
+absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, bool resume,
+                         const std::function<void(const CurveRow&)>& progress,
+                         const TrainHooks& hooks);
+
+// The directory of published versions inside a training output directory.
+std::string PolicyVersionsDir(const std::string& out_dir);
 
 }  // namespace rpl::learner
 

@@ -1,5 +1,5 @@
 # Tests that span components live here; unit tests sit beside their code.
-rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner
+rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner rpl_policy_client
   nlohmann_json::nlohmann_json)  # rpl_learner: writes a policy file for serve-policy
 if(TARGET cli_test)
   add_dependencies(cli_test rpl)
@@ -8,3 +8,7 @@ endif()
 
 # The experience stream over real Cyclone DDS on loopback (writer -> ingest -> table).
 rpl_test(dds_experience_test SOURCES dds_experience_test.cc LIBS rpl_actor_dds rpl_replay_dds)
+
+# rpl train's publishing: versions while training, served and verified by the vehicle's client.
+rpl_test(train_publish_test SOURCES train_publish_test.cc
+  LIBS rpl_learner_train rpl_policy_service rpl_policy_client)

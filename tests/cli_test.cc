@@ -4,12 +4,15 @@
 #include <unistd.h>
 
 #include <array>
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <thread>
 
+#include "actor/policy_client.h"
 #include "common/csv.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -238,6 +241,130 @@ TEST(CliTest, FetchPolicyWithNoServerIsAnErrorNamingTheCall) {
       Rpl("fetch-policy --server 127.0.0.1:1 --vehicle t --timeout 2 --out " + TempPath("x.rplw"));
   EXPECT_EQ(r.exit_code, 1) << r.out;
   EXPECT_THAT(r.out, HasSubstr("GetLatestPolicy"));
+}
+
+// A training config small enough for a test (as learner/train_test.cc's Tiny()).
+std::string WriteTinyTrainConfig(const std::string& path, int cycles) {
+  std::ofstream f(path);
+  f << "agent: rpl\ntrain_cycle: artemis_urban\neval_cycle: artemis_urban\ncycles: " << cycles
+    << "\nlearn_every_steps: 250\nbatch_transitions: 60\nmin_replay_sequences: 10\n"
+       "checkpoint_every: 1\nfinal_eval_runs: 1\nfinal_eval_cycles: [artemis_urban]\n"
+       "critic_loss_threshold: 1.0e9\nseed: 5\nmpo:\n  hidden_sizes: [16]\n  num_samples: 4\n";
+  return path;
+}
+
+TEST(CliTest, TrainServeLetsAVehicleWatchVersionsAdvance) {
+  const std::string config = WriteTinyTrainConfig(TempPath("tiny.yaml"), 4);
+  const std::string out_dir = TempPath("run");
+  std::filesystem::remove_all(out_dir);
+  int out[2];
+  ASSERT_EQ(pipe(out), 0);
+  pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    dup2(out[1], STDOUT_FILENO);
+    close(out[0]);
+    close(out[1]);
+    execl(RPL_CLI, RPL_CLI, "train", "--config", config.c_str(), "--out", out_dir.c_str(),
+          "--publish-every", "1", "--serve", "127.0.0.1:0", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  close(out[1]);
+  FILE* train_out = fdopen(out[0], "r");
+  char line[4096] = {0};
+  const bool got_line = fgets(line, sizeof line, train_out) != nullptr;
+  const std::string first(line);
+  const std::string prefix = "policy service listening on ";
+  if (!got_line || first.rfind(prefix, 0) != 0) {
+    kill(pid, SIGKILL);
+    waitpid(pid, nullptr, 0);
+    fclose(train_out);
+    FAIL() << "rpl train --serve printed '" << first << "'";
+  }
+  const std::string address = first.substr(prefix.size(), first.find('\n') - prefix.size());
+  EXPECT_EQ(address.rfind("127.0.0.1:", 0), 0u) << address;
+
+  // The vehicle polls while the run trains: the version number appears, then advances.
+  auto client = rpl::actor::PolicyClient::Create(
+      {.server_address = address, .vehicle_id = "truck-9", .rpc_timeout = absl::Seconds(2)});
+  ASSERT_TRUE(client.ok()) << client.status();
+  uint64_t first_version = 0, later_version = 0;
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(15);
+  while (later_version == 0 && std::chrono::steady_clock::now() < give_up) {
+    auto u = (*client)->CheckForUpdate(first_version);
+    if (!u.ok()) break;  // the run ended
+    if (*u > 0 && first_version == 0) {
+      first_version = *u;
+    } else if (*u > first_version) {
+      later_version = *u;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  EXPECT_GE(first_version, 1u);
+  EXPECT_GT(later_version, first_version);
+  if (later_version > 0) {
+    const std::string fetched = TempPath("fetched.rplw");
+    Result r =
+        Rpl("fetch-policy --server " + address + " --vehicle truck-9 --out " + fetched + " --json");
+    // The run may end between the check and the fetch; then the server is gone.
+    if (r.exit_code == 0) {
+      auto j = nlohmann::json::parse(r.out);
+      EXPECT_GE(j["version"].get<uint64_t>(), later_version);
+      EXPECT_EQ(j["agent"], "rpl");
+    }
+  }
+
+  // Let the run finish: exit 0, every version on disk.
+  std::string rest;
+  while (fgets(line, sizeof line, train_out) != nullptr) rest += line;
+  int status = 0;
+  waitpid(pid, &status, 0);
+  fclose(train_out);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status << "\n" << rest;
+  EXPECT_THAT(rest, HasSubstr("cycle    4"));
+  EXPECT_TRUE(std::filesystem::exists(out_dir + "/policy_versions/policy_v00000001.rplw"));
+}
+
+TEST(CliTest, TrainStopsCleanlyOnSigterm) {
+  const std::string config = WriteTinyTrainConfig(TempPath("tiny.yaml"), 50);
+  const std::string out_dir = TempPath("run");
+  std::filesystem::remove_all(out_dir);
+  int out[2];
+  ASSERT_EQ(pipe(out), 0);
+  pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    dup2(out[1], STDOUT_FILENO);
+    close(out[0]);
+    close(out[1]);
+    execl(RPL_CLI, RPL_CLI, "train", "--config", config.c_str(), "--out", out_dir.c_str(),
+          "--publish-every", "2", "--serve", "127.0.0.1:0", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  close(out[1]);
+  FILE* train_out = fdopen(out[0], "r");
+  char line[4096] = {0};
+  // The address line, then the first cycle's row.
+  bool ok = fgets(line, sizeof line, train_out) != nullptr;
+  ok = ok && fgets(line, sizeof line, train_out) != nullptr;
+  kill(pid, SIGTERM);
+  std::string rest;
+  while (fgets(line, sizeof line, train_out) != nullptr) rest += line;
+  int status = 0;
+  waitpid(pid, &status, 0);
+  fclose(train_out);
+  EXPECT_TRUE(ok);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+  // Stopped long before cycle 50, with the checkpoint of the cycle it finished.
+  EXPECT_TRUE(std::filesystem::exists(out_dir + "/checkpoint/trainer_state.txt"));
+  EXPECT_FALSE(std::filesystem::exists(out_dir + "/table2.md"));
+}
+
+TEST(CliTest, TrainServeWithoutPublishingIsAnError) {
+  Result r = Rpl("train --config " + WriteTinyTrainConfig(TempPath("tiny.yaml"), 1) + " --out " +
+                 TempPath("run") + " --serve 127.0.0.1:0");
+  EXPECT_EQ(r.exit_code, 2) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("--serve needs publishing"));
 }
 
 }  // namespace
