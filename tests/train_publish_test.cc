@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <string>
 #include <vector>
@@ -161,6 +162,20 @@ TEST(TrainPublishTest, NegativePublishPeriodIsAnError) {
   absl::Status s = c.Validate();
   EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(s.message().find("publish_every_updates"), std::string::npos) << s;
+}
+
+TEST(TrainPublishTest, ConfigFileSetsThePublishPeriod) {
+  const std::string dir = OutDir();
+  std::filesystem::create_directories(dir);
+  const std::string path = dir + "/train.yaml";
+  {
+    std::ofstream f(path);
+    f << "cycles: 3\npublish_every_updates: 7\n";
+  }
+  auto c = LoadTrainConfig(path);
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->publish_every_updates, 7);
+  EXPECT_EQ(TrainConfig().publish_every_updates, 0);
 }
 
 }  // namespace
