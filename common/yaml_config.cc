@@ -48,6 +48,17 @@ bool YamlSection::Take(const char* key, YAML::Node* node) {
   return true;
 }
 
+std::string YamlSection::Where(const char* key) const {
+  if (node_.IsMap()) {
+    const YAML::Node& map = node_;
+    YAML::Node n = map[key];
+    if (n.IsDefined() && !n.IsNull()) {
+      return absl::StrCat(ctx_->file, ":", n.Mark().line + 1, ": ", PathOf(key));
+    }
+  }
+  return absl::StrCat(ctx_->file, ": ", PathOf(key));
+}
+
 void YamlSection::Fail(const YAML::Node& at, const std::string& field, const std::string& message) {
   if (!ctx_->first_error.empty()) return;
   ctx_->first_error = absl::StrCat(ctx_->file, ":", at.Mark().line + 1, ": ", field, ": ", message);

@@ -47,6 +47,9 @@ class YamlSection {
   YamlSection Section(const char* key);
   // The dotted path of `key` in this section, for error messages.
   std::string PathOf(const char* key) const;
+  // "file:line: dotted.key" where `key` is present in this section, else "file: dotted.key":
+  // the prefix of a caller's own validation message about the key's value.
+  std::string Where(const char* key) const;
 
  private:
   friend class YamlDocument;

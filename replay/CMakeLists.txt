@@ -21,3 +21,16 @@ rpl_test(replay_test
 # The DDS reader of the experience stream (replay service side).
 add_library(rpl_replay_dds dds_ingest.cc)
 target_link_libraries(rpl_replay_dds PUBLIC rpl_replay PRIVATE rpl_dds_types CycloneDDS::ddsc)
+
+# The gRPC ReplayService over a table (and the ingest's counters), and its client.
+find_package(gRPC CONFIG REQUIRED)
+add_library(rpl_replay_service replay_service.cc)
+target_link_libraries(rpl_replay_service PUBLIC rpl_replay rpl_replay_dds rpl_proto gRPC::grpc++
+  PRIVATE gRPC::grpc++_reflection)
+add_library(rpl_replay_client replay_client.cc)
+target_link_libraries(rpl_replay_client PUBLIC rpl_common rpl_proto gRPC::grpc++ absl::status
+  absl::statusor absl::time)
+
+# rpl-replay: the replay service as its own process (DDS ingest + table + gRPC server).
+add_executable(rpl-replay replay_main.cc)
+target_link_libraries(rpl-replay PRIVATE rpl_replay_service absl::strings)

@@ -8,3 +8,11 @@ endif()
 
 # The experience stream over real Cyclone DDS on loopback (writer -> ingest -> table).
 rpl_test(dds_experience_test SOURCES dds_experience_test.cc LIBS rpl_actor_dds rpl_replay_dds)
+
+# The replay service: ingest + gRPC server + client in-process, and rpl-replay as a process.
+rpl_test(replay_service_test SOURCES replay_service_test.cc
+  LIBS rpl_actor_dds rpl_replay_service rpl_replay_client)
+if(TARGET replay_service_test)
+  add_dependencies(replay_service_test rpl-replay)
+  target_compile_definitions(replay_service_test PRIVATE RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
+endif()

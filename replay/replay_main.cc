@@ -1,0 +1,236 @@
+// rpl-replay --config FILE: the replay service as its own process. Reads the fleet's experience
+// stream from DDS into a replay table (restored from its checkpoint when the file exists),
+// serves it over gRPC (ReplayService, health, reflection), checkpoints it every
+// checkpoint.period_s and on SIGINT / SIGTERM, then exits 0. Prints "listening on HOST:PORT"
+// on stdout once serving. Exit codes: 0 ok, 1 runtime error, 2 bad command line or config.
+#include <signal.h>
+#include <time.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "common/yaml_config.h"
+#include "replay/dds_ingest.h"
+#include "replay/replay_service.h"
+#include "replay/table.h"
+
+namespace rpl::replay {
+namespace {
+
+constexpr char kUsage[] =
+    "usage: rpl-replay --config FILE\n"
+    "  Runs the replay service: DDS experience ingest -> replay table -> gRPC ReplayService.\n"
+    "  See deploy/config/replay.yaml for every setting.\n";
+
+struct ReplayConfig {
+  std::string listen_address = "127.0.0.1:0";
+  int domain_id = 0;
+  std::string topic = "rpl_experience";
+  std::string agent = "rpl";  // rl: 4 observation floats, rpl: 6
+  int sequence_length = 16;
+  double discount = 0.99;
+  int max_size = 1'000'000;
+  uint64_t seed = 0;
+  int min_size_to_sample = 1;
+  double samples_per_insert = 0.0;
+  double error_buffer = 0.0;
+  std::string checkpoint_path;  // empty: no checkpoints
+  double checkpoint_period_s = 300.0;
+
+  int obs_size() const { return agent == "rl" ? 4 : 6; }
+};
+
+// "file:line: field: what" for a value that fails validation.
+absl::Status Bad(const YamlSection& section, const char* key, const std::string& what) {
+  return absl::InvalidArgumentError(absl::StrCat(section.Where(key), ": ", what));
+}
+
+absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
+  auto doc = YamlDocument::LoadFile(path);
+  if (!doc.ok()) return doc.status();
+  ReplayConfig c;
+  YamlSection root = doc->root();
+  root.Read("listen_address", &c.listen_address);
+  YamlSection dds = root.Section("dds");
+  dds.Read("domain_id", &c.domain_id);
+  dds.Read("topic", &c.topic);
+  root.Read("agent", &c.agent);
+  root.Read("sequence_length", &c.sequence_length);
+  root.Read("discount", &c.discount);
+  YamlSection table = root.Section("table");
+  table.Read("max_size", &c.max_size);
+  table.Read("seed", &c.seed);
+  YamlSection rl = root.Section("rate_limiter");
+  rl.Read("min_size_to_sample", &c.min_size_to_sample);
+  rl.Read("samples_per_insert", &c.samples_per_insert);
+  rl.Read("error_buffer", &c.error_buffer);
+  YamlSection ck = root.Section("checkpoint");
+  ck.Read("path", &c.checkpoint_path);
+  ck.Read("period_s", &c.checkpoint_period_s);
+  if (absl::Status s = doc->Finish(); !s.ok()) return s;
+
+  if (c.listen_address.rfind(':') == std::string::npos) {
+    return Bad(root, "listen_address", absl::StrCat("'", c.listen_address, "' is not host:port"));
+  }
+  if (c.domain_id < 0 || c.domain_id > 230) {
+    return Bad(dds, "domain_id", absl::StrCat(c.domain_id, " is outside 0..230"));
+  }
+  if (c.topic.empty()) return Bad(dds, "topic", "is empty");
+  if (c.agent != "rl" && c.agent != "rpl") {
+    return Bad(root, "agent", absl::StrCat("'", c.agent, "' is neither rl nor rpl"));
+  }
+  if (c.sequence_length < 2) {
+    return Bad(root, "sequence_length", absl::StrCat(c.sequence_length, " has to be >= 2"));
+  }
+  if (!(c.discount > 0.0 && c.discount <= 1.0)) {
+    return Bad(root, "discount", absl::StrCat(c.discount, " is outside (0, 1]"));
+  }
+  if (c.max_size < 1) return Bad(table, "max_size", absl::StrCat(c.max_size, " < 1"));
+  if (c.min_size_to_sample < 1 || c.min_size_to_sample > c.max_size) {
+    return Bad(rl, "min_size_to_sample",
+               absl::StrCat(c.min_size_to_sample, " is outside 1..table.max_size"));
+  }
+  if (!std::isfinite(c.samples_per_insert)) {
+    return Bad(rl, "samples_per_insert", "is not finite");
+  }
+  if (c.samples_per_insert > 0 &&
+      !(c.error_buffer >= std::max(1.0, c.samples_per_insert) && std::isfinite(c.error_buffer))) {
+    return Bad(rl, "error_buffer",
+               absl::StrCat(c.error_buffer, " has to be >= max(1, samples_per_insert)"));
+  }
+  if (!(c.checkpoint_period_s > 0.0) || !std::isfinite(c.checkpoint_period_s)) {
+    return Bad(ck, "period_s", absl::StrCat(c.checkpoint_period_s, " has to be > 0"));
+  }
+  return c;
+}
+
+int Fail(const absl::Status& s) {
+  std::fprintf(stderr, "rpl-replay: %s\n", std::string(s.message()).c_str());
+  return absl::IsInvalidArgument(s) || absl::IsNotFound(s) ? 2 : 1;
+}
+
+absl::Status Checkpoint(const Table& table, const std::string& path) {
+  const absl::Time start = absl::Now();
+  absl::Status s = table.Save(path);
+  if (s.ok()) {
+    std::fprintf(stderr, "rpl-replay: checkpoint of %lld sequences to %s (%.0f ms)\n",
+                 static_cast<long long>(table.size()), path.c_str(),
+                 absl::ToDoubleMilliseconds(absl::Now() - start));
+  } else {
+    std::fprintf(stderr, "rpl-replay: checkpoint failed: %s\n", std::string(s.message()).c_str());
+  }
+  return s;
+}
+
+int Run(const std::string& config_path) {
+  // Block the stop signals in every thread (gRPC's and DDS's inherit this mask); the main
+  // thread waits for them.
+  sigset_t stop;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGINT);
+  sigaddset(&stop, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
+
+  auto config = LoadReplayConfig(config_path);
+  if (!config.ok()) return Fail(config.status());
+  const ReplayConfig& c = *config;
+
+  TableOptions topt;
+  topt.max_size = c.max_size;
+  topt.spec = {c.sequence_length, c.obs_size() + 5};
+  topt.rate_limiter.min_size_to_sample = c.min_size_to_sample;
+  topt.rate_limiter.samples_per_insert = c.samples_per_insert;
+  topt.rate_limiter.error_buffer = c.error_buffer;
+  topt.seed = c.seed;
+  absl::StatusOr<std::unique_ptr<Table>> table;
+  std::error_code ec;
+  if (!c.checkpoint_path.empty() && std::filesystem::exists(c.checkpoint_path, ec)) {
+    table = Table::Load(c.checkpoint_path, topt);
+    if (!table.ok()) return Fail(table.status());
+    std::fprintf(stderr, "rpl-replay: restored %lld sequences from %s\n",
+                 static_cast<long long>((*table)->size()), c.checkpoint_path.c_str());
+  } else {
+    table = Table::Create(topt);
+    if (!table.ok()) return Fail(table.status());
+  }
+
+  IngestOptions io;
+  io.domain_id = c.domain_id;
+  io.topic = c.topic;
+  io.obs_size = c.obs_size();
+  io.sequence_length = c.sequence_length;
+  io.discount = c.discount;
+  auto ingest = ExperienceIngest::Create(io, table->get());
+  if (!ingest.ok()) return Fail(ingest.status());
+
+  auto server =
+      ReplayServer::Start(table->get(), ingest->get(), {.listen_address = c.listen_address});
+  if (!server.ok()) {
+    (*ingest)->Stop();
+    return Fail(server.status());
+  }
+  std::cout << "listening on " << (*server)->address() << std::endl;
+  std::fprintf(stderr, "rpl-replay: DDS domain %d topic %s, agent %s, sequences %d x %d, max %d\n",
+               c.domain_id, c.topic.c_str(), c.agent.c_str(), c.sequence_length, c.obs_size() + 5,
+               c.max_size);
+
+  const absl::Duration period = absl::Seconds(c.checkpoint_period_s);
+  absl::Time next_checkpoint = absl::Now() + period;
+  int sig = 0;
+  while (true) {
+    const absl::Duration left = std::max(absl::ZeroDuration(), next_checkpoint - absl::Now());
+    const timespec ts = absl::ToTimespec(left);
+    sig = sigtimedwait(&stop, nullptr, &ts);
+    if (sig == SIGINT || sig == SIGTERM) break;
+    if (sig < 0 && errno == EAGAIN) {
+      if (!c.checkpoint_path.empty()) Checkpoint(**table, c.checkpoint_path).IgnoreError();
+      next_checkpoint = absl::Now() + period;
+    }
+  }
+  std::fprintf(stderr, "rpl-replay: %s, shutting down\n", sig == SIGINT ? "SIGINT" : "SIGTERM");
+  (*server)->Shutdown();
+  (*ingest)->Stop();
+  (*table)->Close();
+  if (!c.checkpoint_path.empty()) {
+    if (absl::Status s = Checkpoint(**table, c.checkpoint_path); !s.ok()) return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace rpl::replay
+
+int main(int argc, char** argv) {
+  std::string config;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      std::cout << rpl::replay::kUsage;
+      return 0;
+    }
+    if (a == "--config" && i + 1 < argc) {
+      config = argv[++i];
+    } else if (a.rfind("--config=", 0) == 0) {
+      config = a.substr(9);
+    } else {
+      std::cerr << "rpl-replay: unexpected argument '" << a << "'\n" << rpl::replay::kUsage;
+      return 2;
+    }
+  }
+  if (config.empty()) {
+    std::cerr << "rpl-replay: --config FILE is required\n" << rpl::replay::kUsage;
+    return 2;
+  }
+  return rpl::replay::Run(config);
+}
