@@ -141,6 +141,10 @@ int Run(const std::string& config_path) {
   sigaddset(&stop, SIGINT);
   sigaddset(&stop, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &stop, nullptr);
+  // A shell starts background jobs with SIGINT ignored, and an ignored signal is discarded
+  // even while blocked: restore the default so that sigtimedwait sees it.
+  signal(SIGINT, SIG_DFL);
+  signal(SIGTERM, SIG_DFL);
 
   auto config = LoadReplayConfig(config_path);
   if (!config.ok()) return Fail(config.status());
@@ -155,6 +159,14 @@ int Run(const std::string& config_path) {
   topt.seed = c.seed;
   absl::StatusOr<std::unique_ptr<Table>> table;
   std::error_code ec;
+  if (const std::filesystem::path dir = std::filesystem::path(c.checkpoint_path).parent_path();
+      !c.checkpoint_path.empty() && !dir.empty()) {
+    std::filesystem::create_directories(dir, ec);
+    if (ec) {
+      return Fail(absl::UnavailableError(
+          absl::StrCat("checkpoint.path: cannot create ", dir.string(), ": ", ec.message())));
+    }
+  }
   if (!c.checkpoint_path.empty() && std::filesystem::exists(c.checkpoint_path, ec)) {
     table = Table::Load(c.checkpoint_path, topt);
     if (!table.ok()) return Fail(table.status());
