@@ -22,6 +22,7 @@
 #include "replay/dds_ingest.h"
 #include "replay/step_layout.h"
 #include "replay/table.h"
+#include "tests/dds_test_util.h"
 
 namespace rpl {
 namespace {
@@ -35,20 +36,6 @@ using replay::IngestOptions;
 using replay::RejectReason;
 
 constexpr int kObsSize = 6;
-constexpr char kLoopbackConfig[] = R"(<CycloneDDS xmlns="https://cdds.io/config">
-  <Domain Id="any">
-    <General>
-      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
-      <AllowMulticast>false</AllowMulticast>
-    </General>
-    <Discovery>
-      <ParticipantIndex>auto</ParticipantIndex>
-      <MaxAutoParticipantIndex>50</MaxAutoParticipantIndex>
-      <Peers><Peer address="127.0.0.1"/></Peers>
-    </Discovery>
-  </Domain>
-</CycloneDDS>
-)";
 
 // A recognisable, valid step: vehicle v, step number t of the vehicle.
 ExperienceStepRecord MakeStep(int v, int t, bool done) {
@@ -83,11 +70,7 @@ std::vector<float> ExpectedRow(const ExperienceStepRecord& s, double discount) {
 class DdsExperienceTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    config_path_ = new std::string((std::filesystem::path(::testing::TempDir()) /
-                                    ("rpl_cyclonedds_" + std::to_string(getpid()) + ".xml"))
-                                       .string());
-    std::ofstream(*config_path_) << kLoopbackConfig;
-    setenv("CYCLONEDDS_URI", config_path_->c_str(), 1);
+    config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_cyclonedds"));
   }
   static void TearDownTestSuite() {
     std::filesystem::remove(*config_path_);
@@ -96,10 +79,7 @@ class DdsExperienceTest : public ::testing::Test {
   }
 
   void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    const std::string name = std::string(info->test_suite_name()) + "." + info->name();
-    const size_t h = std::hash<std::string>()(name) ^ (static_cast<size_t>(getpid()) * 2654435761u);
-    domain_id_ = 1 + static_cast<int>(h % 229);
+    domain_id_ = testing_dds::DomainIdForCurrentTest("");
     topic_ = "rpl_experience_test_" + std::to_string(getpid());
   }
 

@@ -29,6 +29,7 @@
 #include "replay/replay_client.h"
 #include "replay/step_layout.h"
 #include "replay/table.h"
+#include "tests/dds_test_util.h"
 
 namespace rpl {
 namespace {
@@ -48,20 +49,6 @@ constexpr int kStepsPerVehicle = 20;
 // Sequences of kLength share one step: starts 0, 3, ..., 15 of 20 steps.
 constexpr int kSequencesPerVehicle = 6;
 constexpr double kDiscount = 0.97;
-constexpr char kLoopbackConfig[] = R"(<CycloneDDS xmlns="https://cdds.io/config">
-  <Domain Id="any">
-    <General>
-      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
-      <AllowMulticast>false</AllowMulticast>
-    </General>
-    <Discovery>
-      <ParticipantIndex>auto</ParticipantIndex>
-      <MaxAutoParticipantIndex>50</MaxAutoParticipantIndex>
-      <Peers><Peer address="127.0.0.1"/></Peers>
-    </Discovery>
-  </Domain>
-</CycloneDDS>
-)";
 
 ExperienceStepRecord MakeStep(int v, int t) {
   ExperienceStepRecord s;
@@ -89,11 +76,7 @@ std::string VehicleId(int v) { return "truck-" + std::to_string(v); }
 class ReplayServiceTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    config_path_ = new std::string(
-        (fs::path(::testing::TempDir()) / ("rpl_replay_dds_" + std::to_string(getpid()) + ".xml"))
-            .string());
-    std::ofstream(*config_path_) << kLoopbackConfig;
-    setenv("CYCLONEDDS_URI", config_path_->c_str(), 1);
+    config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_replay_dds"));
   }
   static void TearDownTestSuite() {
     fs::remove(*config_path_);
@@ -103,10 +86,7 @@ class ReplayServiceTest : public ::testing::Test {
 
   void SetUp() override {
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    const std::string name =
-        std::string("replay_service.") + info->test_suite_name() + "." + info->name();
-    const size_t h = std::hash<std::string>()(name) ^ (static_cast<size_t>(getpid()) * 2654435761u);
-    domain_id_ = 1 + static_cast<int>(h % 229);
+    domain_id_ = testing_dds::DomainIdForCurrentTest("replay_service.");
     topic_ = "rpl_replay_test_" + std::to_string(getpid());
     dir_ = fs::path(::testing::TempDir()) /
            ("rpl_replay_" + std::to_string(getpid()) + "_" + info->name());
