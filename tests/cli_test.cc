@@ -11,6 +11,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "actor/policy_client.h"
 #include "common/csv.h"
@@ -179,22 +180,39 @@ std::string WriteSmallPolicy(const std::string& path) {
   return path;
 }
 
-TEST(CliTest, ServePolicyThenFetchPolicyGivesAFileThatEvalReads) {
-  const std::string policy = WriteSmallPolicy(TempPath("policy.rplw"));
-  int out[2];
-  ASSERT_EQ(pipe(out), 0);
+// Starts `rpl ARGS...` with its stdout on a pipe; the caller reads `out`, then waits for `pid`.
+struct RplProcess {
+  pid_t pid = -1;
+  FILE* out = nullptr;
+};
+RplProcess StartRpl(const std::vector<std::string>& args) {
+  // argv is built before fork: the child only calls async-signal-safe functions.
+  std::vector<char*> argv = {const_cast<char*>(RPL_CLI)};
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  int fds[2];
+  if (pipe(fds) != 0) return {};
   pid_t pid = fork();
-  ASSERT_GE(pid, 0);
+  if (pid < 0) return {};
   if (pid == 0) {
-    dup2(out[1], STDOUT_FILENO);
-    close(out[0]);
-    close(out[1]);
-    execl(RPL_CLI, RPL_CLI, "serve-policy", "--policy", policy.c_str(), "--listen", "127.0.0.1:0",
-          "--json", static_cast<char*>(nullptr));
+    dup2(fds[1], STDOUT_FILENO);
+    close(fds[0]);
+    close(fds[1]);
+    execv(RPL_CLI, argv.data());
     _exit(127);
   }
-  close(out[1]);
-  FILE* server_out = fdopen(out[0], "r");
+  close(fds[1]);
+  return {pid, fdopen(fds[0], "r")};
+}
+
+TEST(CliTest, ServePolicyThenFetchPolicyGivesAFileThatEvalReads) {
+  const std::string policy = WriteSmallPolicy(TempPath("policy.rplw"));
+  RplProcess proc =
+      StartRpl({"serve-policy", "--policy", policy, "--listen", "127.0.0.1:0", "--json"});
+  ASSERT_GE(proc.pid, 0);
+  ASSERT_NE(proc.out, nullptr);
+  const pid_t pid = proc.pid;
+  FILE* server_out = proc.out;
   char line[4096] = {0};
   const bool got_line = fgets(line, sizeof line, server_out) != nullptr;
   if (!got_line) {
@@ -257,20 +275,12 @@ TEST(CliTest, TrainServeLetsAVehicleWatchVersionsAdvance) {
   const std::string config = WriteTinyTrainConfig(TempPath("tiny.yaml"), 4);
   const std::string out_dir = TempPath("run");
   std::filesystem::remove_all(out_dir);
-  int out[2];
-  ASSERT_EQ(pipe(out), 0);
-  pid_t pid = fork();
-  ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    dup2(out[1], STDOUT_FILENO);
-    close(out[0]);
-    close(out[1]);
-    execl(RPL_CLI, RPL_CLI, "train", "--config", config.c_str(), "--out", out_dir.c_str(),
-          "--publish-every", "1", "--serve", "127.0.0.1:0", static_cast<char*>(nullptr));
-    _exit(127);
-  }
-  close(out[1]);
-  FILE* train_out = fdopen(out[0], "r");
+  RplProcess proc = StartRpl({"train", "--config", config, "--out", out_dir, "--publish-every", "1",
+                              "--serve", "127.0.0.1:0"});
+  ASSERT_GE(proc.pid, 0);
+  ASSERT_NE(proc.out, nullptr);
+  const pid_t pid = proc.pid;
+  FILE* train_out = proc.out;
   char line[4096] = {0};
   const bool got_line = fgets(line, sizeof line, train_out) != nullptr;
   const std::string first(line);
@@ -329,20 +339,12 @@ TEST(CliTest, TrainStopsCleanlyOnSigterm) {
   const std::string config = WriteTinyTrainConfig(TempPath("tiny.yaml"), 50);
   const std::string out_dir = TempPath("run");
   std::filesystem::remove_all(out_dir);
-  int out[2];
-  ASSERT_EQ(pipe(out), 0);
-  pid_t pid = fork();
-  ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    dup2(out[1], STDOUT_FILENO);
-    close(out[0]);
-    close(out[1]);
-    execl(RPL_CLI, RPL_CLI, "train", "--config", config.c_str(), "--out", out_dir.c_str(),
-          "--publish-every", "2", "--serve", "127.0.0.1:0", static_cast<char*>(nullptr));
-    _exit(127);
-  }
-  close(out[1]);
-  FILE* train_out = fdopen(out[0], "r");
+  RplProcess proc = StartRpl({"train", "--config", config, "--out", out_dir, "--publish-every", "2",
+                              "--serve", "127.0.0.1:0"});
+  ASSERT_GE(proc.pid, 0);
+  ASSERT_NE(proc.out, nullptr);
+  const pid_t pid = proc.pid;
+  FILE* train_out = proc.out;
   char line[4096] = {0};
   // The address line, then the first cycle's row.
   bool ok = fgets(line, sizeof line, train_out) != nullptr;
