@@ -15,3 +15,10 @@ rpl_test(common_test SOURCES csv_test.cc yaml_config_test.cc LIBS rpl_common)
 find_package(OpenSSL REQUIRED)
 add_library(rpl_sha256 sha256.cc)
 target_link_libraries(rpl_sha256 PUBLIC rpl_common PRIVATE OpenSSL::Crypto)
+
+# The Prometheus endpoint of every process (prometheus-cpp pull), HTTP GET and exposition parsing.
+find_package(prometheus-cpp CONFIG REQUIRED)
+add_library(rpl_metrics metrics.cc)
+target_link_libraries(rpl_metrics PUBLIC rpl_common prometheus-cpp::core prometheus-cpp::pull
+  absl::time)
+rpl_test(metrics_test SOURCES metrics_test.cc LIBS rpl_metrics)

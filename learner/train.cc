@@ -161,6 +161,41 @@ absl::Status TrainConfig::Validate() const {
   return absl::OkStatus();
 }
 
+void ReadControllerConfig(YamlSection controller, policy::ControllerConfig* c) {
+  controller.Read("rl_torque_scale_nm", &c->rl_torque_scale_nm);
+  controller.Read("rpl_torque_scale_nm", &c->rpl_torque_scale_nm);
+  controller.Read("speed_scale_mps", &c->speed_scale_mps);
+  controller.Read("accel_scale_mps2", &c->accel_scale_mps2);
+  controller.Read("source_torque_scale_nm", &c->source_torque_scale_nm);
+}
+
+void ReadMpoConfig(YamlSection mpo, MpoConfig* c) {
+  std::vector<double> hidden(c->hidden_sizes.begin(), c->hidden_sizes.end());
+  mpo.Read("hidden_sizes", &hidden);
+  c->hidden_sizes.clear();
+  for (double h : hidden) c->hidden_sizes.push_back(static_cast<int64_t>(h));
+  mpo.Read("actor_learning_rate", &c->actor_learning_rate);
+  mpo.Read("critic_learning_rate", &c->critic_learning_rate);
+  mpo.Read("dual_learning_rate", &c->dual_learning_rate);
+  mpo.Read("discount", &c->discount);
+  mpo.Read("retrace_lambda", &c->retrace_lambda);
+  mpo.Read("num_samples", &c->num_samples);
+  mpo.Read("epsilon", &c->epsilon);
+  mpo.Read("epsilon_mean", &c->epsilon_mean);
+  mpo.Read("epsilon_std", &c->epsilon_std);
+  mpo.Read("epsilon_gear", &c->epsilon_gear);
+  mpo.Read("initial_temperature", &c->initial_temperature);
+  mpo.Read("initial_alpha_mean", &c->initial_alpha_mean);
+  mpo.Read("initial_alpha_std", &c->initial_alpha_std);
+  mpo.Read("initial_alpha_gear", &c->initial_alpha_gear);
+  mpo.Read("target_update_period", &c->target_update_period);
+  mpo.Read("max_grad_norm", &c->max_grad_norm);
+  mpo.Read("initial_std", &c->initial_std);
+  mpo.Read("initial_keep_gear_logit", &c->initial_keep_gear_logit);
+  mpo.Read("min_std", &c->policy.min_std);
+  mpo.Read("max_std", &c->policy.max_std);
+}
+
 absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   ASSIGN_OR_RETURN(YamlDocument doc, YamlDocument::LoadFile(path));
   TrainConfig c;
@@ -191,38 +226,8 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   root.Read("seed", &c.seed);
   fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
 
-  YamlSection ctl = root.Section("controller");
-  ctl.Read("rl_torque_scale_nm", &c.controller.rl_torque_scale_nm);
-  ctl.Read("rpl_torque_scale_nm", &c.controller.rpl_torque_scale_nm);
-  ctl.Read("speed_scale_mps", &c.controller.speed_scale_mps);
-  ctl.Read("accel_scale_mps2", &c.controller.accel_scale_mps2);
-  ctl.Read("source_torque_scale_nm", &c.controller.source_torque_scale_nm);
-
-  YamlSection m = root.Section("mpo");
-  std::vector<double> hidden(c.mpo.hidden_sizes.begin(), c.mpo.hidden_sizes.end());
-  m.Read("hidden_sizes", &hidden);
-  c.mpo.hidden_sizes.clear();
-  for (double h : hidden) c.mpo.hidden_sizes.push_back(static_cast<int64_t>(h));
-  m.Read("actor_learning_rate", &c.mpo.actor_learning_rate);
-  m.Read("critic_learning_rate", &c.mpo.critic_learning_rate);
-  m.Read("dual_learning_rate", &c.mpo.dual_learning_rate);
-  m.Read("discount", &c.mpo.discount);
-  m.Read("retrace_lambda", &c.mpo.retrace_lambda);
-  m.Read("num_samples", &c.mpo.num_samples);
-  m.Read("epsilon", &c.mpo.epsilon);
-  m.Read("epsilon_mean", &c.mpo.epsilon_mean);
-  m.Read("epsilon_std", &c.mpo.epsilon_std);
-  m.Read("epsilon_gear", &c.mpo.epsilon_gear);
-  m.Read("initial_temperature", &c.mpo.initial_temperature);
-  m.Read("initial_alpha_mean", &c.mpo.initial_alpha_mean);
-  m.Read("initial_alpha_std", &c.mpo.initial_alpha_std);
-  m.Read("initial_alpha_gear", &c.mpo.initial_alpha_gear);
-  m.Read("target_update_period", &c.mpo.target_update_period);
-  m.Read("max_grad_norm", &c.mpo.max_grad_norm);
-  m.Read("initial_std", &c.mpo.initial_std);
-  m.Read("initial_keep_gear_logit", &c.mpo.initial_keep_gear_logit);
-  m.Read("min_std", &c.mpo.policy.min_std);
-  m.Read("max_std", &c.mpo.policy.max_std);
+  ReadControllerConfig(root.Section("controller"), &c.controller);
+  ReadMpoConfig(root.Section("mpo"), &c.mpo);
   RETURN_IF_ERROR(doc.Finish());
   auto kind = policy::ParseAgentKind(agent);
   if (!kind.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", kind.status().message()));

@@ -22,6 +22,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "common/yaml_config.h"
 #include "fleet_sim/config.h"
 #include "learner/mpo_learner.h"
 #include "learner/policy_store.h"
@@ -66,6 +67,12 @@ struct TrainConfig {
 // Reads a YAML file: top-level keys of TrainConfig, with sections sim (a SimConfig), controller
 // and mpo. Unknown keys are rejected; errors name the file, line and field.
 absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path);
+
+// The `controller` and `mpo` sections of a config file, as rpl train, rpl-learner and rpl-actor
+// read them (keys as in deploy/config/train_rpl.yaml; unread keys are reported by the
+// document's Finish()).
+void ReadControllerConfig(YamlSection controller, policy::ControllerConfig* c);
+void ReadMpoConfig(YamlSection mpo, MpoConfig* c);
 
 // One row of curve.csv.
 struct CurveRow {

@@ -9,6 +9,7 @@ packages=(
   cyclonedds-dev cyclonedds-tools prometheus-cpp-dev libeigen3-dev libabsl-dev
   libcli11-dev libspdlog-dev nlohmann-json3-dev libyaml-cpp-dev
   libgtest-dev libgmock-dev libbenchmark-dev libssl-dev
+  prometheus  # the server: tests scrape the services with a real one on loopback
 )
 
 missing=()
