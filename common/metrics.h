@@ -40,6 +40,8 @@ class MetricsServer {
   MetricsServer& operator=(const MetricsServer&) = delete;
 
   prometheus::Registry& registry() { return *registry_; }
+  // Serves `collectable` too (kept alive by the server), e.g. metrics read at scrape time.
+  void Register(std::shared_ptr<prometheus::Collectable> collectable);
   // The bound port and "host:port" with it.
   int port() const { return port_; }
   const std::string& address() const { return address_; }
@@ -47,6 +49,7 @@ class MetricsServer {
  private:
   MetricsServer() = default;
   std::shared_ptr<prometheus::Registry> registry_;
+  std::vector<std::shared_ptr<prometheus::Collectable>> collectables_;
   std::unique_ptr<prometheus::Exposer> exposer_;
   int port_ = 0;
   std::string address_;

@@ -31,6 +31,10 @@ add_library(rpl_replay_client replay_client.cc)
 target_link_libraries(rpl_replay_client PUBLIC rpl_common rpl_proto gRPC::grpc++ absl::status
   absl::statusor absl::time)
 
+# Its Prometheus metrics, read from the table and the ingest at scrape time.
+add_library(rpl_replay_metrics replay_metrics.cc)
+target_link_libraries(rpl_replay_metrics PUBLIC rpl_replay rpl_replay_dds rpl_metrics)
+
 # rpl-replay: the replay service as its own process (DDS ingest + table + gRPC server).
 add_executable(rpl-replay replay_main.cc)
-target_link_libraries(rpl-replay PRIVATE rpl_replay_service absl::strings)
+target_link_libraries(rpl-replay PRIVATE rpl_replay_service rpl_replay_metrics absl::strings)

@@ -165,6 +165,11 @@ IngestCounters ExperienceIngest::counters() const {
   return counters_;
 }
 
+std::map<std::string, VehicleCounters> ExperienceIngest::vehicle_counters() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return vehicle_counters_;
+}
+
 bool ExperienceIngest::WaitForChunks(int64_t n, absl::Duration timeout) const {
   std::unique_lock<std::mutex> lock(mu_);
   return received_.wait_for(lock, absl::ToChronoNanoseconds(timeout),
@@ -210,12 +215,14 @@ void ExperienceIngest::ProcessChunk(const rpl_ExperienceChunk& chunk) {
   IngestCounters delta;
   delta.chunks_received = 1;
   std::vector<Sequence> ready;
+  std::string id;  // set for a valid chunk
+  uint64_t next_step = 0;
   const std::optional<RejectReason> reason = ValidateChunk(chunk, options_.obs_size);
   if (reason) {
     delta.chunks_rejected = 1;
     delta.rejected_by_reason[static_cast<int>(*reason)] = 1;
   } else {
-    const std::string id(chunk.vehicle_id, strnlen(chunk.vehicle_id, sizeof(chunk.vehicle_id)));
+    id.assign(chunk.vehicle_id, strnlen(chunk.vehicle_id, sizeof(chunk.vehicle_id)));
     const uint64_t first = chunk.first_step, n = chunk.steps._length;
     auto it = vehicles_.find(id);
     if (it == vehicles_.end()) {
@@ -262,6 +269,7 @@ void ExperienceIngest::ProcessChunk(const rpl_ExperienceChunk& chunk) {
       delta.chunks_accepted = 1;
       delta.steps_accepted = static_cast<int64_t>(n - skip);
     }
+    next_step = v.next_step;
   }
   // Insert outside the counters' lock: an insert may wait for the rate limiter.
   for (Sequence& seq : ready) {
@@ -291,6 +299,13 @@ void ExperienceIngest::ProcessChunk(const rpl_ExperienceChunk& chunk) {
     c.duplicate_chunks += delta.duplicate_chunks;
     c.duplicate_steps += delta.duplicate_steps;
     c.vehicles += delta.vehicles;
+    if (!id.empty()) {
+      VehicleCounters& vc = vehicle_counters_[id];
+      vc.steps_accepted += delta.steps_accepted;
+      vc.missing_steps += delta.missing_steps;
+      vc.duplicate_steps += delta.duplicate_steps;
+      vc.next_step = next_step;
+    }
   }
   received_.notify_all();
 }

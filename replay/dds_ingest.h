@@ -101,6 +101,15 @@ struct IngestCounters {
   int64_t rejected(RejectReason r) const { return rejected_by_reason[static_cast<int>(r)]; }
 };
 
+// One vehicle's accounting since Create(): what the integration test compares with the steps
+// the vehicle says it published.
+struct VehicleCounters {
+  int64_t steps_accepted = 0;   // steps turned into rows
+  int64_t missing_steps = 0;    // steps skipped by gaps
+  int64_t duplicate_steps = 0;  // steps dropped as already taken
+  uint64_t next_step = 0;       // the step number expected next
+};
+
 class ExperienceIngest {
  public:
   // Creates a participant on options.domain_id, the topic and a RELIABLE, KEEP_ALL reader, and
@@ -120,6 +129,8 @@ class ExperienceIngest {
   void Stop();
 
   IngestCounters counters() const;
+  // Per vehicle id (valid chunks only), read together.
+  std::map<std::string, VehicleCounters> vehicle_counters() const;
   // Waits until `n` chunks have been received (valid or not); false at the timeout.
   bool WaitForChunks(int64_t n, absl::Duration timeout) const;
   // Readers currently matched with writers of the topic (0 or more).
@@ -156,6 +167,7 @@ class ExperienceIngest {
   mutable std::mutex mu_;
   mutable std::condition_variable received_;
   IngestCounters counters_ ABSL_GUARDED_BY(mu_);
+  std::map<std::string, VehicleCounters> vehicle_counters_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace rpl::replay

@@ -20,8 +20,10 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
+#include "common/metrics.h"
 #include "common/yaml_config.h"
 #include "replay/dds_ingest.h"
+#include "replay/replay_metrics.h"
 #include "replay/replay_service.h"
 #include "replay/table.h"
 
@@ -35,6 +37,7 @@ constexpr char kUsage[] =
 
 struct ReplayConfig {
   std::string listen_address = "127.0.0.1:0";
+  std::string metrics_address = "127.0.0.1:0";  // empty: no metrics endpoint
   int domain_id = 0;
   std::string topic = "rpl_experience";
   std::string agent = "rpl";  // rl: 4 observation floats, rpl: 6
@@ -62,6 +65,7 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   ReplayConfig c;
   YamlSection root = doc->root();
   root.Read("listen_address", &c.listen_address);
+  root.Read("metrics_address", &c.metrics_address);
   YamlSection dds = root.Section("dds");
   dds.Read("domain_id", &c.domain_id);
   dds.Read("topic", &c.topic);
@@ -82,6 +86,10 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
 
   if (c.listen_address.rfind(':') == std::string::npos) {
     return Bad(root, "listen_address", absl::StrCat("'", c.listen_address, "' is not host:port"));
+  }
+  if (!c.metrics_address.empty() && c.metrics_address.rfind(':') == std::string::npos) {
+    return Bad(root, "metrics_address",
+               absl::StrCat("'", c.metrics_address, "' is not host:port"));
   }
   if (c.domain_id < 0 || c.domain_id > 230) {
     return Bad(dds, "domain_id", absl::StrCat(c.domain_id, " is outside 0..230"));
@@ -192,7 +200,19 @@ int Run(const std::string& config_path) {
     (*ingest)->Stop();
     return Fail(server.status());
   }
+  std::unique_ptr<MetricsServer> metrics;
+  if (!c.metrics_address.empty()) {
+    auto m = MetricsServer::Start(c.metrics_address);
+    if (!m.ok()) {
+      (*server)->Shutdown();
+      (*ingest)->Stop();
+      return Fail(m.status());
+    }
+    metrics = std::move(*m);
+    metrics->Register(std::make_shared<ReplayMetrics>(table->get(), ingest->get()));
+  }
   std::cout << "listening on " << (*server)->address() << std::endl;
+  if (metrics) std::cout << "metrics on " << metrics->address() << std::endl;
   std::fprintf(stderr, "rpl-replay: DDS domain %d topic %s, agent %s, sequences %d x %d, max %d\n",
                c.domain_id, c.topic.c_str(), c.agent.c_str(), c.sequence_length, c.obs_size() + 5,
                c.max_size);
@@ -211,6 +231,7 @@ int Run(const std::string& config_path) {
     }
   }
   std::fprintf(stderr, "rpl-replay: %s, shutting down\n", sig == SIGINT ? "SIGINT" : "SIGTERM");
+  metrics.reset();
   (*server)->Shutdown();
   (*ingest)->Stop();
   (*table)->Close();

@@ -30,6 +30,7 @@
 #include "replay/step_layout.h"
 #include "replay/table.h"
 #include "tests/dds_test_util.h"
+#include "tests/process_util.h"
 
 namespace rpl {
 namespace {
@@ -251,89 +252,9 @@ TEST_F(ReplayServiceTest, StreamBlockedByRateLimiterEndsAtShutdown) {
   EXPECT_LT(absl::Now() - start, absl::Seconds(3));
 }
 
-// A child process with its stdout on a pipe and its stderr in a file.
-struct Child {
-  pid_t pid = -1;
-  int out = -1;
-  std::string buffered;
+using testing_process::Child;
 
-  Child() = default;
-  Child(const Child&) = delete;
-  Child& operator=(const Child&) = delete;
-
-  void Spawn(const std::vector<std::string>& args, const std::string& stderr_path) {
-    int fds[2];
-    ASSERT_EQ(pipe(fds), 0);
-    Child& c = *this;
-    c.pid = fork();
-    if (c.pid == 0) {
-      dup2(fds[1], 1);
-      const int err = open(stderr_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      if (err >= 0) dup2(err, 2);
-      close(fds[0]);
-      std::vector<char*> argv;
-      for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-      argv.push_back(nullptr);
-      execv(argv[0], argv.data());
-      _exit(127);
-    }
-    close(fds[1]);
-    c.out = fds[0];
-  }
-
-  // The next stdout line, or "" at EOF or the timeout.
-  std::string ReadLine(absl::Duration timeout) {
-    const absl::Time deadline = absl::Now() + timeout;
-    while (true) {
-      const size_t nl = buffered.find('\n');
-      if (nl != std::string::npos) {
-        std::string line = buffered.substr(0, nl);
-        buffered.erase(0, nl + 1);
-        return line;
-      }
-      const int ms = static_cast<int>(absl::ToInt64Milliseconds(deadline - absl::Now()));
-      if (ms <= 0) return "";
-      pollfd p{out, POLLIN, 0};
-      if (poll(&p, 1, ms) <= 0) return "";
-      char buf[256];
-      const ssize_t n = read(out, buf, sizeof buf);
-      if (n <= 0) return "";
-      buffered.append(buf, n);
-    }
-  }
-
-  // The exit status (or -1 after killing it at the timeout).
-  int Wait(absl::Duration timeout) {
-    const absl::Time deadline = absl::Now() + timeout;
-    int status = 0;
-    while (absl::Now() < deadline) {
-      if (waitpid(pid, &status, WNOHANG) == pid) {
-        pid = -1;
-        close(out);
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-      }
-      absl::SleepFor(absl::Milliseconds(20));
-    }
-    Kill();
-    return -1;
-  }
-
-  void Kill() {
-    if (pid <= 0) return;
-    kill(pid, SIGKILL);
-    waitpid(pid, nullptr, 0);
-    pid = -1;
-    close(out);
-  }
-  ~Child() { Kill(); }
-};
-
-std::string ReadFile(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+std::string ReadFile(const fs::path& p) { return testing_process::ReadFile(p.string()); }
 
 class ReplayBinaryTest : public ReplayServiceTest {
  protected:

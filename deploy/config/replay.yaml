@@ -5,6 +5,9 @@
 # Where the gRPC server listens, host:port. Port 0 picks a free port; the bound address is
 # printed on stdout as "listening on 127.0.0.1:PORT".
 listen_address: 127.0.0.1:0
+# Prometheus endpoint (http://HOST:PORT/metrics), printed as "metrics on HOST:PORT". Port 0
+# picks a free port; empty: none. The series are listed in replay/replay_metrics.h.
+metrics_address: 127.0.0.1:0
 
 dds:
   # DDS domain of the fleet's experience stream, 0..230 (the actors' domain).

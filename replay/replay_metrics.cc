@@ -1,0 +1,84 @@
+#include "replay/replay_metrics.h"
+
+#include <string>
+#include <utility>
+
+namespace rpl::replay {
+namespace {
+
+using prometheus::ClientMetric;
+using prometheus::MetricFamily;
+using prometheus::MetricType;
+
+ClientMetric Value(MetricType type, double v, std::vector<ClientMetric::Label> labels = {}) {
+  ClientMetric m;
+  m.label = std::move(labels);
+  if (type == MetricType::Counter) {
+    m.counter.value = v;
+  } else {
+    m.gauge.value = v;
+  }
+  return m;
+}
+
+MetricFamily One(const char* name, const char* help, MetricType type, double v) {
+  return MetricFamily{name, help, type, {Value(type, v)}};
+}
+
+}  // namespace
+
+std::vector<MetricFamily> ReplayMetrics::Collect() const {
+  const TableInfo t = table_->Info();
+  const MetricType C = MetricType::Counter, G = MetricType::Gauge;
+  std::vector<MetricFamily> out = {
+      One("rpl_replay_size_sequences", "Sequences held in the replay table.", G, t.size),
+      One("rpl_replay_max_size_sequences", "Most sequences the table holds.", G, t.max_size),
+      One("rpl_replay_inserts_total", "Sequences inserted (restored checkpoints included).", C,
+          t.inserts),
+      One("rpl_replay_samples_total", "Sequences handed out by sampling.", C, t.samples),
+      One("rpl_replay_evictions_total", "Sequences evicted to make room.", C, t.evictions),
+      One("rpl_replay_waiting_samplers", "Sample calls blocked by the rate limiter.", G,
+          t.waiting_samplers),
+      One("rpl_replay_waiting_inserters", "Inserts blocked by the rate limiter.", G,
+          t.waiting_inserters),
+  };
+  if (ingest_ == nullptr) return out;
+  const IngestCounters c = ingest_->counters();
+  out.push_back(One("rpl_replay_chunks_received_total", "Experience chunks taken from DDS.", C,
+                    c.chunks_received));
+  out.push_back(One("rpl_replay_chunks_accepted_total",
+                    "Chunks that contributed at least one step.", C, c.chunks_accepted));
+  MetricFamily rejects{"rpl_replay_rejects_total", "Chunks rejected by validation, by reason.", C,
+                       {}};
+  for (int r = 0; r < kNumRejectReasons; ++r) {
+    rejects.metric.push_back(Value(C, c.rejected_by_reason[r],
+                                   {{"reason", RejectReasonName(static_cast<RejectReason>(r))}}));
+  }
+  out.push_back(std::move(rejects));
+  out.push_back(One("rpl_replay_steps_accepted_total", "Steps turned into replay rows.", C,
+                    c.steps_accepted));
+  out.push_back(One("rpl_replay_missing_steps_total", "Steps skipped by per-vehicle gaps.", C,
+                    c.missing_steps));
+  out.push_back(One("rpl_replay_duplicate_steps_total", "Steps dropped as already taken.", C,
+                    c.duplicate_steps));
+  out.push_back(One("rpl_replay_insert_failures_total", "Sequences the table refused.", C,
+                    c.insert_failures));
+  out.push_back(One("rpl_replay_vehicles", "Distinct vehicles seen.", G, c.vehicles));
+  MetricFamily steps{"rpl_replay_vehicle_steps_accepted_total", "Steps accepted, per vehicle.", C,
+                     {}};
+  MetricFamily missing{"rpl_replay_vehicle_missing_steps_total",
+                       "Steps skipped by gaps, per vehicle.", C, {}};
+  MetricFamily dups{"rpl_replay_vehicle_duplicate_steps_total",
+                    "Steps dropped as duplicates, per vehicle.", C, {}};
+  for (const auto& [id, v] : ingest_->vehicle_counters()) {
+    steps.metric.push_back(Value(C, v.steps_accepted, {{"vehicle", id}}));
+    missing.metric.push_back(Value(C, v.missing_steps, {{"vehicle", id}}));
+    dups.metric.push_back(Value(C, v.duplicate_steps, {{"vehicle", id}}));
+  }
+  out.push_back(std::move(steps));
+  out.push_back(std::move(missing));
+  out.push_back(std::move(dups));
+  return out;
+}
+
+}  // namespace rpl::replay
