@@ -1,3 +1,8 @@
+# rpl fleet up: the distributed system as processes on this machine.
+add_library(rpl_fleet_launcher fleet.cc)
+target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_metrics absl::status absl::strings
+  absl::str_format absl::time yaml-cpp)
+
 add_executable(rpl rpl_main.cc)
 target_link_libraries(rpl PRIVATE rpl_fleet_sim rpl_learner_train rpl_bench rpl_policy_service
-  rpl_policy_client CLI11::CLI11 nlohmann_json::nlohmann_json)
+  rpl_policy_client rpl_fleet_launcher CLI11::CLI11 nlohmann_json::nlohmann_json)

@@ -13,6 +13,7 @@
 #include <string>
 #include <thread>
 
+#include "cli/fleet.h"
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
 #include "absl/strings/str_join.h"
@@ -586,6 +587,33 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   fetch->add_flag("--json", as_json, "Print JSON");
 
+  // rpl fleet up
+  CLI::App* fleet = app.add_subcommand("fleet", "The distributed system on this machine");
+  fleet->require_subcommand(1);
+  CLI::App* fleet_up = fleet->add_subcommand(
+      "up", "Start rpl-replay, rpl-learner and the actors on loopback; Ctrl-C stops them all");
+  cli::FleetOptions fleet_options;
+  fleet_up->add_option("--actors", fleet_options.actors, "Actor processes")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 40));
+  fleet_up->add_option("--vehicles-per-actor", fleet_options.vehicles_per_actor,
+                       "Vehicles in each actor process")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 4096));
+  fleet_up->add_option("--config", fleet_options.config_path,
+                       "Fleet config (YAML; see deploy/config/fleet.yaml)");
+  fleet_up->add_option("--out", fleet_options.out_dir,
+                       "Output directory (default: the config's out_dir, runs/fleet)");
+  fleet_up->add_option("--duration", fleet_options.duration_s,
+                       "Stop after this many seconds (default: until Ctrl-C)")
+      ->check(CLI::NonNegativeNumber);
+  fleet_up->add_option("--progress-every", fleet_options.progress_period_s,
+                       "Seconds between progress lines")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  fleet_up->add_flag("--prometheus", fleet_options.prometheus,
+                     "Also start a Prometheus server scraping every process");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -604,6 +632,14 @@ int main(int argc, char** argv) {
   }
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
   if (serve->parsed()) return RunServePolicy(serve_policy, listen, store_dir, as_json);
+  if (fleet_up->parsed()) {
+    absl::Status s = cli::RunFleet(fleet_options);
+    if (!s.ok()) {
+      std::fprintf(stderr, "rpl fleet up: %s\n", std::string(s.message()).c_str());
+      return absl::IsInvalidArgument(s) || absl::IsNotFound(s) ? 2 : 1;
+    }
+    return 0;
+  }
   if (fetch->parsed()) {
     return RunFetchPolicy(fetch_server, vehicle, fetch_out, fetch_version, fetch_timeout_s,
                           as_json);

@@ -1,0 +1,588 @@
+#include "cli/fleet.h"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <optional>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "common/metrics.h"
+#include "common/status_macros.h"
+#include "yaml-cpp/yaml.h"
+
+namespace rpl::cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+// One child process: stdout and stderr in log files, its own process group.
+class Process {
+ public:
+  Process(std::string name, const fs::path& log_dir)
+      : name_(std::move(name)),
+        out_path_((log_dir / (name_ + ".out")).string()),
+        err_path_((log_dir / (name_ + ".err")).string()) {}
+  ~Process() { Kill(); }
+
+  absl::Status Spawn(const std::vector<std::string>& args) {
+    std::vector<char*> argv;
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    const int out = open(out_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    const int err = open(err_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (out < 0 || err < 0) {
+      if (out >= 0) close(out);
+      if (err >= 0) close(err);
+      return absl::UnavailableError(absl::StrCat(name_, ": cannot open its logs ", out_path_));
+    }
+    sigset_t none;
+    sigemptyset(&none);
+    pid_ = fork();
+    if (pid_ < 0) {
+      close(out);
+      close(err);
+      return absl::UnavailableError(absl::StrCat(name_, ": fork: ", std::strerror(errno)));
+    }
+    if (pid_ == 0) {
+      setpgid(0, 0);  // a terminal's Ctrl-C reaches the launcher only
+      sigprocmask(SIG_SETMASK, &none, nullptr);
+      signal(SIGINT, SIG_DFL);
+      signal(SIGTERM, SIG_DFL);
+      dup2(out, 1);
+      dup2(err, 2);
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+    close(out);
+    close(err);
+    return absl::OkStatus();
+  }
+
+  // The rest of the first stdout line that starts with `prefix`, waiting up to `timeout`.
+  absl::StatusOr<std::string> WaitForLine(const std::string& prefix, absl::Duration timeout) {
+    const absl::Time deadline = absl::Now() + timeout;
+    while (true) {
+      std::ifstream in(out_path_);
+      std::string line;
+      while (std::getline(in, line)) {
+        if (line.rfind(prefix, 0) == 0 && in) return line.substr(prefix.size());
+      }
+      if (!Alive()) {
+        return absl::UnavailableError(absl::StrCat(name_, " exited (", DescribeExit(), ") before printing '",
+                                                   prefix, "'; see ", err_path_, ": ",
+                                                   LastLines(err_path_, 5)));
+      }
+      if (absl::Now() >= deadline) {
+        return absl::DeadlineExceededError(
+            absl::StrCat(name_, " did not print '", prefix, "' within ",
+                         absl::FormatDuration(timeout), "; see ", err_path_));
+      }
+      absl::SleepFor(absl::Milliseconds(50));
+    }
+  }
+
+  bool Alive() {
+    if (pid_ <= 0) return false;
+    int status = 0;
+    if (waitpid(pid_, &status, WNOHANG) == pid_) {
+      pid_ = -1;
+      status_ = status;
+      return false;
+    }
+    return true;
+  }
+
+  // Sends `sig` and waits up to `timeout` for the exit; SIGKILL after that. The exit code
+  // (128 + signal when killed by one).
+  int Stop(int sig, absl::Duration timeout) {
+    if (Alive()) {
+      kill(pid_, sig);
+      const absl::Time deadline = absl::Now() + timeout;
+      while (Alive() && absl::Now() < deadline) absl::SleepFor(absl::Milliseconds(20));
+      if (Alive()) {
+        std::fprintf(stderr, "rpl fleet: %s did not stop within %s, killing it\n", name_.c_str(),
+                     absl::FormatDuration(timeout).c_str());
+        Kill();
+      }
+    }
+    return ExitCode();
+  }
+
+  void Kill() {
+    if (pid_ <= 0) return;
+    kill(pid_, SIGKILL);
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    status_ = status;
+    pid_ = -1;
+  }
+
+  int ExitCode() const {
+    if (!status_) return -1;
+    return WIFEXITED(*status_) ? WEXITSTATUS(*status_) : 128 + WTERMSIG(*status_);
+  }
+  std::string DescribeExit() const {
+    if (!status_) return "running";
+    if (WIFEXITED(*status_)) return absl::StrCat("exit code ", WEXITSTATUS(*status_));
+    return absl::StrCat("signal ", WTERMSIG(*status_));
+  }
+
+  static std::string LastLines(const std::string& path, int n) {
+    std::ifstream in(path);
+    std::vector<std::string> lines;
+    std::string line;
+    while (std::getline(in, line)) lines.push_back(line);
+    const size_t from = lines.size() > size_t(n) ? lines.size() - n : 0;
+    return absl::StrJoin(lines.begin() + from, lines.end(), " | ");
+  }
+
+  const std::string& name() const { return name_; }
+  const std::string& err_path() const { return err_path_; }
+
+ private:
+  std::string name_, out_path_, err_path_;
+  pid_t pid_ = -1;
+  std::optional<int> status_;
+};
+
+// The fleet config: every top-level key and the keys of each section that the fleet sets.
+struct FleetConfig {
+  std::string out_dir = "runs/fleet";
+  std::string agent = "rpl";
+  int domain_id = 0;
+  YAML::Node replay = YAML::Node(YAML::NodeType::Map);
+  YAML::Node learner = YAML::Node(YAML::NodeType::Map);
+  YAML::Node actor = YAML::Node(YAML::NodeType::Map);
+  bool prometheus = false;
+  std::string prometheus_address = "127.0.0.1:9090";
+};
+
+std::string Where(const std::string& file, const YAML::Node& node, const std::string& key) {
+  return node.Mark().line >= 0 ? absl::StrCat(file, ":", node.Mark().line + 1, ": ", key)
+                               : absl::StrCat(file, ": ", key);
+}
+
+absl::StatusOr<FleetConfig> LoadFleetConfig(const std::string& path) {
+  FleetConfig c;
+  if (path.empty()) return c;
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(path);
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", e.what()));
+  }
+  if (root.IsNull()) return c;
+  if (!root.IsMap()) return absl::InvalidArgumentError(absl::StrCat(path, ": not a mapping"));
+  // Keys of each section that the fleet sets itself.
+  const std::map<std::string, std::set<std::string>> reserved = {
+      {"replay", {"listen_address", "metrics_address", "agent"}},
+      {"learner", {"replay_address", "listen_address", "metrics_address", "out_dir", "agent"}},
+      {"actor", {"actor_id", "vehicles", "policy_address", "metrics_address", "agent"}},
+  };
+  try {
+    for (const auto& kv : root) {
+      const std::string key = kv.first.as<std::string>();
+      const YAML::Node& v = kv.second;
+      if (key == "out_dir") {
+        c.out_dir = v.as<std::string>();
+      } else if (key == "agent") {
+        c.agent = v.as<std::string>();
+        if (c.agent != "rpl" && c.agent != "rl") {
+          return absl::InvalidArgumentError(
+              absl::StrCat(Where(path, v, key), ": '", c.agent, "' is neither rpl nor rl"));
+        }
+      } else if (key == "dds") {
+        for (const auto& d : v) {
+          const std::string k = d.first.as<std::string>();
+          if (k != "domain_id") {
+            return absl::InvalidArgumentError(
+                absl::StrCat(Where(path, d.first, "dds." + k), ": unknown key"));
+          }
+          c.domain_id = d.second.as<int>();
+          if (c.domain_id < 0 || c.domain_id > 230) {
+            return absl::InvalidArgumentError(absl::StrCat(
+                Where(path, d.second, "dds.domain_id"), ": ", c.domain_id, " is outside 0..230"));
+          }
+        }
+      } else if (key == "prometheus") {
+        for (const auto& p : v) {
+          const std::string k = p.first.as<std::string>();
+          if (k == "enabled") {
+            c.prometheus = p.second.as<bool>();
+          } else if (k == "listen_address") {
+            c.prometheus_address = p.second.as<std::string>();
+          } else {
+            return absl::InvalidArgumentError(
+                absl::StrCat(Where(path, p.first, "prometheus." + k), ": unknown key"));
+          }
+        }
+      } else if (reserved.count(key)) {
+        if (!v.IsMap() && !v.IsNull()) {
+          return absl::InvalidArgumentError(
+              absl::StrCat(Where(path, v, key), ": expected a mapping"));
+        }
+        if (v.IsMap()) {
+          for (const auto& s : v) {
+            const std::string k = s.first.as<std::string>();
+            if (reserved.at(key).count(k)) {
+              return absl::InvalidArgumentError(absl::StrCat(
+                  Where(path, s.first, key + "." + k), ": is set by the fleet; remove it"));
+            }
+          }
+        }
+        YAML::Node copy = v.IsMap() ? YAML::Clone(v) : YAML::Node(YAML::NodeType::Map);
+        (key == "replay" ? c.replay : key == "learner" ? c.learner : c.actor) = copy;
+      } else {
+        return absl::InvalidArgumentError(absl::StrCat(Where(path, kv.first, key),
+                                                       ": unknown key (known: out_dir, agent, "
+                                                       "dds, replay, learner, actor, prometheus)"));
+      }
+    }
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", e.what()));
+  }
+  return c;
+}
+
+absl::Status WriteYaml(const YAML::Node& node, const fs::path& path, const std::string& header) {
+  YAML::Emitter e;
+  e << node;
+  std::ofstream out(path, std::ios::trunc);
+  out << header << e.c_str() << "\n";
+  if (!out) return absl::UnavailableError(absl::StrCat(path.string(), ": cannot write"));
+  return absl::OkStatus();
+}
+
+// The binary `name`, built in `component` of the build tree or installed beside rpl.
+absl::StatusOr<std::string> FindBinary(const std::string& name, const std::string& component,
+                                       const std::string& bin_dir) {
+  std::vector<fs::path> candidates;
+  if (!bin_dir.empty()) candidates.push_back(fs::path(bin_dir) / name);
+  if (const char* env = std::getenv("RPL_BIN_DIR")) candidates.push_back(fs::path(env) / name);
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec).parent_path();
+  if (!ec) {
+    candidates.push_back(self / name);
+    candidates.push_back(self.parent_path() / component / name);
+  }
+  for (const fs::path& p : candidates) {
+    if (access(p.c_str(), X_OK) == 0) return p.string();
+  }
+  std::vector<std::string> tried;
+  for (const auto& p : candidates) tried.push_back(p.string());
+  return absl::NotFoundError(absl::StrCat(name, " not found (tried ", absl::StrJoin(tried, ", "),
+                                          "); build it or set RPL_BIN_DIR"));
+}
+
+// Reads every process's metrics and prints one progress line.
+struct Endpoints {
+  std::string replay_metrics, learner_metrics;
+  std::vector<std::string> actor_metrics;
+};
+
+std::vector<MetricSample> Scrape(const std::string& address) {
+  auto body = HttpGet(address, "/metrics", absl::Seconds(2));
+  return body.ok() ? ParseMetrics(*body) : std::vector<MetricSample>{};
+}
+
+std::string ProgressLine(const Endpoints& e, absl::Duration elapsed) {
+  const auto learner = Scrape(e.learner_metrics);
+  const auto replay = Scrape(e.replay_metrics);
+  double train_mpg = 0, eval_mpg = 0, steps_per_s = 0;
+  int n_train = 0, n_eval = 0, vehicles = 0;
+  double min_version = HUGE_VAL, max_version = -HUGE_VAL;
+  for (const std::string& a : e.actor_metrics) {
+    for (const MetricSample& s : Scrape(a)) {
+      if (s.name == "rpl_vehicle_cycle_mpg" && s.value > 0) {
+        if (s.labels.count("kind") && s.labels.at("kind") == "eval") {
+          eval_mpg += s.value;
+          ++n_eval;
+        } else {
+          train_mpg += s.value;
+          ++n_train;
+        }
+      } else if (s.name == "rpl_vehicle_policy_version") {
+        ++vehicles;
+        min_version = std::min(min_version, s.value);
+        max_version = std::max(max_version, s.value);
+      } else if (s.name == "rpl_actor_steps_per_second") {
+        steps_per_s += s.value;
+      }
+    }
+  }
+  auto get = [](const std::vector<MetricSample>& m, const char* name) {
+    return FindMetric(m, name).value_or(std::nan(""));
+  };
+  double rejects = 0;
+  for (const MetricSample& s : replay) {
+    if (s.name == "rpl_replay_rejects_total") rejects += s.value;
+  }
+  char buf[512];
+  std::snprintf(buf, sizeof buf,
+                "[%6.0f s] learner: %.0f updates, version %.0f, critic loss %.4g, residual %s | "
+                "replay: %.0f sequences, %.0f steps in, %.0f rejected | %d vehicles: %.0f "
+                "steps/s, versions %.0f..%.0f, MPG train %s eval %s",
+                absl::ToDoubleSeconds(elapsed), get(learner, "rpl_learner_updates_total"),
+                get(learner, "rpl_learner_policy_version"),
+                get(learner, "rpl_learner_critic_loss"),
+                get(learner, "rpl_learner_residual_active") > 0 ? "on" : "off",
+                get(replay, "rpl_replay_size_sequences"),
+                get(replay, "rpl_replay_steps_accepted_total"), rejects, vehicles, steps_per_s,
+                vehicles ? min_version : 0.0, vehicles ? max_version : 0.0,
+                n_train ? absl::StrFormat("%.3f", train_mpg / n_train).c_str() : "-",
+                n_eval ? absl::StrFormat("%.3f", eval_mpg / n_eval).c_str() : "-");
+  return buf;
+}
+
+}  // namespace
+
+absl::Status RunFleet(const FleetOptions& options) {
+  if (options.actors < 1 || options.actors > 40) {
+    return absl::InvalidArgumentError(absl::StrCat("--actors (", options.actors, ") must be 1..40"));
+  }
+  if (options.vehicles_per_actor < 1 || options.vehicles_per_actor > 4096) {
+    return absl::InvalidArgumentError(absl::StrCat("--vehicles-per-actor (",
+                                                   options.vehicles_per_actor, ") must be 1..4096"));
+  }
+  ASSIGN_OR_RETURN(FleetConfig config, LoadFleetConfig(options.config_path));
+  const fs::path out = options.out_dir.empty() ? fs::path(config.out_dir) : fs::path(options.out_dir);
+  const bool with_prometheus = options.prometheus || config.prometheus;
+  ASSIGN_OR_RETURN(std::string replay_bin, FindBinary("rpl-replay", "replay", options.bin_dir));
+  ASSIGN_OR_RETURN(std::string learner_bin, FindBinary("rpl-learner", "learner", options.bin_dir));
+  ASSIGN_OR_RETURN(std::string actor_bin, FindBinary("rpl-actor", "actor", options.bin_dir));
+  std::string prometheus_bin = "/usr/bin/prometheus";
+  if (with_prometheus && access(prometheus_bin.c_str(), X_OK) != 0) {
+    return absl::NotFoundError("prometheus: /usr/bin/prometheus not found (apt-get install prometheus)");
+  }
+  std::error_code ec;
+  for (const char* sub : {"config", "logs", "replay", "learner", "prometheus"}) {
+    fs::create_directories(out / sub, ec);
+    if (ec) {
+      return absl::InvalidArgumentError(
+          absl::StrCat((out / sub).string(), ": cannot create: ", ec.message()));
+    }
+  }
+
+  // Block the stop signals; the main loop waits for them (children get the default back).
+  sigset_t stop;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGINT);
+  sigaddset(&stop, SIGTERM);
+  sigset_t old;
+  pthread_sigmask(SIG_BLOCK, &stop, &old);
+  signal(SIGINT, SIG_DFL);
+  signal(SIGTERM, SIG_DFL);
+
+  const std::string header = "# Written by rpl fleet up; the fleet sets the addresses, ids and domain.\n";
+  std::vector<std::unique_ptr<Process>> actors;
+  std::unique_ptr<Process> replay, learner, prometheus;
+  Endpoints endpoints;
+  // Stops what is running in the order that loses nothing; the processes that did not exit 0.
+  auto stop_all = [&]() {
+    std::vector<std::string> unclean;
+    auto stop = [&](Process* p, int sig, absl::Duration timeout) {
+      if (p != nullptr && p->Stop(sig, timeout) != 0) {
+        unclean.push_back(absl::StrCat(p->name(), " (", p->DescribeExit(), ")"));
+      }
+    };
+    for (auto& a : actors) stop(a.get(), SIGINT, absl::Seconds(30));
+    stop(learner.get(), SIGINT, absl::Seconds(60));
+    stop(replay.get(), SIGINT, absl::Seconds(60));
+    if (prometheus) prometheus->Stop(SIGTERM, absl::Seconds(10));
+    return unclean;
+  };
+  auto fail = [&](absl::Status s) {
+    stop_all();
+    pthread_sigmask(SIG_SETMASK, &old, nullptr);
+    return s;
+  };
+
+  // Replay.
+  YAML::Node rc = config.replay;
+  rc["listen_address"] = "127.0.0.1:0";
+  rc["metrics_address"] = "127.0.0.1:0";
+  rc["agent"] = config.agent;
+  rc["dds"]["domain_id"] = config.domain_id;
+  if (!rc["checkpoint"] || !rc["checkpoint"]["path"]) {
+    rc["checkpoint"]["path"] = (out / "replay" / "table.ckpt").string();
+  }
+  if (auto s = WriteYaml(rc, out / "config" / "replay.yaml", header); !s.ok()) return fail(s);
+  replay = std::make_unique<Process>("replay", out / "logs");
+  if (auto s = replay->Spawn({replay_bin, "--config", (out / "config" / "replay.yaml").string()});
+      !s.ok()) {
+    return fail(s);
+  }
+  auto replay_address = replay->WaitForLine("listening on ", absl::Seconds(60));
+  if (!replay_address.ok()) return fail(replay_address.status());
+  auto replay_metrics = replay->WaitForLine("metrics on ", absl::Seconds(10));
+  if (!replay_metrics.ok()) return fail(replay_metrics.status());
+  endpoints.replay_metrics = *replay_metrics;
+  std::printf("rpl fleet: replay on %s (metrics %s)\n", replay_address->c_str(),
+              replay_metrics->c_str());
+
+  // Learner.
+  YAML::Node lc = config.learner;
+  lc["replay_address"] = *replay_address;
+  lc["listen_address"] = "127.0.0.1:0";
+  lc["metrics_address"] = "127.0.0.1:0";
+  lc["out_dir"] = (out / "learner").string();
+  lc["agent"] = config.agent;
+  if (auto s = WriteYaml(lc, out / "config" / "learner.yaml", header); !s.ok()) return fail(s);
+  learner = std::make_unique<Process>("learner", out / "logs");
+  if (auto s = learner->Spawn({learner_bin, "--config", (out / "config" / "learner.yaml").string()});
+      !s.ok()) {
+    return fail(s);
+  }
+  auto policy_address = learner->WaitForLine("listening on ", absl::Seconds(120));
+  if (!policy_address.ok()) return fail(policy_address.status());
+  auto learner_metrics = learner->WaitForLine("metrics on ", absl::Seconds(10));
+  if (!learner_metrics.ok()) return fail(learner_metrics.status());
+  endpoints.learner_metrics = *learner_metrics;
+  std::printf("rpl fleet: learner policy API on %s (metrics %s)\n", policy_address->c_str(),
+              learner_metrics->c_str());
+
+  // Actors.
+  for (int i = 0; i < options.actors; ++i) {
+    const std::string id = absl::StrCat("a", i);
+    YAML::Node ac = YAML::Clone(config.actor);
+    ac["actor_id"] = id;
+    ac["vehicles"] = options.vehicles_per_actor;
+    ac["policy_address"] = *policy_address;
+    ac["metrics_address"] = "127.0.0.1:0";
+    ac["agent"] = config.agent;
+    ac["dds"]["domain_id"] = config.domain_id;
+    const fs::path path = out / "config" / ("actor-" + id + ".yaml");
+    if (auto s = WriteYaml(ac, path, header); !s.ok()) return fail(s);
+    actors.push_back(std::make_unique<Process>("actor-" + id, out / "logs"));
+    if (auto s = actors.back()->Spawn({actor_bin, "--config", path.string()}); !s.ok()) {
+      return fail(s);
+    }
+  }
+  for (auto& a : actors) {
+    auto m = a->WaitForLine("metrics on ", absl::Seconds(60));
+    if (!m.ok()) return fail(m.status());
+    endpoints.actor_metrics.push_back(*m);
+  }
+  std::printf("rpl fleet: %d actors x %d vehicles (metrics %s)\n", options.actors,
+              options.vehicles_per_actor, absl::StrJoin(endpoints.actor_metrics, ", ").c_str());
+
+  // Prometheus.
+  if (with_prometheus) {
+    std::ostringstream cfg;
+    cfg << "global:\n  scrape_interval: 5s\nscrape_configs:\n"
+        << "  - job_name: rpl-replay\n    static_configs:\n      - targets: ['"
+        << endpoints.replay_metrics << "']\n"
+        << "  - job_name: rpl-learner\n    static_configs:\n      - targets: ['"
+        << endpoints.learner_metrics << "']\n"
+        << "  - job_name: rpl-actor\n    static_configs:\n";
+    for (size_t i = 0; i < endpoints.actor_metrics.size(); ++i) {
+      cfg << "      - targets: ['" << endpoints.actor_metrics[i] << "']\n        labels: {actor: a"
+          << i << "}\n";
+    }
+    std::ofstream(out / "config" / "prometheus.yml") << cfg.str();
+    prometheus = std::make_unique<Process>("prometheus", out / "logs");
+    if (auto s = prometheus->Spawn(
+            {prometheus_bin, "--config.file=" + (out / "config" / "prometheus.yml").string(),
+             "--storage.tsdb.path=" + (out / "prometheus").string(),
+             "--web.listen-address=" + config.prometheus_address});
+        !s.ok()) {
+      return fail(s);
+    }
+    const absl::Time deadline = absl::Now() + absl::Seconds(30);
+    while (!HttpGet(config.prometheus_address, "/-/ready", absl::Seconds(1)).ok()) {
+      if (!prometheus->Alive() || absl::Now() > deadline) {
+        return fail(absl::UnavailableError(absl::StrCat(
+            "prometheus did not start on ", config.prometheus_address, "; see ",
+            prometheus->err_path(), ": ", Process::LastLines(prometheus->err_path(), 3))));
+      }
+      absl::SleepFor(absl::Milliseconds(200));
+    }
+    std::printf("rpl fleet: prometheus on http://%s\n", config.prometheus_address.c_str());
+  }
+
+  {
+    std::ofstream f(out / "fleet.json", std::ios::trunc);
+    f << "{\"replay\":{\"address\":\"" << *replay_address << "\",\"metrics\":\""
+      << endpoints.replay_metrics << "\"},\"learner\":{\"address\":\"" << *policy_address
+      << "\",\"metrics\":\"" << endpoints.learner_metrics << "\"},\"actors\":[";
+    for (size_t i = 0; i < endpoints.actor_metrics.size(); ++i) {
+      f << (i ? "," : "") << "{\"id\":\"a" << i << "\",\"metrics\":\"" << endpoints.actor_metrics[i]
+        << "\",\"vehicles\":" << options.vehicles_per_actor << "}";
+    }
+    f << "],\"prometheus\":\"" << (with_prometheus ? config.prometheus_address : "") << "\"}\n";
+  }
+  std::printf("rpl fleet: running; Ctrl-C stops every process (addresses in %s)\n",
+              (out / "fleet.json").string().c_str());
+  std::fflush(stdout);
+
+  const absl::Time start = absl::Now();
+  const absl::Time end = options.duration_s > 0 ? start + absl::Seconds(options.duration_s)
+                                                : absl::InfiniteFuture();
+  absl::Time next_progress = start + absl::Seconds(options.progress_period_s);
+  absl::Status result = absl::OkStatus();
+  while (true) {
+    const absl::Time now = absl::Now();
+    if (now >= end) break;
+    const absl::Time wake = std::min({end, next_progress, now + absl::Milliseconds(500)});
+    const timespec ts = absl::ToTimespec(std::max(absl::ZeroDuration(), wake - now));
+    const int sig = sigtimedwait(&stop, nullptr, &ts);
+    if (sig == SIGINT || sig == SIGTERM) {
+      std::printf("rpl fleet: %s, stopping actors, learner, replay%s\n",
+                  sig == SIGINT ? "SIGINT" : "SIGTERM", prometheus ? ", prometheus" : "");
+      break;
+    }
+    std::vector<Process*> all = {replay.get(), learner.get()};
+    for (auto& a : actors) all.push_back(a.get());
+    if (prometheus) all.push_back(prometheus.get());
+    for (Process* p : all) {
+      if (!p->Alive()) {
+        result = absl::AbortedError(absl::StrCat(p->name(), " exited (", p->DescribeExit(),
+                                                 "); see ", p->err_path(), ": ",
+                                                 Process::LastLines(p->err_path(), 5)));
+        break;
+      }
+    }
+    if (!result.ok()) break;
+    if (absl::Now() >= next_progress) {
+      std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
+      std::fflush(stdout);
+      next_progress += absl::Seconds(options.progress_period_s);
+    }
+  }
+  // The last figures before the stop, then the orderly stop.
+  std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
+  std::fflush(stdout);
+  const std::vector<std::string> unclean = stop_all();
+  pthread_sigmask(SIG_SETMASK, &old, nullptr);
+  if (!result.ok()) return result;
+  if (!unclean.empty()) {
+    return absl::InternalError(absl::StrCat("did not stop cleanly: ", absl::StrJoin(unclean, ", "),
+                                            "; logs in ", (out / "logs").string()));
+  }
+  std::printf("rpl fleet: stopped; checkpoints in %s and %s\n", (out / "learner").string().c_str(),
+              (out / "replay").string().c_str());
+  return absl::OkStatus();
+}
+
+}  // namespace rpl::cli

@@ -1,0 +1,50 @@
+// `rpl fleet up`: the whole distributed system on this machine as separate processes on
+// loopback: rpl-replay, rpl-learner, N rpl-actor processes of V vehicles each and, optionally,
+// a Prometheus server scraping all of them.
+//
+// Start-up order: replay (its gRPC and metrics addresses are read from its stdout), then the
+// learner (pointed at the replay), then the actors (pointed at the learner's PolicyService), then
+// Prometheus. Each component's config is written to OUT/config/<name>.yaml: the section of the
+// fleet config for that component (deploy/config/fleet.yaml) plus the keys the fleet sets
+// (addresses, DDS domain, agent, ids, paths). Every child runs in its own process group, so a
+// terminal's Ctrl-C reaches only the launcher, which then stops the children in the order that
+// loses nothing: actors (they flush their experience), learner (checkpoint), replay
+// (checkpoint), Prometheus. A child that exits on its own stops the fleet with an error naming
+// it and its log. Logs: OUT/logs/<name>.out and .err. Addresses: OUT/fleet.json.
+#ifndef RPL_CLI_FLEET_H_
+#define RPL_CLI_FLEET_H_
+
+#include <atomic>
+#include <string>
+
+#include "absl/status/status.h"
+
+namespace rpl::cli {
+
+struct FleetOptions {
+  // Actor processes and vehicles in each (ids a0-v0 ... a{A-1}-v{V-1}).
+  int actors = 2;
+  int vehicles_per_actor = 4;
+  // The fleet config (deploy/config/fleet.yaml); empty: defaults.
+  std::string config_path;
+  // Output directory (configs, logs, checkpoints, policy versions, fleet.json). Overrides the
+  // config's out_dir when set.
+  std::string out_dir;
+  // Stop by itself after this many seconds; 0: run until SIGINT / SIGTERM.
+  double duration_s = 0.0;
+  // Seconds between progress lines on stdout.
+  double progress_period_s = 5.0;
+  // Start a Prometheus server too (overrides the config's prometheus.enabled when true).
+  bool prometheus = false;
+  // Where the binaries are; empty: next to rpl, or the build tree's layout.
+  std::string bin_dir;
+};
+
+// Runs the fleet until `options.duration_s` or a stop signal, then stops it. Errors: a bad
+// config (InvalidArgument naming the file, line and key), a binary not found, a child that
+// failed to start or exited early (naming it and its log).
+absl::Status RunFleet(const FleetOptions& options);
+
+}  // namespace rpl::cli
+
+#endif  // RPL_CLI_FLEET_H_
