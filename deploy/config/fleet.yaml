@@ -1,0 +1,51 @@
+# rpl fleet up --config deploy/config/fleet.yaml --actors 2 --vehicles-per-actor 4
+# The whole system on this machine. Each section is the config of one component (the keys of
+# deploy/config/replay.yaml, learner.yaml and actor.yaml); the fleet sets the addresses, ids,
+# DDS domain and agent itself (setting them here is an error). Unknown keys are rejected by the
+# component that reads them, naming the generated file in OUT/config/.
+#
+# These settings are sized for a 2-core machine, after docs/results/rpl_small.yaml (small
+# networks, batch 1,024 transitions); deploy/config/train_rpl.yaml has the paper's.
+
+out_dir: runs/fleet          # configs, logs, checkpoints, policy versions, fleet.json
+agent: rpl                   # rpl | rl, for every component
+dds:
+  domain_id: 0               # the fleet's DDS domain (CYCLONEDDS_URI picks the transport)
+
+replay:
+  sequence_length: 16
+  discount: 0.95
+  table:
+    max_size: 20000
+  rate_limiter:
+    min_size_to_sample: 100
+    # ~ rpl train's ratio: one update of 1,024 transitions (64 sequences) per 250 steps a
+    # vehicle drives (about 16 sequences): 4 sampled sequences per inserted one.
+    samples_per_insert: 4
+    error_buffer: 400
+
+learner:
+  batch_transitions: 1024
+  sequence_length: 16
+  publish_every_updates: 50
+  checkpoint_every_updates: 500
+  critic_loss_threshold: 0.1
+  seed: 1
+  mpo:
+    hidden_sizes: [128, 128]
+    num_samples: 20
+    discount: 0.95
+    epsilon_mean: 0.001
+    initial_std: 0.011
+
+actor:
+  chunk_steps: 25
+  routes: [ftp75+hudds]
+  noise: true
+  eval_every_episodes: 2     # every other drive: the policy's mode on the noise-free route
+  realtime_factor: 0         # as fast as the CPU allows; 1 = real time
+  seed: 1
+
+prometheus:
+  enabled: false             # or pass --prometheus
+  listen_address: 127.0.0.1:9090
