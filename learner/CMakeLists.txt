@@ -36,9 +36,15 @@ rpl_test(learner_test
     mpo_learner_test.cc
   LIBS rpl_learner)
 
+# What rpl train and rpl-learner share: the learner, the residual gate, publishing.
+add_library(rpl_learner_core learner_core.cc)
+target_link_libraries(rpl_learner_core PUBLIC rpl_learner rpl_policy_store)
+rpl_test(learner_core_test SOURCES learner_core_test.cc LIBS rpl_learner_core)
+
 # rpl train: the protocol loop over the in-process replay table.
 add_library(rpl_learner_train train.cc)
-target_link_libraries(rpl_learner_train PUBLIC rpl_learner rpl_replay rpl_policy_store)
+target_link_libraries(rpl_learner_train PUBLIC rpl_learner_core rpl_learner rpl_replay
+  rpl_policy_store)
 
 rpl_test(learner_train_test SOURCES train_test.cc LIBS rpl_learner_train)
 

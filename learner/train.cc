@@ -13,6 +13,7 @@
 #include "fleet_sim/eval.h"
 #include "fleet_sim/fleet.h"
 #include "learner/agent_eval.h"
+#include "learner/learner_core.h"
 #include "replay/sequence_adder.h"
 #include "replay/step_layout.h"
 #include "replay/table.h"
@@ -270,15 +271,23 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   const int obs_size = policy::ObservationSize(kind);
   MpoConfig mpo = config.mpo;
   mpo.seed = config.seed;
-  ASSIGN_OR_RETURN(std::unique_ptr<MpoLearner> learner,
-                   MpoLearner::Create(obs_size, mpo, kind == policy::AgentKind::kRpl));
-  const StepLayout layout = learner->layout();
-
   ASSIGN_OR_RETURN(DriveCycle train_cycle,
                    ResolveCycle(config.train_cycle, config.sim.vehicle.max_road_speed_kmh / 3.6));
   ASSIGN_OR_RETURN(std::shared_ptr<const World> world, World::Create(config.sim, {train_cycle}));
   policy::ControllerConfig controller = config.controller;
   controller.num_gears = world->num_gears();
+  // The learner, its residual gate and publishing: shared with rpl-learner.
+  ASSIGN_OR_RETURN(std::unique_ptr<LearnerCore> core,
+                   LearnerCore::Create({.agent = kind,
+                                        .controller = controller,
+                                        .mpo = mpo,
+                                        .critic_loss_threshold = config.critic_loss_threshold,
+                                        .critic_loss_ema_rate = config.critic_loss_ema_rate,
+                                        .store = store,
+                                        .publish_every_updates = config.publish_every_updates}));
+  MpoLearner* const learner = &core->learner();
+  ResidualGate& gate = core->gate();
+  const StepLayout layout = learner->layout();
 
   replay::TableOptions topt;
   topt.max_size = config.replay_max_sequences;
@@ -293,6 +302,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   if (resume && have_ckpt) {
     ASSIGN_OR_RETURN(state, LoadTrainerState(ckpt + "/trainer_state.txt"));
     RETURN_IF_ERROR(learner->Restore(ckpt));
+    gate.Restore(state.residual_active, state.critic_loss_ema);
     ASSIGN_OR_RETURN(table, replay::Table::Load(ckpt + "/replay.rplr", topt));
     // Keep the curve rows of the cycles the checkpoint covers.
     std::ifstream in(curve_path);
@@ -311,15 +321,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   }
   policy::PolicyRng rng(0);
   rng.set_state(state.rng_state);
-  // The policy vehicles would run now: the current actor with the residual gate.
-  auto current_agent = [&] {
-    return AgentPolicy{kind, learner->actor(), controller, mpo.policy,
-                       kind == policy::AgentKind::kRl || state.residual_active};
-  };
-  auto publish = [&]() -> absl::Status {
-    if (store == nullptr) return absl::OkStatus();
-    return store->Publish(current_agent()).status();
-  };
+  // Publishes the current actor with the residual gate's flag (publishing off: nothing).
+  auto publish = [&]() -> absl::Status { return core->Publish().status(); };
 
   const int seq_per_batch =
       (config.batch_transitions + config.sequence_length - 2) / (config.sequence_length - 1);
@@ -353,12 +356,12 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
       policy::BuildObservation(kind, controller, v, obs.data());
       policy::HybridDistribution d = learner->Policy(obs);
       policy::HybridAction a;
-      if (kind == policy::AgentKind::kRpl && !state.residual_active) {
+      if (kind == policy::AgentKind::kRpl && !gate.open()) {
         a = {0.0, 1};  // the source alone: the stored residual is zero
       } else {
         a = policy::Sample(d, 0, rng);
       }
-      policy::TruckCommand cmd = policy::MixAction(kind, controller, v, a, state.residual_active);
+      policy::TruckCommand cmd = policy::MixAction(kind, controller, v, a, gate.open());
       fleet.Step(&cmd.torque_nm, &cmd.gear_change, &out);
       replay::EncodeStep(layout, obs.data(), a.torque, a.gear, out.reward[0], mpo.discount,
                          d.LogProb(0, a.torque, a.gear), step.data());
@@ -382,27 +385,15 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
           batch.length = config.sequence_length;
           batch.data.reserve(size_t(batch.num_sequences) * batch.length * layout.width());
           for (const auto& s : sample) batch.data.insert(batch.data.end(), s.data.begin(), s.data.end());
-          const bool train_policy = kind == policy::AgentKind::kRl || state.residual_active;
-          ASSIGN_OR_RETURN(UpdateStats st, learner->Update(batch, train_policy));
+          // The update, the residual gate and publishing every publish_every_updates.
+          ASSIGN_OR_RETURN(UpdateStats st, core->Update(batch));
           last_critic_loss = st.critic_loss;
           last_temperature = st.temperature;
-          state.critic_loss_ema =
-              state.critic_loss_ema < 0
-                  ? st.critic_loss
-                  : (1 - config.critic_loss_ema_rate) * state.critic_loss_ema +
-                        config.critic_loss_ema_rate * st.critic_loss;
-          if (kind == policy::AgentKind::kRpl && !state.residual_active &&
-              state.critic_loss_ema < config.critic_loss_threshold) {
-            state.residual_active = true;
-          }
-          if (store != nullptr && learner->num_updates() % config.publish_every_updates == 0) {
-            RETURN_IF_ERROR(publish());
-          }
         }
       }
     }
 
-    AgentPolicy agent = current_agent();
+    AgentPolicy agent = core->CurrentAgent();
     EvalOptions eo;
     eo.cycle = config.eval_cycle;
     eo.runs = 1;
@@ -418,7 +409,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     row.eval_mean_reward = eval.per_run[0].total_reward / std::max(1, eval.per_run[0].steps);
     row.residual_active = agent.residual_active;
     row.train_mpg = train_metrics.mpg;
-    row.critic_loss = state.critic_loss_ema < 0 ? last_critic_loss : state.critic_loss_ema;
+    row.critic_loss = gate.critic_loss_ema() < 0 ? last_critic_loss : gate.critic_loss_ema();
     row.temperature = last_temperature;
     row.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     {
@@ -437,6 +428,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     }
     state.next_cycle = cycle + 1;
     state.rng_state = rng.state();
+    state.residual_active = gate.open();
+    state.critic_loss_ema = gate.critic_loss_ema();
     const bool stopping = hooks.stop != nullptr && hooks.stop->load();
     if (cycle % config.checkpoint_every == 0 || cycle == config.cycles || stopping) {
       RETURN_IF_ERROR(learner->Save(ckpt));
@@ -452,8 +445,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   }
 
   // Final Table 2: the baseline and the agent on each cycle, noisy runs.
-  AgentPolicy agent{kind, learner->actor(), controller, mpo.policy,
-                    kind == policy::AgentKind::kRl || state.residual_active};
+  AgentPolicy agent = core->CurrentAgent();
   std::optional<AgentPolicy> best;
   if (state.best_cycle > 0) {
     ASSIGN_OR_RETURN(AgentPolicy b, LoadAgentPolicy(out_dir + "/best_policy.rplw"));
