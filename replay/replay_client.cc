@@ -46,7 +46,10 @@ absl::Status ReplayClient::StartSampling(uint32_t batch_size_transitions, uint32
   req.set_sequence_length(sequence_length);
   req.set_sequence_width(sequence_width);
   req.set_max_batches(max_batches);
-  context_ = std::make_unique<grpc::ClientContext>();
+  {
+    std::lock_guard<std::mutex> lock(context_mutex_);
+    context_ = std::make_unique<grpc::ClientContext>();
+  }
   reader_ = stub_->Sample(context_.get(), req);
   return absl::OkStatus();
 }
@@ -54,7 +57,10 @@ absl::Status ReplayClient::StartSampling(uint32_t batch_size_transitions, uint32
 absl::Status ReplayClient::Finish() {
   grpc::Status s = reader_->Finish();
   reader_.reset();
-  context_.reset();
+  {
+    std::lock_guard<std::mutex> lock(context_mutex_);
+    context_.reset();
+  }
   if (s.ok()) return absl::OutOfRangeError("the sample stream ended (max_batches sent)");
   return FromGrpc(s);
 }
@@ -88,7 +94,13 @@ void ReplayClient::Cancel() {
   }
   reader_->Finish();
   reader_.reset();
+  std::lock_guard<std::mutex> lock(context_mutex_);
   context_.reset();
+}
+
+void ReplayClient::Interrupt() {
+  std::lock_guard<std::mutex> lock(context_mutex_);
+  if (context_ != nullptr) context_->TryCancel();
 }
 
 }  // namespace rpl::replay

@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -56,6 +57,10 @@ class ReplayClient {
   absl::StatusOr<ReplayBatch> Next();
   // Cancels the open stream (if any) and waits for it to end. Thread-safe with Next().
   void Cancel();
+  // Cancels the open stream (if any) without waiting, from any thread, e.g. to wake a Next()
+  // blocked in another thread (that Next() then returns Cancelled). A stream started later is
+  // not affected.
+  void Interrupt();
 
  private:
   explicit ReplayClient(std::shared_ptr<grpc::Channel> channel, const ReplayClientOptions& o);
@@ -64,6 +69,7 @@ class ReplayClient {
   const ReplayClientOptions options_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<rpl::v1::ReplayService::Stub> stub_;
+  std::mutex context_mutex_;  // guards context_ against Interrupt()
   std::unique_ptr<grpc::ClientContext> context_;
   std::unique_ptr<grpc::ClientReader<rpl::v1::SampleBatch>> reader_;
 };
