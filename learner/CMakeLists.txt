@@ -57,7 +57,7 @@ target_link_libraries(rpl_policy_store PUBLIC rpl_learner rpl_sha256 absl::time)
 
 find_package(gRPC CONFIG REQUIRED)
 add_library(rpl_policy_service policy_service.cc)
-target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto gRPC::grpc++
+target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto rpl_metrics gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection)
 
 rpl_test(policy_store_test SOURCES policy_store_test.cc LIBS rpl_policy_store)

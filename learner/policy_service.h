@@ -15,6 +15,7 @@
 #include "absl/time/time.h"
 #include "grpcpp/grpcpp.h"
 #include "learner/policy_store.h"
+#include "prometheus/registry.h"
 #include "rpl/v1/policy.grpc.pb.h"
 
 namespace rpl::learner {
@@ -26,14 +27,19 @@ inline constexpr char kPolicyServiceName[] = "rpl.v1.PolicyService";
 // and size are still set).
 void ToProto(const PublishedPolicy& p, bool with_weights, rpl::v1::PolicyVersion* out);
 
+// The policy API's Prometheus metrics (see PolicyServerOptions::metrics_registry).
+class PolicyApiMetrics;
+
 // The service. Thread-safe (gRPC calls it from many threads). `store` must outlive it.
 class PolicyServiceImpl : public rpl::v1::PolicyService::Service {
  public:
   // `watch_poll_period`: how often a WatchPolicies stream re-checks for cancellation and
-  // shutdown while no new version arrives.
+  // shutdown while no new version arrives. `metrics_registry`: where the API's metrics are
+  // registered (see PolicyServerOptions); null: none. It must outlive the service.
   explicit PolicyServiceImpl(PolicyStore* store,
-                             absl::Duration watch_poll_period = absl::Milliseconds(100))
-      : store_(store), watch_poll_period_(watch_poll_period) {}
+                             absl::Duration watch_poll_period = absl::Milliseconds(100),
+                             prometheus::Registry* metrics_registry = nullptr);
+  ~PolicyServiceImpl() override;
 
   grpc::Status GetLatestPolicy(grpc::ServerContext* context,
                                const rpl::v1::GetLatestPolicyRequest* request,
@@ -54,9 +60,23 @@ class PolicyServiceImpl : public rpl::v1::PolicyService::Service {
   void BeginShutdown();
 
  private:
+  grpc::Status DoGetLatestPolicy(const rpl::v1::GetLatestPolicyRequest* request,
+                                 rpl::v1::PolicyVersion* response);
+  grpc::Status DoGetPolicy(const rpl::v1::GetPolicyRequest* request,
+                           rpl::v1::PolicyVersion* response);
+  grpc::Status DoCheckForUpdate(const rpl::v1::CheckForUpdateRequest* request,
+                                rpl::v1::CheckForUpdateResponse* response);
+  grpc::Status DoWatchPolicies(grpc::ServerContext* context,
+                               const rpl::v1::WatchPoliciesRequest* request,
+                               grpc::ServerWriter<rpl::v1::PolicyVersion>* writer,
+                               uint64_t* bytes_sent);
+  grpc::Status DoListVersions(const rpl::v1::ListVersionsRequest* request,
+                              rpl::v1::ListVersionsResponse* response);
+
   PolicyStore* const store_;
   const absl::Duration watch_poll_period_;
   std::atomic<bool> shutting_down_{false};
+  std::unique_ptr<PolicyApiMetrics> metrics_;  // null: no metrics
 };
 
 struct PolicyServerOptions {
@@ -68,6 +88,15 @@ struct PolicyServerOptions {
   absl::Duration watch_poll_period = absl::Milliseconds(100);
   // How long Shutdown() waits for calls in progress before cancelling them. Default 2 s.
   absl::Duration shutdown_grace = absl::Seconds(2);
+  // Where the policy API's metrics are registered (e.g. MetricsServer::registry()); null (the
+  // default): no metrics. It must outlive the server. Series, per RPC method ("GetLatestPolicy",
+  // "GetPolicy", "CheckForUpdate", "WatchPolicies", "ListVersions"):
+  //   rpl_policy_api_requests_total{method,code}       calls finished, by gRPC code ("OK", ...)
+  //   rpl_policy_api_response_bytes_total{method}      serialised response bytes sent
+  //   rpl_policy_api_request_duration_seconds{method}  histogram of call durations (a
+  //                                                    WatchPolicies call: the stream's life)
+  //   rpl_policy_api_watchers                          WatchPolicies streams open now
+  prometheus::Registry* metrics_registry = nullptr;
 };
 
 // A running policy server. Not copyable; Shutdown() (or the destructor) stops it.
