@@ -60,4 +60,13 @@ add_library(rpl_policy_service policy_service.cc)
 target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto rpl_metrics gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection)
 
+# rpl-learner: the learner service as its own process (replay samples -> updates -> policies).
+add_library(rpl_learner_service learner_service.cc)
+target_link_libraries(rpl_learner_service PUBLIC rpl_learner_core rpl_learner_train
+  rpl_policy_service rpl_replay_client rpl_metrics absl::time)
+add_executable(rpl-learner learner_main.cc)
+target_link_libraries(rpl-learner PRIVATE rpl_learner_service)
+rpl_test(learner_service_config_test SOURCES learner_service_config_test.cc
+  LIBS rpl_learner_service)
+
 rpl_test(policy_store_test SOURCES policy_store_test.cc LIBS rpl_policy_store)

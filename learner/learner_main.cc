@@ -1,0 +1,102 @@
+// rpl-learner --config FILE: the learner service as its own process (learner/learner_service.h).
+// Prints "listening on HOST:PORT" (the PolicyService) and "metrics on HOST:PORT" on stdout once
+// serving, then "published version N at update U" for every version. SIGINT / SIGTERM: the
+// update in progress finishes, a checkpoint is written, the servers shut down, exit 0.
+// Exit codes: 0 ok, 1 runtime error, 2 bad command line or config.
+#include <signal.h>
+#include <time.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cstdio>
+#include <iostream>
+#include <string>
+#include <thread>
+
+#include "absl/status/status.h"
+#include "learner/learner_service.h"
+
+namespace rpl::learner {
+namespace {
+
+constexpr char kUsage[] =
+    "usage: rpl-learner --config FILE\n"
+    "  Runs the learner service: replay service samples -> MPO updates -> PolicyService.\n"
+    "  See deploy/config/learner.yaml for every setting.\n";
+
+int Run(const std::string& config_path) {
+  // Block the stop signals in every thread (gRPC's and prometheus-cpp's inherit this mask); one
+  // thread waits for them. Restore the default disposition that a shell's background job lacks.
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGINT);
+  sigaddset(&stop_signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+  signal(SIGINT, SIG_DFL);
+  signal(SIGTERM, SIG_DFL);
+
+  auto config = LoadLearnerConfig(config_path);
+  if (!config.ok()) {
+    std::fprintf(stderr, "rpl-learner: %s\n", std::string(config.status().message()).c_str());
+    return 2;
+  }
+
+  std::atomic<bool> stop{false}, done{false};
+  std::thread waiter([&] {
+    const timespec period{0, 100'000'000};
+    while (!done.load()) {
+      const int sig = sigtimedwait(&stop_signals, nullptr, &period);
+      if (sig == SIGINT || sig == SIGTERM) {
+        std::fprintf(stderr, "rpl-learner: %s, stopping after the current update\n",
+                     sig == SIGINT ? "SIGINT" : "SIGTERM");
+        stop.store(true);
+      }
+    }
+  });
+
+  LearnerCallbacks cb;
+  cb.on_listening = [](const std::string& a) { std::cout << "listening on " << a << std::endl; };
+  cb.on_metrics = [](const std::string& a) { std::cout << "metrics on " << a << std::endl; };
+  cb.on_published = [](uint64_t version, int64_t update) {
+    std::cout << "published version " << version << " at update " << update << std::endl;
+  };
+  cb.on_checkpoint = [](int64_t update) {
+    std::fprintf(stderr, "rpl-learner: checkpoint at update %lld\n",
+                 static_cast<long long>(update));
+  };
+  const absl::Status s = RunLearner(*config, &stop, cb);
+  done.store(true);
+  waiter.join();
+  if (!s.ok()) {
+    std::fprintf(stderr, "rpl-learner: %s\n", std::string(s.message()).c_str());
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace rpl::learner
+
+int main(int argc, char** argv) {
+  std::string config;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      std::cout << rpl::learner::kUsage;
+      return 0;
+    }
+    if (a == "--config" && i + 1 < argc) {
+      config = argv[++i];
+    } else if (a.rfind("--config=", 0) == 0) {
+      config = a.substr(9);
+    } else {
+      std::cerr << "rpl-learner: unexpected argument '" << a << "'\n" << rpl::learner::kUsage;
+      return 2;
+    }
+  }
+  if (config.empty()) {
+    std::cerr << "rpl-learner: --config FILE is required\n" << rpl::learner::kUsage;
+    return 2;
+  }
+  return rpl::learner::Run(config);
+}

@@ -1,0 +1,488 @@
+#include "learner/learner_service.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <sstream>
+#include <thread>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "common/atomic_file.h"
+#include "common/metrics.h"
+#include "common/status_macros.h"
+#include "common/yaml_config.h"
+#include "fleet_sim/gearbox.h"
+#include "learner/learner_core.h"
+#include "learner/policy_service.h"
+#include "learner/policy_store.h"
+#include "learner/train.h"
+#include "replay/replay_client.h"
+
+namespace rpl::learner {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr char kStateFile[] = "learner_service_state.txt";
+// The files of a checkpoint: MpoLearner::Save's two and the service's state.
+constexpr const char* kCheckpointFiles[] = {"networks.rplw", "learner_state.bin", kStateFile};
+
+absl::Status Invalid(const std::string& field, const std::string& what) {
+  return absl::InvalidArgumentError(absl::StrCat(field, ": ", what));
+}
+
+bool HasPort(const std::string& address) {
+  const size_t colon = address.rfind(':');
+  return colon != std::string::npos && colon + 1 < address.size();
+}
+
+// SimConfig's messages name fields inside the section ("dt_s (...)"): prefix "sim.".
+absl::Status InSim(const absl::Status& s) {
+  if (s.ok()) return s;
+  return absl::InvalidArgumentError(absl::StrCat("sim.", s.message()));
+}
+
+// What the service keeps in a checkpoint besides the learner's own files.
+struct ServiceState {
+  policy::AgentKind agent = policy::AgentKind::kRpl;
+  int64_t updates = 0;
+  bool residual_active = false;
+  double critic_loss_ema = -1.0;
+  int64_t sampled_transitions = 0;
+};
+
+std::string FormatState(const ServiceState& s) {
+  std::ostringstream out;
+  out.precision(17);
+  out << "agent " << policy::AgentKindName(s.agent) << "\nupdates " << s.updates
+      << "\nresidual_active " << (s.residual_active ? 1 : 0) << "\ncritic_loss_ema "
+      << s.critic_loss_ema << "\nsampled_transitions " << s.sampled_transitions << "\n";
+  return out.str();
+}
+
+absl::StatusOr<ServiceState> LoadState(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return absl::NotFoundError(absl::StrCat(path, ": missing (incomplete checkpoint)"));
+  ServiceState s;
+  std::string key;
+  int seen = 0;
+  while (in >> key) {
+    if (key == "agent") {
+      std::string name;
+      in >> name;
+      auto kind = policy::ParseAgentKind(name);
+      if (!kind.ok()) return absl::DataLossError(absl::StrCat(path, ": bad agent '", name, "'"));
+      s.agent = *kind;
+    } else if (key == "updates") {
+      in >> s.updates;
+    } else if (key == "residual_active") {
+      int v = -1;
+      in >> v;
+      if (v != 0 && v != 1) in.setstate(std::ios::failbit);
+      s.residual_active = v == 1;
+    } else if (key == "critic_loss_ema") {
+      in >> s.critic_loss_ema;
+    } else if (key == "sampled_transitions") {
+      in >> s.sampled_transitions;
+    } else {
+      return absl::DataLossError(absl::StrCat(path, ": unknown entry '", key, "' (corrupt file)"));
+    }
+    if (!in) return absl::DataLossError(absl::StrCat(path, ": bad value for '", key, "'"));
+    ++seen;
+  }
+  if (seen != 5 || s.updates < 0 || s.sampled_transitions < 0 || !std::isfinite(s.critic_loss_ema)) {
+    return absl::DataLossError(absl::StrCat(path, ": incomplete or corrupt learner state"));
+  }
+  return s;
+}
+
+// The learner's Prometheus series.
+// Registering throws (prometheus-cpp) when a name is taken by another type.
+struct LearnerMetrics {
+  explicit LearnerMetrics(prometheus::Registry& r)
+      : kl(GaugeFamily(r, "rpl_learner_kl_multiplier", "M-step KL Lagrange multipliers")),
+        updates(CounterFamily(r, "rpl_learner_updates_total", "MPO updates made").Add({})),
+        updates_per_second(GaugeFamily(r, "rpl_learner_updates_per_second",
+                                       "MPO updates per second over the last ~10 s")
+                               .Add({})),
+        critic_loss(GaugeFamily(r, "rpl_learner_critic_loss", "Critic loss of the latest update")
+                        .Add({})),
+        critic_loss_ema(GaugeFamily(r, "rpl_learner_critic_loss_ema",
+                                    "Moving average of the critic loss (the residual gate's)")
+                            .Add({})),
+        temperature(GaugeFamily(r, "rpl_learner_temperature", "E-step temperature eta").Add({})),
+        kl_mean(kl.Add({{"which", "mean"}})),
+        kl_std(kl.Add({{"which", "std"}})),
+        kl_gear(kl.Add({{"which", "gear"}})),
+        policy_version(GaugeFamily(r, "rpl_learner_policy_version",
+                                   "Newest published policy version")
+                           .Add({})),
+        residual_active(GaugeFamily(r, "rpl_learner_residual_active",
+                                    "1 when the published policy applies its residual")
+                            .Add({})),
+        sampled_transitions(CounterFamily(r, "rpl_learner_sampled_transitions_total",
+                                          "Replayed transitions learnt from")
+                                .Add({})),
+        replay_retries(CounterFamily(r, "rpl_learner_replay_retries_total",
+                                     "Replay service connections or streams that failed and "
+                                     "were retried")
+                           .Add({})) {}
+
+  prometheus::Family<prometheus::Gauge>& kl;
+  prometheus::Counter& updates;
+  prometheus::Gauge& updates_per_second;
+  prometheus::Gauge& critic_loss;
+  prometheus::Gauge& critic_loss_ema;
+  prometheus::Gauge& temperature;
+  prometheus::Gauge& kl_mean;
+  prometheus::Gauge& kl_std;
+  prometheus::Gauge& kl_gear;
+  prometheus::Gauge& policy_version;
+  prometheus::Gauge& residual_active;
+  prometheus::Counter& sampled_transitions;
+  prometheus::Counter& replay_retries;
+};
+
+// Updates per second over a sliding window.
+class RateWindow {
+ public:
+  double Add(int64_t updates) {
+    const auto now = std::chrono::steady_clock::now();
+    points_.emplace_back(now, updates);
+    while (points_.size() > 2 && now - points_.front().first > std::chrono::seconds(10)) {
+      points_.pop_front();
+    }
+    const double span =
+        std::chrono::duration<double>(now - points_.front().first).count();
+    return span > 0 ? (updates - points_.front().second) / span : 0.0;
+  }
+
+ private:
+  std::deque<std::pair<std::chrono::steady_clock::time_point, int64_t>> points_;
+};
+
+}  // namespace
+
+std::string LearnerCheckpointDir(const std::string& out_dir) { return out_dir + "/checkpoint"; }
+
+absl::Status LearnerConfig::Validate() const {
+  if (replay_address.empty()) return Invalid("replay_address", "is required (host:port of rpl-replay)");
+  if (!HasPort(replay_address)) {
+    return Invalid("replay_address", absl::StrCat("'", replay_address, "' is not host:port"));
+  }
+  if (!HasPort(listen_address)) {
+    return Invalid("listen_address", absl::StrCat("'", listen_address, "' is not host:port"));
+  }
+  if (!HasPort(metrics_address)) {
+    return Invalid("metrics_address", absl::StrCat("'", metrics_address, "' is not host:port"));
+  }
+  if (out_dir.empty()) return Invalid("out_dir", "is empty");
+  if (sequence_length < 2) {
+    return Invalid("sequence_length", absl::StrCat(sequence_length, " has to be >= 2"));
+  }
+  if (batch_transitions < 1) {
+    return Invalid("batch_transitions", absl::StrCat(batch_transitions, " has to be >= 1"));
+  }
+  if (static_cast<int64_t>(sequences_per_batch()) * sequence_length > (int64_t{1} << 31)) {
+    return Invalid("batch_transitions", absl::StrCat(batch_transitions, " is too large"));
+  }
+  if (publish_every_updates < 1) {
+    return Invalid("publish_every_updates", absl::StrCat(publish_every_updates, " has to be >= 1"));
+  }
+  if (checkpoint_every_updates < 1) {
+    return Invalid("checkpoint_every_updates",
+                   absl::StrCat(checkpoint_every_updates, " has to be >= 1"));
+  }
+  if (max_updates < 0) {
+    return Invalid("max_updates", absl::StrCat(max_updates, " has to be >= 0 (0: until stopped)"));
+  }
+  if (!(critic_loss_threshold > 0) || !std::isfinite(critic_loss_threshold)) {
+    return Invalid("critic_loss_threshold", absl::StrCat(critic_loss_threshold, " has to be > 0"));
+  }
+  if (!(critic_loss_ema_rate > 0 && critic_loss_ema_rate <= 1)) {
+    return Invalid("critic_loss_ema_rate",
+                   absl::StrCat(critic_loss_ema_rate, " has to be in (0, 1]"));
+  }
+  if (replay_retry_initial <= absl::ZeroDuration() || replay_retry_max < replay_retry_initial) {
+    return Invalid("replay_retry_initial", "has to be > 0 and <= replay_retry_max");
+  }
+  RETURN_IF_ERROR(controller.Validate());  // "controller.FIELD (...) ..."
+  RETURN_IF_ERROR(mpo.Validate());         // "mpo.FIELD (...) ..."
+  RETURN_IF_ERROR(InSim(sim.Validate()));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path) {
+  ASSIGN_OR_RETURN(YamlDocument doc, YamlDocument::LoadFile(path));
+  LearnerConfig c;
+  YamlSection root = doc.root();
+  std::string agent = policy::AgentKindName(c.agent);
+  root.Read("agent", &agent);
+  root.Read("replay_address", &c.replay_address);
+  root.Read("listen_address", &c.listen_address);
+  root.Read("metrics_address", &c.metrics_address);
+  root.Read("out_dir", &c.out_dir);
+  root.Read("batch_transitions", &c.batch_transitions);
+  root.Read("sequence_length", &c.sequence_length);
+  root.Read("publish_every_updates", &c.publish_every_updates);
+  root.Read("checkpoint_every_updates", &c.checkpoint_every_updates);
+  uint64_t max_updates = 0;
+  root.Read("max_updates", &max_updates);
+  root.Read("critic_loss_threshold", &c.critic_loss_threshold);
+  root.Read("critic_loss_ema_rate", &c.critic_loss_ema_rate);
+  root.Read("seed", &c.seed);
+  ReadControllerConfig(root.Section("controller"), &c.controller);
+  ReadMpoConfig(root.Section("mpo"), &c.mpo);
+  fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
+  RETURN_IF_ERROR(doc.Finish());
+  if (max_updates > static_cast<uint64_t>(INT64_MAX)) {
+    return absl::InvalidArgumentError(absl::StrCat(root.Where("max_updates"), ": too large"));
+  }
+  c.max_updates = static_cast<int64_t>(max_updates);
+  auto kind = policy::ParseAgentKind(agent);
+  if (!kind.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(root.Where("agent"), ": ", kind.status().message()));
+  }
+  c.agent = *kind;
+  c.mpo.seed = c.seed;
+  if (absl::Status valid = c.Validate(); !valid.ok()) {
+    // Validate's messages start with the dotted field ("batch_transitions: 0 ...",
+    // "mpo.discount (2) ..."): point at its line.
+    const std::string msg(valid.message());
+    const std::string field = msg.substr(0, msg.find_first_of(": ("));
+    YamlSection section = root;
+    size_t begin = 0;
+    for (size_t dot = field.find('.'); dot != std::string::npos; dot = field.find('.', begin)) {
+      section = section.Section(field.substr(begin, dot - begin).c_str());
+      begin = dot + 1;
+    }
+    return absl::InvalidArgumentError(absl::StrCat(
+        section.Where(field.substr(begin).c_str()), msg.substr(field.size())));
+  }
+  return c;
+}
+
+absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* stop,
+                        const LearnerCallbacks& callbacks) {
+  RETURN_IF_ERROR(config.Validate());
+  auto log = [&](const std::string& line) {
+    if (callbacks.on_log) {
+      callbacks.on_log(line);
+    } else {
+      std::fprintf(stderr, "rpl-learner: %s\n", line.c_str());
+    }
+  };
+  auto stopping = [&] { return stop != nullptr && stop->load(); };
+
+  // The truck's gearbox: the controller's number of gears, as the published policies carry it.
+  ASSIGN_OR_RETURN(fleet_sim::Gearbox gearbox, fleet_sim::LoadGearbox(config.sim.transmission));
+  policy::ControllerConfig controller = config.controller;
+  controller.num_gears = gearbox.num_gears();
+
+  std::error_code ec;
+  fs::create_directories(config.out_dir, ec);
+  if (ec) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("out_dir: cannot create ", config.out_dir, ": ", ec.message()));
+  }
+  ASSIGN_OR_RETURN(std::unique_ptr<PolicyStore> store,
+                   PolicyStore::Open({.directory = PolicyVersionsDir(config.out_dir)}));
+  MpoConfig mpo = config.mpo;
+  mpo.seed = config.seed;
+  ASSIGN_OR_RETURN(std::unique_ptr<LearnerCore> core,
+                   LearnerCore::Create({.agent = config.agent,
+                                        .controller = controller,
+                                        .mpo = mpo,
+                                        .critic_loss_threshold = config.critic_loss_threshold,
+                                        .critic_loss_ema_rate = config.critic_loss_ema_rate,
+                                        .store = store.get(),
+                                        .publish_every_updates = config.publish_every_updates}));
+  MpoLearner& learner = core->learner();
+  const int width = learner.layout().width();
+
+  // Restore.
+  const std::string ckpt = LearnerCheckpointDir(config.out_dir);
+  ServiceState state;
+  state.agent = config.agent;
+  bool have_ckpt = false;
+  for (const char* f : kCheckpointFiles) have_ckpt = have_ckpt || fs::exists(ckpt + "/" + f, ec);
+  if (have_ckpt) {
+    auto restored = [&]() -> absl::Status {
+      ASSIGN_OR_RETURN(state, LoadState(ckpt + "/" + kStateFile));
+      if (state.agent != config.agent) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            ckpt, "/", kStateFile, ": the checkpoint is of agent ",
+            policy::AgentKindName(state.agent), ", the config says ",
+            policy::AgentKindName(config.agent)));
+      }
+      RETURN_IF_ERROR(learner.Restore(ckpt));
+      if (learner.num_updates() != state.updates) {
+        return absl::DataLossError(absl::StrCat(
+            ckpt, ": learner_state.bin holds ", learner.num_updates(), " updates, ", kStateFile,
+            " ", state.updates, " (mismatched checkpoint files)"));
+      }
+      core->gate().Restore(state.residual_active, state.critic_loss_ema);
+      return absl::OkStatus();
+    }();
+    if (!restored.ok()) {
+      return absl::Status(restored.code(),
+                          absl::StrCat("cannot restore the checkpoint: ", restored.message()));
+    }
+    log(absl::StrCat("restored ", ckpt, " at update ", learner.num_updates(), " (residual ",
+                     core->gate().policy_applied() ? "active" : "off", ")"));
+  }
+  auto checkpoint = [&]() -> absl::Status {
+    fs::create_directories(ckpt, ec);
+    if (ec) return absl::InternalError(absl::StrCat(ckpt, ": cannot create: ", ec.message()));
+    RETURN_IF_ERROR(learner.Save(ckpt));
+    state.updates = learner.num_updates();
+    state.residual_active = core->gate().open();
+    state.critic_loss_ema = core->gate().critic_loss_ema();
+    RETURN_IF_ERROR(WriteFileAtomically(ckpt + "/" + kStateFile, FormatState(state)));
+    if (callbacks.on_checkpoint) callbacks.on_checkpoint(learner.num_updates());
+    return absl::OkStatus();
+  };
+
+  // The current network, at once: vehicles get it and the gate flag before any update.
+  ASSIGN_OR_RETURN(std::shared_ptr<const PublishedPolicy> first, core->Publish());
+
+  ASSIGN_OR_RETURN(std::unique_ptr<MetricsServer> metrics_server,
+                   MetricsServer::Start(config.metrics_address));
+  std::unique_ptr<LearnerMetrics> metrics_ptr;
+  try {
+    metrics_ptr = std::make_unique<LearnerMetrics>(metrics_server->registry());
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("metrics: ", e.what()));
+  }
+  LearnerMetrics& metrics = *metrics_ptr;
+  ASSIGN_OR_RETURN(std::unique_ptr<PolicyServer> server,
+                   PolicyServer::Start(store.get(),
+                                       {.listen_address = config.listen_address,
+                                        .metrics_registry = &metrics_server->registry()}));
+  metrics.updates.Increment(static_cast<double>(learner.num_updates()));
+  metrics.sampled_transitions.Increment(static_cast<double>(state.sampled_transitions));
+  if (core->gate().critic_loss_ema() >= 0) {
+    metrics.critic_loss_ema.Set(core->gate().critic_loss_ema());
+  }
+  metrics.policy_version.Set(static_cast<double>(first->version));
+  metrics.residual_active.Set(first->residual_active ? 1 : 0);
+  log(absl::StrCat("agent ", policy::AgentKindName(config.agent), ", replay ",
+                   config.replay_address, ", batches of ", config.sequences_per_batch(), " x ",
+                   config.sequence_length, " steps, publish every ", config.publish_every_updates,
+                   ", checkpoint every ", config.checkpoint_every_updates, " updates, out_dir ",
+                   config.out_dir));
+  if (callbacks.on_listening) callbacks.on_listening(server->address());
+  if (callbacks.on_metrics) callbacks.on_metrics(metrics_server->address());
+  if (callbacks.on_published) callbacks.on_published(first->version, learner.num_updates());
+
+  ASSIGN_OR_RETURN(std::unique_ptr<replay::ReplayClient> client,
+                   replay::ReplayClient::Create({.server_address = config.replay_address}));
+  // Wakes a Next() that waits for the replay service (e.g. on its rate limiter) once stopping.
+  std::atomic<bool> loop_done{false};
+  std::thread interrupter([&] {
+    while (!loop_done.load()) {
+      if (stopping()) client->Interrupt();
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  });
+  const int sequences = config.sequences_per_batch();
+  const uint32_t request_transitions = static_cast<uint32_t>(sequences) * config.sequence_length;
+  absl::Duration backoff = config.replay_retry_initial;
+  bool streaming = false, failing = false;
+  RateWindow rate;
+  int64_t last_checkpoint = have_ckpt ? learner.num_updates() : -1;
+  absl::Status result;
+  while (!stopping() && (config.max_updates == 0 || learner.num_updates() < config.max_updates)) {
+    if (!streaming) {
+      result = client->StartSampling(request_transitions, config.sequence_length, width);
+      if (!result.ok()) break;
+      streaming = true;
+    }
+    absl::StatusOr<replay::ReplayBatch> batch = client->Next();
+    if (!batch.ok()) {
+      streaming = false;
+      if (stopping()) break;
+      if (absl::IsInvalidArgument(batch.status())) {
+        // The service's table does not fit this learner: retrying cannot help.
+        result = absl::FailedPreconditionError(
+            absl::StrCat("replay service ", config.replay_address,
+                         " rejects the sample request: ", batch.status().message()));
+        break;
+      }
+      metrics.replay_retries.Increment();
+      log(absl::StrCat("replay service ", config.replay_address, ": ",
+                       batch.status().ToString(), "; retrying in ",
+                       absl::FormatDuration(backoff)));
+      failing = true;
+      const absl::Time until = absl::Now() + backoff;
+      while (!stopping() && absl::Now() < until) absl::SleepFor(absl::Milliseconds(20));
+      backoff = std::min(2 * backoff, config.replay_retry_max);
+      continue;
+    }
+    if (failing) {
+      log(absl::StrCat("replay service ", config.replay_address, ": sampling again"));
+      failing = false;
+    }
+    backoff = config.replay_retry_initial;
+    if (batch->num_sequences != sequences || batch->length != config.sequence_length ||
+        batch->width != width) {
+      result = absl::DataLossError(absl::StrCat(
+          "replay service ", config.replay_address, " sent a batch of ", batch->num_sequences,
+          " x ", batch->length, " x ", batch->width, ", asked for ", sequences, " x ",
+          config.sequence_length, " x ", width));
+      break;
+    }
+    SequenceBatch sb;
+    sb.num_sequences = batch->num_sequences;
+    sb.length = batch->length;
+    sb.data = std::move(batch->data);
+    std::shared_ptr<const PublishedPolicy> published;
+    absl::StatusOr<UpdateStats> st = core->Update(sb, &published);
+    if (!st.ok()) {
+      result = st.status();
+      break;
+    }
+    const int64_t updates = learner.num_updates();
+    const int64_t transitions = int64_t{sb.num_sequences} * (sb.length - 1);
+    state.sampled_transitions += transitions;
+    metrics.updates.Increment();
+    metrics.sampled_transitions.Increment(static_cast<double>(transitions));
+    metrics.updates_per_second.Set(rate.Add(updates));
+    metrics.critic_loss.Set(st->critic_loss);
+    metrics.critic_loss_ema.Set(core->gate().critic_loss_ema());
+    metrics.temperature.Set(st->temperature);
+    metrics.kl_mean.Set(st->alpha_mean);
+    metrics.kl_std.Set(st->alpha_std);
+    metrics.kl_gear.Set(st->alpha_gear);
+    if (published != nullptr) {
+      metrics.policy_version.Set(static_cast<double>(published->version));
+      metrics.residual_active.Set(published->residual_active ? 1 : 0);
+      if (callbacks.on_published) callbacks.on_published(published->version, updates);
+    }
+    if (updates % config.checkpoint_every_updates == 0) {
+      result = checkpoint();
+      if (!result.ok()) break;
+      last_checkpoint = updates;
+    }
+  }
+  loop_done.store(true);
+  interrupter.join();
+  if (streaming) client->Cancel();
+  if (result.ok()) {
+    log(absl::StrCat(stopping() ? "stopping" : "reached max_updates", " at update ",
+                     learner.num_updates()));
+    if (last_checkpoint != learner.num_updates()) result = checkpoint();
+  }
+  server->Shutdown();
+  store->Close();
+  return result;
+}
+
+}  // namespace rpl::learner
