@@ -20,3 +20,12 @@ if(TARGET replay_service_test)
   add_dependencies(replay_service_test rpl-replay)
   target_compile_definitions(replay_service_test PRIVATE RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
 endif()
+
+# rpl-learner against rpl-replay, both as processes (DDS experience in, verified policies out).
+rpl_test(learner_service_test SOURCES learner_service_test.cc
+  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics)
+if(TARGET learner_service_test)
+  add_dependencies(learner_service_test rpl-learner rpl-replay)
+  target_compile_definitions(learner_service_test PRIVATE
+    RPL_LEARNER="$<TARGET_FILE:rpl-learner>" RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
+endif()

@@ -1,0 +1,126 @@
+// A child process for the tests that run the service binaries: stdout on a pipe (read line by
+// line with a timeout), stderr into a file. argv and the stderr file are prepared before fork,
+// so the child only calls async-signal-safe functions. The destructor kills what is left.
+#ifndef RPL_TESTS_CHILD_PROCESS_H_
+#define RPL_TESTS_CHILD_PROCESS_H_
+
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+
+namespace rpl::testing_process {
+
+class Child {
+ public:
+  Child() = default;
+  Child(const Child&) = delete;
+  Child& operator=(const Child&) = delete;
+  ~Child() { Kill(); }
+
+  // Starts args[0] with args; false when the pipe, the file or fork fails.
+  bool Spawn(const std::vector<std::string>& args, const std::string& stderr_path) {
+    std::vector<char*> argv;
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    const int err = open(stderr_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    int fds[2];
+    if (err < 0 || pipe(fds) != 0) return false;
+    pid_ = fork();
+    if (pid_ == 0) {
+      dup2(fds[1], STDOUT_FILENO);
+      dup2(err, STDERR_FILENO);
+      close(fds[0]);
+      close(fds[1]);
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+    close(fds[1]);
+    close(err);
+    out_ = fds[0];
+    return pid_ > 0;
+  }
+
+  pid_t pid() const { return pid_; }
+  bool Signal(int sig) const { return pid_ > 0 && kill(pid_, sig) == 0; }
+
+  // The next stdout line (without '\n'), or "" at EOF or the timeout.
+  std::string ReadLine(absl::Duration timeout) {
+    const absl::Time deadline = absl::Now() + timeout;
+    while (true) {
+      const size_t nl = buffered_.find('\n');
+      if (nl != std::string::npos) {
+        std::string line = buffered_.substr(0, nl);
+        buffered_.erase(0, nl + 1);
+        return line;
+      }
+      const int ms = static_cast<int>(absl::ToInt64Milliseconds(deadline - absl::Now()));
+      if (ms <= 0 || out_ < 0) return "";
+      pollfd p{out_, POLLIN, 0};
+      if (poll(&p, 1, ms) <= 0) return "";
+      char buf[512];
+      const ssize_t n = read(out_, buf, sizeof buf);
+      if (n <= 0) return "";
+      buffered_.append(buf, n);
+    }
+  }
+
+  // True while the process has not exited.
+  bool Running() {
+    if (pid_ <= 0) return false;
+    int status = 0;
+    if (waitpid(pid_, &status, WNOHANG) != pid_) return true;
+    exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    pid_ = -1;
+    return false;
+  }
+
+  // The exit status (128 + signal when killed by one), or -1 after killing it at the timeout.
+  int Wait(absl::Duration timeout) {
+    const absl::Time deadline = absl::Now() + timeout;
+    while (absl::Now() < deadline) {
+      if (!Running()) return exit_code_;
+      absl::SleepFor(absl::Milliseconds(20));
+    }
+    Kill();
+    return -1;
+  }
+
+  void Kill() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+      pid_ = -1;
+    }
+    if (out_ >= 0) {
+      close(out_);
+      out_ = -1;
+    }
+  }
+
+ private:
+  pid_t pid_ = -1;
+  int out_ = -1;
+  int exit_code_ = -1;
+  std::string buffered_;
+};
+
+inline std::string ReadFile(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+}  // namespace rpl::testing_process
+
+#endif  // RPL_TESTS_CHILD_PROCESS_H_
