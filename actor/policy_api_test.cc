@@ -1,13 +1,16 @@
 // The policy API end to end: the learner's PolicyServer on 127.0.0.1:0 and the vehicle's
 // PolicyClient against it, over real gRPC.
+#include <atomic>
 #include <condition_variable>
 #include <cstring>
 #include <filesystem>
+#include <map>
 #include <mutex>
 #include <thread>
 #include <vector>
 
 #include "actor/policy_client.h"
+#include "common/metrics.h"
 #include "common/sha256.h"
 #include "gmock/gmock.h"
 #include "google/protobuf/descriptor.h"
@@ -20,6 +23,7 @@
 #include "learner/policy_service.h"
 #include "learner/policy_store.h"
 #include "policy/weights.h"
+#include "prometheus/text_serializer.h"
 
 namespace rpl::actor {
 namespace {
@@ -238,6 +242,69 @@ TEST_F(PolicyApiTest, ClientCancelEndsAWatch) {
   client_->Cancel();
   t.join();
   EXPECT_TRUE(absl::IsCancelled(result)) << result;
+}
+
+// The policy API's metrics, read back through the text exposition format.
+std::vector<MetricSample> Scrape(prometheus::Registry& registry) {
+  return ParseMetrics(prometheus::TextSerializer().Serialize(registry.Collect()));
+}
+
+TEST(PolicyApiMetricsTest, CountsRequestsByCodeBytesDurationsAndWatchers) {
+  prometheus::Registry registry;
+  auto store = *PolicyStore::Open({});
+  auto server = PolicyServer::Start(
+      store.get(), {.listen_address = "127.0.0.1:0", .metrics_registry = &registry});
+  ASSERT_TRUE(server.ok()) << server.status();
+  auto client = *PolicyClient::Create({.server_address = (*server)->address(), .vehicle_id = "t"});
+  EXPECT_TRUE(absl::IsNotFound(client->FetchLatest().status()));
+  ASSERT_TRUE(store->Publish(SmallPolicy(1)).ok());
+  auto got = client->FetchLatest();
+  ASSERT_TRUE(got.ok()) << got.status();
+  ASSERT_TRUE(client->CheckForUpdate(0).ok());
+
+  auto samples = Scrape(registry);
+  auto value = [&](const std::string& name, const std::map<std::string, std::string>& labels) {
+    return FindMetric(samples, name, labels).value_or(-1);
+  };
+  EXPECT_EQ(value("rpl_policy_api_requests_total", {{"method", "GetLatestPolicy"}, {"code", "OK"}}),
+            1);
+  EXPECT_EQ(value("rpl_policy_api_requests_total",
+                  {{"method", "GetLatestPolicy"}, {"code", "NOT_FOUND"}}),
+            1);
+  EXPECT_EQ(value("rpl_policy_api_requests_total", {{"method", "CheckForUpdate"}, {"code", "OK"}}),
+            1);
+  EXPECT_GT(value("rpl_policy_api_response_bytes_total", {{"method", "GetLatestPolicy"}}),
+            static_cast<double>(got->weights.size()));
+  EXPECT_EQ(value("rpl_policy_api_request_duration_seconds_count", {{"method", "GetLatestPolicy"}}),
+            2);
+  EXPECT_EQ(value("rpl_policy_api_watchers", {}), 0);
+
+  // An open WatchPolicies stream is a watcher until it ends.
+  std::atomic<bool> got_one{false};
+  std::thread t([&] {
+    client->Watch(0, [&](absl::StatusOr<FetchedPolicy>) {
+      got_one = true;
+      return true;
+    }).IgnoreError();
+  });
+  const absl::Time deadline = absl::Now() + absl::Seconds(3);
+  while (!got_one && absl::Now() < deadline) absl::SleepFor(absl::Milliseconds(5));
+  ASSERT_TRUE(got_one);
+  EXPECT_EQ(FindMetric(Scrape(registry), "rpl_policy_api_watchers").value_or(-1), 1);
+  client->Cancel();
+  t.join();
+  double watchers = -1;
+  for (int i = 0; i < 100 && watchers != 0; ++i) {
+    absl::SleepFor(absl::Milliseconds(20));
+    watchers = FindMetric(Scrape(registry), "rpl_policy_api_watchers").value_or(-1);
+  }
+  EXPECT_EQ(watchers, 0);
+  samples = Scrape(registry);
+  EXPECT_EQ(value("rpl_policy_api_requests_total",
+                  {{"method", "WatchPolicies"}, {"code", "CANCELLED"}}),
+            1);
+  EXPECT_GT(value("rpl_policy_api_response_bytes_total", {{"method", "WatchPolicies"}}), 0);
+  (*server)->Shutdown();
 }
 
 TEST_F(PolicyApiTest, VersionsStayMonotonicAcrossAStoreRestart) {

@@ -47,11 +47,11 @@ class PolicyApiMetrics {
                                                       "CheckForUpdate", "WatchPolicies",
                                                       "ListVersions"};
   static std::string CodeName(grpc::StatusCode c) {
+    // grpc::StatusCode 0..16, in order.
     static constexpr std::array<const char*, 17> kCodes = {
-        "OK",           "CANCELLED",       "UNKNOWN",          "INVALID_ARGUMENT",
-        "DEADLINE_EXCEEDED", "NOT_FOUND",  "ALREADY_EXISTS",   "PERMISSION_DENIED",
-        "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION", "ABORTED", "OUT_OF_RANGE",
-        "UNIMPLEMENTED", "INTERNAL",       "UNAVAILABLE",      "DATA_LOSS",
+        "OK", "CANCELLED", "UNKNOWN", "INVALID_ARGUMENT", "DEADLINE_EXCEEDED", "NOT_FOUND",
+        "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION",
+        "ABORTED", "OUT_OF_RANGE", "UNIMPLEMENTED", "INTERNAL", "UNAVAILABLE", "DATA_LOSS",
         "UNAUTHENTICATED"};
     const int i = static_cast<int>(c);
     return i >= 0 && i < static_cast<int>(kCodes.size()) ? kCodes[i] : absl::StrCat(i);
