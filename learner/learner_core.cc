@@ -21,8 +21,8 @@ absl::StatusOr<std::unique_ptr<LearnerCore>> LearnerCore::Create(
   return std::unique_ptr<LearnerCore>(new LearnerCore(options, std::move(learner)));
 }
 
-absl::StatusOr<UpdateStats> LearnerCore::Update(
-    const SequenceBatch& batch, std::shared_ptr<const PublishedPolicy>* published) {
+absl::StatusOr<UpdateStats> LearnerCore::Update(const SequenceBatch& batch,
+                                                std::shared_ptr<const PublishedPolicy>* published) {
   if (published != nullptr) published->reset();
   ASSIGN_OR_RETURN(UpdateStats st, learner_->Update(batch, gate_.policy_applied()));
   gate_.Observe(st.critic_loss);
@@ -35,8 +35,8 @@ absl::StatusOr<UpdateStats> LearnerCore::Update(
 }
 
 AgentPolicy LearnerCore::CurrentAgent() const {
-  return AgentPolicy{options_.agent, learner_->actor(), options_.controller,
-                     options_.mpo.policy, gate_.policy_applied()};
+  return AgentPolicy{options_.agent, learner_->actor(), options_.controller, options_.mpo.policy,
+                     gate_.policy_applied()};
 }
 
 absl::StatusOr<std::shared_ptr<const PublishedPolicy>> LearnerCore::Publish() {

@@ -96,7 +96,8 @@ absl::StatusOr<ServiceState> LoadState(const std::string& path) {
     if (!in) return absl::DataLossError(absl::StrCat(path, ": bad value for '", key, "'"));
     ++seen;
   }
-  if (seen != 5 || s.updates < 0 || s.sampled_transitions < 0 || !std::isfinite(s.critic_loss_ema)) {
+  if (seen != 5 || s.updates < 0 || s.sampled_transitions < 0 ||
+      !std::isfinite(s.critic_loss_ema)) {
     return absl::DataLossError(absl::StrCat(path, ": incomplete or corrupt learner state"));
   }
   return s;
@@ -111,8 +112,8 @@ struct LearnerMetrics {
         updates_per_second(GaugeFamily(r, "rpl_learner_updates_per_second",
                                        "MPO updates per second over the last ~10 s")
                                .Add({})),
-        critic_loss(GaugeFamily(r, "rpl_learner_critic_loss", "Critic loss of the latest update")
-                        .Add({})),
+        critic_loss(
+            GaugeFamily(r, "rpl_learner_critic_loss", "Critic loss of the latest update").Add({})),
         critic_loss_ema(GaugeFamily(r, "rpl_learner_critic_loss_ema",
                                     "Moving average of the critic loss (the residual gate's)")
                             .Add({})),
@@ -120,9 +121,9 @@ struct LearnerMetrics {
         kl_mean(kl.Add({{"which", "mean"}})),
         kl_std(kl.Add({{"which", "std"}})),
         kl_gear(kl.Add({{"which", "gear"}})),
-        policy_version(GaugeFamily(r, "rpl_learner_policy_version",
-                                   "Newest published policy version")
-                           .Add({})),
+        policy_version(
+            GaugeFamily(r, "rpl_learner_policy_version", "Newest published policy version")
+                .Add({})),
         residual_active(GaugeFamily(r, "rpl_learner_residual_active",
                                     "1 when the published policy applies its residual")
                             .Add({})),
@@ -158,8 +159,7 @@ class RateWindow {
     while (points_.size() > 2 && now - points_.front().first > std::chrono::seconds(10)) {
       points_.pop_front();
     }
-    const double span =
-        std::chrono::duration<double>(now - points_.front().first).count();
+    const double span = std::chrono::duration<double>(now - points_.front().first).count();
     return span > 0 ? (updates - points_.front().second) / span : 0.0;
   }
 
@@ -172,7 +172,8 @@ class RateWindow {
 std::string LearnerCheckpointDir(const std::string& out_dir) { return out_dir + "/checkpoint"; }
 
 absl::Status LearnerConfig::Validate() const {
-  if (replay_address.empty()) return Invalid("replay_address", "is required (host:port of rpl-replay)");
+  if (replay_address.empty())
+    return Invalid("replay_address", "is required (host:port of rpl-replay)");
   if (!HasPort(replay_address)) {
     return Invalid("replay_address", absl::StrCat("'", replay_address, "' is not host:port"));
   }
@@ -263,8 +264,8 @@ absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path) {
       section = section.Section(field.substr(begin, dot - begin).c_str());
       begin = dot + 1;
     }
-    return absl::InvalidArgumentError(absl::StrCat(
-        section.Where(field.substr(begin).c_str()), msg.substr(field.size())));
+    return absl::InvalidArgumentError(
+        absl::StrCat(section.Where(field.substr(begin).c_str()), msg.substr(field.size())));
   }
   return c;
 }
@@ -317,16 +318,16 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
     auto restored = [&]() -> absl::Status {
       ASSIGN_OR_RETURN(state, LoadState(ckpt + "/" + kStateFile));
       if (state.agent != config.agent) {
-        return absl::FailedPreconditionError(absl::StrCat(
-            ckpt, "/", kStateFile, ": the checkpoint is of agent ",
-            policy::AgentKindName(state.agent), ", the config says ",
-            policy::AgentKindName(config.agent)));
+        return absl::FailedPreconditionError(
+            absl::StrCat(ckpt, "/", kStateFile, ": the checkpoint is of agent ",
+                         policy::AgentKindName(state.agent), ", the config says ",
+                         policy::AgentKindName(config.agent)));
       }
       RETURN_IF_ERROR(learner.Restore(ckpt));
       if (learner.num_updates() != state.updates) {
-        return absl::DataLossError(absl::StrCat(
-            ckpt, ": learner_state.bin holds ", learner.num_updates(), " updates, ", kStateFile,
-            " ", state.updates, " (mismatched checkpoint files)"));
+        return absl::DataLossError(
+            absl::StrCat(ckpt, ": learner_state.bin holds ", learner.num_updates(), " updates, ",
+                         kStateFile, " ", state.updates, " (mismatched checkpoint files)"));
       }
       core->gate().Restore(state.residual_active, state.critic_loss_ema);
       return absl::OkStatus();
@@ -362,9 +363,9 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
     return absl::InternalError(absl::StrCat("metrics: ", e.what()));
   }
   LearnerMetrics& metrics = *metrics_ptr;
-  ASSIGN_OR_RETURN(std::unique_ptr<PolicyServer> server,
-                   PolicyServer::Start(store.get(),
-                                       {.listen_address = config.listen_address,
+  ASSIGN_OR_RETURN(
+      std::unique_ptr<PolicyServer> server,
+      PolicyServer::Start(store.get(), {.listen_address = config.listen_address,
                                         .metrics_registry = &metrics_server->registry()}));
   metrics.updates.Increment(static_cast<double>(learner.num_updates()));
   metrics.sampled_transitions.Increment(static_cast<double>(state.sampled_transitions));
@@ -417,9 +418,8 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
         break;
       }
       metrics.replay_retries.Increment();
-      log(absl::StrCat("replay service ", config.replay_address, ": ",
-                       batch.status().ToString(), "; retrying in ",
-                       absl::FormatDuration(backoff)));
+      log(absl::StrCat("replay service ", config.replay_address, ": ", batch.status().ToString(),
+                       "; retrying in ", absl::FormatDuration(backoff)));
       failing = true;
       const absl::Time until = absl::Now() + backoff;
       while (!stopping() && absl::Now() < until) absl::SleepFor(absl::Milliseconds(20));
@@ -433,10 +433,10 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
     backoff = config.replay_retry_initial;
     if (batch->num_sequences != sequences || batch->length != config.sequence_length ||
         batch->width != width) {
-      result = absl::DataLossError(absl::StrCat(
-          "replay service ", config.replay_address, " sent a batch of ", batch->num_sequences,
-          " x ", batch->length, " x ", batch->width, ", asked for ", sequences, " x ",
-          config.sequence_length, " x ", width));
+      result = absl::DataLossError(
+          absl::StrCat("replay service ", config.replay_address, " sent a batch of ",
+                       batch->num_sequences, " x ", batch->length, " x ", batch->width,
+                       ", asked for ", sequences, " x ", config.sequence_length, " x ", width));
       break;
     }
     SequenceBatch sb;

@@ -47,17 +47,17 @@ namespace rpl::learner {
 
 struct LearnerConfig {
   policy::AgentKind agent = policy::AgentKind::kRpl;
-  std::string replay_address;                  // required: the ReplayService, host:port
-  std::string listen_address = "127.0.0.1:0";  // the PolicyService (port 0: a free port)
-  std::string metrics_address = "127.0.0.1:0"; // the Prometheus endpoint
-  std::string out_dir = "runs/learner";        // checkpoint/ and policy_versions/
+  std::string replay_address;                   // required: the ReplayService, host:port
+  std::string listen_address = "127.0.0.1:0";   // the PolicyService (port 0: a free port)
+  std::string metrics_address = "127.0.0.1:0";  // the Prometheus endpoint
+  std::string out_dir = "runs/learner";         // checkpoint/ and policy_versions/
   // Transitions per update, drawn as ceil(batch_transitions / (sequence_length - 1))
   // sequences of sequence_length steps, as `rpl train` draws them.
   int batch_transitions = 3072;
   int sequence_length = 16;  // must equal the replay service's
   int publish_every_updates = 100;
   int checkpoint_every_updates = 1000;
-  int64_t max_updates = 0;  // 0: until stopped
+  int64_t max_updates = 0;             // 0: until stopped
   double critic_loss_threshold = 0.1;  // beta
   double critic_loss_ema_rate = 0.05;
   uint64_t seed = 1;

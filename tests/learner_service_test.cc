@@ -6,10 +6,12 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -33,7 +35,7 @@ using testing_process::ReadFile;
 
 constexpr int kLength = 16;
 constexpr int kVehicles = 4;
-constexpr int kStepsPerVehicle = 301;  // 20 sequences of 16 steps each (sharing one step)
+constexpr int kStepsPerVehicle = 301;       // 20 sequences of 16 steps each (sharing one step)
 constexpr int kSequences = kVehicles * 19;  // at least (the final state may add one)
 
 // "published version N at update U" -> {N, U}; {0, -1} for another line.
@@ -112,17 +114,17 @@ class LearnerServiceTest : public ::testing::Test {
     const std::string listen = child->ReadLine(absl::Seconds(15));
     const std::string metrics = child->ReadLine(absl::Seconds(5));
     const std::string lp = "listening on ", mp = "metrics on ";
-    EXPECT_EQ(listen.rfind(lp, 0), 0u) << "stdout: '" << listen << "', stderr: "
-                                       << Stderr(stderr_name);
+    EXPECT_EQ(listen.rfind(lp, 0), 0u)
+        << "stdout: '" << listen << "', stderr: " << Stderr(stderr_name);
     EXPECT_EQ(metrics.rfind(mp, 0), 0u) << "stdout: '" << metrics << "'";
     return {listen.rfind(lp, 0) == 0 ? listen.substr(lp.size()) : "",
             metrics.rfind(mp, 0) == 0 ? metrics.substr(mp.size()) : ""};
   }
 
   // Starts rpl-replay on this test's DDS domain and returns its address.
-  std::string StartReplay(Child* child) {
+  std::string StartReplay(Child* child, const std::string& listen_address = "127.0.0.1:0") {
     const fs::path p = dir_ / "replay.yaml";
-    std::ofstream(p) << "listen_address: 127.0.0.1:0\n"
+    std::ofstream(p) << "listen_address: " << listen_address << "\n"
                      << "dds:\n  domain_id: " << domain_id_ << "\n  topic: " << topic_ << "\n"
                      << "agent: rpl\nsequence_length: " << kLength << "\ndiscount: 0.99\n"
                      << "table:\n  max_size: 10000\n  seed: 1\n"
@@ -130,8 +132,8 @@ class LearnerServiceTest : public ::testing::Test {
     EXPECT_TRUE(child->Spawn({RPL_REPLAY, "--config", p.string()}, (dir_ / "replay.err").string()));
     const std::string line = child->ReadLine(absl::Seconds(10));
     const std::string prefix = "listening on ";
-    EXPECT_EQ(line.rfind(prefix, 0), 0u) << "stdout: '" << line << "', stderr: "
-                                         << Stderr("replay.err");
+    EXPECT_EQ(line.rfind(prefix, 0), 0u)
+        << "stdout: '" << line << "', stderr: " << Stderr("replay.err");
     return line.rfind(prefix, 0) == 0 ? line.substr(prefix.size()) : "";
   }
 
@@ -241,10 +243,10 @@ TEST_F(LearnerServiceTest, LearnsFromReplayPublishesVersionsAndResumesAfterSigte
                          {{"method", "GetLatestPolicy"}, {"code", "OK"}})
                   .value_or(0),
               0);
-    EXPECT_GT(FindMetric(samples, "rpl_policy_api_response_bytes_total",
-                         {{"method", "GetLatestPolicy"}})
-                  .value_or(0),
-              0);
+    EXPECT_GT(
+        FindMetric(samples, "rpl_policy_api_response_bytes_total", {{"method", "GetLatestPolicy"}})
+            .value_or(0),
+        0);
 
     ASSERT_TRUE(learner.Signal(SIGTERM));
     EXPECT_EQ(learner.Wait(absl::Seconds(20)), 0) << Stderr("learner1.err");
@@ -276,6 +278,51 @@ TEST_F(LearnerServiceTest, LearnsFromReplayPublishesVersionsAndResumesAfterSigte
   }
   ASSERT_TRUE(replay.Signal(SIGTERM));
   EXPECT_EQ(replay.Wait(absl::Seconds(10)), 0) << Stderr("replay.err");
+}
+
+TEST_F(LearnerServiceTest, KeepsLearningAcrossAReplayServiceRestart) {
+  std::string replay_address;
+  auto replay = std::make_unique<Child>();
+  replay_address = StartReplay(replay.get());
+  ASSERT_FALSE(replay_address.empty());
+  ASSERT_NO_FATAL_FAILURE(FeedReplay(replay_address));
+  Child learner;
+  ASSERT_FALSE(StartLearner(&learner, WriteLearnerConfig(replay_address), "learner.err")
+                   .first.empty());
+  int64_t last_update = -1;
+  for (std::string line = learner.ReadLine(absl::Seconds(30)); !line.empty() && last_update <= 0;
+       line = learner.ReadLine(absl::Seconds(30))) {
+    last_update = ParsePublished(line).second;
+  }
+  ASSERT_GT(last_update, 0) << Stderr("learner.err");
+
+  // The replay service goes away: the learner retries and keeps serving.
+  ASSERT_TRUE(replay->Signal(SIGTERM));
+  ASSERT_EQ(replay->Wait(absl::Seconds(10)), 0) << Stderr("replay.err");
+  replay.reset();
+  for (std::string line = learner.ReadLine(absl::Milliseconds(500)); !line.empty();
+       line = learner.ReadLine(absl::Milliseconds(500))) {
+    last_update = std::max(last_update, ParsePublished(line).second);
+  }
+  EXPECT_TRUE(learner.Running());
+  EXPECT_NE(Stderr("learner.err").find("retrying"), std::string::npos) << Stderr("learner.err");
+
+  // It comes back on the same address, empty, and is fed again: learning goes on.
+  replay = std::make_unique<Child>();
+  ASSERT_EQ(StartReplay(replay.get(), replay_address), replay_address);
+  ASSERT_NO_FATAL_FAILURE(FeedReplay(replay_address));
+  int64_t update = -1;
+  for (std::string line = learner.ReadLine(absl::Seconds(30)); !line.empty();
+       line = learner.ReadLine(absl::Seconds(30))) {
+    update = ParsePublished(line).second;
+    if (update > last_update) break;
+  }
+  EXPECT_GT(update, last_update) << Stderr("learner.err");
+  EXPECT_NE(Stderr("learner.err").find("sampling again"), std::string::npos);
+  ASSERT_TRUE(learner.Signal(SIGTERM));
+  EXPECT_EQ(learner.Wait(absl::Seconds(20)), 0) << Stderr("learner.err");
+  ASSERT_TRUE(replay->Signal(SIGTERM));
+  EXPECT_EQ(replay->Wait(absl::Seconds(10)), 0) << Stderr("replay.err");
 }
 
 TEST_F(LearnerServiceTest, RetriesAnUnreachableReplayServiceUntilStopped) {
@@ -335,12 +382,12 @@ TEST_F(LearnerServiceTest, ConfigIsStrictAndErrorsNameTheField) {
   }
   // A bad section value names the section.
   {
-    const std::string config =
-        WriteLearnerConfig("127.0.0.1:1", "", "mpo.yaml");
+    const std::string config = WriteLearnerConfig("127.0.0.1:1", "", "mpo.yaml");
     std::ofstream(config, std::ios::app) << "  discount: 2\n";
     const auto [code, err] = run({"--config", config});
     EXPECT_EQ(code, 2);
-    EXPECT_NE(err.find("mpo.yaml:17: mpo.discount (2) must be in [0, 1]"), std::string::npos) << err;
+    EXPECT_NE(err.find("mpo.yaml:17: mpo.discount (2) must be in [0, 1]"), std::string::npos)
+        << err;
   }
   {
     const auto [code, err] = run({});
