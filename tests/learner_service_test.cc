@@ -275,6 +275,19 @@ TEST_F(LearnerServiceTest, LearnsFromReplayPublishesVersionsAndResumesAfterSigte
     ASSERT_TRUE(learner.Signal(SIGINT));
     EXPECT_EQ(learner.Wait(absl::Seconds(20)), 0) << Stderr("learner2.err");
     EXPECT_GT(CheckpointUpdates(out_dir_), checkpointed);
+    checkpointed = CheckpointUpdates(out_dir_);
+  }
+  {
+    // max_updates counts across restarts: the learner stops by itself there, checkpointed.
+    std::string text = ReadFile(config);
+    text.replace(text.find("max_updates: 0"), 14,
+                 "max_updates: " + std::to_string(checkpointed + 7));
+    const fs::path bounded = dir_ / "bounded.yaml";
+    std::ofstream(bounded) << text;
+    Child learner;
+    ASSERT_FALSE(StartLearner(&learner, bounded.string(), "learner3.err").first.empty());
+    EXPECT_EQ(learner.Wait(absl::Seconds(30)), 0) << Stderr("learner3.err");
+    EXPECT_EQ(CheckpointUpdates(out_dir_), checkpointed + 7);
   }
   ASSERT_TRUE(replay.Signal(SIGTERM));
   EXPECT_EQ(replay.Wait(absl::Seconds(10)), 0) << Stderr("replay.err");
@@ -287,8 +300,8 @@ TEST_F(LearnerServiceTest, KeepsLearningAcrossAReplayServiceRestart) {
   ASSERT_FALSE(replay_address.empty());
   ASSERT_NO_FATAL_FAILURE(FeedReplay(replay_address));
   Child learner;
-  ASSERT_FALSE(StartLearner(&learner, WriteLearnerConfig(replay_address), "learner.err")
-                   .first.empty());
+  ASSERT_FALSE(
+      StartLearner(&learner, WriteLearnerConfig(replay_address), "learner.err").first.empty());
   int64_t last_update = -1;
   for (std::string line = learner.ReadLine(absl::Seconds(30)); !line.empty() && last_update <= 0;
        line = learner.ReadLine(absl::Seconds(30))) {
