@@ -36,9 +36,15 @@ rpl_test(learner_test
     mpo_learner_test.cc
   LIBS rpl_learner)
 
+# What rpl train and rpl-learner share: the learner, the residual gate, publishing.
+add_library(rpl_learner_core learner_core.cc)
+target_link_libraries(rpl_learner_core PUBLIC rpl_learner rpl_policy_store)
+rpl_test(learner_core_test SOURCES learner_core_test.cc LIBS rpl_learner_core)
+
 # rpl train: the protocol loop over the in-process replay table.
 add_library(rpl_learner_train train.cc)
-target_link_libraries(rpl_learner_train PUBLIC rpl_learner rpl_replay rpl_policy_store)
+target_link_libraries(rpl_learner_train PUBLIC rpl_learner_core rpl_learner rpl_replay
+  rpl_policy_store)
 
 rpl_test(learner_train_test SOURCES train_test.cc LIBS rpl_learner_train)
 
@@ -51,7 +57,16 @@ target_link_libraries(rpl_policy_store PUBLIC rpl_learner rpl_sha256 absl::time)
 
 find_package(gRPC CONFIG REQUIRED)
 add_library(rpl_policy_service policy_service.cc)
-target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto gRPC::grpc++
+target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto rpl_metrics gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection)
+
+# rpl-learner: the learner service as its own process (replay samples -> updates -> policies).
+add_library(rpl_learner_service learner_service.cc)
+target_link_libraries(rpl_learner_service PUBLIC rpl_learner_core rpl_learner_train
+  rpl_policy_service rpl_replay_client rpl_metrics absl::time)
+add_executable(rpl-learner learner_main.cc)
+target_link_libraries(rpl-learner PRIVATE rpl_learner_service)
+rpl_test(learner_service_config_test SOURCES learner_service_config_test.cc
+  LIBS rpl_learner_service)
 
 rpl_test(policy_store_test SOURCES policy_store_test.cc LIBS rpl_policy_store)

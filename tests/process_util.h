@@ -1,5 +1,6 @@
-// A child process for tests that run the project's binaries: stdout on a pipe (read line by
-// line with a timeout), stderr in a file, killed and reaped when the object goes away.
+// A child process for the tests that run the service binaries: stdout on a pipe (read line by
+// line with a timeout), stderr into a file. argv and the stderr file are prepared before fork,
+// so the child only calls async-signal-safe functions. The destructor kills what is left.
 #ifndef RPL_TESTS_PROCESS_UTIL_H_
 #define RPL_TESTS_PROCESS_UTIL_H_
 
@@ -16,104 +17,113 @@
 
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
-#include "gtest/gtest.h"
 
 namespace rpl::testing_process {
 
-struct Child {
-  pid_t pid = -1;
-  int out = -1;
-  std::string buffered;
-
+class Child {
+ public:
   Child() = default;
   Child(const Child&) = delete;
   Child& operator=(const Child&) = delete;
+  ~Child() { Kill(); }
 
-  // Starts args[0] (a path) with args; stdout to the pipe, stderr appended to stderr_path.
-  void Spawn(const std::vector<std::string>& args, const std::string& stderr_path) {
-    int fds[2];
-    ASSERT_EQ(pipe(fds), 0);
-    // Everything the child uses is prepared before fork: it only calls async-signal-safe
-    // functions.
+  // Starts args[0] with args; false when the pipe, the file or fork fails.
+  bool Spawn(const std::vector<std::string>& args, const std::string& stderr_path) {
     std::vector<char*> argv;
     for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
     argv.push_back(nullptr);
-    pid = fork();
-    if (pid == 0) {
-      dup2(fds[1], 1);
-      const int err = open(stderr_path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-      if (err >= 0) dup2(err, 2);
+    const int err = open(stderr_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    int fds[2];
+    if (err < 0 || pipe(fds) != 0) return false;
+    pid_ = fork();
+    if (pid_ == 0) {
+      dup2(fds[1], STDOUT_FILENO);
+      dup2(err, STDERR_FILENO);
       close(fds[0]);
       close(fds[1]);
       execv(argv[0], argv.data());
       _exit(127);
     }
     close(fds[1]);
-    out = fds[0];
+    close(err);
+    out_ = fds[0];
+    return pid_ > 0;
   }
 
-  // The next stdout line, or "" at EOF or the timeout.
+  pid_t pid() const { return pid_; }
+  bool Signal(int sig) const { return pid_ > 0 && kill(pid_, sig) == 0; }
+
+  // The next stdout line (without '\n'), or "" at EOF or the timeout.
   std::string ReadLine(absl::Duration timeout) {
     const absl::Time deadline = absl::Now() + timeout;
     while (true) {
-      const size_t nl = buffered.find('\n');
+      const size_t nl = buffered_.find('\n');
       if (nl != std::string::npos) {
-        std::string line = buffered.substr(0, nl);
-        buffered.erase(0, nl + 1);
+        std::string line = buffered_.substr(0, nl);
+        buffered_.erase(0, nl + 1);
         return line;
       }
       const int ms = static_cast<int>(absl::ToInt64Milliseconds(deadline - absl::Now()));
-      if (ms <= 0 || out < 0) return "";
-      pollfd p{out, POLLIN, 0};
+      if (ms <= 0 || out_ < 0) return "";
+      pollfd p{out_, POLLIN, 0};
       if (poll(&p, 1, ms) <= 0) return "";
-      char buf[4096];
-      const ssize_t n = read(out, buf, sizeof buf);
+      char buf[512];
+      const ssize_t n = read(out_, buf, sizeof buf);
       if (n <= 0) return "";
-      buffered.append(buf, n);
+      buffered_.append(buf, n);
     }
   }
 
-  // Reads lines until one starts with `prefix`; the rest of that line, or "" at the timeout.
+  // Reads lines until one starts with `prefix`: the rest of that line, or "" at EOF or the
+  // timeout.
   std::string WaitForLine(const std::string& prefix, absl::Duration timeout) {
     const absl::Time deadline = absl::Now() + timeout;
     while (absl::Now() < deadline) {
       std::string line = ReadLine(deadline - absl::Now());
       if (line.rfind(prefix, 0) == 0) return line.substr(prefix.size());
-      if (line.empty() && out >= 0 && absl::Now() >= deadline) break;
+      if (line.empty() && !Running()) break;
     }
     return "";
   }
 
-  // The exit status, 128 + signal for a killed child, or -1 after killing it at the timeout.
+  // True while the process has not exited.
+  bool Running() {
+    if (pid_ <= 0) return false;
+    int status = 0;
+    if (waitpid(pid_, &status, WNOHANG) != pid_) return true;
+    exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    pid_ = -1;
+    return false;
+  }
+
+  // The exit status (128 + signal when killed by one), or -1 after killing it at the timeout.
   int Wait(absl::Duration timeout) {
     const absl::Time deadline = absl::Now() + timeout;
-    int status = 0;
     while (absl::Now() < deadline) {
-      if (waitpid(pid, &status, WNOHANG) == pid) {
-        pid = -1;
-        if (out >= 0) close(out);
-        out = -1;
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-      }
+      if (!Running()) return exit_code_;
       absl::SleepFor(absl::Milliseconds(20));
     }
     Kill();
     return -1;
   }
 
-  void Signal(int sig) {
-    if (pid > 0) kill(pid, sig);
+  void Kill() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+      pid_ = -1;
+    }
+    if (out_ >= 0) {
+      close(out_);
+      out_ = -1;
+    }
   }
 
-  void Kill() {
-    if (pid <= 0) return;
-    kill(pid, SIGKILL);
-    waitpid(pid, nullptr, 0);
-    pid = -1;
-    if (out >= 0) close(out);
-    out = -1;
-  }
-  ~Child() { Kill(); }
+ private:
+  pid_t pid_ = -1;
+  int out_ = -1;
+  int exit_code_ = -1;
+  std::string buffered_;
 };
 
 inline std::string ReadFile(const std::string& path) {

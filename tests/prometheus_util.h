@@ -89,11 +89,7 @@ class PrometheusServer {
       const absl::Time deadline = absl::Now() + absl::Seconds(30);
       while (absl::Now() < deadline) {
         if (HttpGet(server->address_, "/-/ready", absl::Seconds(1)).ok()) return server;
-        int status = 0;
-        if (waitpid(server->child_->pid, &status, WNOHANG) == server->child_->pid) {
-          server->child_->pid = -1;  // exited (e.g. the port was taken): try another
-          break;
-        }
+        if (!server->child_->Running()) break;  // exited (e.g. the port was taken): try another
         absl::SleepFor(absl::Milliseconds(100));
       }
     }
@@ -102,7 +98,7 @@ class PrometheusServer {
   }
 
   ~PrometheusServer() {
-    if (child_ && child_->pid > 0) {
+    if (child_ && child_->Running()) {
       child_->Signal(SIGTERM);
       child_->Wait(absl::Seconds(10));
     }

@@ -311,7 +311,7 @@ TEST_F(ReplayBinaryTest, ServesCheckpointsOnSigtermAndRestores) {
       ExpectWrittenRows(*b);
     }
     EXPECT_TRUE(absl::IsOutOfRange((*client)->Next().status()));
-    ASSERT_EQ(kill(child.pid, SIGTERM), 0);
+    ASSERT_TRUE(child.Signal(SIGTERM));
     EXPECT_EQ(child.Wait(absl::Seconds(5)), 0) << ReadFile(dir_ / "stderr.txt");
     EXPECT_TRUE(fs::exists(dir_ / "table.ckpt"));
   }
@@ -325,7 +325,7 @@ TEST_F(ReplayBinaryTest, ServesCheckpointsOnSigtermAndRestores) {
     EXPECT_EQ(info->size(), held);
     EXPECT_EQ(info->inserts(), held);
     EXPECT_EQ(info->samples(), 4);
-    ASSERT_EQ(kill(child.pid, SIGINT), 0);
+    ASSERT_TRUE(child.Signal(SIGINT));
     EXPECT_EQ(child.Wait(absl::Seconds(5)), 0) << ReadFile(dir_ / "stderr.txt");
   }
 }

@@ -1,0 +1,129 @@
+// `rpl fleet up` as a user runs it: the whole system as processes on loopback, progress lines,
+// an orderly stop on SIGINT (Ctrl-C) that leaves no process behind, and clear errors for a bad
+// fleet config.
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "common/metrics.h"
+#include "gtest/gtest.h"
+#include "nlohmann/json.hpp"
+#include "tests/dds_test_util.h"
+#include "tests/process_util.h"
+
+namespace rpl {
+namespace {
+
+namespace fs = std::filesystem;
+using testing_process::Child;
+using testing_process::ReadFile;
+
+class FleetUpTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) /
+           absl::StrCat("fleet_up_", ::testing::UnitTest::GetInstance()->current_test_info()->name(),
+                        "_", getpid());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    dds_config_ = testing_dds::UseLoopbackDdsConfig("fleet_up");
+    domain_ = testing_dds::DomainIdForCurrentTest("fleet_up");
+  }
+  void TearDown() override {
+    fs::remove(dds_config_);
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
+  fs::path dir_;
+  std::string dds_config_;
+  int domain_ = 0;
+};
+
+TEST_F(FleetUpTest, RunsTheSystemPrintsProgressAndStopsEveryProcessOnSigint) {
+  const fs::path config = dir_ / "fleet.yaml";
+  std::ofstream(config) << "agent: rpl\ndds:\n  domain_id: " << domain_ << "\n"
+                        << "replay:\n  sequence_length: 16\n  rate_limiter:\n"
+                        << "    min_size_to_sample: 16\n"
+                        << "learner:\n  batch_transitions: 160\n  publish_every_updates: 5\n"
+                        << "  mpo:\n    hidden_sizes: [16, 16]\n    num_samples: 4\n"
+                        << "actor:\n  routes: [ftp75]\n  realtime_factor: 20\n";
+  Child fleet;
+  fleet.Spawn({RPL_CLI, "fleet", "up", "--config", config.string(), "--actors", "2",
+               "--vehicles-per-actor", "2", "--out", (dir_ / "out").string(), "--progress-every",
+               "1"},
+              (dir_ / "fleet.err").string());
+  const std::string running = fleet.WaitForLine("rpl fleet: running", absl::Seconds(90));
+  ASSERT_NE(running, "") << ReadFile((dir_ / "fleet.err").string());
+  // Progress lines carry the learner's and the vehicles' figures.
+  std::string progress;
+  const absl::Time deadline = absl::Now() + absl::Seconds(60);
+  while (absl::Now() < deadline) {
+    progress = fleet.ReadLine(absl::Seconds(5));
+    if (progress.find("4 vehicles") != std::string::npos &&
+        progress.find("version 0") == std::string::npos &&
+        progress.find("learner: nan") == std::string::npos) {
+      break;
+    }
+  }
+  EXPECT_NE(progress.find("4 vehicles"), std::string::npos) << progress;
+  EXPECT_NE(progress.find("learner: "), std::string::npos) << progress;
+
+  auto info = nlohmann::json::parse(ReadFile((dir_ / "out" / "fleet.json").string()));
+  std::vector<std::string> endpoints = {info["replay"]["metrics"], info["learner"]["metrics"]};
+  for (const auto& a : info["actors"]) endpoints.push_back(a["metrics"]);
+  ASSERT_EQ(endpoints.size(), 4u);
+  for (const std::string& e : endpoints) EXPECT_TRUE(HttpGet(e, "/metrics").ok()) << e;
+
+  fleet.Signal(SIGINT);
+  EXPECT_EQ(fleet.Wait(absl::Seconds(120)), 0) << ReadFile((dir_ / "fleet.err").string());
+  // Every process is gone, and the learner and replay checkpointed.
+  for (const std::string& e : endpoints) {
+    EXPECT_FALSE(HttpGet(e, "/metrics", absl::Seconds(1)).ok()) << e << " still serves";
+  }
+  EXPECT_TRUE(fs::exists(dir_ / "out" / "replay" / "table.ckpt"));
+  EXPECT_TRUE(fs::exists(dir_ / "out" / "learner" / "checkpoint"));
+  EXPECT_TRUE(fs::exists(dir_ / "out" / "logs" / "actor-a1.err"));
+}
+
+TEST_F(FleetUpTest, ABadFleetConfigIsAClearErrorAndStartsNothing) {
+  const fs::path config = dir_ / "fleet.yaml";
+  std::ofstream(config) << "agent: rpl\nlearner:\n  replay_address: 127.0.0.1:1\n";
+  Child fleet;
+  fleet.Spawn({RPL_CLI, "fleet", "up", "--config", config.string(), "--out",
+               (dir_ / "out").string()},
+              (dir_ / "fleet.err").string());
+  EXPECT_EQ(fleet.Wait(absl::Seconds(20)), 2);
+  const std::string err = ReadFile((dir_ / "fleet.err").string());
+  EXPECT_NE(err.find("fleet.yaml:3: learner.replay_address: is set by the fleet"),
+            std::string::npos)
+      << err;
+
+  std::ofstream(config, std::ios::trunc) << "agnet: rpl\n";
+  Child typo;
+  typo.Spawn({RPL_CLI, "fleet", "up", "--config", config.string(), "--out",
+              (dir_ / "out").string()},
+             (dir_ / "typo.err").string());
+  EXPECT_EQ(typo.Wait(absl::Seconds(20)), 2);
+  EXPECT_NE(ReadFile((dir_ / "typo.err").string()).find("fleet.yaml:1: agnet: unknown key"),
+            std::string::npos)
+      << ReadFile((dir_ / "typo.err").string());
+}
+
+TEST_F(FleetUpTest, AComponentThatCannotStartStopsTheFleetNamingIt) {
+  // The learner's config section has a key rpl-learner rejects: the fleet stops the replay it
+  // already started and names the learner and its log.
+  const fs::path config = dir_ / "fleet.yaml";
+  std::ofstream(config) << "dds:\n  domain_id: " << domain_ << "\nlearner:\n  batch_size: 5\n";
+  Child fleet;
+  fleet.Spawn({RPL_CLI, "fleet", "up", "--config", config.string(), "--out",
+               (dir_ / "out").string()},
+              (dir_ / "fleet.err").string());
+  EXPECT_EQ(fleet.Wait(absl::Seconds(60)), 1);
+  const std::string err = ReadFile((dir_ / "fleet.err").string());
+  EXPECT_NE(err.find("learner exited"), std::string::npos) << err;
+  EXPECT_NE(err.find("batch_size"), std::string::npos) << err;
+}
+
+}  // namespace
+}  // namespace rpl
