@@ -117,6 +117,9 @@ class Fleet {
 
   // Starts truck i afresh with noise seed `seed`.
   void Reset(int i, uint64_t seed);
+  // Switches the lead-vehicle noise of truck i on or off for its next run (call Reset()
+  // after): an actor alternates noisy training drives and noise-free evaluation drives.
+  void set_noise(int i, bool noise) { specs_[i].noise = noise; }
 
   // Puts truck i at speed v in `gear` (lead ahead by `gap_m`, driving at v); the driver's
   // A_des is recomputed. For tests and warm starts.

@@ -81,6 +81,12 @@ absl::StatusOr<AgentPolicy> LoadAgentPolicy(const std::string& path) {
   return p;
 }
 
+policy::HybridDistribution ActionDistributions(const AgentPolicy& agent,
+                                               const Eigen::Ref<const Eigen::MatrixXf>& obs) {
+  Eigen::MatrixXd raw = agent.actor.Predict(obs).cast<double>();
+  return policy::MakeDistribution(raw, agent.head);
+}
+
 absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& sim,
                                                     const AgentPolicy& agent,
                                                     const fleet_sim::EvalOptions& options) {
@@ -110,8 +116,7 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
                  fleet.gear(i),           src_torque[i],       src_gear[i]};
       policy::BuildObservation(agent.kind, agent.controller, vobs[i], obs.col(i).data());
     }
-    Eigen::MatrixXd raw = agent.actor.Predict(obs).cast<double>();
-    policy::HybridDistribution d = policy::MakeDistribution(raw, agent.head);
+    policy::HybridDistribution d = ActionDistributions(agent, obs);
     for (int i = 0; i < n; ++i) {
       policy::TruckCommand c = policy::MixAction(agent.kind, agent.controller, vobs[i],
                                                  policy::Mode(d, i), agent.residual_active);

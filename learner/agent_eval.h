@@ -29,6 +29,11 @@ policy::WeightSet PolicyToWeights(const AgentPolicy& p, uint64_t version);
 absl::StatusOr<AgentPolicy> PolicyFromWeights(const policy::WeightSet& w);
 absl::StatusOr<AgentPolicy> LoadAgentPolicy(const std::string& path);
 
+// The agent's action distributions for a batch of states (ObservationSize(kind) x B, one state
+// per column, as BuildObservation writes them): one forward pass of the actor network.
+policy::HybridDistribution ActionDistributions(const AgentPolicy& agent,
+                                               const Eigen::Ref<const Eigen::MatrixXf>& obs);
+
 // Runs `options.runs` runs (options.policy is ignored) with the agent's mode actions.
 absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& sim,
                                                     const AgentPolicy& agent,
