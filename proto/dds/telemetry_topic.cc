@@ -1,0 +1,30 @@
+#include "telemetry_topic.h"
+
+#include "experience.h"
+#include "experience_topic.h"
+
+namespace rpl::dds {
+
+absl::Status OpenTelemetryTopic(int domain_id, const std::string& topic,
+                                dds_entity_t* participant, dds_entity_t* topic_entity,
+                                dds_qos_t** qos) {
+  *participant = dds_create_participant(static_cast<dds_domainid_t>(domain_id), nullptr, nullptr);
+  if (*participant < 0) return DdsError("dds_create_participant", *participant);
+  dds_qos_t* q = dds_create_qos();
+  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
+  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 1);
+  dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
+  *topic_entity =
+      dds_create_topic(*participant, &rpl_VehicleTelemetry_desc, topic.c_str(), q, nullptr);
+  if (*topic_entity < 0) {
+    const dds_return_t rc = *topic_entity;
+    dds_delete_qos(q);
+    dds_delete(*participant);
+    *participant = 0;
+    return DdsError("dds_create_topic", rc);
+  }
+  *qos = q;
+  return absl::OkStatus();
+}
+
+}  // namespace rpl::dds
