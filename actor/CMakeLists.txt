@@ -1,6 +1,6 @@
-# The vehicle runtime: the DDS writer of the experience stream and the policy client
-# (download / watch, verified).
-add_library(rpl_actor_dds experience_writer.cc)
+# The vehicle runtime: the DDS writers of the experience stream and the telemetry, and the
+# policy client (download / watch, verified).
+add_library(rpl_actor_dds experience_writer.cc telemetry_writer.cc)
 target_link_libraries(rpl_actor_dds PUBLIC rpl_common absl::status absl::statusor absl::strings
   absl::time PRIVATE rpl_dds_types CycloneDDS::ddsc)
 
@@ -13,3 +13,20 @@ target_link_libraries(rpl_policy_client PUBLIC rpl_learner rpl_proto rpl_sha256 
 # Real servers on 127.0.0.1:0: the learner's PolicyServer and the client against it.
 rpl_test(policy_api_test SOURCES policy_api_test.cc
   LIBS rpl_policy_client rpl_policy_service gRPC::grpc++_reflection)
+
+# The actor: a batched group of trucks driving on the published policy (actor.h), and
+# rpl-actor, the actor as its own process.
+add_library(rpl_actor actor.cc)
+target_link_libraries(rpl_actor PUBLIC rpl_actor_dds rpl_policy_client rpl_learner rpl_fleet_sim
+  rpl_metrics rpl_common absl::status absl::statusor absl::strings absl::str_format absl::time)
+
+add_executable(rpl-actor actor_main.cc)
+target_link_libraries(rpl-actor PRIVATE rpl_actor)
+
+# Config strictness (the library and rpl-actor's exit codes); the process tests against a
+# PolicyServer and the replay ingest are tests/actor_process_test.cc.
+rpl_test(actor_test SOURCES actor_test.cc LIBS rpl_actor)
+if(TARGET actor_test)
+  add_dependencies(actor_test rpl-actor)
+  target_compile_definitions(actor_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()

@@ -20,3 +20,11 @@ if(TARGET replay_service_test)
   add_dependencies(replay_service_test rpl-replay)
   target_compile_definitions(replay_service_test PRIVATE RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
 endif()
+
+# rpl-actor as a process: an in-test PolicyServer and replay ingest, real gRPC and DDS.
+rpl_test(actor_process_test SOURCES actor_process_test.cc
+  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner)
+if(TARGET actor_process_test)
+  add_dependencies(actor_process_test rpl-actor)
+  target_compile_definitions(actor_process_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()

@@ -1,0 +1,684 @@
+#include "actor/actor.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <deque>
+#include <iostream>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "actor/experience_writer.h"
+#include "actor/policy_client.h"
+#include "actor/telemetry_writer.h"
+#include "common/metrics.h"
+#include "common/yaml_config.h"
+#include "fleet_sim/cycle.h"
+#include "fleet_sim/fleet.h"
+#include "fleet_sim/world.h"
+#include "learner/agent_eval.h"
+#include "policy/hybrid_policy.h"
+
+namespace rpl::actor {
+namespace {
+
+// A field that fails validation: its section ("" = top level), its key and what is wrong.
+struct Problem {
+  const char* section;
+  const char* key;
+  std::string what;
+};
+
+std::optional<Problem> FirstProblem(const ActorConfig& c) {
+  if (c.actor_id.empty() || c.actor_id.size() > 58) {
+    return Problem{"", "actor_id", absl::StrCat("'", c.actor_id, "' has to be 1..58 bytes")};
+  }
+  for (char ch : c.actor_id) {
+    const bool ok = (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z') ||
+                    (ch >= '0' && ch <= '9') || ch == '_' || ch == '.' || ch == '-';
+    if (!ok) {
+      return Problem{"", "actor_id",
+                     absl::StrCat("'", c.actor_id, "' may hold only letters, digits, _ . -")};
+    }
+  }
+  if (c.vehicles < 1 || c.vehicles > 1024) {
+    return Problem{"", "vehicles", absl::StrCat(c.vehicles, " has to be in 1..1024")};
+  }
+  if (!c.policy_address.empty() && c.policy_address.rfind(':') == std::string::npos) {
+    return Problem{"", "policy_address",
+                   absl::StrCat("'", c.policy_address, "' is not host:port (or empty)")};
+  }
+  if (c.metrics_address.rfind(':') == std::string::npos) {
+    return Problem{"", "metrics_address", absl::StrCat("'", c.metrics_address, "' is not host:port")};
+  }
+  if (c.domain_id < 0 || c.domain_id > 230) {
+    return Problem{"dds", "domain_id", absl::StrCat(c.domain_id, " is outside 0..230")};
+  }
+  if (c.topic.empty()) return Problem{"dds", "topic", "is empty"};
+  if (c.telemetry_topic.empty()) return Problem{"dds", "telemetry_topic", "is empty"};
+  if (c.telemetry_topic == c.topic) {
+    return Problem{"dds", "telemetry_topic", absl::StrCat("'", c.topic, "' is also dds.topic")};
+  }
+  if (c.chunk_steps < 1 || c.chunk_steps > 4096) {
+    return Problem{"", "chunk_steps", absl::StrCat(c.chunk_steps, " has to be in 1..4096")};
+  }
+  if (c.routes.empty()) return Problem{"", "routes", "has to name at least one route"};
+  for (const std::string& r : c.routes) {
+    if (r.empty()) return Problem{"", "routes", "holds an empty route"};
+  }
+  if (c.eval_every_episodes < 0) {
+    return Problem{"", "eval_every_episodes",
+                   absl::StrCat(c.eval_every_episodes, " has to be >= 0 (0: never)")};
+  }
+  if (c.max_episodes < 0) {
+    return Problem{"", "max_episodes", absl::StrCat(c.max_episodes, " has to be >= 0 (0: no limit)")};
+  }
+  if (!(c.realtime_factor >= 0.0) || !std::isfinite(c.realtime_factor)) {
+    return Problem{"", "realtime_factor",
+                   absl::StrCat(c.realtime_factor, " has to be >= 0 (0: as fast as possible)")};
+  }
+  if (absl::Status s = c.sim.Validate(); !s.ok()) {
+    return Problem{"", "sim", std::string(s.message())};
+  }
+  return std::nullopt;
+}
+
+// splitmix64 of a combination: the per-vehicle seeds.
+uint64_t Mix(uint64_t x) {
+  x += 0x9E3779B97F4A7C15ULL;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
+  return x ^ (x >> 31);
+}
+
+uint64_t ActorSeed(uint64_t seed, const std::string& actor_id) {
+  uint64_t h = 1469598103934665603ULL;  // FNV-1a of the id
+  for (unsigned char ch : actor_id) h = (h ^ ch) * 1099511628211ULL;
+  return Mix(seed ^ Mix(h));
+}
+
+// Seed of vehicle i's episode e (lead noise), and of its action sampling.
+uint64_t EpisodeSeed(uint64_t actor_seed, int i, uint64_t e) {
+  return Mix(actor_seed ^ Mix(static_cast<uint64_t>(i) * 0x100000001B3ULL + e));
+}
+uint64_t SamplingSeed(uint64_t actor_seed, int i) {
+  return Mix(Mix(actor_seed + 0x5A17ULL) ^ static_cast<uint64_t>(i));
+}
+
+void PrintLine(const std::function<void(const std::string&)>& print, const std::string& line) {
+  if (print) {
+    print(line);
+  } else {
+    std::cout << line << std::endl;
+  }
+}
+
+// The metrics of the actor and of each vehicle.
+struct ActorMetrics {
+  explicit ActorMetrics(prometheus::Registry& r)
+      : cycle_mpg(GaugeFamily(r, "rpl_vehicle_cycle_mpg",
+                              "MPG (miles per US gallon) of the vehicle's last completed cycle")),
+        running_mpg(GaugeFamily(r, "rpl_vehicle_running_mpg",
+                                "Miles per US gallon over everything the vehicle drove")),
+        accel_rmse(GaugeFamily(r, "rpl_vehicle_accel_rmse_mps2",
+                               "RMS acceleration error of the last completed cycle, m/s^2")),
+        shifts(CounterFamily(r, "rpl_vehicle_shifts_total", "Gear shifts of the vehicle")),
+        policy_version(GaugeFamily(r, "rpl_vehicle_policy_version",
+                                   "Policy version acting on the vehicle (0: the source alone)")),
+        steps(CounterFamily(r, "rpl_vehicle_steps_total", "Control steps the vehicle drove")),
+        episodes(CounterFamily(r, "rpl_vehicle_episodes_total",
+                               "Episodes the vehicle finished, by kind (train, eval)")),
+        experience_steps(CounterFamily(r, "rpl_vehicle_experience_steps_total",
+                                       "Steps handed to the experience writer (the vehicle's "
+                                       "published step count)")),
+        versions_applied(CounterFamily(r, "rpl_actor_policy_versions_applied_total",
+                                       "Policy versions applied")
+                             .Add({})),
+        rejects(CounterFamily(r, "rpl_actor_policy_rejects_total",
+                              "Policy versions rejected (verification, agent kind, gearbox)")
+                    .Add({})),
+        actor_version(GaugeFamily(r, "rpl_actor_policy_version",
+                                  "Policy version applied last (0: none)")
+                          .Add({})),
+        steps_per_second(GaugeFamily(r, "rpl_actor_steps_per_second",
+                                     "Vehicle steps per second of wall time, all vehicles")
+                             .Add({})) {}
+
+  prometheus::Family<prometheus::Gauge>& cycle_mpg;
+  prometheus::Family<prometheus::Gauge>& running_mpg;
+  prometheus::Family<prometheus::Gauge>& accel_rmse;
+  prometheus::Family<prometheus::Counter>& shifts;
+  prometheus::Family<prometheus::Gauge>& policy_version;
+  prometheus::Family<prometheus::Counter>& steps;
+  prometheus::Family<prometheus::Counter>& episodes;
+  prometheus::Family<prometheus::Counter>& experience_steps;
+  prometheus::Counter& versions_applied;
+  prometheus::Counter& rejects;
+  prometheus::Gauge& actor_version;
+  prometheus::Gauge& steps_per_second;
+};
+
+// What one vehicle has done so far.
+struct VehicleState {
+  std::string id;
+  uint64_t episode = 0;  // the episode being driven
+  bool eval = false;     // ... an evaluation drive
+  bool done = false;     // drove max_episodes
+  double distance_m = 0.0, fuel_g = 0.0, time_s = 0.0;
+  uint64_t reported_experience_steps = 0;
+  int64_t steps = 0;
+  int64_t episodes_finished = 0;
+  policy::PolicyRng rng{0};
+  prometheus::Counter* steps_total = nullptr;
+  prometheus::Counter* experience_total = nullptr;
+  prometheus::Counter* shifts_total = nullptr;
+  prometheus::Gauge* version = nullptr;
+  prometheus::Gauge* running_mpg = nullptr;
+  prometheus::Gauge* accel_rmse = nullptr;
+};
+
+// The verified versions the watch thread hands to the stepping thread.
+class PolicyQueue {
+ public:
+  void Push(FetchedPolicy p) {
+    std::lock_guard<std::mutex> lock(mu_);
+    queue_.push_back(std::move(p));
+  }
+  std::optional<FetchedPolicy> Pop() {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (queue_.empty()) return std::nullopt;
+    FetchedPolicy p = std::move(queue_.front());
+    queue_.pop_front();
+    return p;
+  }
+
+ private:
+  std::mutex mu_;
+  std::deque<FetchedPolicy> queue_;
+};
+
+// The watch thread: streams versions, verifies them, queues the good ones; reconnects with
+// backoff (100 ms doubling to 5 s) until Stop().
+class PolicyWatcher {
+ public:
+  PolicyWatcher(const ActorConfig& config, int num_gears, PolicyQueue* queue,
+                prometheus::Counter* rejects)
+      : config_(config), num_gears_(num_gears), queue_(queue), rejects_(rejects) {}
+
+  absl::Status Start() {
+    auto client = PolicyClient::Create(
+        {.server_address = config_.policy_address, .vehicle_id = config_.actor_id});
+    if (!client.ok()) return client.status();
+    client_ = *std::move(client);
+    thread_ = std::thread([this] { Run(); });
+    return absl::OkStatus();
+  }
+
+  void Stop() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      stopping_ = true;
+    }
+    wake_.notify_all();
+    if (client_) client_->Cancel();
+    if (thread_.joinable()) thread_.join();
+  }
+  ~PolicyWatcher() { Stop(); }
+
+ private:
+  bool stopping() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return stopping_;
+  }
+
+  void Reject(const std::string& why) {
+    // A reconnect streams the newest version again: count each distinct rejection once.
+    if (!rejected_.insert(why).second) return;
+    rejects_->Increment();
+    std::fprintf(stderr, "rpl-actor: %s: rejected policy: %s\n", config_.actor_id.c_str(),
+                 why.c_str());
+  }
+
+  bool OnPolicy(absl::StatusOr<FetchedPolicy> p) {
+    if (stopping()) return false;
+    backoff_ = absl::Milliseconds(100);
+    if (!p.ok()) {
+      Reject(std::string(p.status().message()));
+      return true;
+    }
+    after_ = std::max(after_, p->version);
+    if (p->policy.kind != config_.agent) {
+      Reject(absl::StrCat("policy version ", p->version, ": a ",
+                          policy::AgentKindName(p->policy.kind), " policy, this actor runs ",
+                          policy::AgentKindName(config_.agent)));
+      return true;
+    }
+    if (p->policy.controller.num_gears != num_gears_) {
+      Reject(absl::StrCat("policy version ", p->version, ": trained for ",
+                          p->policy.controller.num_gears, " gears, these trucks have ",
+                          num_gears_));
+      return true;
+    }
+    if (p->version <= last_queued_) return true;  // already queued (a reconnect)
+    last_queued_ = p->version;
+    queue_->Push(*std::move(p));
+    return true;
+  }
+
+  void Run() {
+    std::string last_error;
+    while (!stopping()) {
+      absl::Status s = client_->Watch(
+          after_, [this](absl::StatusOr<FetchedPolicy> p) { return OnPolicy(std::move(p)); });
+      if (stopping()) break;
+      const std::string error = s.ok() ? "stream ended" : std::string(s.message());
+      if (error != last_error) {
+        std::fprintf(stderr, "rpl-actor: policy watch on %s: %s; retrying\n",
+                     config_.policy_address.c_str(), error.c_str());
+        last_error = error;
+      }
+      std::unique_lock<std::mutex> lock(mu_);
+      wake_.wait_for(lock, absl::ToChronoMilliseconds(backoff_), [this] { return stopping_; });
+      backoff_ = std::min(backoff_ * 2, absl::Seconds(5));
+    }
+  }
+
+  const ActorConfig& config_;
+  const int num_gears_;
+  PolicyQueue* const queue_;
+  prometheus::Counter* const rejects_;
+  std::unique_ptr<PolicyClient> client_;
+  std::thread thread_;
+  std::mutex mu_;
+  std::condition_variable wake_;
+  bool stopping_ = false;  // guarded by mu_
+  // Touched by the watch thread only.
+  uint64_t after_ = 0, last_queued_ = 0;
+  absl::Duration backoff_ = absl::Milliseconds(100);
+  std::set<std::string> rejected_;
+};
+
+bool Stopped(const std::atomic<bool>* stop) { return stop != nullptr && stop->load(); }
+
+}  // namespace
+
+absl::Status ActorConfig::Validate() const {
+  if (auto p = FirstProblem(*this)) {
+    const std::string field = *p->section ? absl::StrCat(p->section, ".", p->key) : p->key;
+    return absl::InvalidArgumentError(absl::StrCat(field, ": ", p->what));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
+  auto doc = YamlDocument::LoadFile(path);
+  if (!doc.ok()) return doc.status();
+  ActorConfig c;
+  YamlSection root = doc->root();
+  root.Read("actor_id", &c.actor_id);
+  root.Read("vehicles", &c.vehicles);
+  std::string agent = policy::AgentKindName(c.agent);
+  root.Read("agent", &agent);
+  root.Read("policy_address", &c.policy_address);
+  root.Read("metrics_address", &c.metrics_address);
+  YamlSection dds = root.Section("dds");
+  dds.Read("domain_id", &c.domain_id);
+  dds.Read("topic", &c.topic);
+  dds.Read("telemetry_topic", &c.telemetry_topic);
+  root.Read("chunk_steps", &c.chunk_steps);
+  root.Read("routes", &c.routes);
+  root.Read("noise", &c.noise);
+  root.Read("eval_every_episodes", &c.eval_every_episodes);
+  root.Read("max_episodes", &c.max_episodes);
+  root.Read("realtime_factor", &c.realtime_factor);
+  root.Read("seed", &c.seed);
+  fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
+  if (absl::Status s = doc->Finish(); !s.ok()) return s;
+
+  auto kind = policy::ParseAgentKind(agent);
+  if (!kind.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(root.Where("agent"), ": '", agent, "' is neither rl nor rpl"));
+  }
+  c.agent = *kind;
+  if (auto p = FirstProblem(c)) {
+    const std::string where = *p->section ? dds.Where(p->key) : root.Where(p->key);
+    return absl::InvalidArgumentError(absl::StrCat(where, ": ", p->what));
+  }
+  for (const std::string& r : c.routes) {
+    auto cycle = fleet_sim::ResolveCycle(r, c.sim.vehicle.max_road_speed_kmh / 3.6);
+    if (!cycle.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(root.Where("routes"), ": '", r, "': ", cycle.status().message()));
+    }
+  }
+  return c;
+}
+
+std::string ActorConfigSummary(const ActorConfig& c) {
+  return absl::StrCat(
+      "actor ", c.actor_id, ": ", c.vehicles, " vehicles, agent ", policy::AgentKindName(c.agent),
+      ", policy ", c.policy_address.empty() ? "(none: source only)" : c.policy_address,
+      ", DDS domain ", c.domain_id, " topics ", c.topic, " / ", c.telemetry_topic, ", chunk ",
+      c.chunk_steps, " steps, routes [", absl::StrJoin(c.routes, ", "), "], noise ",
+      c.noise ? "on" : "off", ", eval every ", c.eval_every_episodes, ", max episodes ",
+      c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed);
+}
+
+absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
+                      const std::function<void(const std::string&)>& print) {
+  using namespace fleet_sim;
+  if (absl::Status s = config.Validate(); !s.ok()) return s;
+  const int n = config.vehicles;
+  const policy::AgentKind kind = config.agent;
+
+  // The world: one cycle per route; vehicle i drives routes[i % routes.size()].
+  std::vector<DriveCycle> cycles;
+  for (const std::string& r : config.routes) {
+    auto cycle = ResolveCycle(r, config.sim.vehicle.max_road_speed_kmh / 3.6);
+    if (!cycle.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat("routes: '", r, "': ", cycle.status().message()));
+    }
+    cycles.push_back(*std::move(cycle));
+  }
+  auto world = World::Create(config.sim, std::move(cycles));
+  if (!world.ok()) return world.status();
+  const int num_gears = (*world)->num_gears();
+  const double fuel_density = config.sim.engine.fuel_density_g_per_l;
+
+  const uint64_t actor_seed = ActorSeed(config.seed, config.actor_id);
+  std::vector<VehicleSpec> specs = MakeFleetSpecs(config.sim, n, static_cast<int>(config.routes.size()),
+                                                  actor_seed, config.noise);
+  // Episode 0 is a training drive unless every episode is an evaluation drive.
+  auto is_eval = [&](uint64_t e) {
+    return config.eval_every_episodes > 0 &&
+           (e + 1) % static_cast<uint64_t>(config.eval_every_episodes) == 0;
+  };
+  for (int i = 0; i < n; ++i) {
+    specs[i].seed = EpisodeSeed(actor_seed, i, 0);
+    specs[i].noise = config.noise && !is_eval(0);
+  }
+  Fleet fleet(*world, specs, /*auto_reset=*/false);
+
+  auto metrics_server = MetricsServer::Start(config.metrics_address);
+  if (!metrics_server.ok()) return metrics_server.status();
+  ActorMetrics metrics((*metrics_server)->registry());
+  std::vector<VehicleState> vehicles(n);
+  for (int i = 0; i < n; ++i) {
+    VehicleState& v = vehicles[i];
+    v.id = config.vehicle_id(i);
+    v.eval = is_eval(0);
+    v.rng.set_state(SamplingSeed(actor_seed, i));
+    const prometheus::Labels l{{"vehicle", v.id}};
+    v.steps_total = &metrics.steps.Add(l);
+    v.experience_total = &metrics.experience_steps.Add(l);
+    v.shifts_total = &metrics.shifts.Add(l);
+    v.version = &metrics.policy_version.Add(l);
+    v.running_mpg = &metrics.running_mpg.Add(l);
+    v.accel_rmse = &metrics.accel_rmse.Add(l);
+  }
+  PrintLine(print, absl::StrCat("metrics on ", (*metrics_server)->address()));
+
+  ExperienceWriterOptions wo;
+  wo.domain_id = config.domain_id;
+  wo.topic = config.topic;
+  wo.chunk_steps = config.chunk_steps;
+  auto writer = ExperienceWriter::Create(wo);
+  if (!writer.ok()) return writer.status();
+  auto telemetry = TelemetryWriter::Create(config.domain_id, config.telemetry_topic);
+  if (!telemetry.ok()) return telemetry.status();
+
+  PolicyQueue queue;
+  std::unique_ptr<PolicyWatcher> watcher;
+  if (!config.policy_address.empty()) {
+    watcher = std::make_unique<PolicyWatcher>(config, num_gears, &queue, &metrics.rejects);
+    if (absl::Status s = watcher->Start(); !s.ok()) return s;
+  }
+
+  // Nobody would see experience written before a replay service matched (VOLATILE).
+  if (!(*writer)->WaitForReader(absl::Seconds(1))) {
+    std::fprintf(stderr, "rpl-actor: %s: waiting for a replay service on DDS domain %d topic %s\n",
+                 config.actor_id.c_str(), config.domain_id, config.topic.c_str());
+    while (!Stopped(stop) && !(*writer)->WaitForReader(absl::Milliseconds(100))) {
+    }
+  }
+
+  // The policy acting now (none: the source alone).
+  std::optional<learner::AgentPolicy> agent;
+  uint64_t version = 0;
+  policy::ControllerConfig source_controller;  // observation scaling before any policy
+  source_controller.num_gears = num_gears;
+
+  const int os = policy::ObservationSize(kind);
+  std::vector<double> src_torque(n), torque(n);
+  std::vector<int> src_gear(n), gear(n);
+  std::vector<policy::VehicleObservation> vobs(n);
+  std::vector<policy::HybridAction> actions(n);
+  std::vector<double> log_probs(n);
+  Eigen::MatrixXf obs(os, n);
+  StepOutputs out;
+  ExperienceStepRecord record;
+  record.observation.resize(os);
+
+  const absl::Duration step_wall =
+      config.realtime_factor > 0
+          ? absl::Seconds(config.sim.dt_s / config.realtime_factor)
+          : absl::ZeroDuration();
+  absl::Time next_tick = absl::Now();
+  absl::Time rate_start = absl::Now();
+  int64_t rate_steps = 0;
+  absl::Status result;
+
+  auto add_experience = [&](int i) -> absl::Status {
+    VehicleState& v = vehicles[i];
+    if (absl::Status s = (*writer)->Add(v.id, v.episode, version, record); !s.ok()) return s;
+    const uint64_t published = (*writer)->next_step(v.id);
+    v.experience_total->Increment(static_cast<double>(published - v.reported_experience_steps));
+    v.reported_experience_steps = published;
+    return absl::OkStatus();
+  };
+
+  while (!Stopped(stop) && !fleet.all_finished()) {
+    // Apply the next queued version (one per step: every version acts at least one step).
+    if (std::optional<FetchedPolicy> p = queue.Pop()) {
+      version = p->version;
+      agent = std::move(p->policy);
+      metrics.versions_applied.Increment();
+      metrics.actor_version.Set(static_cast<double>(version));
+      for (VehicleState& v : vehicles) v.version->Set(static_cast<double>(version));
+      std::fprintf(stderr, "rpl-actor: %s: policy version %llu (%s, residual %s)\n",
+                   config.actor_id.c_str(), static_cast<unsigned long long>(version),
+                   agent->actor.ArchitectureString().c_str(),
+                   agent->residual_active ? "on" : "off");
+      PrintLine(print, absl::StrCat("applied policy version ", version));
+    }
+    const policy::ControllerConfig& controller = agent ? agent->controller : source_controller;
+
+    fleet.SourceActions(src_torque.data(), src_gear.data());
+    for (int i = 0; i < n; ++i) {
+      vobs[i] = {fleet.speed_mps(i), fleet.accel_mps2(i), fleet.desired_accel_mps2(i),
+                 fleet.gear(i),      src_torque[i],       src_gear[i]};
+      policy::BuildObservation(kind, controller, vobs[i], obs.col(i).data());
+    }
+    std::optional<policy::HybridDistribution> d;
+    if (agent) d = learner::ActionDistributions(*agent, obs);  // one pass for every vehicle
+    for (int i = 0; i < n; ++i) {
+      VehicleState& v = vehicles[i];
+      if (fleet.finished(i)) {
+        torque[i] = 0.0;
+        gear[i] = 0;
+        continue;
+      }
+      policy::HybridAction a;
+      double log_prob = 0.0;
+      policy::TruckCommand cmd;
+      if (!agent) {
+        // The source alone, deterministic.
+        if (kind == policy::AgentKind::kRpl) {
+          a = {0.0, 1};
+        } else {
+          a = {std::clamp(src_torque[i] / controller.rl_torque_scale_nm, -1.0, 1.0),
+               src_gear[i] + 1};
+        }
+        cmd = {src_torque[i], src_gear[i]};
+      } else {
+        const bool residual = kind == policy::AgentKind::kRl || agent->residual_active;
+        if (!residual) {
+          a = {0.0, 1};  // the source alone: the stored residual is zero
+        } else if (v.eval) {
+          a = policy::Mode(*d, i);
+        } else {
+          a = policy::Sample(*d, i, v.rng);
+        }
+        log_prob = d->LogProb(i, a.torque, a.gear);
+        cmd = policy::MixAction(kind, agent->controller, vobs[i], a, residual);
+      }
+      actions[i] = a;
+      log_probs[i] = log_prob;
+      torque[i] = cmd.torque_nm;
+      gear[i] = cmd.gear_change;
+    }
+    fleet.Step(torque.data(), gear.data(), &out);
+
+    for (int i = 0; i < n; ++i) {
+      VehicleState& v = vehicles[i];
+      if (v.done) continue;
+      ++v.steps;
+      ++rate_steps;
+      v.steps_total->Increment();
+      if (v.eval) continue;
+      std::copy(obs.col(i).data(), obs.col(i).data() + os, record.observation.begin());
+      record.source_torque_nm = static_cast<float>(src_torque[i]);
+      record.source_gear_change = src_gear[i];
+      record.applied_torque_nm = static_cast<float>(out.applied_torque_nm[i]);
+      record.applied_gear_change = out.applied_gear_change[i];
+      record.action_torque = static_cast<float>(actions[i].torque);
+      record.action_gear = actions[i].gear;
+      record.log_prob = static_cast<float>(log_probs[i]);
+      record.reward = static_cast<float>(out.reward[i]);
+      for (int k = 0; k < kNumRewardTerms; ++k) {
+        record.reward_terms[k] = static_cast<float>(std::clamp(out.terms[k][i], 0.0, 1.0));
+      }
+      record.done = false;
+      if (absl::Status s = add_experience(i); !s.ok()) {
+        result = s;
+        break;
+      }
+    }
+    if (!result.ok()) break;
+
+    std::vector<std::pair<int, EpisodeMetrics>> finished = fleet.TakeFinished();
+    if (!finished.empty()) {
+      // The final states, for bootstrapping (their action fields carry nothing).
+      fleet.SourceActions(src_torque.data(), src_gear.data());
+    }
+    for (const auto& [i, m] : finished) {
+      VehicleState& v = vehicles[i];
+      if (!v.eval) {
+        policy::VehicleObservation last{fleet.speed_mps(i), fleet.accel_mps2(i),
+                                        fleet.desired_accel_mps2(i), fleet.gear(i),
+                                        src_torque[i],       src_gear[i]};
+        policy::BuildObservation(kind, controller, last, record.observation.data());
+        record.source_torque_nm = static_cast<float>(src_torque[i]);
+        record.source_gear_change = src_gear[i];
+        record.applied_torque_nm = 0.0f;
+        record.applied_gear_change = 0;
+        record.action_torque = 0.0f;
+        record.action_gear = 1;
+        record.log_prob = 0.0f;
+        record.reward = 0.0f;
+        record.reward_terms = {};
+        record.done = true;
+        if (absl::Status s = add_experience(i); !s.ok()) {
+          result = s;
+          break;
+        }
+      }
+      const char* k = v.eval ? "eval" : "train";
+      v.distance_m += m.distance_m;
+      v.fuel_g += m.fuel_g;
+      v.time_s += m.travel_time_s;
+      ++v.episodes_finished;
+      const double running = MilesPerGallon(v.distance_m, v.fuel_g, fuel_density);
+      metrics.cycle_mpg.Add({{"vehicle", v.id}, {"kind", k}}).Set(m.mpg);
+      metrics.episodes.Add({{"vehicle", v.id}, {"kind", k}}).Increment();
+      v.running_mpg->Set(running);
+      v.accel_rmse->Set(m.accel_rmse_mps2);
+      v.shifts_total->Increment(m.shifts);
+      PrintLine(print, absl::StrFormat(
+                           "episode %s %d %s mpg %.3f accel_rmse_mps2 %.4f shifts %d "
+                           "policy_version %d",
+                           v.id, v.episode, k, m.mpg, m.accel_rmse_mps2, m.shifts, version));
+      VehicleTelemetryRecord t;
+      t.vehicle_id = v.id;
+      t.policy_version = version;
+      t.last_cycle_mpg = m.mpg;
+      t.running_mpg = running;
+      t.accel_rmse_mps2 = m.accel_rmse_mps2;
+      t.shifts = static_cast<uint32_t>(m.shifts);
+      t.time_s = v.time_s;
+      if (absl::Status s = (*telemetry)->Write(t); !s.ok()) {
+        std::fprintf(stderr, "rpl-actor: %s: telemetry: %s\n", v.id.c_str(),
+                     std::string(s.message()).c_str());
+      }
+      // The next episode, or none.
+      ++v.episode;
+      if (config.max_episodes > 0 && v.episode >= static_cast<uint64_t>(config.max_episodes)) {
+        v.done = true;  // stays finished in the fleet
+        continue;
+      }
+      v.eval = is_eval(v.episode);
+      fleet.set_noise(i, config.noise && !v.eval);
+      fleet.Reset(i, EpisodeSeed(actor_seed, i, v.episode));
+    }
+    if (!result.ok()) break;
+
+    const absl::Time now = absl::Now();
+    if (now - rate_start >= absl::Seconds(1)) {
+      metrics.steps_per_second.Set(rate_steps / absl::ToDoubleSeconds(now - rate_start));
+      rate_start = now;
+      rate_steps = 0;
+    }
+    if (step_wall > absl::ZeroDuration()) {
+      next_tick += step_wall;
+      if (next_tick > now) {
+        absl::SleepFor(next_tick - now);
+      } else if (now - next_tick > absl::Seconds(1)) {
+        next_tick = now;  // far behind: do not race to catch up
+      }
+    }
+  }
+
+  if (watcher) watcher->Stop();
+  if (absl::Status s = (*writer)->Flush(); !s.ok() && result.ok()) result = s;
+  for (VehicleState& v : vehicles) {
+    const uint64_t published = (*writer)->next_step(v.id);
+    if (published > v.reported_experience_steps) {
+      v.experience_total->Increment(static_cast<double>(published - v.reported_experience_steps));
+      v.reported_experience_steps = published;
+    }
+  }
+  if (result.ok()) {
+    if (absl::Status s = (*writer)->WaitForAcks(absl::Seconds(5)); !s.ok()) {
+      std::fprintf(stderr, "rpl-actor: %s: experience not acknowledged: %s\n",
+                   config.actor_id.c_str(), std::string(s.message()).c_str());
+    }
+  }
+  for (const VehicleState& v : vehicles) {
+    PrintLine(print, absl::StrCat("final ", v.id, " steps ", v.steps, " experience_steps ",
+                                  v.reported_experience_steps, " episodes ", v.episodes_finished));
+  }
+  return result;
+}
+
+}  // namespace rpl::actor

@@ -1,0 +1,111 @@
+// An actor: a group of simulated trucks in one process, stepped as one batched fleet_sim::Fleet,
+// driving on the source policy plus the residual policy the learner publishes.
+//
+// Each vehicle ("<actor_id>-v<i>") drives its own route with its own lead-vehicle noise seeds
+// and its own mass, rolling resistance and drag (drawn deterministically from `seed` and
+// `actor_id` within sim.fleet's ranges). Its episodes (one route each) are training drives
+// (actions sampled from the policy, lead noise on when `noise`, every step handed to the DDS
+// experience writer) except every eval_every_episodes-th one, an evaluation drive (the policy's
+// mode, no noise, no experience). Until a valid policy version arrives (or with
+// policy_address empty) the vehicles drive the source policy alone and still write experience:
+// action = zero residual and keep gear (RPL; the RL agent records the source action in its own
+// scale), log_prob 0, the behaviour being deterministic.
+//
+// A watch thread streams published versions (actor::PolicyClient::Watch, reconnecting with
+// backoff while the learner is down or restarts) and queues every verified version of the
+// configured agent kind; the stepping thread applies queued versions in order between steps,
+// one per step, so every version acts for at least one step. A version that fails
+// verification, is of the other agent kind or was trained for another gearbox is rejected
+// (counted, logged on stderr); the vehicles keep the last good one. The residual gate is the
+// published policy's residual_active. The residual of every vehicle comes from one batched
+// forward pass per step (learner::ActionDistributions).
+#ifndef RPL_ACTOR_ACTOR_H_
+#define RPL_ACTOR_ACTOR_H_
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "fleet_sim/config.h"
+#include "policy/controller.h"
+
+namespace rpl::actor {
+
+struct ActorConfig {
+  // Names this actor; vehicle i is "<actor_id>-v<i>". 1..58 bytes of [A-Za-z0-9_.-]. Default a0.
+  std::string actor_id = "a0";
+  // Trucks in this process, 1..1024. Default 4.
+  int vehicles = 4;
+  // rpl (residual) or rl (from scratch); must match the published policies (a version of the
+  // other kind is rejected). Default rpl.
+  policy::AgentKind agent = policy::AgentKind::kRpl;
+  // The learner's PolicyService, "host:port"; empty: drive the source policy only. Default empty.
+  std::string policy_address;
+  // Where the Prometheus endpoint listens, "host:port" (port 0: a free port). Default
+  // 127.0.0.1:0.
+  std::string metrics_address = "127.0.0.1:0";
+  // DDS domain (0..230) and the topics of the experience stream and the telemetry.
+  int domain_id = 0;
+  std::string topic = "rpl_experience";
+  std::string telemetry_topic = "rpl_telemetry";
+  // Steps per experience chunk, 1..4096. Default 25 (5 s of driving at 0.2 s a step).
+  int chunk_steps = 25;
+  // Routes (cycle specs as `rpl eval --cycle` takes them: a name, a CSV path, or several joined
+  // by '+'); vehicle i drives routes[i % routes.size()]. At least one. Default [ftp75+hudds].
+  std::vector<std::string> routes = {"ftp75+hudds"};
+  // Lead-vehicle noise on training drives. Default true.
+  bool noise = true;
+  // Every k-th episode of a vehicle (episodes k-1, 2k-1, ...) is an evaluation drive; 0: never.
+  // Default 5.
+  int eval_every_episodes = 5;
+  // Episodes per vehicle (training and evaluation together); 0: until stopped. When every
+  // vehicle has driven its episodes the actor flushes and returns. Default 0.
+  int max_episodes = 0;
+  // Pacing: 0 as fast as possible, 1 real time (sim.dt_s of wall time a step), N: N times real
+  // time. >= 0. Default 0.
+  double realtime_factor = 0.0;
+  // Vehicle i's noise seeds, vehicle parameters and sampling seed derive from (seed, actor_id,
+  // i). Default 1.
+  uint64_t seed = 1;
+  // The simulated truck (sim.fleet: the ranges the vehicles' parameters are drawn from).
+  fleet_sim::SimConfig sim;
+
+  std::string vehicle_id(int i) const { return actor_id + "-v" + std::to_string(i); }
+
+  // OK, or InvalidArgument naming the first bad field and its value ("vehicles (0) has to be
+  // in 1..1024"). Routes are not resolved here (RunActor and LoadActorConfig do).
+  absl::Status Validate() const;
+};
+
+// Loads and validates an actor config (every key above at the top level, dds.domain_id,
+// dds.topic, dds.telemetry_topic, and a `sim` section as fleet_sim's ReadSimConfig reads it).
+// Unknown keys are rejected. Errors (InvalidArgument, NotFound for a missing file) name the file,
+// the line and the field; every route is resolved, so an unknown route is an error here.
+absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path);
+
+// One line describing the config, for start-up logs.
+std::string ActorConfigSummary(const ActorConfig& config);
+
+// Runs the actor until every vehicle has driven max_episodes episodes or `*stop` becomes true
+// (checked every step; nullptr: never), then flushes the experience writer and waits (up to
+// 5 s) for the replay service to acknowledge, and returns OK. Before driving it waits for a
+// matched experience reader (a replay service) on the topic, as long as it takes (or until
+// stopped). Lines for the user go to `print` (default: stdout, flushed):
+//   "metrics on HOST:PORT" once the endpoint serves;
+//   "applied policy version N" each time a version is applied;
+//   "episode VEHICLE N KIND mpg M accel_rmse_mps2 R shifts S policy_version V" per finished
+//     episode (KIND train or eval);
+//   "final VEHICLE steps S experience_steps E episodes N" per vehicle at the end.
+// Errors: InvalidArgument (bad config or route), Unavailable (metrics address or DDS), and
+// runtime failures of the simulator or the experience writer. An unreachable learner is not an
+// error: the watch thread retries until the actor stops.
+absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
+                      const std::function<void(const std::string& line)>& print = {});
+
+}  // namespace rpl::actor
+
+#endif  // RPL_ACTOR_ACTOR_H_

@@ -1,0 +1,93 @@
+// rpl-actor --config FILE: a group of simulated trucks as its own process (actor/actor.h).
+// Drives until max_episodes per vehicle or SIGINT / SIGTERM, flushes its experience, exits 0.
+// Exit codes: 0 ok or clean stop, 1 runtime error, 2 bad command line or config.
+#include <signal.h>
+#include <time.h>
+
+#include <atomic>
+#include <cstdio>
+#include <iostream>
+#include <string>
+#include <thread>
+
+#include "absl/status/status.h"
+#include "actor/actor.h"
+
+namespace rpl::actor {
+namespace {
+
+constexpr char kUsage[] =
+    "usage: rpl-actor --config FILE\n"
+    "  Runs a group of simulated trucks: drives them on the source policy plus the policy the\n"
+    "  learner publishes, writes their experience to DDS, serves Prometheus metrics.\n"
+    "  See deploy/config/actor.yaml for every setting.\n";
+
+int Run(const std::string& config_path) {
+  // Block the stop signals in every thread (gRPC's and DDS's inherit this mask); a signal
+  // thread waits for them. A shell starts background jobs with SIGINT ignored, and an ignored
+  // signal is discarded even while blocked: restore the default.
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGINT);
+  sigaddset(&stop_signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+  signal(SIGINT, SIG_DFL);
+  signal(SIGTERM, SIG_DFL);
+
+  auto config = LoadActorConfig(config_path);
+  if (!config.ok()) {
+    std::fprintf(stderr, "rpl-actor: %s\n", std::string(config.status().message()).c_str());
+    return 2;
+  }
+  std::fprintf(stderr, "rpl-actor: %s\n", ActorConfigSummary(*config).c_str());
+
+  std::atomic<bool> stop{false}, finished{false};
+  std::thread signals([&] {
+    const timespec period{0, 100'000'000};
+    while (!finished.load()) {
+      const int sig = sigtimedwait(&stop_signals, nullptr, &period);
+      if (sig == SIGINT || sig == SIGTERM) {
+        std::fprintf(stderr, "rpl-actor: %s, stopping\n", sig == SIGINT ? "SIGINT" : "SIGTERM");
+        stop.store(true);
+        return;
+      }
+    }
+  });
+  absl::Status s = RunActor(*config, &stop, [](const std::string& line) {
+    std::cout << line << std::endl;
+  });
+  finished.store(true);
+  signals.join();
+  if (!s.ok()) {
+    std::fprintf(stderr, "rpl-actor: %s\n", std::string(s.message()).c_str());
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace rpl::actor
+
+int main(int argc, char** argv) {
+  std::string config;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      std::cout << rpl::actor::kUsage;
+      return 0;
+    }
+    if (a == "--config" && i + 1 < argc) {
+      config = argv[++i];
+    } else if (a.rfind("--config=", 0) == 0) {
+      config = a.substr(9);
+    } else {
+      std::cerr << "rpl-actor: unexpected argument '" << a << "'\n" << rpl::actor::kUsage;
+      return 2;
+    }
+  }
+  if (config.empty()) {
+    std::cerr << "rpl-actor: --config FILE is required\n" << rpl::actor::kUsage;
+    return 2;
+  }
+  return rpl::actor::Run(config);
+}
