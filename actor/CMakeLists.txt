@@ -23,9 +23,9 @@ target_link_libraries(rpl_actor PUBLIC rpl_actor_dds rpl_policy_client rpl_learn
 add_executable(rpl-actor actor_main.cc)
 target_link_libraries(rpl-actor PRIVATE rpl_actor)
 
-# Config strictness (the library and rpl-actor's exit codes); the process tests against a
-# PolicyServer and the replay ingest are tests/actor_process_test.cc.
-rpl_test(actor_test SOURCES actor_test.cc LIBS rpl_actor)
+# Config strictness (the library and rpl-actor's exit codes) and RunActor in-process against a
+# replay ingest; the process tests against a PolicyServer are tests/actor_process_test.cc.
+rpl_test(actor_test SOURCES actor_test.cc LIBS rpl_actor rpl_replay_dds)
 if(TARGET actor_test)
   add_dependencies(actor_test rpl-actor)
   target_compile_definitions(actor_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")

@@ -1,6 +1,7 @@
 // The actor's configuration: strict loading (unknown keys and bad values name the file, the
 // line and the field), Validate(), and rpl-actor's exit codes for bad command lines and
-// configs.
+// configs. RunActor in-process against a replay ingest (real Cyclone DDS on loopback):
+// deterministic drives per seed, per-vehicle variation, every published step accepted.
 #include "actor/actor.h"
 
 #include <fcntl.h>
@@ -9,12 +10,16 @@
 
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "replay/dds_ingest.h"
+#include "replay/table.h"
+#include "tests/dds_test_util.h"
 
 namespace rpl::actor {
 namespace {
@@ -200,6 +205,141 @@ TEST_F(ActorConfigTest, BinaryExitsTwoOnBadConfigsAndCommandLines) {
   EXPECT_THAT(err, HasSubstr("--frobnicate"));
   EXPECT_EQ(RunBinary({"--help"}, &err), 0);
   EXPECT_THAT(err, HasSubstr("usage: rpl-actor --config FILE"));
+}
+
+// RunActor in-process against a replay ingest on a per-test DDS domain (loopback).
+class RunActorTest : public ActorConfigTest {
+ protected:
+  static void SetUpTestSuite() {
+    dds_config_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_actor_run_dds"));
+  }
+  static void TearDownTestSuite() {
+    fs::remove(*dds_config_);
+    delete dds_config_;
+    dds_config_ = nullptr;
+  }
+
+  // A 26 s route: 2 s standing, up to 8 m/s, 8 s cruising, down, 2 s standing.
+  std::string WriteRoute() {
+    const fs::path p = dir_ / "route.csv";
+    std::ofstream out(p);
+    out << "time_s,speed_mps\n";
+    int t = 0;
+    for (double v : {0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 8, 8, 8, 8, 8, 8, 8, 8, 7, 6, 5, 4, 3, 2, 1, 0, 0}) {
+      out << t++ << "," << v << "\n";
+    }
+    return p.string();
+  }
+
+  ActorConfig SmallConfig() {
+    ActorConfig c;
+    c.actor_id = "u0";
+    c.vehicles = 3;
+    c.domain_id = testing_dds::DomainIdForCurrentTest("actor_run.");
+    c.routes = {WriteRoute()};
+    c.eval_every_episodes = 2;
+    c.max_episodes = 2;
+    c.chunk_steps = 7;
+    c.seed = 11;
+    c.sim.fleet.mass_kg = {8000.0, 14000.0};
+    c.sim.fleet.drag_coefficient = {0.6, 0.9};
+    return c;
+  }
+
+  struct RunResult {
+    std::vector<std::string> lines;
+    int64_t published = 0;  // sum of the final lines' experience_steps
+    replay::IngestCounters ingest;
+  };
+
+  // Runs `c` to its end against a fresh ingest on its own topic.
+  RunResult Run(ActorConfig c) {
+    RunResult r;
+    c.topic = "rpl_actor_run_" + std::to_string(getpid()) + "_" + std::to_string(runs_++);
+    c.telemetry_topic = c.topic + "_telemetry";
+    const int obs = policy::ObservationSize(c.agent);
+    replay::TableOptions topt;
+    topt.max_size = 10000;
+    topt.spec = {4, obs + 5};
+    auto table = replay::Table::Create(topt);
+    EXPECT_TRUE(table.ok()) << table.status();
+    if (!table.ok()) return r;
+    replay::IngestOptions io;
+    io.domain_id = c.domain_id;
+    io.topic = c.topic;
+    io.obs_size = obs;
+    io.sequence_length = 4;
+    auto ingest = replay::ExperienceIngest::Create(io, table->get());
+    EXPECT_TRUE(ingest.ok()) << ingest.status();
+    if (!ingest.ok()) return r;
+    absl::Status s = RunActor(c, nullptr, [&](const std::string& line) { r.lines.push_back(line); });
+    EXPECT_TRUE(s.ok()) << s;
+    for (const std::string& line : r.lines) {
+      if (line.rfind("final ", 0) != 0) continue;
+      const size_t at = line.find(" experience_steps ");
+      EXPECT_NE(at, std::string::npos) << line;
+      r.published += std::stoll(line.substr(at + 18));
+    }
+    const absl::Time deadline = absl::Now() + absl::Seconds(10);
+    while ((*ingest)->counters().steps_accepted < r.published && absl::Now() < deadline) {
+      absl::SleepFor(absl::Milliseconds(10));
+    }
+    r.ingest = (*ingest)->counters();
+    (*ingest)->Stop();
+    return r;
+  }
+
+  static std::vector<std::string> Episodes(const RunResult& r) {
+    std::vector<std::string> out;
+    for (const std::string& line : r.lines) {
+      if (line.rfind("episode ", 0) == 0) out.push_back(line);
+    }
+    return out;
+  }
+
+  static std::string* dds_config_;
+  int runs_ = 0;
+};
+std::string* RunActorTest::dds_config_ = nullptr;
+
+TEST_F(RunActorTest, SameSeedSameDrivesEachVehicleItsOwnAndEveryStepArrives) {
+  const RunResult a = Run(SmallConfig());
+  const RunResult b = Run(SmallConfig());
+  ASSERT_EQ(Episodes(a).size(), 6u);  // 3 vehicles x (1 training + 1 evaluation drive)
+  EXPECT_EQ(Episodes(a), Episodes(b));
+  // Each vehicle has its own mass and drag: different fuel figures on the same route.
+  std::set<std::string> mpg;
+  for (const std::string& line : Episodes(a)) {
+    if (line.find(" 1 eval mpg ") != std::string::npos) mpg.insert(line.substr(line.find(" mpg ")));
+  }
+  EXPECT_EQ(mpg.size(), 3u);
+  // The source alone: policy version 0 everywhere.
+  for (const std::string& line : Episodes(a)) EXPECT_THAT(line, HasSubstr("policy_version 0"));
+  // Another seed, other drives.
+  ActorConfig other = SmallConfig();
+  other.seed = 12;
+  EXPECT_NE(Episodes(Run(other)), Episodes(a));
+  // Every published step arrived once; only the training drive wrote experience (its steps
+  // plus the final state), so each vehicle published fewer steps than it drove.
+  EXPECT_GT(a.published, 0);
+  EXPECT_EQ(a.ingest.steps_accepted, a.published);
+  EXPECT_EQ(a.ingest.gaps, 0);
+  EXPECT_EQ(a.ingest.duplicate_steps, 0);
+  EXPECT_EQ(a.ingest.chunks_rejected, 0);
+  EXPECT_EQ(a.ingest.vehicles, 3);
+}
+
+TEST_F(RunActorTest, RlAgentWithoutAPolicyDrivesTheSourceAndWritesValidExperience) {
+  ActorConfig c = SmallConfig();
+  c.agent = policy::AgentKind::kRl;
+  c.eval_every_episodes = 0;
+  c.max_episodes = 1;
+  const RunResult r = Run(c);
+  ASSERT_EQ(Episodes(r).size(), 3u);
+  EXPECT_GT(r.published, 0);
+  EXPECT_EQ(r.ingest.steps_accepted, r.published);
+  EXPECT_EQ(r.ingest.chunks_rejected, 0);
+  EXPECT_EQ(r.ingest.gaps, 0);
 }
 
 }  // namespace
