@@ -59,7 +59,8 @@ std::optional<Problem> FirstProblem(const ActorConfig& c) {
                    absl::StrCat("'", c.policy_address, "' is not host:port (or empty)")};
   }
   if (c.metrics_address.rfind(':') == std::string::npos) {
-    return Problem{"", "metrics_address", absl::StrCat("'", c.metrics_address, "' is not host:port")};
+    return Problem{"", "metrics_address",
+                   absl::StrCat("'", c.metrics_address, "' is not host:port")};
   }
   if (c.domain_id < 0 || c.domain_id > 230) {
     return Problem{"dds", "domain_id", absl::StrCat(c.domain_id, " is outside 0..230")};
@@ -81,7 +82,8 @@ std::optional<Problem> FirstProblem(const ActorConfig& c) {
                    absl::StrCat(c.eval_every_episodes, " has to be >= 0 (0: never)")};
   }
   if (c.max_episodes < 0) {
-    return Problem{"", "max_episodes", absl::StrCat(c.max_episodes, " has to be >= 0 (0: no limit)")};
+    return Problem{"", "max_episodes",
+                   absl::StrCat(c.max_episodes, " has to be >= 0 (0: no limit)")};
   }
   if (!(c.realtime_factor >= 0.0) || !std::isfinite(c.realtime_factor)) {
     return Problem{"", "realtime_factor",
@@ -141,15 +143,15 @@ struct ActorMetrics {
         experience_steps(CounterFamily(r, "rpl_vehicle_experience_steps_total",
                                        "Steps handed to the experience writer (the vehicle's "
                                        "published step count)")),
-        versions_applied(CounterFamily(r, "rpl_actor_policy_versions_applied_total",
-                                       "Policy versions applied")
-                             .Add({})),
+        versions_applied(
+            CounterFamily(r, "rpl_actor_policy_versions_applied_total", "Policy versions applied")
+                .Add({})),
         rejects(CounterFamily(r, "rpl_actor_policy_rejects_total",
                               "Policy versions rejected (verification, agent kind, gearbox)")
                     .Add({})),
-        actor_version(GaugeFamily(r, "rpl_actor_policy_version",
-                                  "Policy version applied last (0: none)")
-                          .Add({})),
+        actor_version(
+            GaugeFamily(r, "rpl_actor_policy_version", "Policy version applied last (0: none)")
+                .Add({})),
         steps_per_second(GaugeFamily(r, "rpl_actor_steps_per_second",
                                      "Vehicle steps per second of wall time, all vehicles")
                              .Add({})) {}
@@ -387,7 +389,8 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   for (const std::string& r : config.routes) {
     auto cycle = ResolveCycle(r, config.sim.vehicle.max_road_speed_kmh / 3.6);
     if (!cycle.ok()) {
-      return absl::InvalidArgumentError(absl::StrCat("routes: '", r, "': ", cycle.status().message()));
+      return absl::InvalidArgumentError(
+          absl::StrCat("routes: '", r, "': ", cycle.status().message()));
     }
     cycles.push_back(*std::move(cycle));
   }
@@ -397,8 +400,8 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   const double fuel_density = config.sim.engine.fuel_density_g_per_l;
 
   const uint64_t actor_seed = ActorSeed(config.seed, config.actor_id);
-  std::vector<VehicleSpec> specs = MakeFleetSpecs(config.sim, n, static_cast<int>(config.routes.size()),
-                                                  actor_seed, config.noise);
+  std::vector<VehicleSpec> specs = MakeFleetSpecs(
+      config.sim, n, static_cast<int>(config.routes.size()), actor_seed, config.noise);
   // Episode 0 is a training drive unless every episode is an evaluation drive.
   auto is_eval = [&](uint64_t e) {
     return config.eval_every_episodes > 0 &&
@@ -470,10 +473,9 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   ExperienceStepRecord record;
   record.observation.resize(os);
 
-  const absl::Duration step_wall =
-      config.realtime_factor > 0
-          ? absl::Seconds(config.sim.dt_s / config.realtime_factor)
-          : absl::ZeroDuration();
+  const absl::Duration step_wall = config.realtime_factor > 0
+                                       ? absl::Seconds(config.sim.dt_s / config.realtime_factor)
+                                       : absl::ZeroDuration();
   absl::Time next_tick = absl::Now();
   absl::Time rate_start = absl::Now();
   int64_t rate_steps = 0;
@@ -585,9 +587,9 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     for (const auto& [i, m] : finished) {
       VehicleState& v = vehicles[i];
       if (!v.eval) {
-        policy::VehicleObservation last{fleet.speed_mps(i), fleet.accel_mps2(i),
-                                        fleet.desired_accel_mps2(i), fleet.gear(i),
-                                        src_torque[i],       src_gear[i]};
+        policy::VehicleObservation last{
+            fleet.speed_mps(i), fleet.accel_mps2(i), fleet.desired_accel_mps2(i),
+            fleet.gear(i),      src_torque[i],       src_gear[i]};
         policy::BuildObservation(kind, controller, last, record.observation.data());
         record.source_torque_nm = static_cast<float>(src_torque[i]);
         record.source_gear_change = src_gear[i];
@@ -615,10 +617,10 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
       v.running_mpg->Set(running);
       v.accel_rmse->Set(m.accel_rmse_mps2);
       v.shifts_total->Increment(m.shifts);
-      PrintLine(print, absl::StrFormat(
-                           "episode %s %d %s mpg %.3f accel_rmse_mps2 %.4f shifts %d "
-                           "policy_version %d",
-                           v.id, v.episode, k, m.mpg, m.accel_rmse_mps2, m.shifts, version));
+      PrintLine(print,
+                absl::StrFormat("episode %s %d %s mpg %.3f accel_rmse_mps2 %.4f shifts %d "
+                                "policy_version %d",
+                                v.id, v.episode, k, m.mpg, m.accel_rmse_mps2, m.shifts, version));
       VehicleTelemetryRecord t;
       t.vehicle_id = v.id;
       t.policy_version = version;

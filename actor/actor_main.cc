@@ -53,9 +53,8 @@ int Run(const std::string& config_path) {
       }
     }
   });
-  absl::Status s = RunActor(*config, &stop, [](const std::string& line) {
-    std::cout << line << std::endl;
-  });
+  absl::Status s =
+      RunActor(*config, &stop, [](const std::string& line) { std::cout << line << std::endl; });
   finished.store(true);
   signals.join();
   if (!s.ok()) {

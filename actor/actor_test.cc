@@ -225,7 +225,8 @@ class RunActorTest : public ActorConfigTest {
     std::ofstream out(p);
     out << "time_s,speed_mps\n";
     int t = 0;
-    for (double v : {0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 8, 8, 8, 8, 8, 8, 8, 8, 7, 6, 5, 4, 3, 2, 1, 0, 0}) {
+    for (double v :
+         {0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 8, 8, 8, 8, 8, 8, 8, 8, 7, 6, 5, 4, 3, 2, 1, 0, 0}) {
       out << t++ << "," << v << "\n";
     }
     return p.string();
@@ -272,7 +273,8 @@ class RunActorTest : public ActorConfigTest {
     auto ingest = replay::ExperienceIngest::Create(io, table->get());
     EXPECT_TRUE(ingest.ok()) << ingest.status();
     if (!ingest.ok()) return r;
-    absl::Status s = RunActor(c, nullptr, [&](const std::string& line) { r.lines.push_back(line); });
+    absl::Status s =
+        RunActor(c, nullptr, [&](const std::string& line) { r.lines.push_back(line); });
     EXPECT_TRUE(s.ok()) << s;
     for (const std::string& line : r.lines) {
       if (line.rfind("final ", 0) != 0) continue;

@@ -10,8 +10,8 @@
 
 namespace rpl::actor {
 
-absl::StatusOr<std::unique_ptr<TelemetryWriter>> TelemetryWriter::Create(
-    int domain_id, const std::string& topic) {
+absl::StatusOr<std::unique_ptr<TelemetryWriter>> TelemetryWriter::Create(int domain_id,
+                                                                         const std::string& topic) {
   if (domain_id < 0 || domain_id > 230) {
     return absl::InvalidArgumentError(
         absl::StrCat("domain_id (", domain_id, ") has to be in 0..230"));
@@ -19,7 +19,8 @@ absl::StatusOr<std::unique_ptr<TelemetryWriter>> TelemetryWriter::Create(
   if (topic.empty()) return absl::InvalidArgumentError("telemetry topic has to be non-empty");
   std::unique_ptr<TelemetryWriter> w(new TelemetryWriter());
   dds_qos_t* qos = nullptr;
-  if (absl::Status s = dds::OpenTelemetryTopic(domain_id, topic, &w->participant_, &w->topic_, &qos);
+  if (absl::Status s =
+          dds::OpenTelemetryTopic(domain_id, topic, &w->participant_, &w->topic_, &qos);
       !s.ok()) {
     return s;
   }

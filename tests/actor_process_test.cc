@@ -305,9 +305,9 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   for (int i = 0; i < kVehicles; ++i) {
     const std::string v = "t0-v" + std::to_string(i);
     EXPECT_EQ(FindMetric(samples, "rpl_vehicle_policy_version", {{"vehicle", v}}), 0.0) << v;
-    EXPECT_GT(FindMetric(samples, "rpl_vehicle_experience_steps_total", {{"vehicle", v}})
-                  .value_or(0),
-              0.0)
+    EXPECT_GT(
+        FindMetric(samples, "rpl_vehicle_experience_steps_total", {{"vehicle", v}}).value_or(0),
+        0.0)
         << v;
   }
 
@@ -316,8 +316,8 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
     auto published = (*store)->Publish(SmallPolicy(version));
     ASSERT_TRUE(published.ok()) << published.status();
     ASSERT_EQ((*published)->version, version);
-    ASSERT_TRUE(child.WaitForLine("applied policy version " + std::to_string(version),
-                                  absl::Seconds(10)))
+    ASSERT_TRUE(
+        child.WaitForLine("applied policy version " + std::to_string(version), absl::Seconds(10)))
         << "stderr: " << ReadFile(dir_ / "stderr.txt");
   }
   samples = Scrape(metrics);
@@ -354,8 +354,8 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   (*server)->Shutdown();
   (*server).reset();
   absl::SleepFor(absl::Milliseconds(500));
-  server = learner::PolicyServer::Start(
-      store->get(), {.listen_address = "127.0.0.1:" + std::to_string(port)});
+  server = learner::PolicyServer::Start(store->get(),
+                                        {.listen_address = "127.0.0.1:" + std::to_string(port)});
   ASSERT_TRUE(server.ok()) << server.status();
   ASSERT_TRUE((*store)->Publish(SmallPolicy(5)).ok());  // version 5
   ASSERT_TRUE(child.WaitForLine("applied policy version 5", absl::Seconds(15)))
@@ -398,14 +398,15 @@ TEST_F(ActorProcessTest, StopsAfterMaxEpisodesWithEvalDrivesAndTelemetry) {
   const std::string telemetry_topic = topic_ + "_telemetry";
   dds_entity_t participant = 0, topic = 0;
   dds_qos_t* qos = nullptr;
-  ASSERT_TRUE(dds::OpenTelemetryTopic(domain_id_, telemetry_topic, &participant, &topic, &qos).ok());
+  ASSERT_TRUE(
+      dds::OpenTelemetryTopic(domain_id_, telemetry_topic, &participant, &topic, &qos).ok());
   const dds_entity_t reader = dds_create_reader(participant, topic, qos, nullptr);
   dds_delete_qos(qos);
   ASSERT_GT(reader, 0);
 
-  // Episodes 0 (train), 1 (eval), 2 (train); 20 x real time, about 2 s an episode.
-  const std::string config =
-      WriteConfig("", WriteRoute(10), "eval_every_episodes: 2\nmax_episodes: 3\nrealtime_factor: 20\n");
+  // Episodes 0 (train), 1 (eval), 2 (train); 10 x real time, about 3.5 s an episode.
+  const std::string config = WriteConfig(
+      "", WriteRoute(10), "eval_every_episodes: 2\nmax_episodes: 3\nrealtime_factor: 10\n");
   Child child;
   const std::string metrics = Start(&child, config);
   ASSERT_FALSE(metrics.empty());
@@ -413,14 +414,17 @@ TEST_F(ActorProcessTest, StopsAfterMaxEpisodesWithEvalDrivesAndTelemetry) {
   ASSERT_FALSE(eval_line.empty()) << ReadFile(dir_ / "stderr.txt");
   EXPECT_THAT(eval_line, HasSubstr("policy_version 0"));
   auto samples = Scrape(metrics);
-  EXPECT_EQ(FindMetric(samples, "rpl_vehicle_episodes_total", {{"vehicle", "t0-v0"}, {"kind", "eval"}}),
-            1.0);
-  EXPECT_EQ(FindMetric(samples, "rpl_vehicle_episodes_total", {{"vehicle", "t0-v0"}, {"kind", "train"}}),
-            1.0);
+  EXPECT_EQ(
+      FindMetric(samples, "rpl_vehicle_episodes_total", {{"vehicle", "t0-v0"}, {"kind", "eval"}}),
+      1.0);
+  EXPECT_EQ(
+      FindMetric(samples, "rpl_vehicle_episodes_total", {{"vehicle", "t0-v0"}, {"kind", "train"}}),
+      1.0);
   EXPECT_GT(FindMetric(samples, "rpl_vehicle_cycle_mpg", {{"vehicle", "t0-v0"}, {"kind", "eval"}})
                 .value_or(0),
             0.0);
-  EXPECT_GT(FindMetric(samples, "rpl_vehicle_running_mpg", {{"vehicle", "t0-v0"}}).value_or(0), 0.0);
+  EXPECT_GT(FindMetric(samples, "rpl_vehicle_running_mpg", {{"vehicle", "t0-v0"}}).value_or(0),
+            0.0);
 
   // It stops by itself.
   child.ReadToEnd(absl::Seconds(30));

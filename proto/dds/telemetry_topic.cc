@@ -5,9 +5,8 @@
 
 namespace rpl::dds {
 
-absl::Status OpenTelemetryTopic(int domain_id, const std::string& topic,
-                                dds_entity_t* participant, dds_entity_t* topic_entity,
-                                dds_qos_t** qos) {
+absl::Status OpenTelemetryTopic(int domain_id, const std::string& topic, dds_entity_t* participant,
+                                dds_entity_t* topic_entity, dds_qos_t** qos) {
   *participant = dds_create_participant(static_cast<dds_domainid_t>(domain_id), nullptr, nullptr);
   if (*participant < 0) return DdsError("dds_create_participant", *participant);
   dds_qos_t* q = dds_create_qos();

@@ -17,9 +17,8 @@ namespace rpl::dds {
 // Creates the participant and the topic and returns the QoS for the caller's writer or reader
 // (dds_delete_qos it). On error nothing is left open and the status names the failing call
 // (Unavailable, see DdsError in experience_topic.h).
-absl::Status OpenTelemetryTopic(int domain_id, const std::string& topic,
-                                dds_entity_t* participant, dds_entity_t* topic_entity,
-                                dds_qos_t** qos);
+absl::Status OpenTelemetryTopic(int domain_id, const std::string& topic, dds_entity_t* participant,
+                                dds_entity_t* topic_entity, dds_qos_t** qos);
 
 }  // namespace rpl::dds
 
