@@ -26,7 +26,7 @@
 #include "fleet_sim/cycle.h"
 #include "fleet_sim/fleet.h"
 #include "fleet_sim/world.h"
-#include "learner/agent_eval.h"
+#include "policy/agent_policy.h"
 #include "policy/hybrid_policy.h"
 
 namespace rpl::actor {
@@ -457,7 +457,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   }
 
   // The policy acting now (none: the source alone).
-  std::optional<learner::AgentPolicy> agent;
+  std::optional<policy::AgentPolicy> agent;
   uint64_t version = 0;
   policy::ControllerConfig source_controller;  // observation scaling before any policy
   source_controller.num_gears = num_gears;
@@ -513,7 +513,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
       policy::BuildObservation(kind, controller, vobs[i], obs.col(i).data());
     }
     std::optional<policy::HybridDistribution> d;
-    if (agent) d = learner::ActionDistributions(*agent, obs);  // one pass for every vehicle
+    if (agent) d = policy::ActionDistributions(*agent, obs);  // one pass for every vehicle
     for (int i = 0; i < n; ++i) {
       VehicleState& v = vehicles[i];
       if (fleet.finished(i)) {

@@ -18,7 +18,7 @@
 // verification, is of the other agent kind or was trained for another gearbox is rejected
 // (counted, logged on stderr); the vehicles keep the last good one. The residual gate is the
 // published policy's residual_active. The residual of every vehicle comes from one batched
-// forward pass per step (learner::ActionDistributions).
+// forward pass per step (policy::ActionDistributions).
 #ifndef RPL_ACTOR_ACTOR_H_
 #define RPL_ACTOR_ACTOR_H_
 

@@ -53,7 +53,7 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
     return absl::FailedPreconditionError(
         absl::StrCat(where, ": the weights hold version ", w->version));
   }
-  absl::StatusOr<learner::AgentPolicy> p = learner::PolicyFromWeights(*w);
+  absl::StatusOr<policy::AgentPolicy> p = policy::PolicyFromWeights(*w);
   if (!p.ok())
     return absl::FailedPreconditionError(absl::StrCat(where, ": ", p.status().message()));
   const rpl::v1::AgentKind kind =

@@ -22,7 +22,7 @@
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "grpcpp/grpcpp.h"
-#include "learner/agent_eval.h"
+#include "policy/agent_policy.h"
 #include "rpl/v1/policy.grpc.pb.h"
 
 namespace rpl::actor {
@@ -45,7 +45,7 @@ struct FetchedPolicy {
   int64_t create_time_unix_ms = 0;
   std::string weights;         // the policy file's bytes, verbatim
   std::string weights_sha256;  // lowercase hex
-  learner::AgentPolicy policy;
+  policy::AgentPolicy policy;
 };
 
 // Verifies `message` as described above and returns the policy it carries.

@@ -2,6 +2,7 @@ find_package(Eigen3 3.4 CONFIG REQUIRED)
 
 add_library(rpl_policy
   adam.cc
+  agent_policy.cc
   controller.cc
   hybrid_policy.cc
   mlp.cc

@@ -1,0 +1,51 @@
+// A deployable policy: the actor network, the controller settings and distribution head it was
+// trained with, and the residual gate; its weight-set form (the policy file, the policy API's
+// payload) and the batched forward pass. Shared by the vehicles (actor/) and the learner, so
+// that both read and run a policy the same way.
+#ifndef RPL_POLICY_AGENT_POLICY_H_
+#define RPL_POLICY_AGENT_POLICY_H_
+
+#include <cstdint>
+#include <string>
+
+#include "Eigen/Core"
+#include "absl/status/statusor.h"
+#include "policy/controller.h"
+#include "policy/hybrid_policy.h"
+#include "policy/mlp.h"
+#include "policy/weights.h"
+
+namespace rpl::policy {
+
+// A deployable policy: the actor network and how to use it.
+struct AgentPolicy {
+  AgentKind kind = AgentKind::kRpl;
+  Mlp actor;
+  ControllerConfig controller;
+  HybridPolicyOptions head;
+  bool residual_active = true;  // RPL: apply the residual (false: the source alone)
+};
+
+// The policy as a weight set ("actor" plus metadata) and back. The inverse names what is
+// missing or malformed.
+WeightSet PolicyToWeights(const AgentPolicy& p, uint64_t version);
+absl::StatusOr<AgentPolicy> PolicyFromWeights(const WeightSet& w);
+absl::StatusOr<AgentPolicy> LoadAgentPolicy(const std::string& path);
+
+// The agent's action distributions for a batch of states (ObservationSize(kind) x B, one state
+// per column, as BuildObservation writes them): one forward pass of the actor network.
+HybridDistribution ActionDistributions(const AgentPolicy& agent,
+                                       const Eigen::Ref<const Eigen::MatrixXf>& obs);
+
+}  // namespace rpl::policy
+
+// The names these had when they lived in learner/agent_eval.h.
+namespace rpl::learner {
+using policy::ActionDistributions;
+using policy::AgentPolicy;
+using policy::LoadAgentPolicy;
+using policy::PolicyFromWeights;
+using policy::PolicyToWeights;
+}  // namespace rpl::learner
+
+#endif  // RPL_POLICY_AGENT_POLICY_H_
