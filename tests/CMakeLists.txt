@@ -37,3 +37,30 @@ if(TARGET learner_service_test)
   target_compile_definitions(learner_service_test PRIVATE
     RPL_LEARNER="$<TARGET_FILE:rpl-learner>" RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
 endif()
+
+# rpl-actor as a process: an in-test PolicyServer and replay ingest, real gRPC and DDS.
+rpl_test(actor_process_test SOURCES actor_process_test.cc
+  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner)
+if(TARGET actor_process_test)
+  add_dependencies(actor_process_test rpl-actor)
+  target_compile_definitions(actor_process_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
+
+# The distributed system as processes: rpl-replay, rpl-learner, two rpl-actor processes of four
+# vehicles, a real Prometheus server (versions, per-vehicle accounting, per-vehicle MPG).
+rpl_test(fleet_integration_test SOURCES fleet_integration_test.cc
+  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings)
+if(TARGET fleet_integration_test)
+  add_dependencies(fleet_integration_test rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(fleet_integration_test PRIVATE
+    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
+
+# rpl fleet up as a user runs it (progress, Ctrl-C stops every process, config errors).
+rpl_test(fleet_up_test SOURCES fleet_up_test.cc
+  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings)
+if(TARGET fleet_up_test)
+  add_dependencies(fleet_up_test rpl rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(fleet_up_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
+endif()

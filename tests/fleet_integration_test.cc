@@ -196,9 +196,9 @@ TEST_F(FleetIntegrationTest, VersionsAdvanceEveryActorAppliesThemAndReplayHoldsE
       if (line.empty()) break;
       std::vector<std::string> w = absl::StrSplit(line, ' ');
       // "final <vehicle> steps N experience_steps M episodes E"
-      if (w.size() >= 5 && w[0] == "final" && w[3] == "experience_steps") {
+      if (w.size() >= 6 && w[0] == "final" && w[4] == "experience_steps") {
         int64_t n = 0;
-        ASSERT_TRUE(absl::SimpleAtoi(w[4], &n)) << line;
+        ASSERT_TRUE(absl::SimpleAtoi(w[5], &n)) << line;
         published_steps[w[1]] = n;
       }
     }

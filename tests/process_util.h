@@ -61,6 +61,7 @@ class Child {
       if (nl != std::string::npos) {
         std::string line = buffered_.substr(0, nl);
         buffered_.erase(0, nl + 1);
+        lines_.push_back(line);
         return line;
       }
       const int ms = static_cast<int>(absl::ToInt64Milliseconds(deadline - absl::Now()));
@@ -74,17 +75,41 @@ class Child {
     }
   }
 
-  // Reads lines until one starts with `prefix`: the rest of that line, or "" at EOF or the
-  // timeout.
-  std::string WaitForLine(const std::string& prefix, absl::Duration timeout) {
+  // Reads lines until one starts with `prefix`: that whole line, or "" at EOF or the timeout.
+  std::string WaitForPrefix(const std::string& prefix, absl::Duration timeout) {
     const absl::Time deadline = absl::Now() + timeout;
     while (absl::Now() < deadline) {
       std::string line = ReadLine(deadline - absl::Now());
-      if (line.rfind(prefix, 0) == 0) return line.substr(prefix.size());
+      if (line.rfind(prefix, 0) == 0 && !line.empty()) return line;
       if (line.empty() && !Running()) break;
     }
     return "";
   }
+  // The rest of the first line that starts with `prefix` (e.g. the address after
+  // "listening on "), or "" at EOF or the timeout.
+  std::string WaitForLine(const std::string& prefix, absl::Duration timeout) {
+    const std::string line = WaitForPrefix(prefix, timeout);
+    return line.empty() ? "" : line.substr(prefix.size());
+  }
+  // Reads lines until one equals `want` (true), or EOF or the timeout (false).
+  bool WaitForExactLine(const std::string& want, absl::Duration timeout) {
+    const absl::Time deadline = absl::Now() + timeout;
+    while (absl::Now() < deadline) {
+      std::string line = ReadLine(deadline - absl::Now());
+      if (line == want) return true;
+      if (line.empty() && !Running()) return false;
+    }
+    return false;
+  }
+  // Reads every line up to EOF (or the timeout).
+  void ReadToEnd(absl::Duration timeout) {
+    const absl::Time deadline = absl::Now() + timeout;
+    while (absl::Now() < deadline && out_ >= 0) {
+      if (ReadLine(deadline - absl::Now()).empty() && !Running()) break;
+    }
+  }
+  // Every stdout line read so far, in order.
+  const std::vector<std::string>& lines() const { return lines_; }
 
   // True while the process has not exited.
   bool Running() {
@@ -124,6 +149,7 @@ class Child {
   int out_ = -1;
   int exit_code_ = -1;
   std::string buffered_;
+  std::vector<std::string> lines_;
 };
 
 inline std::string ReadFile(const std::string& path) {
