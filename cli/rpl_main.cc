@@ -18,6 +18,8 @@
 #include "absl/strings/str_join.h"
 #include "actor/policy_client.h"
 #include "bench/learner_bench.h"
+#include "bench/policy_api_bench.h"
+#include "bench/replay_bench.h"
 #include "bench/sim_bench.h"
 #include "common/allocator.h"
 #include "common/atomic_file.h"
@@ -319,6 +321,17 @@ int RunBenchLearner(const bench::LearnerBenchOptions& options, bool require_pyto
   return require_pytorch && !r->pytorch_ran ? 1 : 0;
 }
 
+// Prints a service benchmark's figures: the JSON object, or one "name value" line per figure.
+int PrintFigures(const absl::StatusOr<json>& r, bool as_json) {
+  if (!r.ok()) return Fail(r.status());
+  if (as_json) {
+    std::cout << r->dump() << std::endl;
+  } else {
+    for (const auto& [k, v] : r->items()) std::printf("  %-32s %s\n", k.c_str(), v.dump().c_str());
+  }
+  return 0;
+}
+
 int RunInspect(const std::string& what, const std::string& config_path, bool as_json) {
   auto config = LoadConfig(config_path);
   if (!config.ok()) return Fail(config.status());
@@ -551,6 +564,88 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   bench_learner->add_flag("--json", as_json, "Print JSON");
 
+  // rpl bench replay
+  CLI::App* bench_replay = bench->add_subcommand(
+      "replay",
+      "Replay service: DDS ingest from publisher processes, ddsperf, gRPC sampling to the learner");
+  bench::ReplayBenchOptions replay_options;
+  bool replay_no_ingest = false, replay_no_ddsperf = false, replay_no_sample = false;
+  bench_replay->add_option("--publishers", replay_options.publishers, "Publisher processes")
+      ->capture_default_str();
+  bench_replay
+      ->add_option("--vehicles", replay_options.vehicles_per_publisher, "Vehicles per publisher")
+      ->capture_default_str();
+  bench_replay->add_option("--chunk-steps", replay_options.chunk_steps, "Steps per DDS chunk")
+      ->capture_default_str();
+  bench_replay->add_option("--seconds", replay_options.ingest_seconds, "Seconds of publishing")
+      ->capture_default_str();
+  bench_replay->add_option("--table-size", replay_options.table_max_size,
+                           "Sequences the ingest's table holds (oldest evicted)")
+      ->capture_default_str();
+  bench_replay->add_option("--max-take", replay_options.max_samples_per_take,
+                           "Most DDS samples the ingest takes at once")
+      ->capture_default_str();
+  bench_replay->add_option("--ddsperf", replay_options.ddsperf, "ddsperf binary")
+      ->capture_default_str();
+  bench_replay->add_option("--ddsperf-size", replay_options.ddsperf_size, "ddsperf sample bytes")
+      ->capture_default_str();
+  bench_replay->add_option("--ddsperf-seconds", replay_options.ddsperf_seconds, "ddsperf seconds")
+      ->capture_default_str();
+  bench_replay->add_option("--sample-seconds", replay_options.sample_seconds,
+                           "Seconds of gRPC sampling")
+      ->capture_default_str();
+  bench_replay->add_option("--batch-transitions", replay_options.sample_batch_transitions,
+                           "Transitions per sampled batch")
+      ->capture_default_str();
+  bench_replay->add_option("--domain", replay_options.domain_id,
+                           "DDS domain id (0: one from the process id)")
+      ->capture_default_str();
+  bench_replay->add_option("--dds-config", replay_options.dds_config,
+                           "Cyclone config file (default: a loopback-only one)");
+  bench_replay->add_flag("--no-ingest", replay_no_ingest, "Skip the DDS ingest part");
+  bench_replay->add_flag("--no-ddsperf", replay_no_ddsperf, "Skip the ddsperf part");
+  bench_replay->add_flag("--no-sample", replay_no_sample, "Skip the gRPC sampling part");
+  bench_replay->add_flag("--json", as_json, "Print JSON");
+  // rpl bench replay-publisher: the child process of `rpl bench replay` (not for users).
+  CLI::App* bench_publisher =
+      bench->add_subcommand("replay-publisher", "A publisher process of `rpl bench replay`");
+  bench_publisher->group("");  // hidden
+  bench::ReplayPublisherOptions publisher_options;
+  bench_publisher->add_option("--domain", publisher_options.domain_id)->required();
+  bench_publisher->add_option("--topic", publisher_options.topic);
+  bench_publisher->add_option("--index", publisher_options.index)->required();
+  bench_publisher->add_option("--vehicles", publisher_options.vehicles);
+  bench_publisher->add_option("--chunk-steps", publisher_options.chunk_steps);
+  bench_publisher->add_option("--seconds", publisher_options.seconds);
+
+  // rpl bench policy-api
+  CLI::App* bench_policy = bench->add_subcommand(
+      "policy-api", "Policy service: CheckForUpdate latency and rollout time to a fleet");
+  bench::PolicyApiBenchOptions policy_options;
+  bool policy_no_check = false, policy_no_rollout = false;
+  bench_policy->add_option("--clients", policy_options.clients, "Simulated vehicles")
+      ->capture_default_str();
+  bench_policy->add_option("--channels", policy_options.channels,
+                           "gRPC connections the vehicles share (0: one per vehicle)")
+      ->capture_default_str();
+  bench_policy->add_option("--seconds", policy_options.check_seconds,
+                           "Seconds of CheckForUpdate calls")
+      ->capture_default_str();
+  bench_policy->add_option("--interval", policy_options.check_interval_s,
+                           "Seconds between one vehicle's calls")
+      ->capture_default_str();
+  bench_policy->add_option("--rollouts", policy_options.rollouts, "New versions published")
+      ->capture_default_str();
+  bench_policy->add_option("--verify-threads", policy_options.verify_threads,
+                           "Threads verifying received versions (0: the cores)")
+      ->capture_default_str();
+  bench_policy->add_option("--hidden", policy_options.hidden_sizes, "Actor hidden sizes")
+      ->delimiter(',')
+      ->capture_default_str();
+  bench_policy->add_flag("--no-check", policy_no_check, "Skip the CheckForUpdate part");
+  bench_policy->add_flag("--no-rollout", policy_no_rollout, "Skip the rollout part");
+  bench_policy->add_flag("--json", as_json, "Print JSON");
+
   // rpl inspect
   CLI::App* inspect = app.add_subcommand("inspect", "Show the repaired engine map or the cycles");
   std::string what = "engine", inspect_config;
@@ -601,6 +696,18 @@ int main(int argc, char** argv) {
   if (bench_learner->parsed()) {
     learner_options.skip_pytorch = no_pytorch;
     return RunBenchLearner(learner_options, require_pytorch, as_json);
+  }
+  if (bench_replay->parsed()) {
+    replay_options.run_ingest = !replay_no_ingest;
+    replay_options.run_ddsperf = !replay_no_ddsperf;
+    replay_options.run_sample = !replay_no_sample;
+    return PrintFigures(bench::RunReplayBench(replay_options), as_json);
+  }
+  if (bench_publisher->parsed()) return bench::RunReplayPublisher(publisher_options);
+  if (bench_policy->parsed()) {
+    policy_options.run_check = !policy_no_check;
+    policy_options.run_rollout = !policy_no_rollout;
+    return PrintFigures(bench::RunPolicyApiBench(policy_options), as_json);
   }
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
   if (serve->parsed()) return RunServePolicy(serve_policy, listen, store_dir, as_json);

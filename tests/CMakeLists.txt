@@ -20,3 +20,10 @@ if(TARGET replay_service_test)
   add_dependencies(replay_service_test rpl-replay)
   target_compile_definitions(replay_service_test PRIVATE RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
 endif()
+
+# `rpl bench replay` and `rpl bench policy-api` at tiny sizes (fields and sanity, not speed).
+rpl_test(bench_cli_test SOURCES bench_cli_test.cc LIBS nlohmann_json::nlohmann_json)
+if(TARGET bench_cli_test)
+  add_dependencies(bench_cli_test rpl)
+  target_compile_definitions(bench_cli_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
+endif()
