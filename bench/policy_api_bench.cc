@@ -60,7 +60,7 @@ struct Fleet {
   rpl::v1::PolicyService::Stub* stub_of(int client) { return stubs[client % stubs.size()].get(); }
 };
 
-Fleet Connect(const std::string& address, int channels) {
+Fleet Connect(const std::string& address, int channels, int window_kb, int frame_kb) {
   Fleet f;
   for (int i = 0; i < channels; ++i) {
     grpc::ChannelArguments args;
@@ -68,6 +68,8 @@ Fleet Connect(const std::string& address, int channels) {
     args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
     args.SetInt("rpl.bench_channel", i);
     args.SetMaxReceiveMessageSize(64 << 20);
+    if (window_kb > 0) args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, window_kb << 10);
+    if (frame_kb > 0) args.SetInt(GRPC_ARG_HTTP2_MAX_FRAME_SIZE, frame_kb << 10);
     f.channels.push_back(
         grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args));
     f.stubs.push_back(rpl::v1::PolicyService::NewStub(f.channels.back()));
@@ -175,7 +177,8 @@ class Verifier {
     int client;
     uint64_t version;
     bool ok;
-    Clock::time_point at;
+    Clock::time_point received, at;  // message complete at the client; verified
+    double verify_ms;                 // VerifyPolicyVersion alone
   };
   explicit Verifier(int threads) {
     for (int i = 0; i < threads; ++i) threads_.emplace_back([this] { Loop(); });
@@ -189,9 +192,10 @@ class Verifier {
     for (auto& t : threads_) t.join();
   }
   void Push(int client, std::unique_ptr<rpl::v1::PolicyVersion> m) {
+    const auto now = Clock::now();
     {
       std::lock_guard<std::mutex> l(mu_);
-      queue_.push_back({client, std::move(m)});
+      queue_.push_back({client, std::move(m), now});
     }
     cv_.notify_one();
   }
@@ -213,7 +217,7 @@ class Verifier {
   }
   void Loop() {
     while (true) {
-      std::pair<int, std::unique_ptr<rpl::v1::PolicyVersion>> item;
+      Item item;
       {
         std::unique_lock<std::mutex> l(mu_);
         cv_.wait(l, [&] { return stop_ || !queue_.empty(); });
@@ -221,10 +225,13 @@ class Verifier {
         item = std::move(queue_.front());
         queue_.pop_front();
       }
-      auto verified = actor::VerifyPolicyVersion(*item.second);
-      const Done d{item.first, item.second->version(),
-                   verified.ok() && verified->version == item.second->version(), Clock::now()};
-      item.second.reset();
+      const auto start = Clock::now();
+      auto verified = actor::VerifyPolicyVersion(*item.message);
+      const auto end = Clock::now();
+      const Done d{item.client, item.message->version(),
+                   verified.ok() && verified->version == item.message->version(), item.received,
+                   end, Ms(end - start)};
+      item.message.reset();
       {
         std::lock_guard<std::mutex> l(mu_);
         done_.push_back(d);
@@ -234,7 +241,12 @@ class Verifier {
   }
   std::mutex mu_;
   std::condition_variable cv_, done_cv_;
-  std::deque<std::pair<int, std::unique_ptr<rpl::v1::PolicyVersion>>> queue_;
+  struct Item {
+    int client = 0;
+    std::unique_ptr<rpl::v1::PolicyVersion> message;
+    Clock::time_point received;
+  };
+  std::deque<Item> queue_;
   std::vector<Done> done_;
   bool stop_ = false;
   std::vector<std::thread> threads_;
@@ -296,7 +308,7 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
   const uint64_t first = store->latest_version();
   auto initial = verifier.WaitFor(first, o.clients, std::chrono::seconds(60));
   const double initial_s = std::chrono::duration<double>(Clock::now() - start).count();
-  std::vector<double> all_s, rollout_p99s;
+  std::vector<double> all_s, rollout_p99s, received_s, verify_ms;
   int64_t failed = 0, missing = 0;
   double publish_ms_max = 0.0;
   bool ready = static_cast<int>(initial.size()) == o.clients;
@@ -315,6 +327,8 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
         continue;
       }
       s.push_back(std::chrono::duration<double>(d.at - t0).count());
+      received_s.push_back(std::chrono::duration<double>(d.received - t0).count());
+      verify_ms.push_back(d.verify_ms);
     }
     rollout_p99s.push_back(Percentile(s, 0.99));
     all_s.insert(all_s.end(), s.begin(), s.end());
@@ -331,6 +345,9 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
               {"rollout_p99_s", Percentile(all_s, 0.99)},
               {"rollout_max_s", Percentile(all_s, 1.0)},
               {"rollout_p99_s_each", rollout_p99s},
+              {"rollout_received_p50_s", Percentile(received_s, 0.50)},
+              {"rollout_received_p99_s", Percentile(received_s, 0.99)},
+              {"verify_ms_p50", Percentile(verify_ms, 0.50)},
               {"rollout_within_2s_fraction", all_s.empty() ? 0.0 : double(within_2s) / all_s.size()},
               {"rollout_verified", static_cast<int64_t>(all_s.size())},
               {"rollout_failed", failed},
@@ -386,13 +403,15 @@ absl::StatusOr<json> RunPolicyApiBench(const PolicyApiBenchOptions& options) {
   json j = {{"benchmark", "policy-api"},
             {"clients", o.clients},
             {"channels", channels},
+            {"client_window_kb", o.client_window_kb},
+            {"client_max_frame_kb", o.client_max_frame_kb},
             {"actor_layer_sizes", sizes},
             {"actor_parameters", policy.actor.num_parameters()},
             {"weights_bytes", static_cast<int64_t>((*v1)->weights.size())},
             {"cores", std::thread::hardware_concurrency()}};
   absl::Status failure;
   {
-    Fleet fleet = Connect((*server)->address(), channels);
+    Fleet fleet = Connect((*server)->address(), channels, o.client_window_kb, o.client_max_frame_kb);
     if (!WaitConnected(fleet, absl::Seconds(60))) {
       failure = absl::UnavailableError("the clients' channels did not all connect");
     } else {

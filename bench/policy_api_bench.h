@@ -31,6 +31,10 @@ struct PolicyApiBenchOptions {
   int rollouts = 3;               // new versions published, one after the other
   int verify_threads = 0;         // 0: the machine's cores
   std::vector<int64_t> hidden_sizes = {256, 256, 256};
+  // HTTP/2 settings of the clients' channels (0: gRPC's defaults): the stream window the
+  // client offers (grpc.http2.lookahead_bytes) and the largest frame it accepts.
+  int client_window_kb = 0;
+  int client_max_frame_kb = 0;
   bool run_check = true, run_rollout = true;
 
   absl::Status Validate() const;
