@@ -1,6 +1,7 @@
 #include "bench/replay_bench.h"
 
 #include <stdlib.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -48,6 +49,14 @@ constexpr int kObsSize = 6;  // the RPL agent's observation
 
 double Seconds(absl::Duration d) { return absl::ToDoubleSeconds(d); }
 
+// CPU seconds (user + system) of this process, or of its reaped children.
+double CpuSeconds(int who) {
+  rusage u{};
+  getrusage(who, &u);
+  auto s = [](const timeval& t) { return t.tv_sec + t.tv_usec / 1e6; };
+  return s(u.ru_utime) + s(u.ru_stime);
+}
+
 // (a) The ingest of chunks from `publishers` processes.
 absl::StatusOr<json> RunIngest(const ReplayBenchOptions& o, int domain,
                                const std::string& topic) {
@@ -85,6 +94,7 @@ absl::StatusOr<json> RunIngest(const ReplayBenchOptions& o, int domain,
   }
   // Every publisher is matched: start them together.
   const absl::Time t0 = absl::Now();
+  const double cpu0 = CpuSeconds(RUSAGE_SELF), children_cpu0 = CpuSeconds(RUSAGE_CHILDREN);
   for (auto& c : children) c.Write("go\n");
 
   int64_t steps_written = 0, chunks_written = 0;
@@ -122,7 +132,11 @@ absl::StatusOr<json> RunIngest(const ReplayBenchOptions& o, int domain,
     if (absl::Now() - t_last > absl::Seconds(3)) break;  // nothing more is coming
     std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
+  // This process's CPU (the ingest thread and Cyclone's receive threads; the poll loop above is
+  // a few percent) and the publishers' (reaped below).
+  const double ingest_cpu_s = CpuSeconds(RUSAGE_SELF) - cpu0;
   for (auto& ch : children) ch.Wait(absl::Seconds(10));
+  const double publishers_cpu_s = CpuSeconds(RUSAGE_CHILDREN) - children_cpu0;
   const double window_s = Seconds(t_last - t0);
   (*ingest)->Stop();
   c = (*ingest)->counters();
@@ -135,6 +149,11 @@ absl::StatusOr<json> RunIngest(const ReplayBenchOptions& o, int domain,
               {"ingest_chunks_per_s", c.chunks_accepted / window_s},
               {"ingest_sequences_per_s", c.sequences_inserted / window_s},
               {"publish_steps_per_s", steps_written / publisher_write_s},
+              {"ingest_process_cpu_cores", ingest_cpu_s / window_s},
+              {"ingest_cpu_ns_per_transition", 1e9 * ingest_cpu_s / std::max<int64_t>(1, c.steps_accepted)},
+              {"publishers_cpu_cores", publishers_cpu_s / window_s},
+              {"publishers_cpu_ns_per_transition",
+               1e9 * publishers_cpu_s / std::max<int64_t>(1, steps_written)},
               {"steps_written", steps_written},
               {"chunks_written", chunks_written},
               {"steps_accepted", c.steps_accepted},
