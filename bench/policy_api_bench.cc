@@ -310,14 +310,14 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
   const double initial_s = std::chrono::duration<double>(Clock::now() - start).count();
   std::vector<double> all_s, rollout_p99s, received_s, verify_ms;
   int64_t failed = 0, missing = 0;
-  double publish_ms_max = 0.0;
+  std::vector<double> publish_ms;
   bool ready = static_cast<int>(initial.size()) == o.clients;
   for (int r = 0; ready && r < o.rollouts; ++r) {
     std::this_thread::sleep_for(std::chrono::milliseconds(300));  // streams idle again
     const auto t0 = Clock::now();
     auto published = store->Publish(policy);
     if (!published.ok()) break;
-    publish_ms_max = std::max(publish_ms_max, Ms(Clock::now() - t0));
+    publish_ms.push_back(Ms(Clock::now() - t0));
     auto got = verifier.WaitFor((*published)->version, o.clients, std::chrono::seconds(60));
     missing += o.clients - static_cast<int64_t>(got.size());
     std::vector<double> s;
@@ -354,7 +354,7 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
               {"rollout_missing", missing},
               {"rollout_initial_fetch_s", initial_s},
               {"rollout_initial_fetched", static_cast<int64_t>(initial.size())},
-              {"publish_ms_max", publish_ms_max},
+              {"publish_ms_each", publish_ms},
               {"verify_threads", threads},
               {"weights_bytes", latest ? static_cast<int64_t>(latest->weights.size()) : 0}};
 }
@@ -393,7 +393,8 @@ absl::StatusOr<json> RunPolicyApiBench(const PolicyApiBenchOptions& options) {
 
   auto tmp = TempDir::Create("rpl-bench-policy-api");
   if (!tmp.ok()) return tmp.status();
-  auto store = learner::PolicyStore::Open({.directory = tmp->path() + "/versions"});
+  auto store = learner::PolicyStore::Open(
+      {.directory = o.memory_store ? std::string() : tmp->path() + "/versions"});
   if (!store.ok()) return store.status();
   auto v1 = (*store)->Publish(policy);
   if (!v1.ok()) return v1.status();
@@ -408,6 +409,7 @@ absl::StatusOr<json> RunPolicyApiBench(const PolicyApiBenchOptions& options) {
             {"actor_layer_sizes", sizes},
             {"actor_parameters", policy.actor.num_parameters()},
             {"weights_bytes", static_cast<int64_t>((*v1)->weights.size())},
+            {"store", o.memory_store ? "memory" : "directory"},
             {"cores", std::thread::hardware_concurrency()}};
   absl::Status failure;
   {

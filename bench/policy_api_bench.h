@@ -35,6 +35,9 @@ struct PolicyApiBenchOptions {
   // client offers (grpc.http2.lookahead_bytes) and the largest frame it accepts.
   int client_window_kb = 0;
   int client_max_frame_kb = 0;
+  // Keep the versions in memory only (default: a store directory, each version written and
+  // fsync'ed as the learner's store does).
+  bool memory_store = false;
   bool run_check = true, run_rollout = true;
 
   absl::Status Validate() const;

@@ -648,6 +648,8 @@ int main(int argc, char** argv) {
   bench_policy->add_option("--client-max-frame-kb", policy_options.client_max_frame_kb,
                            "Largest HTTP/2 frame the clients accept, KiB (0: gRPC's default)")
       ->capture_default_str();
+  bench_policy->add_flag("--memory-store", policy_options.memory_store,
+                         "Keep the versions in memory (default: a temporary store directory)");
   bench_policy->add_flag("--no-check", policy_no_check, "Skip the CheckForUpdate part");
   bench_policy->add_flag("--no-rollout", policy_no_rollout, "Skip the rollout part");
   bench_policy->add_flag("--json", as_json, "Print JSON");
