@@ -1,5 +1,9 @@
 #include "learner/policy_service.h"
 
+#include <chrono>
+#include <thread>
+#include <vector>
+
 #include "absl/strings/str_cat.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
@@ -73,27 +77,204 @@ grpc::Status PolicyServiceImpl::CheckForUpdate(grpc::ServerContext* context,
   return grpc::Status::OK;
 }
 
-grpc::Status PolicyServiceImpl::WatchPolicies(grpc::ServerContext* context,
-                                              const rpl::v1::WatchPoliciesRequest* request,
-                                              grpc::ServerWriter<rpl::v1::PolicyVersion>* writer) {
-  if (grpc::Status s = NeedVehicleId(request->vehicle_id()); !s.ok()) return s;
-  uint64_t sent = request->after_version();
-  rpl::v1::PolicyVersion msg;
-  // The current version first, then each new one.
-  if (auto latest = store_->Latest(); latest != nullptr && latest->version > sent) {
-    ToProto(*latest, true, &msg);
-    if (!writer->Write(msg)) return grpc::Status(grpc::StatusCode::CANCELLED, "client left");
-    sent = latest->version;
-  }
-  while (true) {
-    if (shutting_down_.load()) return kShuttingDown;
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-    for (const auto& p : store_->WaitForNewer(sent, absl::Now() + watch_poll_period_)) {
-      if (shutting_down_.load()) return kShuttingDown;
-      ToProto(*p, true, &msg);
-      if (!writer->Write(msg)) return grpc::Status(grpc::StatusCode::CANCELLED, "client left");
-      sent = p->version;
+// One open WatchPolicies stream: sends the current version first (when newer than the
+// request's after_version), then every newer version, oldest first, one write at a time.
+// Poke() (from the dispatcher or after a write) writes the next version if there is one and no
+// write is in flight, or finishes the stream at shutdown. gRPC calls (StartWrite, Finish) are
+// made outside the reactor's lock, since a reaction may run inline. Reference-counted: OnDone
+// drops gRPC's reference, the dispatcher holds one while it pokes; the last one deletes it.
+class PolicyServiceImpl::WatchReactor : public grpc::ServerWriteReactor<rpl::v1::PolicyVersion> {
+ public:
+  WatchReactor(PolicyServiceImpl* service, uint64_t after_version)
+      : service_(service), sent_(after_version) {}
+
+  // Called once, after construction: registration for new versions, then the first write.
+  void Start() {
+    Ref();
+    service_->Register(this);
+    bool write = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      started_ = true;
+      if (auto latest = service_->store_->Latest(); latest != nullptr && latest->version > sent_) {
+        PrepareWriteLocked(latest);
+        write = true;
+      }
     }
+    if (write) {
+      StartWrite(message_.get());
+    } else {
+      Poke();
+    }
+    Unref();
+  }
+
+  void Poke() {
+    bool write = false;
+    grpc::Status finish;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!started_ || finished_) return;
+      if (service_->shutting_down_.load()) {
+        if (writing_) {
+          if (!pending_finish_) pending_finish_ = std::make_unique<grpc::Status>(kShuttingDown);
+          return;
+        }
+        finished_ = true;
+        finish = kShuttingDown;
+      } else {
+        if (writing_) return;
+        auto newer = service_->store_->WaitForNewer(sent_, absl::InfinitePast());
+        if (newer.empty()) return;
+        PrepareWriteLocked(newer.front());
+        write = true;
+      }
+    }
+    if (write) {
+      StartWrite(message_.get());
+    } else {
+      Finish(finish);
+    }
+  }
+
+  void OnWriteDone(bool ok) override {
+    grpc::Status finish;
+    bool finish_now = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      writing_ = false;
+      message_.reset();
+      if (!ok || pending_finish_) {
+        finished_ = true;
+        finish_now = true;
+        finish = pending_finish_ ? *pending_finish_
+                                 : grpc::Status(grpc::StatusCode::CANCELLED, "client left");
+      }
+    }
+    if (finish_now) {
+      Finish(finish);
+    } else {
+      Poke();
+    }
+  }
+
+  void OnCancel() override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (finished_) return;
+      const grpc::Status cancelled(grpc::StatusCode::CANCELLED, "cancelled");
+      if (writing_) {  // the write fails; OnWriteDone finishes
+        if (!pending_finish_) pending_finish_ = std::make_unique<grpc::Status>(cancelled);
+        return;
+      }
+      finished_ = true;
+    }
+    Finish(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"));
+  }
+
+  void OnDone() override {
+    service_->Unregister(this);
+    Unref();
+  }
+
+  void Ref() { refs_.fetch_add(1); }
+  void Unref() {
+    if (refs_.fetch_sub(1) == 1) delete this;
+  }
+
+ private:
+  void PrepareWriteLocked(const std::shared_ptr<const PublishedPolicy>& p) {
+    message_ = service_->MessageFor(p);
+    sent_ = p->version;
+    writing_ = true;
+  }
+
+  PolicyServiceImpl* const service_;
+  std::atomic<int> refs_{1};
+  std::mutex mu_;
+  uint64_t sent_;                                 // guarded by mu_
+  bool started_ = false;                          // guarded by mu_
+  bool writing_ = false;                          // guarded by mu_
+  bool finished_ = false;                         // guarded by mu_
+  std::unique_ptr<grpc::Status> pending_finish_;  // guarded by mu_
+  // The write in flight (shared by every stream: protobuf messages may be serialised from
+  // several threads at once); written under mu_ while !writing_.
+  std::shared_ptr<const rpl::v1::PolicyVersion> message_;
+};
+
+grpc::ServerWriteReactor<rpl::v1::PolicyVersion>* PolicyServiceImpl::WatchPolicies(
+    grpc::CallbackServerContext* context, const rpl::v1::WatchPoliciesRequest* request) {
+  auto* reactor = new WatchReactor(this, request->after_version());
+  if (grpc::Status s = NeedVehicleId(request->vehicle_id()); !s.ok()) {
+    reactor->Finish(s);  // OnDone unregisters (a no-op) and deletes it
+    return reactor;
+  }
+  if (shutting_down_.load()) {
+    reactor->Finish(kShuttingDown);
+    return reactor;
+  }
+  reactor->Start();
+  return reactor;
+}
+
+std::shared_ptr<const rpl::v1::PolicyVersion> PolicyServiceImpl::MessageFor(
+    const std::shared_ptr<const PublishedPolicy>& p) {
+  std::lock_guard<std::mutex> lock(messages_mu_);
+  for (const auto& [version, m] : messages_) {
+    if (version == p->version) return m;
+  }
+  auto m = std::make_shared<rpl::v1::PolicyVersion>();
+  ToProto(*p, true, m.get());
+  messages_.emplace_back(p->version, m);
+  if (messages_.size() > 4) messages_.erase(messages_.begin());  // a stream holds its own
+  return m;
+}
+
+void PolicyServiceImpl::Register(WatchReactor* r) {
+  std::call_once(dispatcher_once_, [this] { dispatcher_ = std::thread([this] { Dispatch(); }); });
+  std::lock_guard<std::mutex> lock(watch_mu_);
+  watchers_.insert(r);
+}
+
+void PolicyServiceImpl::Unregister(WatchReactor* r) {
+  std::lock_guard<std::mutex> lock(watch_mu_);
+  watchers_.erase(r);
+}
+
+void PolicyServiceImpl::Dispatch() {
+  uint64_t seen = store_->latest_version();
+  while (!stop_dispatcher_.load()) {
+    auto newer = store_->WaitForNewer(seen, absl::Now() + watch_poll_period_);
+    const bool shutting_down = shutting_down_.load();
+    if (!newer.empty()) seen = newer.back()->version;
+    if (!newer.empty() || shutting_down) {
+      // Wake every stream: a new version, or shutdown.
+      std::vector<WatchReactor*> open;
+      {
+        std::lock_guard<std::mutex> lock(watch_mu_);
+        for (WatchReactor* r : watchers_) {
+          r->Ref();
+          open.push_back(r);
+        }
+      }
+      for (WatchReactor* r : open) {
+        r->Poke();
+        r->Unref();
+      }
+    }
+    if (shutting_down) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    } else if (newer.empty() && store_->closed()) {
+      std::this_thread::sleep_for(absl::ToChronoMilliseconds(watch_poll_period_));
+    }
+  }
+}
+
+PolicyServiceImpl::~PolicyServiceImpl() {
+  stop_dispatcher_.store(true);
+  if (dispatcher_.joinable()) {
+    store_->Interrupt();
+    dispatcher_.join();
   }
 }
 

@@ -9,7 +9,11 @@
 #include <atomic>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <string>
+#include <thread>
+#include <utility>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
@@ -27,13 +31,20 @@ inline constexpr char kPolicyServiceName[] = "rpl.v1.PolicyService";
 void ToProto(const PublishedPolicy& p, bool with_weights, rpl::v1::PolicyVersion* out);
 
 // The service. Thread-safe (gRPC calls it from many threads). `store` must outlive it.
-class PolicyServiceImpl : public rpl::v1::PolicyService::Service {
+//
+// WatchPolicies is served by gRPC's callback API: an open stream holds no thread. One
+// dispatcher thread (started with the first stream) waits for new versions in the store and
+// wakes every open stream, which then writes what it has not sent yet. The unary methods are
+// synchronous.
+class PolicyServiceImpl : public rpl::v1::PolicyService::WithCallbackMethod_WatchPolicies<
+                              rpl::v1::PolicyService::Service> {
  public:
   // `watch_poll_period`: how often a WatchPolicies stream re-checks for cancellation and
   // shutdown while no new version arrives.
   explicit PolicyServiceImpl(PolicyStore* store,
                              absl::Duration watch_poll_period = absl::Milliseconds(100))
       : store_(store), watch_poll_period_(watch_poll_period) {}
+  ~PolicyServiceImpl() override;
 
   grpc::Status GetLatestPolicy(grpc::ServerContext* context,
                                const rpl::v1::GetLatestPolicyRequest* request,
@@ -43,9 +54,8 @@ class PolicyServiceImpl : public rpl::v1::PolicyService::Service {
   grpc::Status CheckForUpdate(grpc::ServerContext* context,
                               const rpl::v1::CheckForUpdateRequest* request,
                               rpl::v1::CheckForUpdateResponse* response) override;
-  grpc::Status WatchPolicies(grpc::ServerContext* context,
-                             const rpl::v1::WatchPoliciesRequest* request,
-                             grpc::ServerWriter<rpl::v1::PolicyVersion>* writer) override;
+  grpc::ServerWriteReactor<rpl::v1::PolicyVersion>* WatchPolicies(
+      grpc::CallbackServerContext* context, const rpl::v1::WatchPoliciesRequest* request) override;
   grpc::Status ListVersions(grpc::ServerContext* context,
                             const rpl::v1::ListVersionsRequest* request,
                             rpl::v1::ListVersionsResponse* response) override;
@@ -53,10 +63,31 @@ class PolicyServiceImpl : public rpl::v1::PolicyService::Service {
   // Makes open and future WatchPolicies calls end (UNAVAILABLE) within about a poll period.
   void BeginShutdown();
 
+  class WatchReactor;
+
  private:
+  friend class WatchReactor;
+  // Registers an open stream with the dispatcher (starting it on first use); Unregister is
+  // called from the stream's OnDone, before it is deleted.
+  void Register(WatchReactor* r);
+  void Unregister(WatchReactor* r);
+  void Dispatch();
+  // The message of version `p`, weights included, built once and shared by every stream.
+  std::shared_ptr<const rpl::v1::PolicyVersion> MessageFor(
+      const std::shared_ptr<const PublishedPolicy>& p);
+
   PolicyStore* const store_;
   const absl::Duration watch_poll_period_;
   std::atomic<bool> shutting_down_{false};
+  std::atomic<bool> stop_dispatcher_{false};
+
+  std::mutex watch_mu_;
+  std::set<WatchReactor*> watchers_;  // guarded by watch_mu_
+  // The last few versions' messages, oldest first; guarded by messages_mu_.
+  std::mutex messages_mu_;
+  std::vector<std::pair<uint64_t, std::shared_ptr<const rpl::v1::PolicyVersion>>> messages_;
+  std::once_flag dispatcher_once_;
+  std::thread dispatcher_;
 };
 
 struct PolicyServerOptions {
