@@ -32,6 +32,13 @@ namespace {
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
+// CPU seconds (user + system) of this process so far.
+double ProcessCpuSeconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_utime.tv_sec + u.ru_utime.tv_usec / 1e6 + u.ru_stime.tv_sec + u.ru_stime.tv_usec / 1e6;
+}
+
 double Ms(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
 
 double Percentile(std::vector<double> v, double q) {
@@ -310,15 +317,18 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
   const double initial_s = std::chrono::duration<double>(Clock::now() - start).count();
   std::vector<double> all_s, rollout_p99s, received_s, verify_ms;
   int64_t failed = 0, missing = 0;
-  std::vector<double> publish_ms;
+  std::vector<double> publish_ms, cpu_s, wall_s;
   bool ready = static_cast<int>(initial.size()) == o.clients;
   for (int r = 0; ready && r < o.rollouts; ++r) {
     std::this_thread::sleep_for(std::chrono::milliseconds(300));  // streams idle again
     const auto t0 = Clock::now();
+    const double cpu0 = ProcessCpuSeconds();
     auto published = store->Publish(policy);
     if (!published.ok()) break;
     publish_ms.push_back(Ms(Clock::now() - t0));
     auto got = verifier.WaitFor((*published)->version, o.clients, std::chrono::seconds(60));
+    cpu_s.push_back(ProcessCpuSeconds() - cpu0);
+    wall_s.push_back(std::chrono::duration<double>(Clock::now() - t0).count());
     missing += o.clients - static_cast<int64_t>(got.size());
     std::vector<double> s;
     for (const auto& d : got) {
@@ -355,6 +365,8 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
               {"rollout_initial_fetch_s", initial_s},
               {"rollout_initial_fetched", static_cast<int64_t>(initial.size())},
               {"publish_ms_each", publish_ms},
+              {"rollout_wall_s_each", wall_s},
+              {"rollout_cpu_s_each", cpu_s},
               {"verify_threads", threads},
               {"weights_bytes", latest ? static_cast<int64_t>(latest->weights.size()) : 0}};
 }
