@@ -344,7 +344,10 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
     all_s.insert(all_s.end(), s.begin(), s.end());
   }
   for (auto& w : watchers) w->Cancel();
-  for (auto& w : watchers) w->WaitDone(std::chrono::seconds(10));
+  for (auto& w : watchers) {
+    // A stream that did not end is left to gRPC (leaked) rather than deleted under it.
+    if (!w->WaitDone(std::chrono::seconds(10))) w.release();
+  }
   const auto latest = store->Latest();
   int64_t within_2s = 0;
   for (double s : all_s) within_2s += s <= 2.0;
