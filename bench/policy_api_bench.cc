@@ -17,6 +17,8 @@
 #include "absl/strings/str_cat.h"
 #include "actor/policy_client.h"
 #include "bench/child_process.h"
+#include "common/sha256.h"
+#include "policy/weights.h"
 #include "grpcpp/grpcpp.h"
 #include "learner/agent_eval.h"
 #include "learner/policy_service.h"
@@ -374,6 +376,29 @@ json RunRollout(const PolicyApiBenchOptions& o, Fleet& fleet, learner::PolicySto
               {"weights_bytes", latest ? static_cast<int64_t>(latest->weights.size()) : 0}};
 }
 
+// What one vehicle's verification of `p` costs, by part (mean of `reps`, after one warm-up).
+json VerifyBreakdown(const learner::PublishedPolicy& p, int reps) {
+  rpl::v1::PolicyVersion m;
+  learner::ToProto(p, true, &m);
+  auto time_ms = [&](auto&& f) {
+    f();
+    const auto t0 = Clock::now();
+    for (int i = 0; i < reps; ++i) f();
+    return Ms(Clock::now() - t0) / reps;
+  };
+  volatile uint64_t sink = 0;
+  const double sha = time_ms([&] { sink = sink + Sha256Hex(m.weights()).size(); });
+  const double fnv = time_ms([&] { sink = sink + policy::Fnv1a64(m.weights()); });
+  const double parse =
+      time_ms([&] { sink = sink + policy::ParseWeights(m.weights(), "bench").ok(); });
+  const double verify =
+      time_ms([&] { sink = sink + actor::VerifyPolicyVersion(m).ok(); });
+  return json{{"verify_sha256_ms", sha},
+              {"verify_fnv1a_checksum_ms", fnv},
+              {"verify_parse_ms_incl_checksum", parse},
+              {"verify_total_ms", verify}};
+}
+
 }  // namespace
 
 absl::Status PolicyApiBenchOptions::Validate() const {
@@ -426,6 +451,7 @@ absl::StatusOr<json> RunPolicyApiBench(const PolicyApiBenchOptions& options) {
             {"weights_bytes", static_cast<int64_t>((*v1)->weights.size())},
             {"store", o.memory_store ? "memory" : "directory"},
             {"cores", std::thread::hardware_concurrency()}};
+  j.update(VerifyBreakdown(**v1, 20));
   absl::Status failure;
   {
     Fleet fleet = Connect((*server)->address(), channels, o.client_window_kb, o.client_max_frame_kb);
