@@ -3,6 +3,8 @@
 #include <array>
 #include <chrono>
 #include <cstdio>
+#include <thread>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "common/metrics.h"
@@ -10,6 +12,41 @@
 #include "grpcpp/health_check_service_interface.h"
 
 namespace rpl::learner {
+namespace {
+
+rpl::v1::AgentKind ToProtoKind(policy::AgentKind k) {
+  return k == policy::AgentKind::kRl ? rpl::v1::AGENT_KIND_RL : rpl::v1::AGENT_KIND_RPL;
+}
+
+grpc::Status ToGrpc(const absl::Status& s) {
+  return grpc::Status(static_cast<grpc::StatusCode>(s.code()), std::string(s.message()));
+}
+
+grpc::Status NeedVehicleId(const std::string& vehicle_id) {
+  if (vehicle_id.empty()) {
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "vehicle_id is empty");
+  }
+  return grpc::Status::OK;
+}
+
+const grpc::Status kNothingPublished(grpc::StatusCode::NOT_FOUND,
+                                     "no policy version has been published yet");
+const grpc::Status kShuttingDown(grpc::StatusCode::UNAVAILABLE,
+                                 "the policy server is shutting down");
+
+}  // namespace
+
+void ToProto(const PublishedPolicy& p, bool with_weights, rpl::v1::PolicyVersion* out) {
+  out->Clear();
+  out->set_version(p.version);
+  out->set_create_time_unix_ms(p.create_time_unix_ms);
+  out->set_agent_kind(ToProtoKind(p.kind));
+  for (int64_t n : p.layer_sizes) out->add_layer_sizes(n);
+  out->set_weights_sha256(p.weights_sha256);
+  if (with_weights) out->set_weights(p.weights);
+  out->set_residual_active(p.residual_active);
+  out->set_weights_size_bytes(p.weights.size());
+}
 
 // The series of one registry; thread-safe (prometheus-cpp metrics are).
 class PolicyApiMetrics {
@@ -63,42 +100,6 @@ class PolicyApiMetrics {
   std::array<prometheus::Histogram*, kNumMethods> duration_{};
 };
 
-namespace {
-
-rpl::v1::AgentKind ToProtoKind(policy::AgentKind k) {
-  return k == policy::AgentKind::kRl ? rpl::v1::AGENT_KIND_RL : rpl::v1::AGENT_KIND_RPL;
-}
-
-grpc::Status ToGrpc(const absl::Status& s) {
-  return grpc::Status(static_cast<grpc::StatusCode>(s.code()), std::string(s.message()));
-}
-
-grpc::Status NeedVehicleId(const std::string& vehicle_id) {
-  if (vehicle_id.empty()) {
-    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "vehicle_id is empty");
-  }
-  return grpc::Status::OK;
-}
-
-const grpc::Status kNothingPublished(grpc::StatusCode::NOT_FOUND,
-                                     "no policy version has been published yet");
-const grpc::Status kShuttingDown(grpc::StatusCode::UNAVAILABLE,
-                                 "the policy server is shutting down");
-
-}  // namespace
-
-void ToProto(const PublishedPolicy& p, bool with_weights, rpl::v1::PolicyVersion* out) {
-  out->Clear();
-  out->set_version(p.version);
-  out->set_create_time_unix_ms(p.create_time_unix_ms);
-  out->set_agent_kind(ToProtoKind(p.kind));
-  for (int64_t n : p.layer_sizes) out->add_layer_sizes(n);
-  out->set_weights_sha256(p.weights_sha256);
-  if (with_weights) out->set_weights(p.weights);
-  out->set_residual_active(p.residual_active);
-  out->set_weights_size_bytes(p.weights.size());
-}
-
 PolicyServiceImpl::PolicyServiceImpl(PolicyStore* store, absl::Duration watch_poll_period,
                                      prometheus::Registry* metrics_registry)
     : store_(store), watch_poll_period_(watch_poll_period) {
@@ -109,8 +110,6 @@ PolicyServiceImpl::PolicyServiceImpl(PolicyStore* store, absl::Duration watch_po
     std::fprintf(stderr, "policy service: no metrics: %s\n", e.what());
   }
 }
-
-PolicyServiceImpl::~PolicyServiceImpl() = default;
 
 grpc::Status PolicyServiceImpl::GetLatestPolicy(grpc::ServerContext* context,
                                                 const rpl::v1::GetLatestPolicyRequest* request,
@@ -143,20 +142,6 @@ grpc::Status PolicyServiceImpl::CheckForUpdate(grpc::ServerContext* context,
   if (metrics_) {
     metrics_->Record(PolicyApiMetrics::kCheckForUpdate, start, s,
                      s.ok() ? response->ByteSizeLong() : 0);
-  }
-  return s;
-}
-
-grpc::Status PolicyServiceImpl::WatchPolicies(grpc::ServerContext* context,
-                                              const rpl::v1::WatchPoliciesRequest* request,
-                                              grpc::ServerWriter<rpl::v1::PolicyVersion>* writer) {
-  const auto start = std::chrono::steady_clock::now();
-  uint64_t bytes = 0;
-  if (metrics_) metrics_->watchers().Increment();
-  grpc::Status s = DoWatchPolicies(context, request, writer, &bytes);
-  if (metrics_) {
-    metrics_->watchers().Decrement();
-    metrics_->Record(PolicyApiMetrics::kWatchPolicies, start, s, bytes);
   }
   return s;
 }
@@ -202,30 +187,227 @@ grpc::Status PolicyServiceImpl::DoCheckForUpdate(const rpl::v1::CheckForUpdateRe
   return grpc::Status::OK;
 }
 
-grpc::Status PolicyServiceImpl::DoWatchPolicies(grpc::ServerContext* context,
-                                                const rpl::v1::WatchPoliciesRequest* request,
-                                                grpc::ServerWriter<rpl::v1::PolicyVersion>* writer,
-                                                uint64_t* bytes_sent) {
-  if (grpc::Status s = NeedVehicleId(request->vehicle_id()); !s.ok()) return s;
-  uint64_t sent = request->after_version();
-  rpl::v1::PolicyVersion msg;
-  // The current version first, then each new one.
-  if (auto latest = store_->Latest(); latest != nullptr && latest->version > sent) {
-    ToProto(*latest, true, &msg);
-    if (!writer->Write(msg)) return grpc::Status(grpc::StatusCode::CANCELLED, "client left");
-    *bytes_sent += msg.ByteSizeLong();
-    sent = latest->version;
+
+// One open WatchPolicies stream: sends the current version first (when newer than the
+// request's after_version), then every newer version, oldest first, one write at a time.
+// Poke() (from the dispatcher or after a write) writes the next version if there is one and no
+// write is in flight, or finishes the stream at shutdown. gRPC calls (StartWrite, Finish) are
+// made outside the reactor's lock, since a reaction may run inline. Reference-counted: OnDone
+// drops gRPC's reference, the dispatcher holds one while it pokes; the last one deletes it.
+class PolicyServiceImpl::WatchReactor : public grpc::ServerWriteReactor<rpl::v1::PolicyVersion> {
+ public:
+  WatchReactor(PolicyServiceImpl* service, uint64_t after_version)
+      : service_(service), sent_(after_version), start_(std::chrono::steady_clock::now()) {
+    if (service_->metrics_) service_->metrics_->watchers().Increment();
   }
-  while (true) {
-    if (shutting_down_.load()) return kShuttingDown;
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-    for (const auto& p : store_->WaitForNewer(sent, absl::Now() + watch_poll_period_)) {
-      if (shutting_down_.load()) return kShuttingDown;
-      ToProto(*p, true, &msg);
-      if (!writer->Write(msg)) return grpc::Status(grpc::StatusCode::CANCELLED, "client left");
-      *bytes_sent += msg.ByteSizeLong();
-      sent = p->version;
+
+  // Finish(status), remembering the status for the metrics.
+  void FinishWith(const grpc::Status& status) {
+    {
+      std::lock_guard<std::mutex> lock(status_mu_);
+      final_status_ = status;
     }
+    Finish(status);
+  }
+
+  // Called once, after construction: registration for new versions, then the first write.
+  void Start() {
+    Ref();
+    service_->Register(this);
+    bool write = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      started_ = true;
+      if (auto latest = service_->store_->Latest(); latest != nullptr && latest->version > sent_) {
+        PrepareWriteLocked(latest);
+        write = true;
+      }
+    }
+    if (write) {
+      StartWrite(message_.get());
+    } else {
+      Poke();
+    }
+    Unref();
+  }
+
+  void Poke() {
+    bool write = false;
+    grpc::Status finish;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!started_ || finished_) return;
+      if (service_->shutting_down_.load()) {
+        if (writing_) {
+          if (!pending_finish_) pending_finish_ = std::make_unique<grpc::Status>(kShuttingDown);
+          return;
+        }
+        finished_ = true;
+        finish = kShuttingDown;
+      } else {
+        if (writing_) return;
+        auto newer = service_->store_->WaitForNewer(sent_, absl::InfinitePast());
+        if (newer.empty()) return;
+        PrepareWriteLocked(newer.front());
+        write = true;
+      }
+    }
+    if (write) {
+      StartWrite(message_.get());
+    } else {
+      FinishWith(finish);
+    }
+  }
+
+  void OnWriteDone(bool ok) override {
+    grpc::Status finish;
+    bool finish_now = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      writing_ = false;
+      message_.reset();
+      if (!ok || pending_finish_) {
+        finished_ = true;
+        finish_now = true;
+        finish = pending_finish_ ? *pending_finish_
+                                 : grpc::Status(grpc::StatusCode::CANCELLED, "client left");
+      }
+    }
+    if (finish_now) {
+      FinishWith(finish);
+    } else {
+      Poke();
+    }
+  }
+
+  void OnCancel() override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (finished_) return;
+      const grpc::Status cancelled(grpc::StatusCode::CANCELLED, "cancelled");
+      if (writing_) {  // the write fails; OnWriteDone finishes
+        if (!pending_finish_) pending_finish_ = std::make_unique<grpc::Status>(cancelled);
+        return;
+      }
+      finished_ = true;
+    }
+    FinishWith(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"));
+  }
+
+  void OnDone() override {
+    if (service_->metrics_) {
+      service_->metrics_->watchers().Decrement();
+      std::lock_guard<std::mutex> lock(status_mu_);
+      service_->metrics_->Record(PolicyApiMetrics::kWatchPolicies, start_, final_status_,
+                                 bytes_sent_);
+    }
+    service_->Unregister(this);
+    Unref();
+  }
+
+  void Ref() { refs_.fetch_add(1); }
+  void Unref() {
+    if (refs_.fetch_sub(1) == 1) delete this;
+  }
+
+ private:
+  void PrepareWriteLocked(const std::shared_ptr<const PublishedPolicy>& p) {
+    message_ = service_->MessageFor(p);
+    bytes_sent_ += message_->ByteSizeLong();
+    sent_ = p->version;
+    writing_ = true;
+  }
+
+  PolicyServiceImpl* const service_;
+  std::atomic<int> refs_{1};
+  std::mutex mu_;
+  uint64_t sent_;                                 // guarded by mu_
+  bool started_ = false;                          // guarded by mu_
+  bool writing_ = false;                          // guarded by mu_
+  bool finished_ = false;                         // guarded by mu_
+  std::unique_ptr<grpc::Status> pending_finish_;  // guarded by mu_
+  // The write in flight (shared by every stream: protobuf messages may be serialised from
+  // several threads at once); written under mu_ while !writing_.
+  std::shared_ptr<const rpl::v1::PolicyVersion> message_;
+  const std::chrono::steady_clock::time_point start_;
+  uint64_t bytes_sent_ = 0;  // guarded by mu_ (read in OnDone, after the last write)
+  std::mutex status_mu_;
+  grpc::Status final_status_;  // guarded by status_mu_
+};
+
+grpc::ServerWriteReactor<rpl::v1::PolicyVersion>* PolicyServiceImpl::WatchPolicies(
+    grpc::CallbackServerContext* context, const rpl::v1::WatchPoliciesRequest* request) {
+  auto* reactor = new WatchReactor(this, request->after_version());
+  if (grpc::Status s = NeedVehicleId(request->vehicle_id()); !s.ok()) {
+    reactor->FinishWith(s);  // OnDone unregisters (a no-op) and deletes it
+    return reactor;
+  }
+  if (shutting_down_.load()) {
+    reactor->FinishWith(kShuttingDown);
+    return reactor;
+  }
+  reactor->Start();
+  return reactor;
+}
+
+std::shared_ptr<const rpl::v1::PolicyVersion> PolicyServiceImpl::MessageFor(
+    const std::shared_ptr<const PublishedPolicy>& p) {
+  std::lock_guard<std::mutex> lock(messages_mu_);
+  for (const auto& [version, m] : messages_) {
+    if (version == p->version) return m;
+  }
+  auto m = std::make_shared<rpl::v1::PolicyVersion>();
+  ToProto(*p, true, m.get());
+  messages_.emplace_back(p->version, m);
+  if (messages_.size() > 4) messages_.erase(messages_.begin());  // a stream holds its own
+  return m;
+}
+
+void PolicyServiceImpl::Register(WatchReactor* r) {
+  std::call_once(dispatcher_once_, [this] { dispatcher_ = std::thread([this] { Dispatch(); }); });
+  std::lock_guard<std::mutex> lock(watch_mu_);
+  watchers_.insert(r);
+}
+
+void PolicyServiceImpl::Unregister(WatchReactor* r) {
+  std::lock_guard<std::mutex> lock(watch_mu_);
+  watchers_.erase(r);
+}
+
+void PolicyServiceImpl::Dispatch() {
+  uint64_t seen = store_->latest_version();
+  while (!stop_dispatcher_.load()) {
+    auto newer = store_->WaitForNewer(seen, absl::Now() + watch_poll_period_);
+    const bool shutting_down = shutting_down_.load();
+    if (!newer.empty()) seen = newer.back()->version;
+    if (!newer.empty() || shutting_down) {
+      // Wake every stream: a new version, or shutdown.
+      std::vector<WatchReactor*> open;
+      {
+        std::lock_guard<std::mutex> lock(watch_mu_);
+        for (WatchReactor* r : watchers_) {
+          r->Ref();
+          open.push_back(r);
+        }
+      }
+      for (WatchReactor* r : open) {
+        r->Poke();
+        r->Unref();
+      }
+    }
+    if (shutting_down) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    } else if (newer.empty() && store_->closed()) {
+      std::this_thread::sleep_for(absl::ToChronoMilliseconds(watch_poll_period_));
+    }
+  }
+}
+
+PolicyServiceImpl::~PolicyServiceImpl() {
+  stop_dispatcher_.store(true);
+  if (dispatcher_.joinable()) {
+    store_->Interrupt();
+    dispatcher_.join();
   }
 }
 
