@@ -154,7 +154,11 @@ struct ActorMetrics {
                 .Add({})),
         steps_per_second(GaugeFamily(r, "rpl_actor_steps_per_second",
                                      "Vehicle steps per second of wall time, all vehicles")
-                             .Add({})) {}
+                             .Add({})),
+        backpressure_waits(&CounterFamily(r, "rpl_actor_experience_backpressure_waits_total",
+                                          "Experience writes that blocked for the writer's "
+                                          "max_blocking because the replay service was behind")
+                                .Add({})) {}
 
   prometheus::Family<prometheus::Gauge>& cycle_mpg;
   prometheus::Family<prometheus::Gauge>& running_mpg;
@@ -168,6 +172,7 @@ struct ActorMetrics {
   prometheus::Counter& rejects;
   prometheus::Gauge& actor_version;
   prometheus::Gauge& steps_per_second;
+  prometheus::Counter* backpressure_waits;
 };
 
 // What one vehicle has done so far.
@@ -433,6 +438,8 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   PrintLine(print, absl::StrCat("metrics on ", (*metrics_server)->address()));
 
   ExperienceWriterOptions wo;
+  // A write blocked by back-pressure returns after a second, so that a stop is seen soon.
+  wo.max_blocking = absl::Seconds(1);
   wo.domain_id = config.domain_id;
   wo.topic = config.topic;
   wo.chunk_steps = config.chunk_steps;
@@ -483,7 +490,14 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
 
   auto add_experience = [&](int i) -> absl::Status {
     VehicleState& v = vehicles[i];
-    if (absl::Status s = (*writer)->Add(v.id, v.episode, version, record); !s.ok()) return s;
+    absl::Status s = (*writer)->Add(v.id, v.episode, version, record);
+    // Back-pressure: the replay service is behind (its rate limiter waits for the learner).
+    // The vehicles wait with it until the pending chunks are written, or until stopped.
+    while (absl::IsDeadlineExceeded(s) && !Stopped(stop)) {
+      metrics.backpressure_waits->Increment();
+      s = (*writer)->WritePending();
+    }
+    if (!s.ok() && !absl::IsDeadlineExceeded(s)) return s;
     const uint64_t published = (*writer)->next_step(v.id);
     v.experience_total->Increment(static_cast<double>(published - v.reported_experience_steps));
     v.reported_experience_steps = published;
@@ -618,7 +632,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
       v.accel_rmse->Set(m.accel_rmse_mps2);
       v.shifts_total->Increment(m.shifts);
       PrintLine(print,
-                absl::StrFormat("episode %s %d %s mpg %.3f accel_rmse_mps2 %.4f shifts %d "
+                absl::StrFormat("episode %s %d %s mpg %.5f accel_rmse_mps2 %.4f shifts %d "
                                 "policy_version %d",
                                 v.id, v.episode, k, m.mpg, m.accel_rmse_mps2, m.shifts, version));
       VehicleTelemetryRecord t;

@@ -95,8 +95,9 @@ absl::Status ExperienceWriter::Add(const std::string& vehicle_id, uint64_t episo
         absl::StrCat("vehicle id '", vehicle_id, "' has to be 1..", kMaxVehicleIdBytes, " bytes"));
   }
   Buffer& b = buffers_[vehicle_id];
+  absl::Status written;
   if (!b.steps.empty() && (b.episode != episode || b.policy_version != policy_version)) {
-    if (absl::Status s = WriteBuffer(vehicle_id, &b); !s.ok()) return s;
+    written = WriteBuffer(vehicle_id, &b);  // the buffer is pending now, written or not
   }
   if (b.steps.empty()) {
     b.episode = episode;
@@ -104,6 +105,7 @@ absl::Status ExperienceWriter::Add(const std::string& vehicle_id, uint64_t episo
   }
   b.steps.push_back(step);
   ++b.next_step;
+  if (!written.ok()) return written;
   if (step.done || static_cast<int>(b.steps.size()) >= options_.chunk_steps) {
     return WriteBuffer(vehicle_id, &b);
   }
@@ -111,6 +113,7 @@ absl::Status ExperienceWriter::Add(const std::string& vehicle_id, uint64_t episo
 }
 
 absl::Status ExperienceWriter::Flush() {
+  if (absl::Status s = WritePending(); !s.ok()) return s;
   for (auto& [id, b] : buffers_) {
     if (b.steps.empty()) continue;
     if (absl::Status s = WriteBuffer(id, &b); !s.ok()) return s;
@@ -126,9 +129,18 @@ absl::Status ExperienceWriter::WriteBuffer(const std::string& vehicle_id, Buffer
   chunk.first_step = b->next_step - b->steps.size();
   chunk.steps = std::move(b->steps);
   b->steps.clear();
-  absl::Status s = WriteChunk(chunk);
-  if (!s.ok()) b->steps = std::move(chunk.steps);  // kept for a later try
-  return s;
+  pending_.push_back(std::move(chunk));
+  return WritePending();
+}
+
+absl::Status ExperienceWriter::WritePending() {
+  while (!pending_.empty()) {
+    absl::Status s = WriteChunk(pending_.front());
+    if (absl::IsInvalidArgument(s)) pending_.pop_front();  // it can never be written
+    if (!s.ok()) return s;
+    pending_.pop_front();
+  }
+  return absl::OkStatus();
 }
 
 absl::Status ExperienceWriter::WriteChunk(const ExperienceChunkRecord& chunk) {
@@ -181,7 +193,13 @@ absl::Status ExperienceWriter::WriteChunk(const ExperienceChunkRecord& chunk) {
   sample.steps._maximum = sample.steps._length = static_cast<uint32_t>(steps.size());
   sample.steps._buffer = steps.data();
   sample.steps._release = false;
-  if (dds_return_t rc = dds_write(writer_, &sample); rc < 0) return DdsError("dds_write", rc);
+  if (dds_return_t rc = dds_write(writer_, &sample); rc == DDS_RETCODE_TIMEOUT) {
+    return absl::DeadlineExceededError(
+        absl::StrCat("dds_write blocked for ", absl::FormatDuration(options_.max_blocking),
+                     ": the replay service is behind (back-pressure)"));
+  } else if (rc < 0) {
+    return DdsError("dds_write", rc);
+  }
   ++chunks_written_;
   steps_written_ += static_cast<int64_t>(steps.size());
   return absl::OkStatus();

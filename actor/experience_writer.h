@@ -18,6 +18,7 @@
 
 #include <array>
 #include <cstdint>
+#include <deque>
 #include <map>
 #include <memory>
 #include <string>
@@ -84,12 +85,20 @@ class ExperienceWriter {
   ~ExperienceWriter();
 
   // Buffers one step of `vehicle_id` (1..64 bytes) and writes a chunk when one is complete (see
-  // above). The step gets the vehicle's next step number. Errors: InvalidArgument (bad vehicle
-  // id), DeadlineExceeded (no reader matched within match_timeout; the step stays buffered),
-  // Unavailable (the write failed).
+  // above). The step gets the vehicle's next step number and is kept whatever happens: a
+  // complete chunk that cannot be written now stays pending, in order, for WritePending(),
+  // Flush() or the next Add(). Errors: InvalidArgument (bad vehicle id; the step is not taken),
+  // DeadlineExceeded (no reader matched within match_timeout, or a write blocked for
+  // max_blocking because the readers are behind: back-pressure), Unavailable (the write
+  // failed).
   absl::Status Add(const std::string& vehicle_id, uint64_t episode, uint64_t policy_version,
                    const ExperienceStepRecord& step);
-  // Writes every vehicle's buffered steps as (short) chunks. Errors as Add().
+  // Writes the pending chunks, oldest first. Errors as Add(); what is not written stays pending.
+  absl::Status WritePending();
+  // True while complete chunks wait to be written.
+  bool has_pending() const { return !pending_.empty(); }
+  // Writes the pending chunks, then every vehicle's buffered steps as (short) chunks. Errors as
+  // Add().
   absl::Status Flush();
   // Writes `chunk` exactly as given (its numbering included), bypassing the buffers; waits for
   // the first match as Add(). Errors: InvalidArgument (a vehicle id over 64 bytes, no steps or
@@ -124,6 +133,7 @@ class ExperienceWriter {
   int32_t participant_ = 0, topic_ = 0, writer_ = 0;
   bool matched_once_ = false;
   std::map<std::string, Buffer> buffers_;
+  std::deque<ExperienceChunkRecord> pending_;  // complete chunks not written yet, in order
   int64_t chunks_written_ = 0, steps_written_ = 0;
 };
 

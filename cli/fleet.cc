@@ -552,18 +552,28 @@ absl::Status RunFleet(const FleetOptions& options) {
                   sig == SIGINT ? "SIGINT" : "SIGTERM", prometheus ? ", prometheus" : "");
       break;
     }
+    // An actor that finished its drives (max_episodes) exits 0; once all have, the fleet
+    // stops. Any other exit is an error.
     std::vector<Process*> all = {replay.get(), learner.get()};
     for (auto& a : actors) all.push_back(a.get());
     if (prometheus) all.push_back(prometheus.get());
+    int finished_actors = 0;
     for (Process* p : all) {
-      if (!p->Alive()) {
-        result = absl::AbortedError(absl::StrCat(p->name(), " exited (", p->DescribeExit(),
-                                                 "); see ", p->err_path(), ": ",
-                                                 Process::LastLines(p->err_path(), 5)));
-        break;
+      if (p->Alive()) continue;
+      if (p->ExitCode() == 0 && p->name().rfind("actor-", 0) == 0) {
+        ++finished_actors;
+        continue;
       }
+      result = absl::AbortedError(absl::StrCat(p->name(), " exited (", p->DescribeExit(),
+                                               "); see ", p->err_path(), ": ",
+                                               Process::LastLines(p->err_path(), 5)));
+      break;
     }
     if (!result.ok()) break;
+    if (finished_actors == static_cast<int>(actors.size())) {
+      std::printf("rpl fleet: every actor finished its drives, stopping\n");
+      break;
+    }
     if (absl::Now() >= next_progress) {
       std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
       std::fflush(stdout);

@@ -97,6 +97,10 @@ absl::Status IngestOptions::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("discount (", discount, ") has to be in (0, 1]"));
   }
+  if (max_pending_chunks < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("max_pending_chunks (", max_pending_chunks, ") has to be >= 1"));
+  }
   if (max_samples_per_take < 1) {
     return absl::InvalidArgumentError(
         absl::StrCat("max_samples_per_take (", max_samples_per_take, ") has to be >= 1"));
@@ -130,6 +134,8 @@ absl::Status ExperienceIngest::Init() {
       !st.ok()) {
     return st;
   }
+  dds_qset_resource_limits(qos, options_.max_pending_chunks, DDS_LENGTH_UNLIMITED,
+                           DDS_LENGTH_UNLIMITED);
   reader_ = dds_create_reader(participant_, topic_, qos, nullptr);
   dds_delete_qos(qos);
   if (reader_ < 0) return DdsError("dds_create_reader", reader_);

@@ -78,6 +78,11 @@ struct IngestOptions {
   double discount = 0.99;
   // Most samples taken from the reader at once, >= 1. Default 64.
   int max_samples_per_take = 64;
+  // Most chunks the DDS reader holds that the ingest has not taken yet, >= 1. When the ingest
+  // falls behind (a table insert waits for the rate limiter), the reader refuses further
+  // chunks, reliable delivery makes the writers resend them, and their writes block: the
+  // back-pressure that slows the vehicles to the learner's pace. Default 1024.
+  int max_pending_chunks = 1024;
 
   // InvalidArgument naming the first bad field and its value.
   absl::Status Validate() const;

@@ -40,6 +40,7 @@ struct ReplayConfig {
   std::string metrics_address = "127.0.0.1:0";  // empty: no metrics endpoint
   int domain_id = 0;
   std::string topic = "rpl_experience";
+  int max_pending_chunks = 1024;
   std::string agent = "rpl";  // rl: 4 observation floats, rpl: 6
   int sequence_length = 16;
   double discount = 0.99;
@@ -69,6 +70,7 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   YamlSection dds = root.Section("dds");
   dds.Read("domain_id", &c.domain_id);
   dds.Read("topic", &c.topic);
+  dds.Read("max_pending_chunks", &c.max_pending_chunks);
   root.Read("agent", &c.agent);
   root.Read("sequence_length", &c.sequence_length);
   root.Read("discount", &c.discount);
@@ -95,6 +97,9 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
     return Bad(dds, "domain_id", absl::StrCat(c.domain_id, " is outside 0..230"));
   }
   if (c.topic.empty()) return Bad(dds, "topic", "is empty");
+  if (c.max_pending_chunks < 1) {
+    return Bad(dds, "max_pending_chunks", absl::StrCat(c.max_pending_chunks, " has to be >= 1"));
+  }
   if (c.agent != "rl" && c.agent != "rpl") {
     return Bad(root, "agent", absl::StrCat("'", c.agent, "' is neither rl nor rpl"));
   }
@@ -188,6 +193,7 @@ int Run(const std::string& config_path) {
   IngestOptions io;
   io.domain_id = c.domain_id;
   io.topic = c.topic;
+  io.max_pending_chunks = c.max_pending_chunks;
   io.obs_size = c.obs_size();
   io.sequence_length = c.sequence_length;
   io.discount = c.discount;

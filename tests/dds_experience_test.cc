@@ -13,7 +13,9 @@
 #include <map>
 #include <memory>
 #include <set>
+#include <atomic>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "absl/time/time.h"
@@ -370,6 +372,72 @@ TEST_F(DdsExperienceTest, WaitsForTheRateLimiterAndStillStopsPromptly) {
   EXPECT_EQ(counters.chunks_received, 1);
   EXPECT_EQ(counters.sequences_inserted, 2);
   EXPECT_EQ(counters.insert_failures, 1);
+}
+
+// Back-pressure: with the table's inserts held back by the rate limiter and a small reader
+// cache, the writer's writes block and return DeadlineExceeded, every step stays with the
+// writer, and once the learner samples again everything arrives, in order, once.
+TEST_F(DdsExperienceTest, BackPressureBlocksTheWriterAndLosesNothing) {
+  replay::TableOptions topt;
+  topt.spec = {4, kObsSize + 5};
+  topt.max_size = 100000;
+  topt.rate_limiter.samples_per_insert = 1.0;
+  topt.rate_limiter.error_buffer = 2.0;
+  auto table = replay::Table::Create(topt);
+  ASSERT_TRUE(table.ok()) << table.status();
+  table_ = std::move(*table);
+  IngestOptions io;
+  io.domain_id = domain_id_;
+  io.topic = topic_;
+  io.sequence_length = 4;
+  io.max_pending_chunks = 4;
+  auto ingest = ExperienceIngest::Create(io, table_.get());
+  ASSERT_TRUE(ingest.ok()) << ingest.status();
+  ingest_ = std::move(*ingest);
+  ExperienceWriterOptions wo;
+  wo.domain_id = domain_id_;
+  wo.topic = topic_;
+  wo.chunk_steps = 10;
+  wo.max_blocking = absl::Milliseconds(200);
+  auto writer = ExperienceWriter::Create(wo);
+  ASSERT_TRUE(writer.ok());
+  writer_ = std::move(*writer);
+
+  int t = 0;
+  absl::Status s;
+  const absl::Time deadline = absl::Now() + absl::Seconds(20);
+  for (; t < 200000 && absl::Now() < deadline; ++t) {
+    s = writer_->Add("truck", 0, 1, MakeStep(1, t, false));
+    if (!s.ok()) break;
+  }
+  ASSERT_TRUE(absl::IsDeadlineExceeded(s)) << "no back-pressure after " << t << " steps: " << s;
+  EXPECT_TRUE(writer_->has_pending());
+  const uint64_t taken = writer_->next_step("truck");
+  EXPECT_EQ(taken, static_cast<uint64_t>(t + 1));
+  // The learner samples: inserts go on, and with them the writes.
+  std::atomic<bool> sampling{true};
+  std::thread learner([&] {
+    while (sampling.load()) {
+      if (!table_->Sample(1, absl::Milliseconds(50)).ok()) absl::SleepFor(absl::Milliseconds(1));
+    }
+  });
+  absl::Status flushed;
+  const absl::Time until = absl::Now() + absl::Seconds(30);
+  do {
+    flushed = writer_->Flush();
+  } while (absl::IsDeadlineExceeded(flushed) && absl::Now() < until);
+  EXPECT_TRUE(flushed.ok()) << flushed;
+  EXPECT_TRUE(writer_->WaitForAcks(absl::Seconds(10)).ok());
+  const absl::Time wait = absl::Now() + absl::Seconds(10);
+  while (ingest_->counters().steps_accepted < static_cast<int64_t>(taken) && absl::Now() < wait) {
+    absl::SleepFor(absl::Milliseconds(10));
+  }
+  sampling.store(false);
+  learner.join();
+  const replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.steps_accepted, static_cast<int64_t>(taken));
+  EXPECT_EQ(c.missing_steps, 0);
+  EXPECT_EQ(c.duplicate_steps, 0);
 }
 
 // Writer and ingest in two processes: the samples cross the loopback network (within one

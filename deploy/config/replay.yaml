@@ -14,6 +14,10 @@ dds:
   domain_id: 0
   # Topic of the ExperienceChunk samples (proto/dds/experience.idl).
   topic: rpl_experience
+  # Most chunks the DDS reader holds before the ingest takes them, >= 1. When the table's rate
+  # limiter holds inserts back, the reader refuses more, reliable delivery makes the actors
+  # resend, and their writes block: back-pressure that paces the vehicles to the learner.
+  max_pending_chunks: 1024
 
 # The agent whose experience is stored: rpl (6 observation floats) or rl (4). A row holds the
 # observation plus 5 floats (torque, gear, reward, discount, log-probability).
