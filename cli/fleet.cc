@@ -36,6 +36,22 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// The Cyclone DDS configuration of a fleet on one host (../shared/STACK.md): loopback only.
+constexpr char kLoopbackDdsConfig[] = R"(<CycloneDDS xmlns="https://cdds.io/config">
+  <Domain Id="any">
+    <General>
+      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
+      <AllowMulticast>false</AllowMulticast>
+    </General>
+    <Discovery>
+      <ParticipantIndex>auto</ParticipantIndex>
+      <MaxAutoParticipantIndex>50</MaxAutoParticipantIndex>
+      <Peers><Peer address="127.0.0.1"/></Peers>
+    </Discovery>
+  </Domain>
+</CycloneDDS>
+)";
+
 // One child process: stdout and stderr in log files, its own process group.
 class Process {
  public:
@@ -384,6 +400,14 @@ absl::Status RunFleet(const FleetOptions& options) {
     }
   }
 
+  // DDS on loopback (no multicast, peers on 127.0.0.1, room for 50 participants), unless the
+  // caller points CYCLONEDDS_URI somewhere.
+  if (std::getenv("CYCLONEDDS_URI") == nullptr) {
+    const fs::path dds = out / "config" / "cyclonedds.xml";
+    std::ofstream(dds) << kLoopbackDdsConfig;
+    setenv("CYCLONEDDS_URI", absl::StrCat("file://", fs::absolute(dds).string()).c_str(), 1);
+  }
+
   // Block the stop signals; the main loop waits for them (children get the default back).
   sigset_t stop;
   sigemptyset(&stop);
@@ -580,8 +604,10 @@ absl::Status RunFleet(const FleetOptions& options) {
       next_progress += absl::Seconds(options.progress_period_s);
     }
   }
-  // The last figures before the stop, then the orderly stop.
-  std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
+  // The last figures before the stop (unless just printed), then the orderly stop.
+  if (absl::Now() - (next_progress - absl::Seconds(options.progress_period_s)) > absl::Seconds(1)) {
+    std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
+  }
   std::fflush(stdout);
   const std::vector<std::string> unclean = stop_all();
   pthread_sigmask(SIG_SETMASK, &old, nullptr);

@@ -10,7 +10,8 @@
 // terminal's Ctrl-C reaches only the launcher, which then stops the children in the order that
 // loses nothing: actors (they flush their experience), learner (checkpoint), replay
 // (checkpoint), Prometheus. A child that exits on its own stops the fleet with an error naming
-// it and its log. Logs: OUT/logs/<name>.out and .err. Addresses: OUT/fleet.json.
+// it and its log. Logs: OUT/logs/<name>.out and .err. Addresses: OUT/fleet.json. Without
+// CYCLONEDDS_URI in the environment, DDS runs on loopback only (OUT/config/cyclonedds.xml).
 #ifndef RPL_CLI_FLEET_H_
 #define RPL_CLI_FLEET_H_
 
