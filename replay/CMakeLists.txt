@@ -33,7 +33,7 @@ target_link_libraries(rpl_replay_client PUBLIC rpl_common rpl_proto gRPC::grpc++
 
 # Its Prometheus metrics, read from the table and the ingest at scrape time.
 add_library(rpl_replay_metrics replay_metrics.cc)
-target_link_libraries(rpl_replay_metrics PUBLIC rpl_replay rpl_replay_dds rpl_metrics)
+target_link_libraries(rpl_replay_metrics PUBLIC rpl_replay rpl_replay_dds rpl_replay_service rpl_metrics)
 
 # rpl-replay: the replay service as its own process (DDS ingest + table + gRPC server).
 add_executable(rpl-replay replay_main.cc)

@@ -215,7 +215,8 @@ int Run(const std::string& config_path) {
       return Fail(m.status());
     }
     metrics = std::move(*m);
-    metrics->Register(std::make_shared<ReplayMetrics>(table->get(), ingest->get()));
+    metrics->Register(
+        std::make_shared<ReplayMetrics>(table->get(), ingest->get(), &(*server)->service()));
   }
   std::cout << "listening on " << (*server)->address() << std::endl;
   if (metrics) std::cout << "metrics on " << metrics->address() << std::endl;

@@ -42,6 +42,14 @@ std::vector<MetricFamily> ReplayMetrics::Collect() const {
       One("rpl_replay_waiting_inserters", "Inserts blocked by the rate limiter.", G,
           t.waiting_inserters),
   };
+  if (service_ != nullptr) {
+    MetricFamily requests{"rpl_replay_grpc_requests_total",
+                          "ReplayService calls finished, by method and gRPC status code.", C, {}};
+    for (const auto& r : service_->request_counts()) {
+      requests.metric.push_back(Value(C, r.calls, {{"method", r.method}, {"code", r.code}}));
+    }
+    out.push_back(std::move(requests));
+  }
   if (ingest_ == nullptr) return out;
   const IngestCounters c = ingest_->counters();
   out.push_back(One("rpl_replay_chunks_received_total", "Experience chunks taken from DDS.", C,

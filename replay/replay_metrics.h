@@ -11,6 +11,7 @@
 //   rpl_replay_insert_failures_total, rpl_replay_vehicles
 //   rpl_replay_vehicle_steps_accepted_total{vehicle}, rpl_replay_vehicle_missing_steps_total{vehicle},
 //   rpl_replay_vehicle_duplicate_steps_total{vehicle}
+//   rpl_replay_grpc_requests_total{method,code}    ReplayService calls (malformed: INVALID_ARGUMENT)
 //
 // Thread-safe (Collect runs on the metrics server's threads).
 #ifndef RPL_REPLAY_REPLAY_METRICS_H_
@@ -21,6 +22,7 @@
 #include "prometheus/collectable.h"
 #include "prometheus/metric_family.h"
 #include "replay/dds_ingest.h"
+#include "replay/replay_service.h"
 #include "replay/table.h"
 
 namespace rpl::replay {
@@ -29,13 +31,15 @@ class ReplayMetrics : public prometheus::Collectable {
  public:
   // `table` is required; `ingest` may be null (no ingest series). Both must outlive the
   // collector's registration.
-  ReplayMetrics(const Table* table, const ExperienceIngest* ingest)
-      : table_(table), ingest_(ingest) {}
+  ReplayMetrics(const Table* table, const ExperienceIngest* ingest,
+                const ReplayServiceImpl* service = nullptr)
+      : table_(table), ingest_(ingest), service_(service) {}
   std::vector<prometheus::MetricFamily> Collect() const override;
 
  private:
   const Table* const table_;
   const ExperienceIngest* const ingest_;
+  const ReplayServiceImpl* const service_;  // may be null
 };
 
 }  // namespace rpl::replay

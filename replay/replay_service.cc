@@ -63,6 +63,35 @@ void ToProto(const Table& table, const ExperienceIngest* ingest, rpl::v1::Replay
 grpc::Status ReplayServiceImpl::Sample(grpc::ServerContext* context,
                                        const rpl::v1::SampleRequest* request,
                                        grpc::ServerWriter<rpl::v1::SampleBatch>* writer) {
+  grpc::Status status = DoSample(context, request, writer);
+  Count(0, status);
+  return status;
+}
+
+void ReplayServiceImpl::Count(int method, const grpc::Status& status) {
+  const int code = static_cast<int>(status.error_code());
+  if (code >= 0 && code < kNumCodes) calls_[method][code].fetch_add(1, std::memory_order_relaxed);
+}
+
+std::vector<ReplayServiceImpl::RequestCount> ReplayServiceImpl::request_counts() const {
+  static constexpr const char* kCodes[kNumCodes] = {
+      "OK", "CANCELLED", "UNKNOWN", "INVALID_ARGUMENT", "DEADLINE_EXCEEDED", "NOT_FOUND",
+      "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION",
+      "ABORTED", "OUT_OF_RANGE", "UNIMPLEMENTED", "INTERNAL", "UNAVAILABLE", "DATA_LOSS",
+      "UNAUTHENTICATED"};
+  std::vector<RequestCount> out;
+  for (int m = 0; m < 2; ++m) {
+    for (int c = 0; c < kNumCodes; ++c) {
+      const int64_t n = calls_[m][c].load(std::memory_order_relaxed);
+      if (n > 0) out.push_back({m == 0 ? "Sample" : "GetInfo", kCodes[c], n});
+    }
+  }
+  return out;
+}
+
+grpc::Status ReplayServiceImpl::DoSample(grpc::ServerContext* context,
+                                         const rpl::v1::SampleRequest* request,
+                                         grpc::ServerWriter<rpl::v1::SampleBatch>* writer) {
   const SequenceSpec spec = table_->options().spec;
   const uint32_t length = request->sequence_length();
   if (length != static_cast<uint32_t>(spec.length)) {
@@ -126,6 +155,7 @@ grpc::Status ReplayServiceImpl::GetInfo(grpc::ServerContext* context,
                                         const rpl::v1::GetInfoRequest* request,
                                         rpl::v1::ReplayInfo* response) {
   ToProto(*table_, ingest_, response);
+  Count(1, grpc::Status::OK);
   return grpc::Status::OK;
 }
 

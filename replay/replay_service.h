@@ -6,10 +6,12 @@
 #ifndef RPL_REPLAY_REPLAY_SERVICE_H_
 #define RPL_REPLAY_REPLAY_SERVICE_H_
 
+#include <array>
 #include <atomic>
 #include <memory>
 #include <mutex>
 #include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
@@ -43,7 +45,22 @@ class ReplayServiceImpl : public rpl::v1::ReplayService::Service {
   // Makes open and future Sample calls end (UNAVAILABLE) within about a poll period.
   void BeginShutdown() { shutting_down_.store(true); }
 
+  // Calls finished since the service started, by method and gRPC status code: malformed
+  // requests show up as INVALID_ARGUMENT. Only non-zero counts.
+  struct RequestCount {
+    std::string method;  // "Sample" or "GetInfo"
+    std::string code;    // "OK", "INVALID_ARGUMENT", ...
+    int64_t calls = 0;
+  };
+  std::vector<RequestCount> request_counts() const;
+
  private:
+  static constexpr int kNumCodes = 17;  // grpc::StatusCode 0..16
+  grpc::Status DoSample(grpc::ServerContext* context, const rpl::v1::SampleRequest* request,
+                        grpc::ServerWriter<rpl::v1::SampleBatch>* writer);
+  void Count(int method, const grpc::Status& status);
+  std::array<std::array<std::atomic<int64_t>, kNumCodes>, 2> calls_{};
+
   Table* const table_;
   const ExperienceIngest* const ingest_;
   const absl::Duration poll_period_;
@@ -75,6 +92,8 @@ class ReplayServer {
   ReplayServer& operator=(const ReplayServer&) = delete;
 
   int port() const { return port_; }
+  // The service, e.g. for its request counts.
+  const ReplayServiceImpl& service() const { return *service_; }
   // "host:port" with the bound port.
   const std::string& address() const { return address_; }
 

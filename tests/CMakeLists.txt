@@ -23,7 +23,7 @@ endif()
 
 # rpl-replay's metrics scraped by a real Prometheus server (Debian's prometheus package).
 rpl_test(replay_metrics_test SOURCES replay_metrics_test.cc
-  LIBS rpl_actor_dds rpl_metrics nlohmann_json::nlohmann_json)
+  LIBS rpl_actor_dds rpl_metrics rpl_replay_client nlohmann_json::nlohmann_json)
 if(TARGET replay_metrics_test)
   add_dependencies(replay_metrics_test rpl-replay)
   target_compile_definitions(replay_metrics_test PRIVATE RPL_REPLAY="$<TARGET_FILE:rpl-replay>")

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "actor/experience_writer.h"
 #include "common/metrics.h"
+#include "replay/replay_client.h"
 #include "gtest/gtest.h"
 #include "tests/dds_test_util.h"
 #include "tests/process_util.h"
@@ -43,8 +44,8 @@ TEST(ReplayMetricsTest, PrometheusScrapesPerVehicleAccountingAndRejects) {
                         << "agent: rpl\nsequence_length: 4\ntable:\n  max_size: 1000\n";
   Child replay;
   replay.Spawn({RPL_REPLAY, "--config", config.string()}, (dir / "replay.err").string());
-  ASSERT_NE(replay.WaitForLine("listening on ", absl::Seconds(10)), "")
-      << ReadFile((dir / "replay.err").string());
+  const std::string address = replay.WaitForLine("listening on ", absl::Seconds(10));
+  ASSERT_NE(address, "") << ReadFile((dir / "replay.err").string());
   const std::string metrics = replay.WaitForLine("metrics on ", absl::Seconds(5));
   ASSERT_NE(metrics, "") << ReadFile((dir / "replay.err").string());
 
@@ -60,6 +61,12 @@ TEST(ReplayMetricsTest, PrometheusScrapesPerVehicleAccountingAndRejects) {
   ASSERT_TRUE((*writer)->WriteChunk(bad).ok());
   ASSERT_TRUE((*writer)->Flush().ok());
   ASSERT_TRUE((*writer)->WaitForAcks(absl::Seconds(10)).ok());
+
+  // A malformed request (a sequence length the table does not have) is refused and counted.
+  auto client = replay::ReplayClient::Create({.server_address = address});
+  ASSERT_TRUE(client.ok()) << client.status();
+  ASSERT_TRUE((*client)->StartSampling(7 * 5, 7).ok());
+  EXPECT_TRUE(absl::IsInvalidArgument((*client)->Next().status()));
 
   auto prom = PrometheusServer::Start({{"replay", metrics}}, dir / "prometheus");
   ASSERT_NE(prom, nullptr);
@@ -79,6 +86,11 @@ TEST(ReplayMetricsTest, PrometheusScrapesPerVehicleAccountingAndRejects) {
   ASSERT_TRUE(missing.ok()) << missing.status();
   ASSERT_EQ(missing->size(), 1u);
   EXPECT_EQ(PrometheusServer::Value((*missing)[0]), 0);
+  nlohmann::json refused = prom->WaitForSeries(
+      "rpl_replay_grpc_requests_total{method=\"Sample\",code=\"INVALID_ARGUMENT\"}", 1,
+      absl::Seconds(10));
+  ASSERT_EQ(refused.size(), 1u) << refused.dump();
+  EXPECT_EQ(PrometheusServer::Value(refused[0]), 1);
   auto up = prom->Query("up{job=\"replay\"}");
   ASSERT_TRUE(up.ok());
   ASSERT_EQ(up->size(), 1u);
