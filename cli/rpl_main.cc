@@ -69,9 +69,6 @@ int RunEval(const std::string& config_path, const std::string& policy,
           ": not 'baseline', 'shift-schedule', 'gear-oracle', a policy file or a training "
             "directory"));
     }
-    if (!options.trace_path.empty()) {
-      return Fail(absl::InvalidArgumentError("--trace is available for the built-in policies"));
-    }
     auto agent = learner::LoadAgentPolicy(path);
     if (!agent.ok()) return Fail(agent.status());
     r = learner::EvaluateAgent(*config, *agent, options);

@@ -7,6 +7,7 @@ add_library(rpl_fleet_sim
   gear_oracle.cc
   gearbox.cc
   road.cc
+  trace.cc
   world.cc
 )
 target_link_libraries(rpl_fleet_sim PUBLIC rpl_common)

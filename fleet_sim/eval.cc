@@ -8,6 +8,7 @@
 #include "common/status_macros.h"
 #include "fleet_sim/gear_oracle.h"
 #include "fleet_sim/powertrain.h"
+#include "fleet_sim/trace.h"
 
 namespace rpl::fleet_sim {
 
@@ -78,18 +79,8 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
   const double cycle_km = cycle.DistanceM() / 1000.0;
   ASSIGN_OR_RETURN(std::shared_ptr<const World> world, World::Create(config, {cycle}));
 
-  std::ofstream trace;
-  if (!options.trace_path.empty()) {
-    trace.open(options.trace_path);
-    if (!trace) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(options.trace_path, ": cannot write the trace file"));
-    }
-    trace << "time_s,lead_speed_mps,ego_speed_mps,gap_m,a_des_mps2,a_e_mps2,gear,engine_rpm,"
-             "engine_torque_nm,wheel_torque_nm,brake_torque_nm,fuel_rate_g_per_s,reward";
-    for (int q = 0; q < kNumRewardTerms; ++q) trace << ",term_" << RewardTermName(q);
-    trace << "\n";
-  }
+  TraceWriter trace;
+  if (!options.trace_path.empty()) RETURN_IF_ERROR(trace.Open(options.trace_path));
 
   const std::vector<VehicleSpec> specs =
       MakeFleetSpecs(config, options.runs, 1, options.seed, options.noise);
@@ -107,7 +98,6 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
   std::vector<int> gear_change(n);
   StepOutputs out;
   std::vector<EpisodeMetrics> per_run(n);
-  char line[512];
   size_t step = 0;
   while (!fleet.all_finished()) {
     if (options.policy == BuiltinPolicy::kBaseline) {
@@ -128,29 +118,11 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
     const double a_des0 = fleet.desired_accel_mps2(0);
     const bool tracing = trace.is_open() && !fleet.finished(0);
     fleet.Step(torque.data(), gear_change.data(), &out);
-    if (tracing) {
-      std::snprintf(line, sizeof(line),
-                    "%.1f,%.4f,%.4f,%.3f,%.4f,%.4f,%d,%.1f,%.2f,%.1f,%.1f,%.5f,%.6f",
-                    fleet.time_s(0), fleet.lead_speed_mps(0), fleet.speed_mps(0), fleet.gap_m(0),
-                    a_des0, fleet.accel_mps2(0), fleet.gear(0), out.engine_rpm[0],
-                    out.engine_torque_nm[0], out.applied_torque_nm[0], out.brake_torque_nm[0],
-                    out.fuel_rate_g_per_s[0], out.reward[0]);
-      trace << line;
-      for (int q = 0; q < kNumRewardTerms; ++q) {
-        std::snprintf(line, sizeof(line), ",%.6f", out.terms[q][0]);
-        trace << line;
-      }
-      trace << "\n";
-    }
+    if (tracing) trace.Write(fleet, 0, a_des0, out);
     for (auto& [i, m] : fleet.TakeFinished()) per_run[i] = m;
     ++step;
   }
-  if (trace.is_open()) {
-    trace.close();
-    if (!trace) {
-      return absl::InternalError(absl::StrCat(options.trace_path, ": error writing the trace"));
-    }
-  }
+  if (trace.is_open()) RETURN_IF_ERROR(trace.Close());
 
   return Summarize(options.cycle, BuiltinPolicyName(options.policy), cycle_km,
                    std::move(per_run));

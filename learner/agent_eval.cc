@@ -4,6 +4,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
+#include "fleet_sim/trace.h"
 
 namespace rpl::learner {
 
@@ -29,6 +30,8 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
   Eigen::MatrixXf obs(os, n);
   StepOutputs out;
   std::vector<EpisodeMetrics> per_run(n);
+  TraceWriter trace;
+  if (!options.trace_path.empty()) RETURN_IF_ERROR(trace.Open(options.trace_path));
   while (!fleet.all_finished()) {
     fleet.SourceActions(src_torque.data(), src_gear.data());
     for (int i = 0; i < n; ++i) {
@@ -43,9 +46,13 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
       torque[i] = c.torque_nm;
       gear[i] = c.gear_change;
     }
+    const double a_des0 = fleet.desired_accel_mps2(0);
+    const bool tracing = trace.is_open() && !fleet.finished(0);
     fleet.Step(torque.data(), gear.data(), &out);
+    if (tracing) trace.Write(fleet, 0, a_des0, out);
     for (auto& [i, m] : fleet.TakeFinished()) per_run[i] = m;
   }
+  if (trace.is_open()) RETURN_IF_ERROR(trace.Close());
   return Summarize(options.cycle, policy::AgentKindName(agent.kind), cycle_km,
                    std::move(per_run));
 }
