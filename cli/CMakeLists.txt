@@ -3,6 +3,11 @@ add_library(rpl_fleet_launcher fleet.cc)
 target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_metrics absl::status absl::strings
   absl::str_format absl::time yaml-cpp)
 
+# rpl report: Figure 3, Figure 4 and Table 2 from training runs (gnuplot).
+add_library(rpl_report report.cc)
+target_link_libraries(rpl_report PUBLIC rpl_learner rpl_fleet_sim nlohmann_json::nlohmann_json
+  absl::status absl::str_format)
+
 add_executable(rpl rpl_main.cc)
 target_link_libraries(rpl PRIVATE rpl_fleet_sim rpl_learner_train rpl_bench rpl_service_bench
-  rpl_policy_service rpl_policy_client rpl_fleet_launcher CLI11::CLI11 nlohmann_json::nlohmann_json)
+  rpl_policy_service rpl_policy_client rpl_fleet_launcher rpl_report CLI11::CLI11 nlohmann_json::nlohmann_json)

@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "cli/fleet.h"
+#include "cli/report.h"
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
 #include "absl/strings/str_join.h"
@@ -687,6 +688,23 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   fetch->add_flag("--json", as_json, "Print JSON");
 
+  // rpl report
+  CLI::App* report = app.add_subcommand(
+      "report", "Figure 3, Figure 4 and Table 2 (PNG and Markdown) from training runs");
+  cli::ReportOptions report_options;
+  report->add_option("DIR", report_options.dir,
+                     "An rpl train output directory, or a folder of them")
+      ->required();
+  report->add_option("--out", report_options.out_dir, "Output directory (default: DIR/report)");
+  report->add_option("--config", report_options.sim_config, "Simulator config (YAML)");
+  report->add_option("--cycle", report_options.cycle, "Noise-free drive of Figure 4")
+      ->capture_default_str();
+  report->add_option("--window-start", report_options.window_start_s,
+                     "Figure 4's window: start, seconds into the drive")
+      ->capture_default_str();
+  report->add_option("--window", report_options.window_length_s, "Figure 4's window length, s")
+      ->capture_default_str();
+
   // rpl fleet up
   CLI::App* fleet = app.add_subcommand("fleet", "The distributed system on this machine");
   fleet->require_subcommand(1);
@@ -744,6 +762,14 @@ int main(int argc, char** argv) {
   }
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
   if (serve->parsed()) return RunServePolicy(serve_policy, listen, store_dir, as_json);
+  if (report->parsed()) {
+    absl::Status s = cli::RunReport(report_options);
+    if (!s.ok()) {
+      std::fprintf(stderr, "rpl report: %s\n", std::string(s.message()).c_str());
+      return absl::IsInvalidArgument(s) || absl::IsNotFound(s) ? 2 : 1;
+    }
+    return 0;
+  }
   if (fleet_up->parsed()) {
     absl::Status s = cli::RunFleet(fleet_options);
     if (!s.ok()) {

@@ -370,3 +370,51 @@ TEST(CliTest, TrainServeWithoutPublishingIsAnError) {
 }
 
 }  // namespace
+
+namespace rpl {
+namespace {
+
+bool IsPng(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  char magic[8] = {0};
+  in.read(magic, 8);
+  return in && std::string(magic, 8) == std::string("\x89PNG\r\n\x1a\n", 8) &&
+         std::filesystem::file_size(path) > 10000;
+}
+
+TEST(CliTest, ReportDrawsFigures3And4AndTable2FromTrainingRuns) {
+  // Two committed runs (RPL and RL), copied so that the report lands in the test's folder.
+  const std::filesystem::path runs = TempPath("runs");
+  std::filesystem::create_directories(runs);
+  for (const char* run : {"rpl_small", "rl_small"}) {
+    std::filesystem::copy(std::filesystem::path(RPL_SOURCE_DIR) / "docs/results/runs" / run,
+                          runs / run, std::filesystem::copy_options::recursive |
+                                          std::filesystem::copy_options::overwrite_existing);
+  }
+  Result r = Rpl("report " + runs.string() + " --cycle ftp75 --window-start 100 --window 100");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::filesystem::path out = runs / "report";
+  EXPECT_TRUE(IsPng((out / "figure3.png").string()));
+  EXPECT_TRUE(IsPng((out / "figure4.png").string()));
+  std::ifstream t(out / "table2.md");
+  std::stringstream table;
+  table << t.rdbuf();
+  EXPECT_THAT(table.str(), HasSubstr("| ftp75+hudds | baseline | 25 | 8.485 ± 0.063 | +0.00 % |"));
+  EXPECT_THAT(table.str(), HasSubstr("rpl (selected, cycle 47) — rpl_small"));
+  EXPECT_THAT(table.str(), HasSubstr("rl (final, cycle 100) — rl_small"));
+  // Figure 4's traces: the baseline and both runs' selected policies on the same drive.
+  for (const char* f : {"baseline.csv", "run0.csv", "run1.csv"}) {
+    EXPECT_TRUE(std::filesystem::file_size(out / "traces" / f) > 1000) << f;
+  }
+}
+
+TEST(CliTest, ReportOnAFolderWithoutRunsIsAClearError) {
+  const std::string empty = TempPath("empty");
+  std::filesystem::create_directories(empty);
+  Result r = Rpl("report " + empty);
+  EXPECT_EQ(r.exit_code, 2) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("no training output (curve.csv)"));
+}
+
+}  // namespace
+}  // namespace rpl
