@@ -9,13 +9,14 @@ target_compile_definitions(rpl_bench PRIVATE
 configure_file(pytorch_mpo_reference.py ${CMAKE_CURRENT_BINARY_DIR}/pytorch_mpo_reference.py
   COPYONLY)
 
-# `rpl bench replay` and `rpl bench policy-api`: the services' data paths over real DDS and gRPC
-# on loopback, with child processes for the publishers and ddsperf.
-add_library(rpl_service_bench child_process.cc replay_bench.cc policy_api_bench.cc)
+# `rpl bench replay`, `rpl bench policy-api` and `rpl bench fleet`: the services' data paths over
+# real DDS and gRPC on loopback, with child processes for the publishers, ddsperf, rpl-replay and
+# the rpl-actors.
+add_library(rpl_service_bench child_process.cc replay_bench.cc policy_api_bench.cc fleet_bench.cc)
 target_link_libraries(rpl_service_bench
   PUBLIC nlohmann_json::nlohmann_json absl::status absl::statusor absl::time
   PRIVATE rpl_replay_service rpl_replay_client rpl_actor_dds rpl_policy_service rpl_policy_client
-    absl::strings)
+    rpl_metrics rpl_common absl::strings)
 
 rpl_test(bench_test
   SOURCES

@@ -18,6 +18,7 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_join.h"
 #include "actor/policy_client.h"
+#include "bench/fleet_bench.h"
 #include "bench/learner_bench.h"
 #include "bench/policy_api_bench.h"
 #include "bench/replay_bench.h"
@@ -655,6 +656,44 @@ int main(int argc, char** argv) {
   bench_policy->add_flag("--no-rollout", policy_no_rollout, "Skip the rollout part");
   bench_policy->add_flag("--json", as_json, "Print JSON");
 
+  // rpl bench fleet
+  CLI::App* bench_fleet = bench->add_subcommand(
+      "fleet",
+      "Actor processes as deployed: vehicle-steps per second with residual inference, ingest at "
+      "rpl-replay, CPU, loss");
+  bench::FleetBenchOptions fleet_bench_options;
+  bench_fleet->add_option("--actors", fleet_bench_options.actors, "rpl-actor processes")
+      ->capture_default_str();
+  bench_fleet
+      ->add_option("--vehicles-per-actor", fleet_bench_options.vehicles_per_actor,
+                   "Trucks per actor (one batched forward pass a step)")
+      ->capture_default_str();
+  bench_fleet->add_option("--hidden", fleet_bench_options.hidden_sizes, "Actor hidden sizes")
+      ->delimiter(',')
+      ->capture_default_str();
+  bench_fleet->add_option("--chunk-steps", fleet_bench_options.chunk_steps, "Steps per DDS chunk")
+      ->capture_default_str();
+  bench_fleet
+      ->add_option("--warmup-seconds", fleet_bench_options.warmup_seconds,
+                   "Seconds driven after every actor applied version 1, before measuring")
+      ->capture_default_str();
+  bench_fleet->add_option("--seconds", fleet_bench_options.seconds, "Seconds measured")
+      ->capture_default_str();
+  bench_fleet
+      ->add_option("--table-size", fleet_bench_options.table_max_size,
+                   "Sequences rpl-replay holds (oldest evicted)")
+      ->capture_default_str();
+  bench_fleet->add_option("--seed", fleet_bench_options.seed, "Policy and actor seed")
+      ->capture_default_str();
+  bench_fleet->add_option("--bin-dir", fleet_bench_options.bin_dir,
+                          "Where rpl-replay and rpl-actor are (default: beside rpl, the build tree)");
+  bench_fleet->add_option("--domain", fleet_bench_options.domain_id,
+                          "DDS domain id (0: one from the process id)")
+      ->capture_default_str();
+  bench_fleet->add_option("--dds-config", fleet_bench_options.dds_config,
+                          "Cyclone config file (default: a loopback-only one)");
+  bench_fleet->add_flag("--json", as_json, "Print JSON");
+
   // rpl inspect
   CLI::App* inspect = app.add_subcommand("inspect", "Show the repaired engine map or the cycles");
   std::string what = "engine", inspect_config;
@@ -740,6 +779,9 @@ int main(int argc, char** argv) {
     return PrintFigures(bench::RunReplayBench(replay_options), as_json);
   }
   if (bench_publisher->parsed()) return bench::RunReplayPublisher(publisher_options);
+  if (bench_fleet->parsed()) {
+    return PrintFigures(bench::RunFleetBench(fleet_bench_options), as_json);
+  }
   if (bench_policy->parsed()) {
     policy_options.run_check = !policy_no_check;
     policy_options.run_rollout = !policy_no_rollout;

@@ -3,6 +3,7 @@ add_library(rpl_common
   atomic_file.cc
   csv.cc
   data_dir.cc
+  find_binary.cc
   yaml_config.cc
 )
 target_include_directories(rpl_common PUBLIC ${PROJECT_SOURCE_DIR})

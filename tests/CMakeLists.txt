@@ -65,9 +65,10 @@ if(TARGET fleet_up_test)
   target_compile_definitions(fleet_up_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
 
-# `rpl bench replay` and `rpl bench policy-api` at tiny sizes (fields and sanity, not speed).
+# `rpl bench replay`, `rpl bench policy-api` and `rpl bench fleet` at tiny sizes (fields and
+# sanity, not speed).
 rpl_test(bench_cli_test SOURCES bench_cli_test.cc LIBS nlohmann_json::nlohmann_json)
 if(TARGET bench_cli_test)
-  add_dependencies(bench_cli_test rpl)
+  add_dependencies(bench_cli_test rpl rpl-replay rpl-actor)
   target_compile_definitions(bench_cli_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()

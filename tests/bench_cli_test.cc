@@ -1,4 +1,4 @@
-// Smoke tests of `rpl bench replay` and `rpl bench policy-api` at tiny sizes: they run, clean
+// Smoke tests of `rpl bench replay`, `rpl bench policy-api` and `rpl bench fleet` at tiny sizes: they run, clean
 // up and print sane figures with the expected names. Their speed is not checked here (the
 // figures are the commands' job, docs/benchmarks.md).
 #include <sys/wait.h>
@@ -78,6 +78,31 @@ TEST(BenchCliTest, PolicyApiPrintsCheckAndRolloutFigures) {
   EXPECT_GT(Num(j, "rollout_p50_s"), 0);
   EXPECT_GE(Num(j, "rollout_p99_s"), Num(j, "rollout_p50_s"));
   EXPECT_GT(Num(j, "weights_bytes"), 100000);  // the paper's 3x256 actor
+}
+
+TEST(BenchCliTest, FleetPrintsRatesCpuAndNoLoss) {
+  const Result r = Rpl(
+      "bench fleet --json --actors 1 --vehicles-per-actor 2 --hidden 16,16 --warmup-seconds 0.5 "
+      "--seconds 1");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["benchmark"], "fleet");
+  EXPECT_EQ(Num(j, "actors"), 1);
+  EXPECT_EQ(Num(j, "vehicles_per_actor"), 2);
+  EXPECT_EQ(j["actor_hidden_sizes"], nlohmann::json::array({16, 16}));
+  EXPECT_GT(Num(j, "chunk_steps"), 0);
+  EXPECT_GT(Num(j, "seconds"), 0.5);
+  EXPECT_GT(Num(j, "vehicle_steps_per_s"), 0);
+  ASSERT_TRUE(j.contains("vehicle_steps_per_s_per_actor"));
+  ASSERT_EQ(j["vehicle_steps_per_s_per_actor"].size(), 1u);
+  EXPECT_GT(j["vehicle_steps_per_s_per_actor"][0].get<double>(), 0);
+  EXPECT_GT(Num(j, "ingest_transitions_per_s"), 0);
+  EXPECT_GT(Num(j, "actor_cpu_cores"), 0);
+  EXPECT_GE(Num(j, "replay_cpu_cores"), 0);
+  EXPECT_GT(Num(j, "experience_steps"), 0);
+  EXPECT_EQ(Num(j, "lost_steps"), 0);
+  EXPECT_EQ(Num(j, "missing_steps"), 0);
+  EXPECT_EQ(Num(j, "duplicate_steps"), 0);
 }
 
 }  // namespace
