@@ -132,6 +132,9 @@ struct ActorMetrics {
                               "MPG (miles per US gallon) of the vehicle's last completed cycle")),
         running_mpg(GaugeFamily(r, "rpl_vehicle_running_mpg",
                                 "Miles per US gallon over everything the vehicle drove")),
+        baseline_mpg(GaugeFamily(r, "rpl_vehicle_baseline_mpg",
+                                 "MPG of the source policy alone on the vehicle's route (the "
+                                 "vehicle's own parameters, no lead noise), computed at start-up")),
         accel_rmse(GaugeFamily(r, "rpl_vehicle_accel_rmse_mps2",
                                "RMS acceleration error of the last completed cycle, m/s^2")),
         shifts(CounterFamily(r, "rpl_vehicle_shifts_total", "Gear shifts of the vehicle")),
@@ -162,6 +165,7 @@ struct ActorMetrics {
 
   prometheus::Family<prometheus::Gauge>& cycle_mpg;
   prometheus::Family<prometheus::Gauge>& running_mpg;
+  prometheus::Family<prometheus::Gauge>& baseline_mpg;
   prometheus::Family<prometheus::Gauge>& accel_rmse;
   prometheus::Family<prometheus::Counter>& shifts;
   prometheus::Family<prometheus::Gauge>& policy_version;
@@ -317,6 +321,31 @@ class PolicyWatcher {
 
 bool Stopped(const std::atomic<bool>* stop) { return stop != nullptr && stop->load(); }
 
+// Each vehicle's baseline: the MPG of one drive of its route by the source policy alone, with
+// the vehicle's own parameters and no lead-vehicle noise (what an evaluation drive on policy
+// version 0 gives).
+std::vector<double> BaselineMpg(std::shared_ptr<const fleet_sim::World> world,
+                                std::vector<fleet_sim::VehicleSpec> specs) {
+  for (fleet_sim::VehicleSpec& s : specs) s.noise = false;
+  const int n = static_cast<int>(specs.size());
+  fleet_sim::Fleet fleet(std::move(world), std::move(specs), /*auto_reset=*/false);
+  std::vector<double> torque(n), mpg(n, 0.0);
+  std::vector<int> gear(n);
+  fleet_sim::StepOutputs out;
+  while (!fleet.all_finished()) {
+    fleet.SourceActions(torque.data(), gear.data());
+    for (int i = 0; i < n; ++i) {
+      if (fleet.finished(i)) {
+        torque[i] = 0.0;
+        gear[i] = 0;
+      }
+    }
+    fleet.Step(torque.data(), gear.data(), &out);
+    for (const auto& [i, m] : fleet.TakeFinished()) mpg[i] = m.mpg;
+  }
+  return mpg;
+}
+
 }  // namespace
 
 absl::Status ActorConfig::Validate() const {
@@ -416,6 +445,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     specs[i].seed = EpisodeSeed(actor_seed, i, 0);
     specs[i].noise = config.noise && !is_eval(0);
   }
+  const std::vector<double> baseline = BaselineMpg(*world, specs);
   Fleet fleet(*world, specs, /*auto_reset=*/false);
 
   auto metrics_server = MetricsServer::Start(config.metrics_address);
@@ -434,8 +464,12 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     v.version = &metrics.policy_version.Add(l);
     v.running_mpg = &metrics.running_mpg.Add(l);
     v.accel_rmse = &metrics.accel_rmse.Add(l);
+    metrics.baseline_mpg.Add(l).Set(baseline[i]);
   }
   PrintLine(print, absl::StrCat("metrics on ", (*metrics_server)->address()));
+  for (int i = 0; i < n; ++i) {
+    PrintLine(print, absl::StrFormat("baseline %s mpg %.5f", vehicles[i].id, baseline[i]));
+  }
 
   ExperienceWriterOptions wo;
   // A write blocked by back-pressure returns after a second, so that a stop is seen soon.

@@ -96,6 +96,10 @@ std::string ActorConfigSummary(const ActorConfig& config);
 // matched experience reader (a replay service) on the topic, as long as it takes (or until
 // stopped). Lines for the user go to `print` (default: stdout, flushed):
 //   "metrics on HOST:PORT" once the endpoint serves;
+//   "baseline VEHICLE mpg M" per vehicle, right after: the MPG of the source policy alone on
+//     the vehicle's route (its own parameters, no lead noise), simulated once at start-up and
+//     exported as rpl_vehicle_baseline_mpg{vehicle} (an evaluation drive on policy version 0
+//     gives exactly this MPG);
 //   "applied policy version N" each time a version is applied;
 //   "episode VEHICLE N KIND mpg M accel_rmse_mps2 R shifts S policy_version V" per finished
 //     episode (KIND train or eval);

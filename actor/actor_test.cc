@@ -1,7 +1,8 @@
 // The actor's configuration: strict loading (unknown keys and bad values name the file, the
 // line and the field), Validate(), and rpl-actor's exit codes for bad command lines and
 // configs. RunActor in-process against a replay ingest (real Cyclone DDS on loopback):
-// deterministic drives per seed, per-vehicle variation, every published step accepted.
+// deterministic drives per seed, per-vehicle variation, every published step accepted, each
+// vehicle's baseline MPG (rpl_vehicle_baseline_mpg) equal to its evaluation drive on the source.
 #include "actor/actor.h"
 
 #include <fcntl.h>
@@ -10,11 +11,15 @@
 
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <map>
 #include <set>
 #include <sstream>
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_split.h"
+#include "common/metrics.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "replay/dds_ingest.h"
@@ -253,8 +258,9 @@ class RunActorTest : public ActorConfigTest {
     replay::IngestCounters ingest;
   };
 
-  // Runs `c` to its end against a fresh ingest on its own topic.
-  RunResult Run(ActorConfig c) {
+  // Runs `c` to its end against a fresh ingest on its own topic; `also` sees every line too
+  // (on RunActor's thread, while the actor runs).
+  RunResult Run(ActorConfig c, const std::function<void(const std::string&)>& also = {}) {
     RunResult r;
     c.topic = "rpl_actor_run_" + std::to_string(getpid()) + "_" + std::to_string(runs_++);
     c.telemetry_topic = c.topic + "_telemetry";
@@ -274,7 +280,10 @@ class RunActorTest : public ActorConfigTest {
     EXPECT_TRUE(ingest.ok()) << ingest.status();
     if (!ingest.ok()) return r;
     absl::Status s =
-        RunActor(c, nullptr, [&](const std::string& line) { r.lines.push_back(line); });
+        RunActor(c, nullptr, [&](const std::string& line) {
+          r.lines.push_back(line);
+          if (also) also(line);
+        });
     EXPECT_TRUE(s.ok()) << s;
     for (const std::string& line : r.lines) {
       if (line.rfind("final ", 0) != 0) continue;
@@ -342,6 +351,48 @@ TEST_F(RunActorTest, RlAgentWithoutAPolicyDrivesTheSourceAndWritesValidExperienc
   EXPECT_EQ(r.ingest.steps_accepted, r.published);
   EXPECT_EQ(r.ingest.chunks_rejected, 0);
   EXPECT_EQ(r.ingest.gaps, 0);
+}
+
+// The baseline: the source policy alone on each vehicle's route, no noise, simulated at
+// start-up. With no policy and every episode an evaluation drive (no noise), each vehicle's
+// drive is that very simulation, so its MPG equals the baseline; the gauge serves it.
+TEST_F(RunActorTest, BaselineMpgIsTheSourceAloneOnTheVehiclesRouteAndIsExported) {
+  ActorConfig c = SmallConfig();
+  c.eval_every_episodes = 1;
+  c.max_episodes = 1;
+  std::map<std::string, double> exported;
+  std::string scrape_error;
+  const RunResult r = Run(c, [&](const std::string& line) {
+    if (line.rfind("metrics on ", 0) != 0) return;
+    absl::StatusOr<std::string> body = HttpGet(line.substr(11), "/metrics");
+    if (!body.ok()) {
+      scrape_error = std::string(body.status().message());
+      return;
+    }
+    for (const MetricSample& s : ParseMetrics(*body)) {
+      if (s.name == "rpl_vehicle_baseline_mpg") exported[s.labels.at("vehicle")] = s.value;
+    }
+  });
+  EXPECT_EQ(scrape_error, "");
+  std::map<std::string, std::string> baseline, eval;  // vehicle -> printed MPG
+  for (const std::string& line : r.lines) {
+    std::vector<std::string> w = absl::StrSplit(line, ' ');
+    // "baseline VEHICLE mpg M", "episode VEHICLE 0 eval mpg M ..."
+    if (w.size() == 4 && w[0] == "baseline" && w[2] == "mpg") baseline[w[1]] = w[3];
+    if (w.size() >= 6 && w[0] == "episode" && w[3] == "eval" && w[4] == "mpg") eval[w[1]] = w[5];
+  }
+  ASSERT_EQ(baseline.size(), 3u);
+  EXPECT_EQ(eval, baseline);
+  ASSERT_EQ(exported.size(), 3u);
+  std::set<std::string> distinct;
+  for (const auto& [v, mpg] : baseline) {
+    ASSERT_TRUE(exported.count(v)) << v;
+    EXPECT_NEAR(exported[v], std::stod(mpg), 1e-5) << v;
+    EXPECT_GT(exported[v], 1.0) << v;
+    EXPECT_LT(exported[v], 30.0) << v;
+    distinct.insert(mpg);
+  }
+  EXPECT_EQ(distinct.size(), 3u) << "each vehicle has its own mass and drag";
 }
 
 }  // namespace

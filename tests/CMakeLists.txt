@@ -71,3 +71,15 @@ if(TARGET bench_cli_test)
   add_dependencies(bench_cli_test rpl)
   target_compile_definitions(bench_cli_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
+
+# dashboards/rpl-fleet.json: every PromQL query of the Grafana dashboard returns series from a
+# real Prometheus scraping a short local fleet (rpl-replay, rpl-learner, two rpl-actor).
+rpl_test(dashboard_test SOURCES dashboard_test.cc
+  LIBS rpl_policy_client rpl_metrics nlohmann_json::nlohmann_json absl::strings)
+if(TARGET dashboard_test)
+  add_dependencies(dashboard_test rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(dashboard_test PRIVATE
+    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>"
+    RPL_DASHBOARD="${PROJECT_SOURCE_DIR}/dashboards/rpl-fleet.json")
+endif()
