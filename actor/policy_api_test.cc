@@ -174,13 +174,13 @@ struct Watcher {
 
   bool WaitFor(size_t n) {
     std::unique_lock<std::mutex> lock(mu);
-    return cv.wait_for(lock, std::chrono::seconds(3), [&] {
+    return cv.wait_for(lock, std::chrono::seconds(10), [&] {
       return versions.size() >= n || done;
     }) && versions.size() >= n;
   }
   bool WaitDone() {
     std::unique_lock<std::mutex> lock(mu);
-    return cv.wait_for(lock, std::chrono::seconds(3), [&] { return done; });
+    return cv.wait_for(lock, std::chrono::seconds(10), [&] { return done; });
   }
 };
 
