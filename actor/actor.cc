@@ -1,5 +1,7 @@
 #include "actor/actor.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -319,6 +321,30 @@ bool Stopped(const std::atomic<bool>* stop) { return stop != nullptr && stop->lo
 
 }  // namespace
 
+std::string ActorIdFromHostName(const std::string& host) {
+  std::string id;
+  for (char ch : host) {
+    const bool ok = (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z') ||
+                    (ch >= '0' && ch <= '9') || ch == '_' || ch == '.' || ch == '-';
+    id += ok ? ch : '-';
+  }
+  if (id.empty()) return "actor";
+  if (id.size() <= kMaxAutoActorIdBytes) return id;
+  uint64_t h = 1469598103934665603ULL;  // FNV-1a of the whole name
+  for (unsigned char ch : host) h = (h ^ ch) * 1099511628211ULL;
+  return absl::StrFormat("%s-%08x", id.substr(0, kMaxAutoActorIdBytes - 9),
+                         static_cast<uint32_t>(h ^ (h >> 32)));
+}
+
+absl::StatusOr<std::string> ResolveActorId(const std::string& id) {
+  if (id != "auto") return id;
+  char host[256] = {};
+  if (gethostname(host, sizeof host - 1) != 0) {
+    return absl::UnavailableError("actor_id: auto: cannot read the host name");
+  }
+  return ActorIdFromHostName(host);
+}
+
 absl::Status ActorConfig::Validate() const {
   if (auto p = FirstProblem(*this)) {
     const std::string field = *p->section ? absl::StrCat(p->section, ".", p->key) : p->key;
@@ -358,6 +384,11 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
         absl::StrCat(root.Where("agent"), ": '", agent, "' is neither rl nor rpl"));
   }
   c.agent = *kind;
+  auto id = ResolveActorId(c.actor_id);
+  if (!id.ok()) {
+    return absl::UnavailableError(absl::StrCat(root.Where("actor_id"), ": ", id.status().message()));
+  }
+  c.actor_id = *std::move(id);
   if (auto p = FirstProblem(c)) {
     const std::string where = *p->section ? dds.Where(p->key) : root.Where(p->key);
     return absl::InvalidArgumentError(absl::StrCat(where, ": ", p->what));

@@ -37,6 +37,8 @@ namespace rpl::actor {
 
 struct ActorConfig {
   // Names this actor; vehicle i is "<actor_id>-v<i>". 1..58 bytes of [A-Za-z0-9_.-]. Default a0.
+  // In a config file (and rpl-actor --actor-id) the value `auto` means this host's name
+  // (ActorIdFromHostName): each replica of a container or pod names itself.
   std::string actor_id = "a0";
   // Trucks in this process, 1..1024. Default 4.
   int vehicles = 4;
@@ -80,6 +82,19 @@ struct ActorConfig {
   // in 1..1024"). Routes are not resolved here (RunActor and LoadActorConfig do).
   absl::Status Validate() const;
 };
+
+// The longest actor id that `auto` yields: vehicle ids "<id>-v<i>" stay far inside the 64-byte
+// DDS key.
+inline constexpr size_t kMaxAutoActorIdBytes = 40;
+
+// An actor id from a host name: every byte outside [A-Za-z0-9_.-] becomes '-', an empty name
+// becomes "actor", and a name longer than kMaxAutoActorIdBytes keeps its first 31 bytes plus
+// '-' and 8 hex digits of a hash of the whole name (so distinct long names stay distinct).
+std::string ActorIdFromHostName(const std::string& host);
+
+// `id` itself, or for "auto" ActorIdFromHostName(this host's name); Unavailable when the host
+// name cannot be read.
+absl::StatusOr<std::string> ResolveActorId(const std::string& id);
 
 // Loads and validates an actor config (every key above at the top level, dds.domain_id,
 // dds.topic, dds.telemetry_topic, and a `sim` section as fleet_sim's ReadSimConfig reads it).

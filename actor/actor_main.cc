@@ -11,18 +11,21 @@
 #include <thread>
 
 #include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
 #include "actor/actor.h"
 
 namespace rpl::actor {
 namespace {
 
 constexpr char kUsage[] =
-    "usage: rpl-actor --config FILE\n"
+    "usage: rpl-actor --config FILE [--actor-id ID] [--check-config]\n"
     "  Runs a group of simulated trucks: drives them on the source policy plus the policy the\n"
     "  learner publishes, writes their experience to DDS, serves Prometheus metrics.\n"
-    "  See deploy/config/actor.yaml for every setting.\n";
+    "  See deploy/config/actor.yaml for every setting.\n"
+    "  --actor-id ID    overrides the config's actor_id (auto: this host's name)\n"
+    "  --check-config   loads and validates the config, prints its summary, exits 0 (2: bad)\n";
 
-int Run(const std::string& config_path) {
+int Run(const std::string& config_path, const std::string& actor_id, bool check_only) {
   // Block the stop signals in every thread (gRPC's and DDS's inherit this mask); a signal
   // thread waits for them. A shell starts background jobs with SIGINT ignored, and an ignored
   // signal is discarded even while blocked: restore the default.
@@ -35,9 +38,24 @@ int Run(const std::string& config_path) {
   signal(SIGTERM, SIG_DFL);
 
   auto config = LoadActorConfig(config_path);
+  if (config.ok() && !actor_id.empty()) {
+    auto id = ResolveActorId(actor_id);
+    if (!id.ok()) {
+      config = id.status();
+    } else {
+      config->actor_id = *id;
+      if (absl::Status s = config->Validate(); !s.ok()) {
+        config = absl::InvalidArgumentError(absl::StrCat("--actor-id: ", s.message()));
+      }
+    }
+  }
   if (!config.ok()) {
     std::fprintf(stderr, "rpl-actor: %s\n", std::string(config.status().message()).c_str());
     return 2;
+  }
+  if (check_only) {
+    std::cout << "config ok: " << ActorConfigSummary(*config) << std::endl;
+    return 0;
   }
   std::fprintf(stderr, "rpl-actor: %s\n", ActorConfigSummary(*config).c_str());
 
@@ -68,7 +86,8 @@ int Run(const std::string& config_path) {
 }  // namespace rpl::actor
 
 int main(int argc, char** argv) {
-  std::string config;
+  std::string config, actor_id;
+  bool check_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
@@ -79,6 +98,16 @@ int main(int argc, char** argv) {
       config = argv[++i];
     } else if (a.rfind("--config=", 0) == 0) {
       config = a.substr(9);
+    } else if (a == "--actor-id" && i + 1 < argc) {
+      actor_id = argv[++i];
+      if (actor_id.empty()) {
+        std::cerr << "rpl-actor: --actor-id is empty\n" << rpl::actor::kUsage;
+        return 2;
+      }
+    } else if (a.rfind("--actor-id=", 0) == 0 && a.size() > 11) {
+      actor_id = a.substr(11);
+    } else if (a == "--check-config") {
+      check_only = true;
     } else {
       std::cerr << "rpl-actor: unexpected argument '" << a << "'\n" << rpl::actor::kUsage;
       return 2;
@@ -88,5 +117,5 @@ int main(int argc, char** argv) {
     std::cerr << "rpl-actor: --config FILE is required\n" << rpl::actor::kUsage;
     return 2;
   }
-  return rpl::actor::Run(config);
+  return rpl::actor::Run(config, actor_id, check_only);
 }

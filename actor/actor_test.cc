@@ -207,6 +207,54 @@ TEST_F(ActorConfigTest, BinaryExitsTwoOnBadConfigsAndCommandLines) {
   EXPECT_THAT(err, HasSubstr("usage: rpl-actor --config FILE"));
 }
 
+TEST(ActorIdFromHostNameTest, KeepsShortNamesAndShortensLongOnesDistinctly) {
+  EXPECT_EQ(ActorIdFromHostName("3f2a9c1b7d4e"), "3f2a9c1b7d4e");  // a container's host name
+  EXPECT_EQ(ActorIdFromHostName("rpl-actor-7d4b9c8f6-x2k9p"), "rpl-actor-7d4b9c8f6-x2k9p");
+  EXPECT_EQ(ActorIdFromHostName("truck host/1"), "truck-host-1");
+  EXPECT_EQ(ActorIdFromHostName(""), "actor");
+  const std::string a(50, 'a'), b = std::string(49, 'a') + "b";
+  const std::string ia = ActorIdFromHostName(a), ib = ActorIdFromHostName(b);
+  EXPECT_EQ(ia.size(), kMaxAutoActorIdBytes);
+  EXPECT_EQ(ib.size(), kMaxAutoActorIdBytes);
+  EXPECT_EQ(ia.substr(0, 31), std::string(31, 'a'));
+  EXPECT_NE(ia, ib);
+  EXPECT_EQ(ActorIdFromHostName(a), ia);  // deterministic: reruns keep their seeds
+  ActorConfig c;
+  c.actor_id = ia;
+  EXPECT_TRUE(c.Validate().ok());
+  EXPECT_LE(c.vehicle_id(1023).size(), 64u);
+}
+
+TEST_F(ActorConfigTest, AutoActorIdIsTheHostName) {
+  char host[256] = {};
+  ASSERT_EQ(gethostname(host, sizeof host - 1), 0);
+  auto c = LoadActorConfig(Write("actor_id: auto\n"));
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->actor_id, ActorIdFromHostName(host));
+  EXPECT_NE(c->actor_id, "auto");
+  auto id = ResolveActorId("a7");
+  ASSERT_TRUE(id.ok());
+  EXPECT_EQ(*id, "a7");
+}
+
+TEST_F(ActorConfigTest, BinaryChecksConfigAndTakesAnActorIdOverride) {
+  char host[256] = {};
+  ASSERT_EQ(gethostname(host, sizeof host - 1), 0);
+  std::string out;
+  const std::string cfg = Write("actor_id: a0\nvehicles: 2\n");
+  EXPECT_EQ(RunBinary({"--config", cfg, "--check-config"}, &out), 0) << out;
+  EXPECT_THAT(out, HasSubstr("config ok: actor a0: 2 vehicles"));
+  EXPECT_EQ(RunBinary({"--config", cfg, "--actor-id", "truck-7", "--check-config"}, &out), 0)
+      << out;
+  EXPECT_THAT(out, HasSubstr("config ok: actor truck-7: 2 vehicles"));
+  EXPECT_EQ(RunBinary({"--config", cfg, "--actor-id=auto", "--check-config"}, &out), 0) << out;
+  EXPECT_THAT(out, HasSubstr("config ok: actor " + ActorIdFromHostName(host) + ":"));
+  EXPECT_EQ(RunBinary({"--config", cfg, "--actor-id", "bad id", "--check-config"}, &out), 2);
+  EXPECT_THAT(out, HasSubstr("--actor-id: actor_id: 'bad id'"));
+  EXPECT_EQ(RunBinary({"--config", Write("vehicles: 0\n"), "--check-config"}, &out), 2);
+  EXPECT_THAT(out, HasSubstr("vehicles"));
+}
+
 // RunActor in-process against a replay ingest on a per-test DDS domain (loopback).
 class RunActorTest : public ActorConfigTest {
  protected:

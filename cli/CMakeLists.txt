@@ -3,6 +3,12 @@ add_library(rpl_fleet_launcher fleet.cc)
 target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_metrics absl::status absl::strings
   absl::str_format absl::time yaml-cpp)
 
+# rpl health: gRPC health and metrics probes for container health checks.
+find_package(gRPC CONFIG REQUIRED)
+add_library(rpl_health health.cc)
+target_link_libraries(rpl_health PUBLIC rpl_common absl::status absl::time PRIVATE gRPC::grpc++
+  absl::strings)
+
 add_executable(rpl rpl_main.cc)
 target_link_libraries(rpl PRIVATE rpl_fleet_sim rpl_learner_train rpl_bench rpl_service_bench
-  rpl_policy_service rpl_policy_client rpl_fleet_launcher CLI11::CLI11 nlohmann_json::nlohmann_json)
+  rpl_policy_service rpl_policy_client rpl_fleet_launcher rpl_health CLI11::CLI11 nlohmann_json::nlohmann_json)

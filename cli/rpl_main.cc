@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "cli/fleet.h"
+#include "cli/health.h"
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
 #include "absl/strings/str_join.h"
@@ -717,6 +718,21 @@ int main(int argc, char** argv) {
   fleet_up->add_flag("--prometheus", fleet_options.prometheus,
                      "Also start a Prometheus server scraping every process");
 
+  // rpl health
+  CLI::App* health = app.add_subcommand(
+      "health", "Probe a service (container / pod health checks): exit 0 healthy, 1 not");
+  std::string health_grpc, health_metrics, health_service;
+  double health_timeout_s = 3.0;
+  health->add_option("--grpc", health_grpc,
+                     "gRPC server host:port: grpc.health.v1 Check reports SERVING");
+  health->add_option("--service", health_service,
+                     "Service name for --grpc (default: the whole server)");
+  health->add_option("--metrics", health_metrics,
+                     "Metrics endpoint host:port: GET /metrics is 200");
+  health->add_option("--timeout", health_timeout_s, "Seconds per probe")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -754,6 +770,27 @@ int main(int argc, char** argv) {
       return absl::IsInvalidArgument(s) || absl::IsNotFound(s) ? 2 : 1;
     }
     return 0;
+  }
+  if (health->parsed()) {
+    if (health_grpc.empty() && health_metrics.empty()) {
+      std::fprintf(stderr, "rpl health: give --grpc HOST:PORT and/or --metrics HOST:PORT\n");
+      return 2;
+    }
+    const absl::Duration timeout = absl::Seconds(health_timeout_s);
+    int rc = 0;
+    if (!health_grpc.empty()) {
+      absl::Status s = cli::CheckGrpcHealth(health_grpc, health_service, timeout);
+      std::printf("grpc %s: %s\n", health_grpc.c_str(),
+                  s.ok() ? "SERVING" : std::string(s.message()).c_str());
+      if (!s.ok()) rc = absl::IsInvalidArgument(s) ? 2 : 1;
+    }
+    if (!health_metrics.empty()) {
+      absl::Status s = cli::CheckMetricsEndpoint(health_metrics, timeout);
+      std::printf("metrics %s: %s\n", health_metrics.c_str(),
+                  s.ok() ? "ok" : std::string(s.message()).c_str());
+      if (!s.ok() && rc == 0) rc = absl::IsInvalidArgument(s) ? 2 : 1;
+    }
+    return rc;
   }
   if (fetch->parsed()) {
     return RunFetchPolicy(fetch_server, vehicle, fetch_out, fetch_version, fetch_timeout_s,

@@ -20,9 +20,22 @@ namespace rpl::learner {
 namespace {
 
 constexpr char kUsage[] =
-    "usage: rpl-learner --config FILE\n"
+    "usage: rpl-learner --config FILE [--check-config]\n"
     "  Runs the learner service: replay service samples -> MPO updates -> PolicyService.\n"
-    "  See deploy/config/learner.yaml for every setting.\n";
+    "  See deploy/config/learner.yaml for every setting.\n"
+    "  --check-config   loads and validates the config, prints its summary, exits 0 (2: bad)\n";
+
+int CheckConfig(const std::string& config_path) {
+  auto config = LoadLearnerConfig(config_path);
+  if (!config.ok()) {
+    std::fprintf(stderr, "rpl-learner: %s\n", std::string(config.status().message()).c_str());
+    return 2;
+  }
+  std::cout << "config ok: replay " << config->replay_address << ", listen "
+            << config->listen_address << ", metrics " << config->metrics_address << ", out_dir "
+            << config->out_dir << std::endl;
+  return 0;
+}
 
 int Run(const std::string& config_path) {
   // Block the stop signals in every thread (gRPC's and prometheus-cpp's inherit this mask); one
@@ -79,6 +92,7 @@ int Run(const std::string& config_path) {
 
 int main(int argc, char** argv) {
   std::string config;
+  bool check_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
@@ -89,6 +103,8 @@ int main(int argc, char** argv) {
       config = argv[++i];
     } else if (a.rfind("--config=", 0) == 0) {
       config = a.substr(9);
+    } else if (a == "--check-config") {
+      check_only = true;
     } else {
       std::cerr << "rpl-learner: unexpected argument '" << a << "'\n" << rpl::learner::kUsage;
       return 2;
@@ -98,5 +114,5 @@ int main(int argc, char** argv) {
     std::cerr << "rpl-learner: --config FILE is required\n" << rpl::learner::kUsage;
     return 2;
   }
-  return rpl::learner::Run(config);
+  return check_only ? rpl::learner::CheckConfig(config) : rpl::learner::Run(config);
 }

@@ -31,9 +31,10 @@ namespace rpl::replay {
 namespace {
 
 constexpr char kUsage[] =
-    "usage: rpl-replay --config FILE\n"
+    "usage: rpl-replay --config FILE [--check-config]\n"
     "  Runs the replay service: DDS experience ingest -> replay table -> gRPC ReplayService.\n"
-    "  See deploy/config/replay.yaml for every setting.\n";
+    "  See deploy/config/replay.yaml for every setting.\n"
+    "  --check-config   loads and validates the config, prints its summary, exits 0 (2: bad)\n";
 
 struct ReplayConfig {
   std::string listen_address = "127.0.0.1:0";
@@ -146,6 +147,18 @@ absl::Status Checkpoint(const Table& table, const std::string& path) {
   return s;
 }
 
+int CheckConfig(const std::string& config_path) {
+  auto config = LoadReplayConfig(config_path);
+  if (!config.ok()) return Fail(config.status());
+  const ReplayConfig& c = *config;
+  std::cout << "config ok: listen " << c.listen_address << ", metrics "
+            << (c.metrics_address.empty() ? "(none)" : c.metrics_address) << ", DDS domain "
+            << c.domain_id << " topic " << c.topic << ", agent " << c.agent << ", sequences "
+            << c.sequence_length << ", max " << c.max_size << ", checkpoint "
+            << (c.checkpoint_path.empty() ? "(none)" : c.checkpoint_path) << std::endl;
+  return 0;
+}
+
 int Run(const std::string& config_path) {
   // Block the stop signals in every thread (gRPC's and DDS's inherit this mask); the main
   // thread waits for them.
@@ -252,6 +265,7 @@ int Run(const std::string& config_path) {
 
 int main(int argc, char** argv) {
   std::string config;
+  bool check_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
@@ -262,6 +276,8 @@ int main(int argc, char** argv) {
       config = argv[++i];
     } else if (a.rfind("--config=", 0) == 0) {
       config = a.substr(9);
+    } else if (a == "--check-config") {
+      check_only = true;
     } else {
       std::cerr << "rpl-replay: unexpected argument '" << a << "'\n" << rpl::replay::kUsage;
       return 2;
@@ -271,5 +287,5 @@ int main(int argc, char** argv) {
     std::cerr << "rpl-replay: --config FILE is required\n" << rpl::replay::kUsage;
     return 2;
   }
-  return rpl::replay::Run(config);
+  return check_only ? rpl::replay::CheckConfig(config) : rpl::replay::Run(config);
 }

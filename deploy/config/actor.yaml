@@ -4,7 +4,9 @@
 # below are the defaults except policy_address and sim.fleet. Unknown keys are rejected.
 
 # Names this actor (1..58 bytes of letters, digits, _ . -). Vehicle i is "<actor_id>-v<i>":
-# the key of its experience chunks, telemetry and metrics. Unique across the fleet.
+# the key of its experience chunks, telemetry and metrics. Unique across the fleet. `auto`: this
+# host's name (a container's or pod's, at most 40 bytes), so that replicas name themselves;
+# `rpl-actor --actor-id ID` overrides it.
 actor_id: a0
 # Trucks in this process, 1..1024, stepped together as one batched Fleet; their residual comes
 # from one forward pass of the policy network per step.
