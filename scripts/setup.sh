@@ -10,6 +10,7 @@ packages=(
   libcli11-dev libspdlog-dev nlohmann-json3-dev libyaml-cpp-dev
   libgtest-dev libgmock-dev libbenchmark-dev libssl-dev
   prometheus  # the server: tests scrape the services with a real one on loopback
+  docker-compose  # tests/deploy_test.cc validates deploy/docker-compose.yml offline
 )
 
 missing=()

@@ -71,3 +71,14 @@ if(TARGET bench_cli_test)
   add_dependencies(bench_cli_test rpl)
   target_compile_definitions(bench_cli_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
+
+# deploy/: the compose file (validated by docker-compose), the Dockerfile, Prometheus, Grafana
+# and the Kubernetes manifests against the built binaries and the configs; `rpl health`.
+rpl_test(deploy_test SOURCES deploy_test.cc
+  LIBS rpl_common yaml-cpp CycloneDDS::ddsc absl::time)
+if(TARGET deploy_test)
+  add_dependencies(deploy_test rpl rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(deploy_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>"
+    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
