@@ -661,6 +661,12 @@ TEST(DeployK8sTest, WorkloadsRunBuiltBinariesOnTheConfigsPorts) {
   ASSERT_TRUE(services.count("rpl-replay-dds"));
   EXPECT_EQ(services["rpl-replay-dds"]["spec"]["clusterIP"].as<std::string>(), "None");
   EXPECT_EQ(workloads["rpl-replay"]["spec"]["serviceName"].as<std::string>(), "rpl-replay-dds");
+  // Every StatefulSet is governed by a headless Service.
+  for (const char* set : {"rpl-replay", "rpl-learner"}) {
+    const std::string governing = workloads[set]["spec"]["serviceName"].as<std::string>();
+    ASSERT_TRUE(services.count(governing)) << set;
+    EXPECT_EQ(services[governing]["spec"]["clusterIP"].as<std::string>(), "None") << set;
+  }
   // The vehicles' endpoint outside the cluster.
   ASSERT_TRUE(services.count("rpl-policy-api"));
   EXPECT_EQ(services["rpl-policy-api"]["spec"]["ports"][0]["port"].as<int>(),

@@ -1,6 +1,7 @@
 # The learner: one StatefulSet pod with a persistent volume for its out_dir (checkpoint/,
 # restored on restart, and policy_versions/), the ClusterIP Service the actors watch
-# (rpl-learner:50052), and rpl-policy-api, the PolicyService for vehicles outside the cluster.
+# (rpl-learner:50052), rpl-policy-api, the PolicyService for vehicles outside the cluster, and
+# the headless Service rpl-learner-pods that governs the StatefulSet.
 apiVersion: v1
 kind: Service
 metadata:
@@ -42,6 +43,25 @@ spec:
       targetPort: policy
       protocol: TCP
 ---
+# The StatefulSet's governing Service (headless): the pod's stable DNS name
+# rpl-learner-0.rpl-learner-pods.
+apiVersion: v1
+kind: Service
+metadata:
+  name: rpl-learner-pods
+  namespace: rpl
+  labels:
+    app.kubernetes.io/name: rpl-learner
+    app.kubernetes.io/part-of: rpl-powertrain
+spec:
+  clusterIP: None
+  selector:
+    app.kubernetes.io/name: rpl-learner
+  ports:
+    - name: policy
+      port: 50052
+      protocol: TCP
+---
 apiVersion: apps/v1
 kind: StatefulSet
 metadata:
@@ -51,7 +71,7 @@ metadata:
     app.kubernetes.io/name: rpl-learner
     app.kubernetes.io/part-of: rpl-powertrain
 spec:
-  serviceName: rpl-learner
+  serviceName: rpl-learner-pods
   replicas: 1
   selector:
     matchLabels:
