@@ -8,6 +8,13 @@ add_library(rpl_report report.cc)
 target_link_libraries(rpl_report PUBLIC rpl_learner rpl_fleet_sim nlohmann_json::nlohmann_json
   absl::status absl::str_format)
 
+# rpl health: gRPC health and metrics probes for container health checks.
+find_package(gRPC CONFIG REQUIRED)
+add_library(rpl_health health.cc)
+target_link_libraries(rpl_health PUBLIC rpl_common absl::status absl::time PRIVATE gRPC::grpc++
+  absl::strings)
+
 add_executable(rpl rpl_main.cc)
 target_link_libraries(rpl PRIVATE rpl_fleet_sim rpl_learner_train rpl_bench rpl_service_bench
-  rpl_policy_service rpl_policy_client rpl_fleet_launcher rpl_report CLI11::CLI11 nlohmann_json::nlohmann_json)
+  rpl_policy_service rpl_policy_client rpl_fleet_launcher rpl_report rpl_health CLI11::CLI11
+  nlohmann_json::nlohmann_json)

@@ -11,6 +11,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev libssl-dev
   prometheus  # the server: tests scrape the services with a real one on loopback
   gnuplot-nox  # rpl report draws its figures with it
+  docker-compose  # tests/deploy_test.cc validates deploy/docker-compose.yml offline
 )
 
 missing=()
