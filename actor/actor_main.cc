@@ -13,6 +13,7 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "actor/actor.h"
+#include "common/service_args.h"
 
 namespace rpl::actor {
 namespace {
@@ -86,36 +87,10 @@ int Run(const std::string& config_path, const std::string& actor_id, bool check_
 }  // namespace rpl::actor
 
 int main(int argc, char** argv) {
-  std::string config, actor_id;
-  bool check_only = false;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--help" || a == "-h") {
-      std::cout << rpl::actor::kUsage;
-      return 0;
-    }
-    if (a == "--config" && i + 1 < argc) {
-      config = argv[++i];
-    } else if (a.rfind("--config=", 0) == 0) {
-      config = a.substr(9);
-    } else if (a == "--actor-id" && i + 1 < argc) {
-      actor_id = argv[++i];
-      if (actor_id.empty()) {
-        std::cerr << "rpl-actor: --actor-id is empty\n" << rpl::actor::kUsage;
-        return 2;
-      }
-    } else if (a.rfind("--actor-id=", 0) == 0 && a.size() > 11) {
-      actor_id = a.substr(11);
-    } else if (a == "--check-config") {
-      check_only = true;
-    } else {
-      std::cerr << "rpl-actor: unexpected argument '" << a << "'\n" << rpl::actor::kUsage;
-      return 2;
-    }
+  rpl::ServiceArgs args;
+  if (auto exit_code = rpl::ParseServiceArgs(argc, argv, "rpl-actor", rpl::actor::kUsage,
+                                             {"actor-id"}, &args)) {
+    return *exit_code;
   }
-  if (config.empty()) {
-    std::cerr << "rpl-actor: --config FILE is required\n" << rpl::actor::kUsage;
-    return 2;
-  }
-  return rpl::actor::Run(config, actor_id, check_only);
+  return rpl::actor::Run(args.config, args.values["actor-id"], args.check_only);
 }

@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "absl/status/status.h"
+#include "common/service_args.h"
 #include "learner/learner_service.h"
 
 namespace rpl::learner {
@@ -91,28 +92,11 @@ int Run(const std::string& config_path) {
 }  // namespace rpl::learner
 
 int main(int argc, char** argv) {
-  std::string config;
-  bool check_only = false;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--help" || a == "-h") {
-      std::cout << rpl::learner::kUsage;
-      return 0;
-    }
-    if (a == "--config" && i + 1 < argc) {
-      config = argv[++i];
-    } else if (a.rfind("--config=", 0) == 0) {
-      config = a.substr(9);
-    } else if (a == "--check-config") {
-      check_only = true;
-    } else {
-      std::cerr << "rpl-learner: unexpected argument '" << a << "'\n" << rpl::learner::kUsage;
-      return 2;
-    }
+  rpl::ServiceArgs args;
+  if (auto exit_code =
+          rpl::ParseServiceArgs(argc, argv, "rpl-learner", rpl::learner::kUsage, {}, &args)) {
+    return *exit_code;
   }
-  if (config.empty()) {
-    std::cerr << "rpl-learner: --config FILE is required\n" << rpl::learner::kUsage;
-    return 2;
-  }
-  return check_only ? rpl::learner::CheckConfig(config) : rpl::learner::Run(config);
+  return args.check_only ? rpl::learner::CheckConfig(args.config)
+                         : rpl::learner::Run(args.config);
 }

@@ -21,6 +21,7 @@
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "common/metrics.h"
+#include "common/service_args.h"
 #include "common/yaml_config.h"
 #include "replay/dds_ingest.h"
 #include "replay/replay_metrics.h"
@@ -265,28 +266,10 @@ int Run(const std::string& config_path) {
 }  // namespace rpl::replay
 
 int main(int argc, char** argv) {
-  std::string config;
-  bool check_only = false;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--help" || a == "-h") {
-      std::cout << rpl::replay::kUsage;
-      return 0;
-    }
-    if (a == "--config" && i + 1 < argc) {
-      config = argv[++i];
-    } else if (a.rfind("--config=", 0) == 0) {
-      config = a.substr(9);
-    } else if (a == "--check-config") {
-      check_only = true;
-    } else {
-      std::cerr << "rpl-replay: unexpected argument '" << a << "'\n" << rpl::replay::kUsage;
-      return 2;
-    }
+  rpl::ServiceArgs args;
+  if (auto exit_code =
+          rpl::ParseServiceArgs(argc, argv, "rpl-replay", rpl::replay::kUsage, {}, &args)) {
+    return *exit_code;
   }
-  if (config.empty()) {
-    std::cerr << "rpl-replay: --config FILE is required\n" << rpl::replay::kUsage;
-    return 2;
-  }
-  return check_only ? rpl::replay::CheckConfig(config) : rpl::replay::Run(config);
+  return args.check_only ? rpl::replay::CheckConfig(args.config) : rpl::replay::Run(args.config);
 }
