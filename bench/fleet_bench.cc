@@ -23,6 +23,7 @@
 #include "absl/time/time.h"
 #include "bench/child_process.h"
 #include "common/find_binary.h"
+#include "common/dds_loopback.h"
 #include "common/metrics.h"
 #include "learner/policy_service.h"
 #include "learner/policy_store.h"
@@ -33,22 +34,6 @@ namespace rpl::bench {
 namespace {
 
 using nlohmann::json;
-
-// tests/dds_test_util.h's loopback configuration (as replay_bench.cc).
-constexpr char kLoopbackConfig[] = R"(<CycloneDDS xmlns="https://cdds.io/config">
-  <Domain Id="any">
-    <General>
-      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
-      <AllowMulticast>false</AllowMulticast>
-    </General>
-    <Discovery>
-      <ParticipantIndex>auto</ParticipantIndex>
-      <MaxAutoParticipantIndex>50</MaxAutoParticipantIndex>
-      <Peers><Peer address="127.0.0.1"/></Peers>
-    </Discovery>
-  </Domain>
-</CycloneDDS>
-)";
 
 // CPU seconds (utime + stime) of a live process, from /proc/PID/stat; -1 when unreadable.
 double ProcCpuSeconds(pid_t pid) {
@@ -202,7 +187,7 @@ absl::StatusOr<json> RunFleetBench(const FleetBenchOptions& options) {
   std::string dds_config = o.dds_config;
   if (dds_config.empty()) {
     dds_config = tmp->path() + "/cyclonedds.xml";
-    std::ofstream(dds_config) << kLoopbackConfig;
+    std::ofstream(dds_config) << rpl::kLoopbackDdsConfig;
   }
   setenv("CYCLONEDDS_URI", dds_config.c_str(), 1);  // for every child
 

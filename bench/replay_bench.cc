@@ -19,6 +19,7 @@
 #include "absl/strings/str_cat.h"
 #include "actor/experience_writer.h"
 #include "bench/child_process.h"
+#include "common/dds_loopback.h"
 #include "replay/dds_ingest.h"
 #include "replay/replay_client.h"
 #include "replay/replay_service.h"
@@ -28,22 +29,6 @@ namespace rpl::bench {
 namespace {
 
 using nlohmann::json;
-
-// tests/dds_test_util.h's loopback configuration (../shared/STACK.md).
-constexpr char kLoopbackConfig[] = R"(<CycloneDDS xmlns="https://cdds.io/config">
-  <Domain Id="any">
-    <General>
-      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
-      <AllowMulticast>false</AllowMulticast>
-    </General>
-    <Discovery>
-      <ParticipantIndex>auto</ParticipantIndex>
-      <MaxAutoParticipantIndex>50</MaxAutoParticipantIndex>
-      <Peers><Peer address="127.0.0.1"/></Peers>
-    </Discovery>
-  </Domain>
-</CycloneDDS>
-)";
 
 constexpr int kObsSize = 6;  // the RPL agent's observation
 
@@ -309,7 +294,7 @@ absl::StatusOr<json> RunReplayBench(const ReplayBenchOptions& options) {
   std::string config = o.dds_config;
   if (config.empty()) {
     config = tmp->path() + "/cyclonedds.xml";
-    std::ofstream(config) << kLoopbackConfig;
+    std::ofstream(config) << rpl::kLoopbackDdsConfig;
   }
   setenv("CYCLONEDDS_URI", config.c_str(), 1);  // for us and every child
 

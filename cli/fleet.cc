@@ -29,6 +29,7 @@
 #include "absl/time/time.h"
 #include "common/find_binary.h"
 #include "common/metrics.h"
+#include "common/dds_loopback.h"
 #include "common/status_macros.h"
 #include "yaml-cpp/yaml.h"
 
@@ -36,22 +37,6 @@ namespace rpl::cli {
 namespace {
 
 namespace fs = std::filesystem;
-
-// The Cyclone DDS configuration of a fleet on one host (../shared/STACK.md): loopback only.
-constexpr char kLoopbackDdsConfig[] = R"(<CycloneDDS xmlns="https://cdds.io/config">
-  <Domain Id="any">
-    <General>
-      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
-      <AllowMulticast>false</AllowMulticast>
-    </General>
-    <Discovery>
-      <ParticipantIndex>auto</ParticipantIndex>
-      <MaxAutoParticipantIndex>50</MaxAutoParticipantIndex>
-      <Peers><Peer address="127.0.0.1"/></Peers>
-    </Discovery>
-  </Domain>
-</CycloneDDS>
-)";
 
 // One child process: stdout and stderr in log files, its own process group.
 class Process {

@@ -11,32 +11,17 @@
 #include <string>
 
 #include "gtest/gtest.h"
+#include "common/dds_loopback.h"
 
 namespace rpl::testing_dds {
 
-// The loopback-only configuration (no multicast, peers on 127.0.0.1, up to 50 participants).
-inline constexpr char kLoopbackConfig[] = R"(<CycloneDDS xmlns="https://cdds.io/config">
-  <Domain Id="any">
-    <General>
-      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
-      <AllowMulticast>false</AllowMulticast>
-    </General>
-    <Discovery>
-      <ParticipantIndex>auto</ParticipantIndex>
-      <MaxAutoParticipantIndex>50</MaxAutoParticipantIndex>
-      <Peers><Peer address="127.0.0.1"/></Peers>
-    </Discovery>
-  </Domain>
-</CycloneDDS>
-)";
-
-// Writes kLoopbackConfig to TempDir()/PREFIX_PID.xml and points CYCLONEDDS_URI of this process
+// Writes rpl::kLoopbackDdsConfig to TempDir()/PREFIX_PID.xml and points CYCLONEDDS_URI of this process
 // (and the processes it starts) at it. Returns the file's path, for the caller to remove.
 inline std::string UseLoopbackDdsConfig(const std::string& prefix) {
   const std::string path = (std::filesystem::path(::testing::TempDir()) /
                             (prefix + "_" + std::to_string(getpid()) + ".xml"))
                                .string();
-  std::ofstream(path) << kLoopbackConfig;
+  std::ofstream(path) << rpl::kLoopbackDdsConfig;
   setenv("CYCLONEDDS_URI", path.c_str(), 1);
   return path;
 }
