@@ -32,6 +32,7 @@
 #include "tests/dds_test_util.h"
 #include "tests/process_util.h"
 #include "tests/prometheus_util.h"
+#include "tests/local_fleet_util.h"
 
 namespace rpl {
 namespace {
@@ -129,33 +130,10 @@ std::string RegexEscape(const std::string& s) {
   return out;
 }
 
-class DashboardTest : public ::testing::Test {
+class DashboardTest : public testing_fleet::LocalFleetTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) / absl::StrCat("dashboard_test_", getpid());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-    dds_config_ = testing_dds::UseLoopbackDdsConfig("dashboard_test");
-    domain_ = testing_dds::DomainIdForCurrentTest("dashboard_test");
-    // A 60-s route: episodes end about every 1.5 s at 50 x real time.
-    std::ofstream route(dir_ / "route.csv");
-    route << "time_s,speed_mps\n";
-    for (int t = 0; t <= 60; ++t) {
-      const double v = t < 15 ? 0.8 * t : t < 40 ? 12.0 : t < 55 ? 12.0 - 0.8 * (t - 40) : 0.0;
-      route << t << "," << v << "\n";
-    }
-  }
-  void TearDown() override {
-    fs::remove(dds_config_);
-    if (!HasFailure()) fs::remove_all(dir_);
-  }
-
-  std::string Err(const std::string& name) { return (dir_ / (name + ".err")).string(); }
-  std::string Logs(const std::string& name) { return ReadFile(Err(name)); }
-
-  fs::path dir_;
-  std::string dds_config_;
-  int domain_ = 0;
+  // A 60-s route: episodes end about every 1.5 s at 50 x real time.
+  void SetUp() override { SetUpFleet("dashboard_test", 60, 12.0); }
 };
 
 TEST_F(DashboardTest, EveryQueryOfTheFleetDashboardReturnsSeries) {
@@ -208,59 +186,33 @@ TEST_F(DashboardTest, EveryQueryOfTheFleetDashboardReturnsSeries) {
   ASSERT_EQ(variables[0].first.where, "variable vehicle");
   ASSERT_EQ(variables[0].second, "vehicle");
 
-  // Replay.
-  const fs::path replay_config = dir_ / "replay.yaml";
-  std::ofstream(replay_config) << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
-                               << "dds:\n  domain_id: " << domain_ << "\n"
-                               << "agent: rpl\nsequence_length: 16\ndiscount: 0.95\n"
-                               << "table:\n  max_size: 100000\n"
-                               << "rate_limiter:\n  min_size_to_sample: 16\n";
-  Child replay;
-  replay.Spawn({RPL_REPLAY, "--config", replay_config.string()}, Err("replay"));
-  const std::string replay_address = replay.WaitForLine("listening on ", absl::Seconds(20));
-  ASSERT_NE(replay_address, "") << Logs("replay");
-  const std::string replay_metrics = replay.WaitForLine("metrics on ", absl::Seconds(5));
-  ASSERT_NE(replay_metrics, "") << Logs("replay");
-
+  StartReplay("sequence_length: 16\ndiscount: 0.95\ntable:\n  max_size: 100000\n"
+              "rate_limiter:\n  min_size_to_sample: 16\n");
+  if (HasFatalFailure()) return;
   // Learner: tiny networks, quick updates on two cores.
-  const fs::path learner_config = dir_ / "learner.yaml";
-  std::ofstream(learner_config) << "agent: rpl\nreplay_address: " << replay_address << "\n"
-                                << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
-                                << "out_dir: " << (dir_ / "learner").string() << "\n"
-                                << "batch_transitions: 128\nsequence_length: 16\n"
-                                << "publish_every_updates: 20\ncheckpoint_every_updates: 1000\n"
-                                << "critic_loss_threshold: 1.0e9\nseed: 3\n"
-                                << "mpo:\n  hidden_sizes: [16, 16]\n  num_samples: 4\n"
-                                << "  discount: 0.95\n";
-  Child learner;
-  learner.Spawn({RPL_LEARNER, "--config", learner_config.string()}, Err("learner"));
-  const std::string policy_address = learner.WaitForLine("listening on ", absl::Seconds(30));
-  ASSERT_NE(policy_address, "") << Logs("learner");
-  const std::string learner_metrics = learner.WaitForLine("metrics on ", absl::Seconds(5));
-  ASSERT_NE(learner_metrics, "") << Logs("learner");
-
+  StartLearner("batch_transitions: 128\nsequence_length: 16\n"
+               "publish_every_updates: 20\ncheckpoint_every_updates: 1000\n"
+               "critic_loss_threshold: 1.0e9\nseed: 3\n"
+               "mpo:\n  hidden_sizes: [16, 16]\n  num_samples: 4\n  discount: 0.95\n");
+  if (HasFatalFailure()) return;
   // Actors.
-  std::vector<std::unique_ptr<Child>> actors;
-  std::vector<std::pair<std::string, std::string>> targets = {{"rpl-replay", replay_metrics},
-                                                              {"rpl-learner", learner_metrics}};
+  std::vector<std::pair<std::string, std::string>> targets = {{"rpl-replay", replay_metrics_},
+                                                              {"rpl-learner", learner_metrics_}};
   std::set<std::string> vehicles;
   for (int a = 0; a < kActors; ++a) {
     const std::string id = absl::StrCat("a", a);
-    const fs::path config = dir_ / ("actor-" + id + ".yaml");
-    std::ofstream(config) << "actor_id: " << id << "\nvehicles: " << kVehiclesPerActor
-                          << "\nagent: rpl\npolicy_address: " << policy_address
-                          << "\nmetrics_address: 127.0.0.1:0\ndds:\n  domain_id: " << domain_
-                          << "\nchunk_steps: 25\nroutes: [" << (dir_ / "route.csv").string()
-                          << "]\nnoise: true\neval_every_episodes: 2\nrealtime_factor: 50\n"
-                          << "seed: " << 21 + a << "\n";
-    actors.push_back(std::make_unique<Child>());
-    actors.back()->Spawn({RPL_ACTOR, "--config", config.string()}, Err("actor-" + id));
-    const std::string m = actors.back()->WaitForLine("metrics on ", absl::Seconds(30));
-    ASSERT_NE(m, "") << Logs("actor-" + id);
+    StartActor(id, kVehiclesPerActor,
+               absl::StrCat("chunk_steps: 25\nnoise: true\neval_every_episodes: 2\n"
+                            "realtime_factor: 50\nseed: ", 21 + a, "\n"));
+    if (HasFatalFailure()) return;
     // One job per process (the helper's config); rpl fleet up names them rpl-actor + actor.
-    targets.push_back({absl::StrCat("rpl-actor-", id), m});
+    targets.push_back({absl::StrCat("rpl-actor-", id), actor_metrics_.back()});
     for (int i = 0; i < kVehiclesPerActor; ++i) vehicles.insert(absl::StrCat(id, "-v", i));
   }
+  Child& replay = replay_;
+  Child& learner = learner_;
+  std::vector<std::unique_ptr<Child>>& actors = actors_;
+  const std::string& policy_address = policy_address_;
   auto prometheus = PrometheusServer::Start(targets, dir_ / "prometheus");
   ASSERT_NE(prometheus, nullptr);
 

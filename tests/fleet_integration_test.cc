@@ -22,6 +22,7 @@
 #include "tests/dds_test_util.h"
 #include "tests/process_util.h"
 #include "tests/prometheus_util.h"
+#include "tests/local_fleet_util.h"
 
 namespace rpl {
 namespace {
@@ -35,33 +36,10 @@ constexpr int kActors = 2;
 constexpr int kVehiclesPerActor = 4;
 constexpr int kMinVersions = 4;  // version 1 at start, then at least three advances
 
-class FleetIntegrationTest : public ::testing::Test {
+class FleetIntegrationTest : public testing_fleet::LocalFleetTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) / absl::StrCat("fleet_integration_", getpid());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-    dds_config_ = testing_dds::UseLoopbackDdsConfig("fleet_integration");
-    domain_ = testing_dds::DomainIdForCurrentTest("fleet_integration");
-    // A 200-s route: episodes end every few seconds at 50 x real time.
-    std::ofstream route(dir_ / "route.csv");
-    route << "time_s,speed_mps\n";
-    for (int t = 0; t <= 200; ++t) {
-      const double v = t < 40 ? 0.4 * t : t < 150 ? 16.0 : t < 190 ? 16.0 - 0.4 * (t - 150) : 0.0;
-      route << t << "," << v << "\n";
-    }
-  }
-  void TearDown() override {
-    fs::remove(dds_config_);
-    if (!HasFailure()) fs::remove_all(dir_);
-  }
-
-  std::string Err(const std::string& name) { return (dir_ / (name + ".err")).string(); }
-  std::string Logs(const std::string& name) { return ReadFile(Err(name)); }
-
-  fs::path dir_;
-  std::string dds_config_;
-  int domain_ = 0;
+  // A 200-s route: episodes end every few seconds at 50 x real time.
+  void SetUp() override { SetUpFleet("fleet_integration", 200, 16.0); }
 };
 
 // Reads every line a child printed so far (without waiting more than `wait`).
@@ -74,59 +52,30 @@ std::vector<std::string> Drain(Child* c, absl::Duration wait) {
 }
 
 TEST_F(FleetIntegrationTest, VersionsAdvanceEveryActorAppliesThemAndReplayHoldsEveryStep) {
-  // Replay.
-  const fs::path replay_config = dir_ / "replay.yaml";
-  std::ofstream(replay_config) << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
-                               << "dds:\n  domain_id: " << domain_ << "\n"
-                               << "agent: rpl\nsequence_length: 16\ndiscount: 0.95\n"
-                               << "table:\n  max_size: 200000\n"
-                               << "rate_limiter:\n  min_size_to_sample: 32\n";
-  Child replay;
-  replay.Spawn({RPL_REPLAY, "--config", replay_config.string()}, Err("replay"));
-  const std::string replay_address = replay.WaitForLine("listening on ", absl::Seconds(20));
-  ASSERT_NE(replay_address, "") << Logs("replay");
-  const std::string replay_metrics = replay.WaitForLine("metrics on ", absl::Seconds(5));
-  ASSERT_NE(replay_metrics, "") << Logs("replay");
-
+  StartReplay("sequence_length: 16\ndiscount: 0.95\ntable:\n  max_size: 200000\n"
+              "rate_limiter:\n  min_size_to_sample: 32\n");
+  if (HasFatalFailure()) return;
   // Learner: small networks so that updates are quick on two cores; the residual is applied at
   // once (a huge beta) so that the vehicles really drive on the published weights.
-  const fs::path learner_config = dir_ / "learner.yaml";
-  std::ofstream(learner_config) << "agent: rpl\nreplay_address: " << replay_address << "\n"
-                                << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
-                                << "out_dir: " << (dir_ / "learner").string() << "\n"
-                                << "batch_transitions: 240\nsequence_length: 16\n"
-                                << "publish_every_updates: 10\ncheckpoint_every_updates: 100\n"
-                                << "critic_loss_threshold: 1.0e9\nseed: 3\n"
-                                << "mpo:\n  hidden_sizes: [32, 32]\n  num_samples: 8\n"
-                                << "  discount: 0.95\n";
-  Child learner;
-  learner.Spawn({RPL_LEARNER, "--config", learner_config.string()}, Err("learner"));
-  const std::string policy_address = learner.WaitForLine("listening on ", absl::Seconds(30));
-  ASSERT_NE(policy_address, "") << Logs("learner");
-  const std::string learner_metrics = learner.WaitForLine("metrics on ", absl::Seconds(5));
-  ASSERT_NE(learner_metrics, "") << Logs("learner");
-
+  StartLearner("batch_transitions: 240\nsequence_length: 16\n"
+               "publish_every_updates: 10\ncheckpoint_every_updates: 100\n"
+               "critic_loss_threshold: 1.0e9\nseed: 3\n"
+               "mpo:\n  hidden_sizes: [32, 32]\n  num_samples: 8\n  discount: 0.95\n");
+  if (HasFatalFailure()) return;
   // Two actors of four vehicles.
-  std::vector<std::unique_ptr<Child>> actors;
-  std::vector<std::string> actor_metrics;
   for (int a = 0; a < kActors; ++a) {
-    const std::string id = absl::StrCat("a", a);
-    const fs::path config = dir_ / ("actor-" + id + ".yaml");
-    std::ofstream(config) << "actor_id: " << id << "\nvehicles: " << kVehiclesPerActor
-                          << "\nagent: rpl\npolicy_address: " << policy_address
-                          << "\nmetrics_address: 127.0.0.1:0\ndds:\n  domain_id: " << domain_
-                          << "\nchunk_steps: 25\nroutes: [" << (dir_ / "route.csv").string()
-                          << "]\nnoise: true\neval_every_episodes: 2\nrealtime_factor: 50\n"
-                          << "seed: " << 11 + a << "\n";
-    actors.push_back(std::make_unique<Child>());
-    actors.back()->Spawn({RPL_ACTOR, "--config", config.string()}, Err("actor-" + id));
-    const std::string m = actors.back()->WaitForLine("metrics on ", absl::Seconds(30));
-    ASSERT_NE(m, "") << Logs("actor-" + id);
-    actor_metrics.push_back(m);
+    StartActor(absl::StrCat("a", a), kVehiclesPerActor,
+               absl::StrCat("chunk_steps: 25\nnoise: true\neval_every_episodes: 2\n"
+                            "realtime_factor: 50\nseed: ", 11 + a, "\n"));
+    if (HasFatalFailure()) return;
   }
+  Child& replay = replay_;
+  Child& learner = learner_;
+  std::vector<std::unique_ptr<Child>>& actors = actors_;
+  const std::string& replay_metrics = replay_metrics_;
   auto prometheus = PrometheusServer::Start(
-      {{"replay", replay_metrics}, {"learner", learner_metrics}, {"actor-a0", actor_metrics[0]},
-       {"actor-a1", actor_metrics[1]}},
+      {{"replay", replay_metrics_}, {"learner", learner_metrics_},
+       {"actor-a0", actor_metrics_[0]}, {"actor-a1", actor_metrics_[1]}},
       dir_ / "prometheus");
   ASSERT_NE(prometheus, nullptr);
 
