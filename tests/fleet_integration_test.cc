@@ -129,10 +129,11 @@ TEST_F(FleetIntegrationTest, VersionsAdvanceEveryActorAppliesThemAndReplayHoldsE
     EXPECT_GT(v, 3.0) << s.dump();
     EXPECT_LT(v, 20.0) << s.dump();
   }
-  auto updates = prometheus->Query("rpl_learner_updates_total");
-  ASSERT_TRUE(updates.ok()) << updates.status();
-  ASSERT_EQ(updates->size(), 1u);
-  EXPECT_GE(PrometheusServer::Value((*updates)[0]), 10 * (kMinVersions - 1));
+  // The learner's series, once Prometheus has scraped it after the versions above.
+  nlohmann::json updates = prometheus->WaitForSeries(
+      absl::StrCat("rpl_learner_updates_total >= ", 10 * (kMinVersions - 1)), 1,
+      absl::Seconds(30));
+  EXPECT_EQ(updates.size(), 1u) << updates.dump();
 
   // Stop the actors: they flush their experience and say how many steps each vehicle published.
   std::map<std::string, int64_t> published_steps;
