@@ -90,23 +90,28 @@ class DdsExperienceTest : public ::testing::Test {
     topt.max_size = 10000;
     topt.spec = {sequence_length, kObsSize + 5};
     topt.seed = 7;
-    auto table = replay::Table::Create(topt);
-    ASSERT_TRUE(table.ok()) << table.status();
-    table_ = std::move(*table);
     IngestOptions io;
-    io.domain_id = domain_id_;
-    io.topic = topic_;
     io.obs_size = kObsSize;
     io.sequence_length = sequence_length;
     io.discount = discount_;
+    ExperienceWriterOptions wo;
+    wo.chunk_steps = chunk_steps;
+    wo.match_timeout = absl::Seconds(5);
+    StartWith(topt, io, wo);
+  }
+
+  // The table, the ingest and the writer from these options, on this test's domain and topic.
+  void StartWith(const replay::TableOptions& topt, IngestOptions io, ExperienceWriterOptions wo) {
+    auto table = replay::Table::Create(topt);
+    ASSERT_TRUE(table.ok()) << table.status();
+    table_ = std::move(*table);
+    io.domain_id = domain_id_;
+    io.topic = topic_;
     auto ingest = ExperienceIngest::Create(io, table_.get());
     ASSERT_TRUE(ingest.ok()) << ingest.status();
     ingest_ = std::move(*ingest);
-    ExperienceWriterOptions wo;
     wo.domain_id = domain_id_;
     wo.topic = topic_;
-    wo.chunk_steps = chunk_steps;
-    wo.match_timeout = absl::Seconds(5);
     auto writer = ExperienceWriter::Create(wo);
     ASSERT_TRUE(writer.ok()) << writer.status();
     writer_ = std::move(*writer);
@@ -331,22 +336,10 @@ TEST_F(DdsExperienceTest, WaitsForTheRateLimiterAndStillStopsPromptly) {
   topt.spec = {4, kObsSize + 5};
   topt.rate_limiter.samples_per_insert = 1.0;
   topt.rate_limiter.error_buffer = 1.0;
-  auto table = replay::Table::Create(topt);
-  ASSERT_TRUE(table.ok()) << table.status();
-  table_ = std::move(*table);
   IngestOptions io;
-  io.domain_id = domain_id_;
-  io.topic = topic_;
   io.sequence_length = 4;
-  auto ingest = ExperienceIngest::Create(io, table_.get());
-  ASSERT_TRUE(ingest.ok()) << ingest.status();
-  ingest_ = std::move(*ingest);
-  ExperienceWriterOptions wo;
-  wo.domain_id = domain_id_;
-  wo.topic = topic_;
-  auto writer = ExperienceWriter::Create(wo);
-  ASSERT_TRUE(writer.ok());
-  writer_ = std::move(*writer);
+  StartWith(topt, io, ExperienceWriterOptions());
+  if (HasFatalFailure()) return;
 
   ExperienceChunkRecord c;
   c.vehicle_id = "slow";
@@ -383,25 +376,14 @@ TEST_F(DdsExperienceTest, BackPressureBlocksTheWriterAndLosesNothing) {
   topt.max_size = 100000;
   topt.rate_limiter.samples_per_insert = 1.0;
   topt.rate_limiter.error_buffer = 2.0;
-  auto table = replay::Table::Create(topt);
-  ASSERT_TRUE(table.ok()) << table.status();
-  table_ = std::move(*table);
   IngestOptions io;
-  io.domain_id = domain_id_;
-  io.topic = topic_;
   io.sequence_length = 4;
   io.max_pending_chunks = 4;
-  auto ingest = ExperienceIngest::Create(io, table_.get());
-  ASSERT_TRUE(ingest.ok()) << ingest.status();
-  ingest_ = std::move(*ingest);
   ExperienceWriterOptions wo;
-  wo.domain_id = domain_id_;
-  wo.topic = topic_;
   wo.chunk_steps = 10;
   wo.max_blocking = absl::Milliseconds(200);
-  auto writer = ExperienceWriter::Create(wo);
-  ASSERT_TRUE(writer.ok());
-  writer_ = std::move(*writer);
+  StartWith(topt, io, wo);
+  if (HasFatalFailure()) return;
 
   int t = 0;
   absl::Status s;
