@@ -1,7 +1,16 @@
 # rpl fleet up: the distributed system as processes on this machine.
+# Its web dashboard: a small HTTP server, the page and /api/fleet.
+add_library(rpl_dashboard_server dashboard_server.cc)
+target_link_libraries(rpl_dashboard_server PUBLIC rpl_metrics absl::status absl::strings
+  PRIVATE nlohmann_json::nlohmann_json)
+find_package(Threads REQUIRED)
+target_link_libraries(rpl_dashboard_server PUBLIC Threads::Threads)
+rpl_test(dashboard_server_test SOURCES dashboard_server_test.cc
+  LIBS rpl_dashboard_server nlohmann_json::nlohmann_json)
+
 add_library(rpl_fleet_launcher fleet.cc)
-target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_metrics absl::status absl::strings
-  absl::str_format absl::time yaml-cpp)
+target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_metrics rpl_dashboard_server
+  absl::status absl::strings absl::str_format absl::time yaml-cpp)
 
 # rpl report: Figure 3, Figure 4 and Table 2 from training runs (gnuplot).
 add_library(rpl_report report.cc)

@@ -16,6 +16,7 @@
 #include <fstream>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <sstream>
@@ -27,6 +28,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
+#include "cli/dashboard_server.h"
 #include "common/find_binary.h"
 #include "common/metrics.h"
 #include "common/dds_loopback.h"
@@ -336,6 +338,10 @@ std::string ProgressLine(const Endpoints& e, absl::Duration elapsed) {
   return buf;
 }
 
+// The dashboard's learning curve: a point every 2 s, at most this many (then thinned).
+constexpr absl::Duration kCurvePeriod = absl::Seconds(2);
+constexpr size_t kMaxCurvePoints = 2000;
+
 }  // namespace
 
 absl::Status RunFleet(const FleetOptions& options) {
@@ -510,6 +516,54 @@ absl::Status RunFleet(const FleetOptions& options) {
     std::printf("rpl fleet: prometheus on http://%s\n", config.prometheus_address.c_str());
   }
 
+  // The web dashboard: the page, and /api/fleet from a fresh scrape of every process plus the
+  // learning curve the main loop keeps.
+  std::mutex history_mu;
+  std::vector<CurvePoint> history;
+  const absl::Time start = absl::Now();
+  std::unique_ptr<DashboardServer> dashboard;
+  if (options.dashboard_address != "off") {
+    auto server = DashboardServer::Start(options.dashboard_address, [&](const std::string& path) {
+      if (path == "/" || path == "/index.html") {
+        return HttpResponse{200, "text/html; charset=utf-8", DashboardPage()};
+      }
+      if (path == "/api/fleet") {
+        std::vector<std::vector<MetricSample>> actor_samples;
+        for (const std::string& a : endpoints.actor_metrics) actor_samples.push_back(Scrape(a));
+        const auto learner_samples = Scrape(endpoints.learner_metrics);
+        const auto replay_samples = Scrape(endpoints.replay_metrics);
+        std::vector<CurvePoint> h;
+        {
+          std::lock_guard<std::mutex> lock(history_mu);
+          h = history;
+        }
+        return HttpResponse{200, "application/json",
+                            FleetApiJson(learner_samples, replay_samples, actor_samples, h,
+                                         absl::ToDoubleSeconds(absl::Now() - start))};
+      }
+      return HttpResponse{404, "text/plain; charset=utf-8", "not found\n"};
+    });
+    if (!server.ok()) return fail(server.status());
+    dashboard = std::move(*server);
+    std::printf("rpl fleet: dashboard on http://%s/\n", dashboard->address().c_str());
+  }
+  // One point of the learning curve: mean eval MPG over the vehicles, the learner's version.
+  auto record_curve = [&] {
+    std::vector<std::vector<MetricSample>> actor_samples;
+    for (const std::string& a : endpoints.actor_metrics) actor_samples.push_back(Scrape(a));
+    const CurvePoint p{absl::ToDoubleSeconds(absl::Now() - start), MeanEvalMpg(actor_samples),
+                       FindMetric(Scrape(endpoints.learner_metrics), "rpl_learner_policy_version")
+                           .value_or(std::nan(""))};
+    std::lock_guard<std::mutex> lock(history_mu);
+    history.push_back(p);
+    if (history.size() > kMaxCurvePoints) {  // keep the whole span at half the resolution
+      std::vector<CurvePoint> thinned;
+      for (size_t i = 0; i < history.size(); i += 2) thinned.push_back(history[i]);
+      if (thinned.back().elapsed_s != history.back().elapsed_s) thinned.push_back(history.back());
+      history.swap(thinned);
+    }
+  };
+
   {
     std::ofstream f(out / "fleet.json", std::ios::trunc);
     f << "{\"replay\":{\"address\":\"" << *replay_address << "\",\"metrics\":\""
@@ -519,21 +573,24 @@ absl::Status RunFleet(const FleetOptions& options) {
       f << (i ? "," : "") << "{\"id\":\"a" << i << "\",\"metrics\":\"" << endpoints.actor_metrics[i]
         << "\",\"vehicles\":" << options.vehicles_per_actor << "}";
     }
-    f << "],\"prometheus\":\"" << (with_prometheus ? config.prometheus_address : "") << "\"}\n";
+    f << "],\"prometheus\":\"" << (with_prometheus ? config.prometheus_address : "")
+      << "\",\"dashboard\":\"" << (dashboard ? "http://" + dashboard->address() + "/" : "")
+      << "\"}\n";
   }
   std::printf("rpl fleet: running; Ctrl-C stops every process (addresses in %s)\n",
               (out / "fleet.json").string().c_str());
   std::fflush(stdout);
 
-  const absl::Time start = absl::Now();
   const absl::Time end = options.duration_s > 0 ? start + absl::Seconds(options.duration_s)
                                                 : absl::InfiniteFuture();
   absl::Time next_progress = start + absl::Seconds(options.progress_period_s);
+  absl::Time next_curve = start;
   absl::Status result = absl::OkStatus();
   while (true) {
     const absl::Time now = absl::Now();
     if (now >= end) break;
-    const absl::Time wake = std::min({end, next_progress, now + absl::Milliseconds(500)});
+    const absl::Time wake =
+        std::min({end, next_progress, next_curve, now + absl::Milliseconds(500)});
     const timespec ts = absl::ToTimespec(std::max(absl::ZeroDuration(), wake - now));
     const int sig = sigtimedwait(&stop, nullptr, &ts);
     if (sig == SIGINT || sig == SIGTERM) {
@@ -563,6 +620,10 @@ absl::Status RunFleet(const FleetOptions& options) {
       std::printf("rpl fleet: every actor finished its drives, stopping\n");
       break;
     }
+    if (dashboard && absl::Now() >= next_curve) {
+      record_curve();
+      next_curve += kCurvePeriod;
+    }
     if (absl::Now() >= next_progress) {
       std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
       std::fflush(stdout);
@@ -574,6 +635,7 @@ absl::Status RunFleet(const FleetOptions& options) {
     std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
   }
   std::fflush(stdout);
+  if (dashboard) dashboard->Stop();
   const std::vector<std::string> unclean = stop_all();
   pthread_sigmask(SIG_SETMASK, &old, nullptr);
   if (!result.ok()) return result;

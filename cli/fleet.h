@@ -12,6 +12,16 @@
 // (checkpoint), Prometheus. A child that exits on its own stops the fleet with an error naming
 // it and its log. Logs: OUT/logs/<name>.out and .err. Addresses: OUT/fleet.json. Without
 // CYCLONEDDS_URI in the environment, DDS runs on loopback only (OUT/config/cyclonedds.xml).
+//
+// Web dashboard: the launcher itself serves one self-contained page (no external assets) at
+// the address it prints as `rpl fleet: dashboard on http://HOST:PORT/` (--dashboard HOST:PORT,
+// default 127.0.0.1:0, a free port; "off": none; also "dashboard" in fleet.json). The page
+// polls /api/fleet every 2 s: JSON from a fresh scrape of every process's metrics (per
+// vehicle: running, last train and last eval cycle MPG, baseline MPG, policy version; fleet
+// means; the learner's updates, version, critic loss, residual; the replay's size, steps in,
+// rejects) plus the learning curve the launcher records every 2 s (elapsed seconds, mean eval
+// MPG over the vehicles, learner version; at most 2000 points, thinned beyond). See
+// cli/dashboard_server.h.
 #ifndef RPL_CLI_FLEET_H_
 #define RPL_CLI_FLEET_H_
 
@@ -37,6 +47,8 @@ struct FleetOptions {
   double progress_period_s = 5.0;
   // Start a Prometheus server too (overrides the config's prometheus.enabled when true).
   bool prometheus = false;
+  // The web dashboard's address (HOST:PORT, port 0: a free one; "off": none).
+  std::string dashboard_address = "127.0.0.1:0";
   // Where the binaries are; empty: next to rpl, or the build tree's layout.
   std::string bin_dir;
 };

@@ -771,6 +771,9 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   fleet_up->add_flag("--prometheus", fleet_options.prometheus,
                      "Also start a Prometheus server scraping every process");
+  fleet_up->add_option("--dashboard", fleet_options.dashboard_address,
+                       "The web dashboard's HOST:PORT (port 0: a free port; off: no dashboard)")
+      ->capture_default_str();
 
   // rpl health
   CLI::App* health = app.add_subcommand(

@@ -12,6 +12,7 @@ packages=(
   prometheus  # the server: tests scrape the services with a real one on loopback
   gnuplot-nox  # rpl report draws its figures with it
   docker-compose  # tests/deploy_test.cc validates deploy/docker-compose.yml offline
+  chromium  # tests/web_dashboard_test.cc drives rpl fleet up's dashboard in headless Chromium
 )
 
 missing=()
@@ -20,9 +21,13 @@ for p in "${packages[@]}"; do
     missing+=("$p")
   fi
 done
+# node and npm for the browser test (it installs the npm package playwright-core itself); any
+# node >= 18 on PATH will do, e.g. one installed outside apt.
+if ! command -v node >/dev/null 2>&1; then missing+=(nodejs); fi
+if ! command -v npm >/dev/null 2>&1; then missing+=(npm); fi
 
 if [ ${#missing[@]} -eq 0 ]; then
-  echo "setup: all ${#packages[@]} packages present"
+  echo "setup: all ${#packages[@]} packages present, and node and npm"
   exit 0
 fi
 

@@ -95,3 +95,13 @@ if(TARGET deploy_test)
     RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
     RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
 endif()
+
+# rpl fleet up's web dashboard in headless Chromium (playwright-core, installed by the test into
+# BUILD/web_test with npm when missing): the figures shown against the actors' /metrics, and a
+# screenshot. Needs /usr/bin/chromium and node (scripts/setup.sh).
+rpl_test(web_dashboard_test SOURCES web_dashboard_test.cc
+  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings)
+if(TARGET web_dashboard_test)
+  add_dependencies(web_dashboard_test rpl rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(web_dashboard_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
+endif()
