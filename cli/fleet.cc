@@ -289,14 +289,28 @@ std::vector<MetricSample> Scrape(const std::string& address) {
   return body.ok() ? ParseMetrics(*body) : std::vector<MetricSample>{};
 }
 
-std::string ProgressLine(const Endpoints& e, absl::Duration elapsed) {
-  const auto learner = Scrape(e.learner_metrics);
-  const auto replay = Scrape(e.replay_metrics);
+// Every process's metrics, read at about the same time.
+struct FleetSamples {
+  std::vector<MetricSample> learner, replay;
+  std::vector<std::vector<MetricSample>> actors;
+};
+
+FleetSamples ScrapeAll(const Endpoints& e) {
+  FleetSamples f;
+  f.learner = Scrape(e.learner_metrics);
+  f.replay = Scrape(e.replay_metrics);
+  for (const std::string& a : e.actor_metrics) f.actors.push_back(Scrape(a));
+  return f;
+}
+
+std::string ProgressLine(const FleetSamples& f, absl::Duration elapsed) {
+  const auto& learner = f.learner;
+  const auto& replay = f.replay;
   double train_mpg = 0, eval_mpg = 0, steps_per_s = 0;
   int n_train = 0, n_eval = 0, vehicles = 0;
   double min_version = HUGE_VAL, max_version = -HUGE_VAL;
-  for (const std::string& a : e.actor_metrics) {
-    for (const MetricSample& s : Scrape(a)) {
+  for (const auto& actor : f.actors) {
+    for (const MetricSample& s : actor) {
       if (s.name == "rpl_vehicle_cycle_mpg" && s.value > 0) {
         if (s.labels.count("kind") && s.labels.at("kind") == "eval") {
           eval_mpg += s.value;
@@ -528,17 +542,14 @@ absl::Status RunFleet(const FleetOptions& options) {
         return HttpResponse{200, "text/html; charset=utf-8", DashboardPage()};
       }
       if (path == "/api/fleet") {
-        std::vector<std::vector<MetricSample>> actor_samples;
-        for (const std::string& a : endpoints.actor_metrics) actor_samples.push_back(Scrape(a));
-        const auto learner_samples = Scrape(endpoints.learner_metrics);
-        const auto replay_samples = Scrape(endpoints.replay_metrics);
+        const FleetSamples now = ScrapeAll(endpoints);
         std::vector<CurvePoint> h;
         {
           std::lock_guard<std::mutex> lock(history_mu);
           h = history;
         }
         return HttpResponse{200, "application/json",
-                            FleetApiJson(learner_samples, replay_samples, actor_samples, h,
+                            FleetApiJson(now.learner, now.replay, now.actors, h,
                                          absl::ToDoubleSeconds(absl::Now() - start))};
       }
       return HttpResponse{404, "text/plain; charset=utf-8", "not found\n"};
@@ -549,11 +560,9 @@ absl::Status RunFleet(const FleetOptions& options) {
   }
   // One point of the learning curve: mean eval MPG over the vehicles, the learner's version.
   auto record_curve = [&] {
-    std::vector<std::vector<MetricSample>> actor_samples;
-    for (const std::string& a : endpoints.actor_metrics) actor_samples.push_back(Scrape(a));
-    const CurvePoint p{absl::ToDoubleSeconds(absl::Now() - start), MeanEvalMpg(actor_samples),
-                       FindMetric(Scrape(endpoints.learner_metrics), "rpl_learner_policy_version")
-                           .value_or(std::nan(""))};
+    const FleetSamples now = ScrapeAll(endpoints);
+    const CurvePoint p{absl::ToDoubleSeconds(absl::Now() - start), MeanEvalMpg(now.actors),
+                       FindMetric(now.learner, "rpl_learner_policy_version").value_or(std::nan(""))};
     std::lock_guard<std::mutex> lock(history_mu);
     history.push_back(p);
     if (history.size() > kMaxCurvePoints) {  // keep the whole span at half the resolution
@@ -625,14 +634,14 @@ absl::Status RunFleet(const FleetOptions& options) {
       next_curve += kCurvePeriod;
     }
     if (absl::Now() >= next_progress) {
-      std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
+      std::printf("%s\n", ProgressLine(ScrapeAll(endpoints), absl::Now() - start).c_str());
       std::fflush(stdout);
       next_progress += absl::Seconds(options.progress_period_s);
     }
   }
   // The last figures before the stop (unless just printed), then the orderly stop.
   if (absl::Now() - (next_progress - absl::Seconds(options.progress_period_s)) > absl::Seconds(1)) {
-    std::printf("%s\n", ProgressLine(endpoints, absl::Now() - start).c_str());
+    std::printf("%s\n", ProgressLine(ScrapeAll(endpoints), absl::Now() - start).c_str());
   }
   std::fflush(stdout);
   if (dashboard) dashboard->Stop();
