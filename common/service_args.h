@@ -4,6 +4,8 @@
 #ifndef RPL_COMMON_SERVICE_ARGS_H_
 #define RPL_COMMON_SERVICE_ARGS_H_
 
+#include <cstdio>
+#include <cstdlib>
 #include <iostream>
 #include <map>
 #include <optional>
@@ -62,6 +64,14 @@ inline std::optional<int> ParseServiceArgs(int argc, char** argv, const char* pr
   }
   if (out->config.empty()) return fail("--config FILE is required");
   return std::nullopt;
+}
+
+// Ends the process with `exit_code` once everything it owns is stopped and written: flushes
+// stdio and exits without running library teardown, since gRPC's at-exit shutdown can wait
+// up to ~10 s for its executor's poll timeout when a client connection is still open.
+[[noreturn]] inline void ExitNow(int exit_code) {
+  std::fflush(nullptr);
+  std::_Exit(exit_code);
 }
 
 }  // namespace rpl
