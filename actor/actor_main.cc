@@ -13,8 +13,7 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "actor/actor.h"
-#include "common/service_args.h"
-#include "grpc/grpc.h"
+#include "common/service_main.h"
 
 namespace rpl::actor {
 namespace {
@@ -88,20 +87,11 @@ int Run(const std::string& config_path, const std::string& actor_id, bool check_
 }  // namespace rpl::actor
 
 int main(int argc, char** argv) {
-  // Held for the life of the process: destroying the last gRPC object would otherwise run
-  // gRPC's library shutdown, which can wait ~10 s for its executor; ExitNow skips it.
-  // Before any thread starts (gRPC's included): SIGINT and SIGTERM are blocked in every
-  // thread, and Run waits for them.
-  sigset_t stop_signals;
-  sigemptyset(&stop_signals);
-  sigaddset(&stop_signals, SIGINT);
-  sigaddset(&stop_signals, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
-  grpc_init();
-  rpl::ServiceArgs args;
-  if (auto exit_code = rpl::ParseServiceArgs(argc, argv, "rpl-actor", rpl::actor::kUsage,
-                                             {"actor-id"}, &args)) {
-    return *exit_code;
-  }
-  rpl::ExitNow(rpl::actor::Run(args.config, args.values["actor-id"], args.check_only));
+  rpl::ServiceMain(argc, argv, "rpl-actor", rpl::actor::kUsage, {"actor-id"},
+                   [](const rpl::ServiceArgs& args) {
+                     auto id = args.values.find("actor-id");
+                     return rpl::actor::Run(args.config,
+                                            id == args.values.end() ? "" : id->second,
+                                            args.check_only);
+                   });
 }

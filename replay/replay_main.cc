@@ -21,8 +21,7 @@
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "common/metrics.h"
-#include "common/service_args.h"
-#include "grpc/grpc.h"
+#include "common/service_main.h"
 #include "common/yaml_config.h"
 #include "replay/dds_ingest.h"
 #include "replay/replay_metrics.h"
@@ -267,22 +266,9 @@ int Run(const std::string& config_path) {
 }  // namespace rpl::replay
 
 int main(int argc, char** argv) {
-  // Held for the life of the process: destroying the last gRPC object would otherwise run
-  // gRPC's library shutdown, which can wait ~10 s for its executor; ExitNow skips it.
-  // Before any thread starts (gRPC's included): SIGINT and SIGTERM are blocked in every
-  // thread, and Run waits for them.
-  sigset_t stop_signals;
-  sigemptyset(&stop_signals);
-  sigaddset(&stop_signals, SIGINT);
-  sigaddset(&stop_signals, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
-  grpc_init();
-  rpl::ServiceArgs args;
-  if (auto exit_code =
-          rpl::ParseServiceArgs(argc, argv, "rpl-replay", rpl::replay::kUsage, {}, &args)) {
-    return *exit_code;
-  }
-  const int rc =
-      args.check_only ? rpl::replay::CheckConfig(args.config) : rpl::replay::Run(args.config);
-  rpl::ExitNow(rc);
+  rpl::ServiceMain(argc, argv, "rpl-replay", rpl::replay::kUsage, {},
+                   [](const rpl::ServiceArgs& args) {
+                     return args.check_only ? rpl::replay::CheckConfig(args.config)
+                                            : rpl::replay::Run(args.config);
+                   });
 }
