@@ -17,6 +17,7 @@
 #include "common/status_macros.h"
 #include "learner/mpo_learner.h"
 #include "nlohmann/json.hpp"
+#include "policy/dense_kernel.h"
 #include "policy/hybrid_policy.h"
 #include "policy/mlp.h"
 
@@ -266,6 +267,7 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
 #ifdef _OPENMP
   r.openmp = true;
 #endif
+  r.dense_kernel = policy::DenseKernelAvailable();
 
   MpoConfig config;
   config.hidden_sizes = o.hidden_sizes;
@@ -324,6 +326,18 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
   benchmark::RegisterBenchmark("learner/estep_critic_forward", estep_critic_forward)
       ->Unit(benchmark::kMillisecond)
       ->UseRealTime();
+  // The same forward on Eigen's general products (policy/dense_kernel.h off): what the kernel
+  // buys, in the same run.
+  auto estep_critic_forward_eigen = [&](benchmark::State& state) {
+    policy::SetDenseKernelEnabled(false);
+    estep_critic_forward(state);
+    policy::SetDenseKernelEnabled(true);
+  };
+  if (r.dense_kernel) {
+    benchmark::RegisterBenchmark("learner/eigen_estep_critic_forward", estep_critic_forward_eigen)
+        ->Unit(benchmark::kMillisecond)
+        ->UseRealTime();
+  }
   CollectingReporter reporter;
   benchmark::RunSpecifiedBenchmarks(&reporter);
   benchmark::ClearRegisteredBenchmarks();
@@ -338,6 +352,8 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
     } else if (f.name.starts_with("learner/estep_critic_forward")) {
       r.estep_critic_forward_ms = 1e3 * f.seconds_per_iteration;
       r.estep_critic_forward_iterations = f.iterations;
+    } else if (f.name.starts_with("learner/eigen_estep_critic_forward")) {
+      r.eigen_estep_critic_forward_ms = 1e3 * f.seconds_per_iteration;
     }
   }
   if (r.update_iterations == 0 || r.estep_critic_forward_iterations == 0) {
@@ -382,6 +398,8 @@ std::string LearnerBenchResultToJson(const LearnerBenchResult& r) {
       {"threads", r.threads},
       {"eigen_threads", r.eigen_threads},
       {"openmp", r.openmp},
+      {"dense_kernel", r.dense_kernel},
+      {"eigen_estep_critic_forward_ms", r.eigen_estep_critic_forward_ms},
       {"pytorch",
        {{"ran", r.pytorch_ran},
         {"status", r.pytorch_status},

@@ -83,6 +83,10 @@ struct LearnerBenchResult {
   int threads = 0;        // requested
   int eigen_threads = 0;  // Eigen::nbThreads() during the run
   bool openmp = false;    // built with OpenMP
+  // The networks' products ran on policy/dense_kernel.h (an AVX-512 build); then
+  // eigen_estep_critic_forward_ms times estep_critic_forward on Eigen's products instead.
+  bool dense_kernel = false;
+  double eigen_estep_critic_forward_ms = 0.0;
 
   // Ours (Eigen).
   double updates_per_s = 0.0;

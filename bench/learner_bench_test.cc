@@ -10,6 +10,7 @@
 #include <string>
 
 #include "nlohmann/json.hpp"
+#include "policy/dense_kernel.h"
 
 namespace rpl::bench {
 namespace {
@@ -50,6 +51,12 @@ TEST(LearnerBenchTest, TinyShapesGiveFigures) {
   EXPECT_TRUE(PositiveFinite(r->estep_critic_forward_ms));
   EXPECT_GE(r->update_iterations, 1);
   EXPECT_GE(r->eigen_threads, 1);
+  EXPECT_EQ(r->dense_kernel, policy::DenseKernelAvailable());
+  if (r->dense_kernel) {
+    EXPECT_TRUE(PositiveFinite(r->eigen_estep_critic_forward_ms));
+  } else {
+    EXPECT_EQ(r->eigen_estep_critic_forward_ms, 0.0);
+  }
   EXPECT_FALSE(r->pytorch_ran);
   EXPECT_EQ(r->pytorch_status, "skipped");
   EXPECT_EQ(r->speedup_vs_pytorch, 0.0);

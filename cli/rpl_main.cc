@@ -307,6 +307,10 @@ int RunBenchLearner(const bench::LearnerBenchOptions& options, bool require_pyto
         "  %-34s %12.1f %12s\n",
         ("estep_critic_forward_ms (" + std::to_string(r->estep_critic_samples) + ")").c_str(),
         r->estep_critic_forward_ms, pt(r->pytorch_estep_critic_forward_ms, "%.1f").c_str());
+    if (r->dense_kernel) {
+      std::printf("  %-34s %12.1f   (the same on Eigen's products, no dense kernel)\n",
+                  "eigen_estep_critic_forward_ms", r->eigen_estep_critic_forward_ms);
+    }
     if (r->pytorch_ran) {
       std::printf(
           "  speedup_vs_pytorch %.2fx (goal %.0fx: %s); E-step critic forward %.2fx; "

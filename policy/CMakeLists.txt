@@ -4,6 +4,7 @@ add_library(rpl_policy
   adam.cc
   agent_policy.cc
   controller.cc
+  dense_kernel.cc
   hybrid_policy.cc
   mlp.cc
   weights.cc
@@ -30,6 +31,7 @@ rpl_test(policy_test
   SOURCES
     adam_test.cc
     controller_test.cc
+    dense_kernel_test.cc
     hybrid_policy_test.cc
     mlp_test.cc
     weights_test.cc

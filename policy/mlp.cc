@@ -5,9 +5,11 @@
 #include <cstdio>
 #include <cstdlib>
 #include <random>
+#include <type_traits>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "policy/dense_kernel.h"
 
 namespace rpl::policy {
 namespace {
@@ -164,6 +166,25 @@ void MlpT<Scalar>::AddBiasAndActivate(const Vector& bias, Matrix& z) const {
   }
 }
 
+namespace {
+
+// z = act(w a + b) with the dense kernel (policy/dense_kernel.h) where it applies: float
+// networks on an AVX-512 build, layers whose output size is a multiple of its tile. Returns
+// false, leaving z untouched, otherwise.
+template <typename Matrix, typename Input, typename Vector>
+bool KernelLayer(const Matrix& w, const Input& a, const Vector& b, bool relu, Matrix& z) {
+  if constexpr (std::is_same_v<typename Matrix::Scalar, float>) {
+    if (!DenseKernelAvailable() || w.rows() % kDenseKernelRows != 0) return false;
+    z.resize(w.rows(), a.cols());
+    return DenseForward(w.data(), w.rows(), w.cols(), a.data(), a.outerStride(), a.cols(),
+                        b.data(), relu, z.data(), z.rows());
+  } else {
+    return false;
+  }
+}
+
+}  // namespace
+
 template <typename Scalar>
 typename MlpT<Scalar>::Matrix MlpT<Scalar>::Predict(const Eigen::Ref<const Matrix>& input) const {
   Matrix output, scratch;
@@ -186,6 +207,14 @@ void MlpT<Scalar>::PredictInto(const Eigen::Ref<const Matrix>& input, Matrix* ou
   const Matrix* a = nullptr;
   for (int l = 0; l < n; ++l) {
     Matrix& z = (n - 1 - l) % 2 == 0 ? *output : *scratch;
+    const bool hidden = l + 1 < n;
+    const bool relu = hidden && activation_ == Activation::kRelu;
+    if (l == 0 ? KernelLayer(weights_[l], input, biases_[l], relu, z)
+               : KernelLayer(weights_[l], *a, biases_[l], relu, z)) {
+      if (hidden && !relu) Activate(z);
+      a = &z;
+      continue;
+    }
     if (l == 0) {
       z.noalias() = weights_[l] * input;
     } else {
@@ -209,8 +238,10 @@ const typename MlpT<Scalar>::Matrix& MlpT<Scalar>::Forward(const Eigen::Ref<cons
   }
   inputs_[0] = input;
   for (int l = 0; l < num_layers(); ++l) {
-    pre_[l].noalias() = weights_[l] * inputs_[l];
-    pre_[l].colwise() += biases_[l];
+    if (!KernelLayer(weights_[l], inputs_[l], biases_[l], /*relu=*/false, pre_[l])) {
+      pre_[l].noalias() = weights_[l] * inputs_[l];
+      pre_[l].colwise() += biases_[l];
+    }
     if (l + 1 < num_layers()) {
       if (activation_ == Activation::kRelu) {
         inputs_[l + 1] = pre_[l].cwiseMax(Scalar(0));  // one pass: copy and activate
