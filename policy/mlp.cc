@@ -282,8 +282,23 @@ template <typename Scalar>
 void MlpT<Scalar>::BackwardLayer(int l, const Eigen::Ref<const Matrix>& g, Matrix* g_in) {
   grad_weights_[l].noalias() += g * inputs_[l].transpose();
   grad_biases_[l].noalias() += g.rowwise().sum();
-  g_in->noalias() = weights_[l].transpose() * g;  // dloss/da_l
-  if (l == 0) return;
+  if (l == 0) {
+    g_in->noalias() = weights_[l].transpose() * g;  // dloss/dinput
+    return;
+  }
+  // dloss/da_l = W_l^T g: on the dense kernel over a transposed copy of W_l where it applies.
+  bool done = false;
+  if constexpr (std::is_same_v<Scalar, float>) {
+    if (DenseKernelAvailable() && weights_[l].cols() % kDenseKernelRows == 0) {
+      transposed_ = weights_[l].transpose();
+      zeros_.setZero(weights_[l].cols());
+      g_in->resize(weights_[l].cols(), g.cols());
+      done = DenseForward(transposed_.data(), transposed_.rows(), transposed_.cols(), g.data(),
+                          g.outerStride(), g.cols(), zeros_.data(), /*relu=*/false,
+                          g_in->data(), g_in->rows());
+    }
+  }
+  if (!done) g_in->noalias() = weights_[l].transpose() * g;
   // a_l = act(z_{l-1}): multiply by act'(z_{l-1}) elementwise.
   const auto z = pre_[l - 1].array();
   const auto a = inputs_[l].array();

@@ -168,6 +168,9 @@ class MlpT {
   // Backward's buffers, kept between calls: dloss/dz of the hidden layers (in turn) and
   // dloss/dinput.
   Matrix grad_z_, grad_in_, grad_input_;
+  // BackwardLayer's W_l^T and zero bias for the dense kernel.
+  Matrix transposed_;
+  Vector zeros_;
 };
 
 extern template class MlpT<float>;
