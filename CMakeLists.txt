@@ -43,7 +43,8 @@ function(rpl_test name)
   if(NOT RPL_BUILD_TESTS)
     return()
   endif()
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  # LABELS: ctest labels of every test case (e.g. `fault`, for `ctest -L fault`).
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main GTest::gmock)
   target_compile_definitions(${name} PRIVATE RPL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
@@ -51,9 +52,14 @@ function(rpl_test name)
   # Each build tree has its own temp dir (::testing::TempDir()), so that test runs in two
   # checkouts on one machine never share files.
   file(MAKE_DIRECTORY "${PROJECT_BINARY_DIR}/test_tmp")
+  set(labels)
+  if(T_LABELS)
+    set(labels LABELS "${T_LABELS}")
+  endif()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
     PROPERTIES ENVIRONMENT "RPL_DATA_DIR=${RPL_DATA_DIR}"
-               ENVIRONMENT_MODIFICATION "TEST_TMPDIR=set:${PROJECT_BINARY_DIR}/test_tmp")
+               ENVIRONMENT_MODIFICATION "TEST_TMPDIR=set:${PROJECT_BINARY_DIR}/test_tmp"
+               ${labels})
 endfunction()
 
 add_subdirectory(common)

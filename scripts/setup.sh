@@ -13,6 +13,7 @@ packages=(
   gnuplot-nox  # rpl report draws its figures with it
   docker-compose  # tests/deploy_test.cc validates deploy/docker-compose.yml offline
   chromium  # tests/web_dashboard_test.cc drives rpl fleet up's dashboard in headless Chromium
+  iproute2  # tests/fault_partition_test.cc: ip netns, veth links (tests/netns_util.h)
 )
 
 missing=()

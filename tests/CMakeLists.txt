@@ -105,3 +105,26 @@ if(TARGET web_dashboard_test)
   add_dependencies(web_dashboard_test rpl rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(web_dashboard_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
+
+# Fault injection (label `fault`: `ctest -L fault`). rpl-learner killed with SIGKILL mid-run and
+# restarted on its out_dir and port: versions stay monotonic, vehicles keep driving, recovery.
+rpl_test(fault_learner_crash_test SOURCES fault_learner_crash_test.cc
+  LIBS rpl_metrics rpl_policy_client absl::strings LABELS fault)
+if(TARGET fault_learner_crash_test)
+  add_dependencies(fault_learner_crash_test rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(fault_learner_crash_test PRIVATE
+    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
+
+# Fault injection: one rpl-actor in a network namespace of its own (tests/netns_util.h), cut
+# off for 60 s and healed; per-vehicle accounting of the replay against what it published.
+# Needs root and iproute2 (skips otherwise).
+rpl_test(fault_partition_test SOURCES fault_partition_test.cc
+  LIBS rpl_metrics absl::strings absl::str_format LABELS fault)
+if(TARGET fault_partition_test)
+  add_dependencies(fault_partition_test rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(fault_partition_test PRIVATE
+    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()

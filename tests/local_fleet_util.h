@@ -1,8 +1,9 @@
 // The fleet's processes for tests: rpl-replay, rpl-learner and rpl-actor started from configs
-// that the fixture completes with the keys it sets itself (addresses on 127.0.0.1:0, this test's
-// DDS domain, the learner's replay address, the actors' policy address), in a temp directory
-// of the test's own, with a short CSV route. Every process is killed when the fixture ends
-// unless the test stopped it. Include after defining RPL_REPLAY, RPL_LEARNER and RPL_ACTOR.
+// that the fixture completes with the keys it sets itself (addresses on `host_`:0, 127.0.0.1
+// unless the test sets another, this test's DDS domain, the learner's replay address, the
+// actors' policy address), in a temp directory of the test's own, with a short CSV route. Every
+// process is killed when the fixture ends unless the test stopped it. Include after defining
+// RPL_REPLAY, RPL_LEARNER and RPL_ACTOR.
 #ifndef RPL_TESTS_LOCAL_FLEET_UTIL_H_
 #define RPL_TESTS_LOCAL_FLEET_UTIL_H_
 
@@ -55,7 +56,8 @@ class LocalFleetTest : public ::testing::Test {
   // rpl-replay with `settings` (YAML keys besides addresses, domain and agent).
   void StartReplay(const std::string& settings) {
     const auto path = dir_ / "replay.yaml";
-    std::ofstream(path) << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
+    std::ofstream(path) << "listen_address: " << host_ << ":0\nmetrics_address: " << host_
+                        << ":0\n"
                         << "dds:\n  domain_id: " << domain_ << "\nagent: rpl\n"
                         << settings;
     replay_.Spawn({RPL_REPLAY, "--config", path.string()}, Err("replay"));
@@ -66,36 +68,51 @@ class LocalFleetTest : public ::testing::Test {
   }
 
   // rpl-learner sampling the replay, with `settings` (besides addresses, out_dir and agent).
-  void StartLearner(const std::string& settings) {
-    const auto path = dir_ / "learner.yaml";
+  // `listen_address` empty: `host_`:0. `log` names the stderr file (Logs(log)); a restart
+  // passes the first run's policy_address_ and another log name.
+  void StartLearner(const std::string& settings, const std::string& listen_address = "",
+                    const std::string& log = "learner") {
+    const auto path = dir_ / (log + ".yaml");
     std::ofstream(path) << "agent: rpl\nreplay_address: " << replay_address_ << "\n"
-                        << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
+                        << "listen_address: "
+                        << (listen_address.empty() ? host_ + ":0" : listen_address)
+                        << "\nmetrics_address: " << host_ << ":0\n"
                         << "out_dir: " << (dir_ / "learner").string() << "\n"
                         << settings;
-    learner_.Spawn({RPL_LEARNER, "--config", path.string()}, Err("learner"));
+    learner_.Spawn({RPL_LEARNER, "--config", path.string()}, Err(log));
     policy_address_ = learner_.WaitForLine("listening on ", absl::Seconds(30));
-    ASSERT_NE(policy_address_, "") << Logs("learner");
+    ASSERT_NE(policy_address_, "") << Logs(log);
     learner_metrics_ = learner_.WaitForLine("metrics on ", absl::Seconds(5));
-    ASSERT_NE(learner_metrics_, "") << Logs("learner");
+    ASSERT_NE(learner_metrics_, "") << Logs(log);
   }
 
   // rpl-actor `id` with `vehicles` trucks on the route, watching the learner, with `settings`
-  // (besides id, vehicles, addresses, domain, agent and routes).
-  void StartActor(const std::string& id, int vehicles, const std::string& settings) {
+  // (besides id, vehicles, addresses, domain, agent and routes). `launcher`: words put before
+  // the binary (e.g. `ip netns exec NS env CYCLONEDDS_URI=FILE`); `metrics_host`: the host
+  // of its metrics address (empty: `host_`).
+  void StartActor(const std::string& id, int vehicles, const std::string& settings,
+                  const std::vector<std::string>& launcher = {},
+                  const std::string& metrics_host = "") {
     const auto path = dir_ / ("actor-" + id + ".yaml");
     std::ofstream(path) << "actor_id: " << id << "\nvehicles: " << vehicles
                         << "\nagent: rpl\npolicy_address: " << policy_address_
-                        << "\nmetrics_address: 127.0.0.1:0\ndds:\n  domain_id: " << domain_
+                        << "\nmetrics_address: " << (metrics_host.empty() ? host_ : metrics_host)
+                        << ":0\ndds:\n  domain_id: " << domain_
                         << "\nroutes: [" << route_path() << "]\n"
                         << settings;
+    std::vector<std::string> args = launcher;
+    for (const std::string& a : {std::string(RPL_ACTOR), std::string("--config"), path.string()}) {
+      args.push_back(a);
+    }
     actors_.push_back(std::make_unique<testing_process::Child>());
-    actors_.back()->Spawn({RPL_ACTOR, "--config", path.string()}, Err("actor-" + id));
+    actors_.back()->Spawn(args, Err("actor-" + id));
     const std::string m = actors_.back()->WaitForLine("metrics on ", absl::Seconds(30));
     ASSERT_NE(m, "") << Logs("actor-" + id);
     actor_metrics_.push_back(m);
   }
 
   std::filesystem::path dir_;
+  std::string host_ = "127.0.0.1";  // the address the processes bind (port 0)
   std::string dds_config_;
   int domain_ = 0;
   testing_process::Child replay_, learner_;
