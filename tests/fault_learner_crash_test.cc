@@ -12,7 +12,8 @@
 //   increasing, no actor exits, none applies anything);
 // - after the restart the versions advance again and every actor applies them.
 // Measured (printed as "fault-result ..." and recorded as test properties): time from the
-// restart to the first new version an actor applied, and to every actor having applied one.
+// restart to the first new version an actor applied, and to every actor having applied one
+// (at most kMaxRecovery).
 #include <signal.h>
 
 #include <algorithm>
@@ -49,6 +50,11 @@ constexpr int kVehiclesPerActor = 2;
 constexpr int kVersionsBeforeCrash = 3;
 // How long the learner stays down.
 constexpr absl::Duration kDown = absl::Seconds(6);
+// Restart -> every actor applied a new version, at most. Measured: 10.3 s, two of the actor's
+// watch retries (backoff 100 ms doubling to 5 s; the first retry after the restart fails fast
+// on the channel still in TRANSIENT_FAILURE and only starts the reconnect), with room for a
+// loaded machine.
+constexpr absl::Duration kMaxRecovery = absl::Seconds(15);
 
 constexpr char kLearnerSettings[] =
     "batch_transitions: 240\nsequence_length: 16\n"
@@ -315,6 +321,8 @@ TEST_F(FaultLearnerCrashTest, VersionsStayMonotonicVehiclesKeepDrivingAndRecover
               absl::ToDoubleSeconds(kDown), static_cast<unsigned long long>(before_crash),
               static_cast<unsigned long long>(published_[published_before]), to_listening,
               to_first, to_all);
+  EXPECT_LT(to_all, absl::ToDoubleSeconds(kMaxRecovery))
+      << "the actors took " << to_all << " s after the restart to apply a new version";
   RecordProperty("restart_to_first_applied_ms", static_cast<int>(to_first * 1000));
   RecordProperty("restart_to_all_actors_applied_ms", static_cast<int>(to_all * 1000));
 

@@ -74,14 +74,23 @@ inline pid_t PidInName(const std::string& name) {
   return pid;
 }
 
-// Removes the namespaces and host-side links with our prefix whose test process is gone.
+// Removes the namespaces and host-side links with our prefix whose test process is gone, and
+// kills what that process left running inside them.
 inline void RemoveStaleNamespaces() {
   std::string out;
   if (RunIp({"netns", "list"}, &out) == 0) {
     for (absl::string_view line : absl::StrSplit(out, '\n', absl::SkipEmpty())) {
       const std::string name(line.substr(0, line.find(' ')));
       const pid_t pid = PidInName(name);
-      if (pid > 0 && !ProcessAlive(pid)) RunIp({"netns", "delete", name});
+      if (pid <= 0 || ProcessAlive(pid)) continue;
+      // Processes the crashed run left inside (they would keep the namespace alive).
+      std::string pids;
+      RunIp({"netns", "pids", name}, &pids);
+      for (absl::string_view p : absl::StrSplit(pids, '\n', absl::SkipEmpty())) {
+        int orphan = 0;
+        if (absl::SimpleAtoi(p, &orphan) && orphan > 1) kill(orphan, SIGKILL);
+      }
+      RunIp({"netns", "delete", name});
     }
   }
   if (RunIp({"-o", "link", "show"}, &out) == 0) {
