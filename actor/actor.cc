@@ -75,6 +75,18 @@ std::optional<Problem> FirstProblem(const ActorConfig& c) {
   if (c.chunk_steps < 1 || c.chunk_steps > 4096) {
     return Problem{"", "chunk_steps", absl::StrCat(c.chunk_steps, " has to be in 1..4096")};
   }
+  if (c.resend_buffer_steps < 0 || (c.resend_buffer_steps > 0 && c.resend_buffer_steps < c.chunk_steps)) {
+    return Problem{"", "resend_buffer_steps",
+                   absl::StrCat(c.resend_buffer_steps, " has to be 0 or >= chunk_steps (",
+                                c.chunk_steps, ")")};
+  }
+  if (!(c.resend_stall_s > 0.0) || !std::isfinite(c.resend_stall_s)) {
+    return Problem{"", "resend_stall_s", absl::StrCat(c.resend_stall_s, " has to be > 0")};
+  }
+  if (!(c.final_ack_timeout_s >= 0.0) || !std::isfinite(c.final_ack_timeout_s)) {
+    return Problem{"", "final_ack_timeout_s",
+                   absl::StrCat(c.final_ack_timeout_s, " has to be >= 0")};
+  }
   if (c.routes.empty()) return Problem{"", "routes", "has to name at least one route"};
   for (const std::string& r : c.routes) {
     if (r.empty()) return Problem{"", "routes", "holds an empty route"};
@@ -163,7 +175,19 @@ struct ActorMetrics {
         backpressure_waits(&CounterFamily(r, "rpl_actor_experience_backpressure_waits_total",
                                           "Experience writes that blocked for the writer's "
                                           "max_blocking because the replay service was behind")
-                                .Add({})) {}
+                                .Add({})),
+        resent_steps(&CounterFamily(r, "rpl_actor_experience_resent_steps_total",
+                                    "Experience steps written again from the resend buffer "
+                                    "(after a replay restart or reconnect, or an ack stall)")
+                          .Add({})),
+        dropped_steps(&CounterFamily(r, "rpl_actor_experience_dropped_steps_total",
+                                     "Experience steps given up (0: a full resend buffer makes "
+                                     "the vehicles wait instead)")
+                           .Add({})),
+        resend_buffer(&GaugeFamily(r, "rpl_actor_resend_buffer_steps",
+                                   "Experience steps written but not yet acknowledged durable "
+                                   "by the replay service")
+                           .Add({})) {}
 
   prometheus::Family<prometheus::Gauge>& cycle_mpg;
   prometheus::Family<prometheus::Gauge>& running_mpg;
@@ -179,6 +203,9 @@ struct ActorMetrics {
   prometheus::Gauge& actor_version;
   prometheus::Gauge& steps_per_second;
   prometheus::Counter* backpressure_waits;
+  prometheus::Counter* resent_steps;
+  prometheus::Counter* dropped_steps;
+  prometheus::Gauge* resend_buffer;
 };
 
 // What one vehicle has done so far.
@@ -398,6 +425,9 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
   dds.Read("topic", &c.topic);
   dds.Read("telemetry_topic", &c.telemetry_topic);
   root.Read("chunk_steps", &c.chunk_steps);
+  root.Read("resend_buffer_steps", &c.resend_buffer_steps);
+  root.Read("resend_stall_s", &c.resend_stall_s);
+  root.Read("final_ack_timeout_s", &c.final_ack_timeout_s);
   root.Read("routes", &c.routes);
   root.Read("noise", &c.noise);
   root.Read("eval_every_episodes", &c.eval_every_episodes);
@@ -437,7 +467,7 @@ std::string ActorConfigSummary(const ActorConfig& c) {
       "actor ", c.actor_id, ": ", c.vehicles, " vehicles, agent ", policy::AgentKindName(c.agent),
       ", policy ", c.policy_address.empty() ? "(none: source only)" : c.policy_address,
       ", DDS domain ", c.domain_id, " topics ", c.topic, " / ", c.telemetry_topic, ", chunk ",
-      c.chunk_steps, " steps, routes [", absl::StrJoin(c.routes, ", "), "], noise ",
+      c.chunk_steps, " steps, resend buffer ", c.resend_buffer_steps, " steps, routes [", absl::StrJoin(c.routes, ", "), "], noise ",
       c.noise ? "on" : "off", ", eval every ", c.eval_every_episodes, ", max episodes ",
       c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed);
 }
@@ -508,6 +538,8 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   wo.domain_id = config.domain_id;
   wo.topic = config.topic;
   wo.chunk_steps = config.chunk_steps;
+  wo.resend_buffer_steps = config.resend_buffer_steps;
+  wo.resend_stall = absl::Seconds(config.resend_stall_s);
   auto writer = ExperienceWriter::Create(wo);
   if (!writer.ok()) return writer.status();
   auto telemetry = TelemetryWriter::Create(config.domain_id, config.telemetry_topic);
@@ -553,6 +585,15 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   int64_t rate_steps = 0;
   absl::Status result;
 
+  int64_t reported_resent = 0;
+  auto sync_resend_metrics = [&] {
+    const int64_t resent = (*writer)->resent_steps();
+    if (resent > reported_resent) {
+      metrics.resent_steps->Increment(static_cast<double>(resent - reported_resent));
+      reported_resent = resent;
+    }
+    metrics.resend_buffer->Set(static_cast<double>((*writer)->unacked_steps()));
+  };
   auto add_experience = [&](int i) -> absl::Status {
     VehicleState& v = vehicles[i];
     absl::Status s = (*writer)->Add(v.id, v.episode, version, record);
@@ -563,6 +604,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
       s = (*writer)->WritePending();
     }
     if (!s.ok() && !absl::IsDeadlineExceeded(s)) return s;
+    sync_resend_metrics();
     const uint64_t published = (*writer)->next_step(v.id);
     v.experience_total->Increment(static_cast<double>(published - v.reported_experience_steps));
     v.reported_experience_steps = published;
@@ -753,6 +795,18 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     if (absl::Status s = (*writer)->WaitForAcks(absl::Seconds(5)); !s.ok()) {
       std::fprintf(stderr, "rpl-actor: %s: experience not acknowledged: %s\n",
                    config.actor_id.c_str(), std::string(s.message()).c_str());
+    }
+    // The replay service's acks: everything durable there (resending after a restart of it).
+    const absl::Time deadline = absl::Now() + absl::Seconds(config.final_ack_timeout_s);
+    absl::Status durable = (*writer)->WaitForDurable(absl::ZeroDuration());
+    while (absl::IsDeadlineExceeded(durable) && !Stopped(stop) && absl::Now() < deadline) {
+      durable = (*writer)->WaitForDurable(absl::Milliseconds(100));
+      sync_resend_metrics();
+    }
+    sync_resend_metrics();
+    if (!durable.ok()) {
+      std::fprintf(stderr, "rpl-actor: %s: experience not acknowledged durable: %s\n",
+                   config.actor_id.c_str(), std::string(durable.message()).c_str());
     }
   }
   for (const VehicleState& v : vehicles) {

@@ -56,6 +56,16 @@ struct ActorConfig {
   std::string telemetry_topic = "rpl_telemetry";
   // Steps per experience chunk, 1..4096. Default 25 (5 s of driving at 0.2 s a step).
   int chunk_steps = 25;
+  // Experience steps kept until the replay service acknowledges them durable, to resend after
+  // it restarts or the network heals (actor/experience_writer.h). When full, the vehicles wait
+  // (back-pressure); nothing is dropped. 0: no resend buffer (and no waiting for acks), >= 0
+  // and, when > 0, >= chunk_steps. Default 50000 (about 5 MB).
+  int resend_buffer_steps = 50000;
+  // Resend the unacknowledged steps when no ack came for this long (s), > 0. Default 3.
+  double resend_stall_s = 3.0;
+  // At the end of the run, how long to wait for the last acks (resending as needed), >= 0.
+  // Default 30.
+  double final_ack_timeout_s = 30.0;
   // Routes (cycle specs as `rpl eval --cycle` takes them: a name, a CSV path, or several joined
   // by '+'); vehicle i drives routes[i % routes.size()]. At least one. Default [ftp75+hudds].
   std::vector<std::string> routes = {"ftp75+hudds"};

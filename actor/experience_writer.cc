@@ -35,6 +35,15 @@ absl::Status ExperienceWriterOptions::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("chunk_steps (", chunk_steps, ") has to be in 1..", rpl_kMaxChunkSteps));
   }
+  if (resend_buffer_steps < 0 || (resend_buffer_steps > 0 && resend_buffer_steps < chunk_steps)) {
+    return absl::InvalidArgumentError(absl::StrCat("resend_buffer_steps (", resend_buffer_steps,
+                                                   ") has to be 0 or >= chunk_steps (",
+                                                   chunk_steps, ")"));
+  }
+  if (resend_stall <= absl::ZeroDuration()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("resend_stall (", absl::FormatDuration(resend_stall), ") has to be > 0"));
+  }
   if (max_blocking < absl::ZeroDuration()) {
     return absl::InvalidArgumentError(
         absl::StrCat("max_blocking (", absl::FormatDuration(max_blocking), ") has to be >= 0"));
@@ -61,7 +70,110 @@ absl::Status ExperienceWriter::Init() {
   writer_ = dds_create_writer(participant_, topic_, qos, nullptr);
   dds_delete_qos(qos);
   if (writer_ < 0) return DdsError("dds_create_writer", writer_);
+  if (!resend()) return absl::OkStatus();
+  dds_qos_t* ack_qos = nullptr;
+  if (absl::Status st = dds::CreateAckTopic(participant_, dds::AckTopicName(options_.topic),
+                                            &ack_topic_, &ack_qos);
+      !st.ok()) {
+    return st;
+  }
+  ack_reader_ = dds_create_reader(participant_, ack_topic_, ack_qos, nullptr);
+  dds_delete_qos(ack_qos);
+  if (ack_reader_ < 0) return DdsError("dds_create_reader", ack_reader_);
   return absl::OkStatus();
+}
+
+uint64_t ExperienceWriter::acked_step(const std::string& vehicle_id) const {
+  auto it = acked_.find(vehicle_id);
+  return it == acked_.end() ? 0 : it->second;
+}
+
+void ExperienceWriter::PollAcks() {
+  if (ack_reader_ <= 0) return;
+  constexpr int kMax = 64;
+  void* samples[kMax];
+  dds_sample_info_t infos[kMax];
+  bool progress = false;
+  while (true) {
+    samples[0] = nullptr;
+    const dds_return_t n = dds_take(ack_reader_, samples, infos, kMax, kMax);
+    if (n <= 0) break;
+    for (int i = 0; i < n; ++i) {
+      if (!infos[i].valid_data) continue;
+      const auto* ack = static_cast<const rpl_ExperienceAck*>(samples[i]);
+      const std::string id(ack->vehicle_id, strnlen(ack->vehicle_id, sizeof(ack->vehicle_id)));
+      uint64_t& a = acked_[id];
+      // A replay service that lost its data directory may ack less: resend from there.
+      a = ack->next_step;
+      auto it = unacked_.find(id);
+      if (it == unacked_.end()) continue;
+      auto& q = it->second;
+      while (!q.empty() && q.front().first_step + q.front().steps.size() <= a) {
+        unacked_steps_ -= static_cast<int64_t>(q.front().steps.size());
+        q.pop_front();
+        progress = true;
+      }
+    }
+    dds_return_loan(ack_reader_, samples, n);
+    if (n < kMax) break;
+  }
+  if (progress) last_ack_progress_ = absl::Now();
+}
+
+void ExperienceWriter::CheckResend() {
+  dds_publication_matched_status_t st;
+  if (dds_get_publication_matched_status(writer_, &st) < 0) return;
+  const bool rematch = st.total_count != matched_total_ && st.current_count > 0;
+  if (st.current_count > 0) matched_total_ = st.total_count;
+  const absl::Time now = absl::Now();
+  if (unacked_steps_ == 0) {
+    last_ack_progress_ = now;
+    return;
+  }
+  // Stalled: a reader is matched and has taken everything written (so it is not merely behind,
+  // which back-pressure handles), yet some of it is not acknowledged.
+  const bool stalled = st.current_count > 0 && now - last_ack_progress_ >= options_.resend_stall &&
+                       dds_wait_for_acks(writer_, 0) == DDS_RETCODE_OK;
+  if (!rematch && !stalled) return;
+  resend_queue_.clear();
+  for (const auto& [id, q] : unacked_) {
+    for (const ExperienceChunkRecord& c : q) resend_queue_.push_back(c);
+  }
+  last_ack_progress_ = now;
+}
+
+absl::Status ExperienceWriter::WriteResends() {
+  while (!resend_queue_.empty()) {
+    const ExperienceChunkRecord& c = resend_queue_.front();
+    if (c.first_step + c.steps.size() > acked_step(c.vehicle_id)) {
+      if (absl::Status s = WriteChunk(c); !s.ok()) return s;
+      resent_steps_ += static_cast<int64_t>(c.steps.size());
+    }
+    resend_queue_.pop_front();
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ExperienceWriter::Service() {
+  if (!resend()) return absl::OkStatus();
+  PollAcks();
+  CheckResend();
+  return WriteResends();
+}
+
+absl::Status ExperienceWriter::WaitForDurable(absl::Duration timeout) {
+  if (!resend()) return absl::OkStatus();
+  const absl::Time deadline = absl::Now() + timeout;
+  while (true) {
+    if (absl::Status s = Service(); !s.ok() && !absl::IsDeadlineExceeded(s)) return s;
+    if (unacked_steps_ == 0 && pending_.empty()) return absl::OkStatus();
+    if (absl::Now() >= deadline) {
+      return absl::DeadlineExceededError(absl::StrCat(
+          unacked_steps_, " experience steps not acknowledged by the replay service within ",
+          absl::FormatDuration(timeout)));
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
 }
 
 ExperienceWriter::~ExperienceWriter() {
@@ -94,7 +206,13 @@ absl::Status ExperienceWriter::Add(const std::string& vehicle_id, uint64_t episo
     return absl::InvalidArgumentError(
         absl::StrCat("vehicle id '", vehicle_id, "' has to be 1..", kMaxVehicleIdBytes, " bytes"));
   }
-  Buffer& b = buffers_[vehicle_id];
+  auto [bit, fresh] = buffers_.try_emplace(vehicle_id);
+  Buffer& b = bit->second;
+  if (fresh && resend()) {
+    // A restarted actor: continue after what the replay service already holds.
+    PollAcks();
+    b.next_step = acked_step(vehicle_id);
+  }
   absl::Status written;
   if (!b.steps.empty() && (b.episode != episode || b.policy_version != policy_version)) {
     written = WriteBuffer(vehicle_id, &b);  // the buffer is pending now, written or not
@@ -134,10 +252,31 @@ absl::Status ExperienceWriter::WriteBuffer(const std::string& vehicle_id, Buffer
 }
 
 absl::Status ExperienceWriter::WritePending() {
+  if (absl::Status s = Service(); !s.ok()) return s;
   while (!pending_.empty()) {
-    absl::Status s = WriteChunk(pending_.front());
+    ExperienceChunkRecord& next = pending_.front();
+    const int64_t n = static_cast<int64_t>(next.steps.size());
+    if (resend() && unacked_steps_ > 0 && unacked_steps_ + n > options_.resend_buffer_steps) {
+      // Full: wait for acks (back-pressure), resending when the replay service came back.
+      const absl::Time deadline = absl::Now() + options_.max_blocking;
+      while (unacked_steps_ > 0 && unacked_steps_ + n > options_.resend_buffer_steps) {
+        if (absl::Now() >= deadline) {
+          return absl::DeadlineExceededError(absl::StrCat(
+              "the resend buffer is full (", unacked_steps_, " steps not acknowledged, limit ",
+              options_.resend_buffer_steps, "): waiting for the replay service (back-pressure)"));
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        if (absl::Status s = Service(); !s.ok()) return s;
+      }
+    }
+    absl::Status s = WriteChunk(next);
     if (absl::IsInvalidArgument(s)) pending_.pop_front();  // it can never be written
     if (!s.ok()) return s;
+    if (resend()) {
+      if (unacked_steps_ == 0) last_ack_progress_ = absl::Now();
+      unacked_steps_ += n;
+      unacked_[next.vehicle_id].push_back(std::move(next));
+    }
     pending_.pop_front();
   }
   return absl::OkStatus();

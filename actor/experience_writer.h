@@ -11,6 +11,18 @@
 // The writer's durability is VOLATILE: a reader that is not matched when a chunk is written
 // never sees it. The first write therefore waits up to `match_timeout` for a matched reader.
 //
+// Resend (resend_buffer_steps > 0): the replay service acknowledges, per vehicle, the steps it
+// holds durably (ExperienceAck on topic AckTopicName(topic), TRANSIENT_LOCAL, so a late or
+// reconnecting writer gets the latest at once). The writer keeps every written chunk until it
+// is acknowledged, and writes the unacknowledged ones again, oldest first and before any new
+// chunk, when a reader is matched anew (the publication-matched count went up: a restarted
+// replay service, a healed network) or when acks stalled for resend_stall. When the kept
+// chunks would exceed resend_buffer_steps the writer waits (back-pressure, as for a slow
+// reader: Add / WritePending return DeadlineExceeded after max_blocking and the chunk stays
+// pending); nothing is dropped. A vehicle first seen after an ack for it arrived (a restarted
+// actor) continues numbering at the acknowledged step, so its new steps are not taken for
+// duplicates.
+//
 // Not thread-safe: one thread uses a writer (an actor process steps its vehicles in one
 // thread). Distinct writers may be used from distinct threads.
 #ifndef RPL_ACTOR_EXPERIENCE_WRITER_H_
@@ -66,6 +78,13 @@ struct ExperienceWriterOptions {
   absl::Duration match_timeout = absl::Seconds(10);
   // How long a write may block when the readers are behind (reliable flow control). Default 10 s.
   absl::Duration max_blocking = absl::Seconds(10);
+  // Steps of written chunks kept until acknowledged, for resending; 0: none (no acks are
+  // awaited, nothing is resent). >= 0 and, when > 0, >= chunk_steps. Default 0.
+  int64_t resend_buffer_steps = 0;
+  // With a resend buffer: unacknowledged chunks are resent when no ack arrived for this long
+  // while a reader is matched, > 0. Default 3 s (the replay service holds an out-of-order chunk
+  // for 10 s waiting for the steps before it).
+  absl::Duration resend_stall = absl::Seconds(3);
 
   // InvalidArgument naming the first bad field and its value.
   absl::Status Validate() const;
@@ -108,6 +127,14 @@ class ExperienceWriter {
   // the timeout.
   absl::Status WaitForAcks(absl::Duration timeout);
 
+  // With a resend buffer: polls the acks, resends as needed and waits until every written step
+  // is acknowledged. DeadlineExceeded naming the unacknowledged steps at the timeout;
+  // Unavailable when a resend fails.
+  absl::Status WaitForDurable(absl::Duration timeout);
+  // Reads the acks that arrived and resends if a reader matched anew or acks stalled (also done
+  // by every Add and WritePending). Errors as WritePending.
+  absl::Status Service();
+
   // Waits up to `timeout` for at least one matched reader; true if there is one.
   bool WaitForReader(absl::Duration timeout);
   int matched_readers() const;
@@ -116,6 +143,14 @@ class ExperienceWriter {
   uint64_t next_step(const std::string& vehicle_id) const;
   int64_t chunks_written() const { return chunks_written_; }
   int64_t steps_written() const { return steps_written_; }
+  // Steps written again from the resend buffer (counted per write).
+  int64_t resent_steps() const { return resent_steps_; }
+  // Steps given up (never: a full buffer makes the writer wait). 0.
+  int64_t dropped_steps() const { return 0; }
+  // Steps written and not acknowledged yet (the resend buffer's fill).
+  int64_t unacked_steps() const { return unacked_steps_; }
+  // The replay service's last ack for the vehicle (its next expected step; 0: none yet).
+  uint64_t acked_step(const std::string& vehicle_id) const;
 
  private:
   struct Buffer {
@@ -128,6 +163,10 @@ class ExperienceWriter {
   explicit ExperienceWriter(const ExperienceWriterOptions& options) : options_(options) {}
   absl::Status Init();
   absl::Status WriteBuffer(const std::string& vehicle_id, Buffer* buffer);
+  void PollAcks();
+  void CheckResend();
+  absl::Status WriteResends();
+  bool resend() const { return options_.resend_buffer_steps > 0; }
 
   const ExperienceWriterOptions options_;
   int32_t participant_ = 0, topic_ = 0, writer_ = 0;
@@ -135,6 +174,14 @@ class ExperienceWriter {
   std::map<std::string, Buffer> buffers_;
   std::deque<ExperienceChunkRecord> pending_;  // complete chunks not written yet, in order
   int64_t chunks_written_ = 0, steps_written_ = 0;
+
+  int32_t ack_topic_ = 0, ack_reader_ = 0;
+  std::map<std::string, uint64_t> acked_;  // per vehicle: the replay's next expected step
+  std::map<std::string, std::deque<ExperienceChunkRecord>> unacked_;  // written, oldest first
+  std::deque<ExperienceChunkRecord> resend_queue_;  // to write again before any new chunk
+  int64_t unacked_steps_ = 0, resent_steps_ = 0;
+  uint32_t matched_total_ = 0;  // publication-matched total_count last seen
+  absl::Time last_ack_progress_ = absl::InfinitePast();
 };
 
 }  // namespace rpl::actor

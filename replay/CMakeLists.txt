@@ -19,7 +19,7 @@ rpl_test(replay_test
   LIBS rpl_replay)
 
 # The DDS reader of the experience stream (replay service side).
-add_library(rpl_replay_dds dds_ingest.cc)
+add_library(rpl_replay_dds dds_ingest.cc experience_log.cc)
 target_link_libraries(rpl_replay_dds PUBLIC rpl_replay PRIVATE rpl_dds_types CycloneDDS::ddsc)
 
 # The gRPC ReplayService over a table (and the ingest's counters), and its client.
@@ -38,3 +38,6 @@ target_link_libraries(rpl_replay_metrics PUBLIC rpl_replay rpl_replay_dds rpl_re
 # rpl-replay: the replay service as its own process (DDS ingest + table + gRPC server).
 add_executable(rpl-replay replay_main.cc)
 target_link_libraries(rpl-replay PRIVATE rpl_replay_service rpl_replay_metrics absl::strings)
+
+# The durability log (segments, framing, torn tails, corruption, compaction).
+rpl_test(experience_log_test SOURCES experience_log_test.cc LIBS rpl_replay_dds)

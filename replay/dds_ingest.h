@@ -15,6 +15,22 @@
 // ends the vehicle's partial sequence. A chunk that fails validation is rejected whole and
 // counted by reason; it changes no vehicle's state (so its steps show up as a gap later).
 //
+// Out of order: a chunk of a known vehicle that starts after the expected step is first held
+// (up to max_held_chunks per vehicle, for up to hold_timeout) in case the steps in between
+// arrive (an actor resends its unacknowledged chunks after a reconnect, and a new chunk may
+// overtake them); only then is the gap accepted.
+//
+// Durability (options.log.dir set): every accepted step is appended to a write-ahead log
+// (replay/experience_log.h) before it goes into the table; Snapshot() writes the table and the
+// per-vehicle state (next step, episode, partial sequence, counters) and removes the segments
+// it covers. Create() recovers: it expects the table loaded from the newest snapshot
+// (LoadSnapshotTable), restores the per-vehicle state and replays the log after it, so
+// duplicates arriving after a restart are dropped and counted, not inserted twice.
+//
+// Acknowledgements: per vehicle, the ingest publishes ExperienceAck {vehicle_id, next_step}
+// (topic AckTopicName(topic)) once every step below next_step is durable: fsync'ed per
+// log.fsync, or, without a log, inserted in memory.
+//
 // Thread-safe: counters() and WaitForChunks() may be called from any thread while the reader
 // thread runs. Stop() (or the destructor) stops the thread and deletes every DDS entity.
 #ifndef RPL_REPLAY_DDS_INGEST_H_
@@ -30,11 +46,13 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "replay/experience_log.h"
 #include "replay/sequence_adder.h"
 #include "replay/step_layout.h"
 #include "replay/table.h"
@@ -83,6 +101,14 @@ struct IngestOptions {
   // chunks, reliable delivery makes the writers resend them, and their writes block: the
   // back-pressure that slows the vehicles to the learner's pace. Default 1024.
   int max_pending_chunks = 1024;
+  // The write-ahead log and snapshots; log.dir empty (the default): none, accepted experience
+  // lives in memory only (and acks are sent once it is inserted).
+  ExperienceLogOptions log;
+  // Most out-of-order chunks held per vehicle, >= 0 (0: a gap is accepted at once). Default 256.
+  int max_held_chunks = 256;
+  // How long a held chunk waits for the steps before it, > 0; longer than the actors'
+  // resend_stall. Default 10 s.
+  absl::Duration hold_timeout = absl::Seconds(10);
 
   // InvalidArgument naming the first bad field and its value.
   absl::Status Validate() const;
@@ -102,11 +128,23 @@ struct IngestCounters {
   int64_t duplicate_chunks = 0;  // chunks whose steps had all been taken already
   int64_t duplicate_steps = 0;   // steps dropped as already taken (whole or partial overlaps)
   int64_t vehicles = 0;          // distinct vehicle ids seen in valid chunks
+  int64_t held_chunks = 0;       // out-of-order chunks held now
+  int64_t acks_published = 0;    // ExperienceAck samples written
+  // Durability (zero without a log).
+  int64_t log_bytes = 0;          // bytes in the log's segment files now
+  int64_t log_records = 0;        // records appended since Create()
+  int64_t log_errors = 0;         // appends or fsyncs that failed (those steps are not acked)
+  int64_t snapshots = 0;          // snapshots written since Create()
+  int64_t recovered_chunks = 0;   // log records replayed at Create()
+  int64_t recovered_steps = 0;    // steps (transitions) in them
+  int64_t torn_tail_bytes = 0;    // cut from the log's end at Create() (a torn last write)
+  double recovery_seconds = 0.0;  // time Create() took to load the state and replay the log
 
   int64_t rejected(RejectReason r) const { return rejected_by_reason[static_cast<int>(r)]; }
 };
 
-// One vehicle's accounting since Create(): what the integration test compares with the steps
+// One vehicle's accounting since Create() (with a log: since the data directory was new,
+// restored by recovery): what the integration test compares with the steps
 // the vehicle says it published.
 struct VehicleCounters {
   int64_t steps_accepted = 0;   // steps turned into rows
@@ -115,12 +153,22 @@ struct VehicleCounters {
   uint64_t next_step = 0;       // the step number expected next
 };
 
+// The table of the newest complete snapshot in `log_dir` (Table::Load with `options`), or
+// nullptr when there is none (start from an empty table or a checkpoint). Errors as
+// Table::Load, and Internal naming the directory.
+absl::StatusOr<std::unique_ptr<Table>> LoadSnapshotTable(const std::string& log_dir,
+                                                         const TableOptions& options);
+
 class ExperienceIngest {
  public:
-  // Creates a participant on options.domain_id, the topic and a RELIABLE, KEEP_ALL reader, and
-  // starts the reader thread, which inserts into `table` (not owned; it must outlive this
+  // Creates a participant on options.domain_id, the topic and a RELIABLE, KEEP_ALL reader and
+  // the ack writer, recovers from options.log.dir when set (`table` must then be the one
+  // LoadSnapshotTable returned, or a fresh one when it returned nullptr), publishes the acks
+  // and starts the reader thread, which inserts into `table` (not owned; it must outlive this
   // object). Errors: InvalidArgument (bad options, or a table whose spec is not
-  // {sequence_length, obs_size + 5}); Unavailable naming the DDS call that failed.
+  // {sequence_length, obs_size + 5}); Unavailable naming the DDS call that failed; from
+  // recovery DataLoss naming the log file and offset of a corrupt record, FailedPrecondition
+  // when the table does not match the snapshot's state, Internal for I/O errors.
   static absl::StatusOr<std::unique_ptr<ExperienceIngest>> Create(const IngestOptions& options,
                                                                   Table* table);
 
@@ -130,8 +178,15 @@ class ExperienceIngest {
 
   // Wakes and joins the reader thread (a blocked table insert gives up within 100 ms and is
   // counted as an insert failure), then deletes the participant and everything under it.
-  // Samples not yet taken are lost. Idempotent.
+  // Samples not yet taken are lost (never acknowledged, so the actors resend them). With a
+  // log, a blocked insert is completed past the rate limiter instead (its steps are logged)
+  // and the log is fsync'ed. Idempotent.
   void Stop();
+
+  // Writes a snapshot (see above) and removes the log segments and older snapshots it covers.
+  // While the reader thread runs, it does so between chunks and this call waits; after Stop()
+  // it runs here. Errors: FailedPrecondition without a log; Internal naming a file.
+  absl::Status Snapshot();
 
   IngestCounters counters() const;
   // Per vehicle id (valid chunks only), read together.
@@ -142,25 +197,55 @@ class ExperienceIngest {
   int matched_writers() const;
 
  private:
+  struct Held {
+    LoggedChunk chunk;
+    absl::Time since;
+  };
   struct VehicleState {
     explicit VehicleState(int length, int width) : adder(length, width) {}
     uint64_t next_step = 0;
     uint64_t episode = 0;
     SequenceAdder adder;
+    std::map<uint64_t, Held> held;  // by first_step
+    uint64_t acked = 0;             // next_step of the last ack published
+    bool ack_sent = false;
   };
 
   ExperienceIngest(const IngestOptions& options, Table* table);
   absl::Status Init();
+  absl::Status Recover();
   void Run();
   // Takes everything the reader holds.
   void TakeAll();
   void ProcessChunk(const rpl_ExperienceChunk& chunk);
-  void InsertSequence(Sequence sequence);
+  // The vehicle's state, created (expecting `first_step`) when new.
+  VehicleState& Vehicle(const std::string& id, uint64_t first_step, uint64_t episode,
+                        IngestCounters* delta);
+  // Takes a valid chunk: drops what was taken already, holds it when it starts later, else
+  // logs and applies it and then what it unblocks.
+  void Offer(LoggedChunk chunk, IngestCounters* delta, VehicleCounters* vdelta);
+  // Logs (unless recovering) and applies the chunk, which starts at or after v.next_step.
+  void Accept(VehicleState& v, const LoggedChunk& chunk, bool recovering, IngestCounters* delta,
+              VehicleCounters* vdelta);
+  // Accepts the vehicle's held chunks that are due: those no longer after a gap, and with
+  // `expire_now` (or past hold_timeout / max_held_chunks) the oldest despite its gap.
+  void DrainHeld(VehicleState& v, IngestCounters* delta, VehicleCounters* vdelta,
+                 absl::Time now);
+  // Inserts into the table: past the rate limiter when recovering (or stopping with a log).
+  void InsertSequences(std::vector<Sequence>& ready, bool recovering, IngestCounters* delta);
+  void AddCounters(const std::string& id, const IngestCounters& d, const VehicleCounters& vd);
+  // Fsyncs when due and publishes the acks of the vehicles whose durable step moved.
+  void MaybeAck();
+  void PublishAck(const std::string& id, uint64_t next_step);
+  absl::Status DoSnapshot();
+  void ExpireHolds();
 
   const IngestOptions options_;
   const StepLayout layout_;
   Table* const table_;
   int32_t participant_ = 0, topic_ = 0, reader_ = 0, read_condition_ = 0, guard_ = 0, waitset_ = 0;
+  int32_t ack_topic_ = 0, ack_writer_ = 0;
+  std::unique_ptr<ExperienceLog> log_;  // null without options.log.dir
   std::thread thread_;
   std::atomic<bool> stopping_{false};
   bool stopped_ = false;  // Stop() has run; touched only by Stop() and the destructor
@@ -168,6 +253,14 @@ class ExperienceIngest {
   // Touched by the reader thread only.
   std::map<std::string, VehicleState> vehicles_;
   std::vector<float> row_;
+
+  // Snapshot requests to the reader thread.
+  std::mutex snap_mu_;
+  std::condition_variable snap_done_;
+  int64_t snap_requested_ ABSL_GUARDED_BY(snap_mu_) = 0;
+  int64_t snap_completed_ ABSL_GUARDED_BY(snap_mu_) = 0;
+  absl::Status snap_status_ ABSL_GUARDED_BY(snap_mu_);
+  int64_t snap_completed_unlocked_ = 0;  // the reader thread's copy of snap_completed_
 
   mutable std::mutex mu_;
   mutable std::condition_variable received_;

@@ -1,7 +1,10 @@
 // rpl-replay --config FILE: the replay service as its own process. Reads the fleet's experience
 // stream from DDS into a replay table (restored from its checkpoint when the file exists),
 // serves it over gRPC (ReplayService, health, reflection), checkpoints it every
-// checkpoint.period_s and on SIGINT / SIGTERM, then exits 0. Prints "listening on HOST:PORT"
+// checkpoint.period_s and on SIGINT / SIGTERM, then exits 0. With durability.dir, every
+// accepted chunk is also written to a write-ahead log there before it is acknowledged, and the
+// checkpoints are snapshots in that directory: a restart (even after kill -9) recovers the table
+// and the per-vehicle accounting from the newest snapshot plus the log. Prints "listening on HOST:PORT"
 // on stdout once serving. Exit codes: 0 ok, 1 runtime error, 2 bad command line or config.
 #include <signal.h>
 #include <time.h>
@@ -53,6 +56,12 @@ struct ReplayConfig {
   double error_buffer = 0.0;
   std::string checkpoint_path;  // empty: no checkpoints
   double checkpoint_period_s = 300.0;
+  std::string durability_dir;  // empty: no write-ahead log
+  std::string fsync = "every_chunk";
+  int fsync_interval_ms = 100;
+  int segment_mb = 64;
+  int max_held_chunks = 256;
+  double hold_timeout_s = 10.0;
 
   int obs_size() const { return agent == "rl" ? 4 : 6; }
 };
@@ -73,6 +82,8 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   dds.Read("domain_id", &c.domain_id);
   dds.Read("topic", &c.topic);
   dds.Read("max_pending_chunks", &c.max_pending_chunks);
+  dds.Read("max_held_chunks", &c.max_held_chunks);
+  dds.Read("hold_timeout_s", &c.hold_timeout_s);
   root.Read("agent", &c.agent);
   root.Read("sequence_length", &c.sequence_length);
   root.Read("discount", &c.discount);
@@ -86,6 +97,11 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   YamlSection ck = root.Section("checkpoint");
   ck.Read("path", &c.checkpoint_path);
   ck.Read("period_s", &c.checkpoint_period_s);
+  YamlSection du = root.Section("durability");
+  du.Read("dir", &c.durability_dir);
+  du.Read("fsync", &c.fsync);
+  du.Read("fsync_interval_ms", &c.fsync_interval_ms);
+  du.Read("segment_mb", &c.segment_mb);
   if (absl::Status s = doc->Finish(); !s.ok()) return s;
 
   if (c.listen_address.rfind(':') == std::string::npos) {
@@ -127,6 +143,21 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   if (!(c.checkpoint_period_s > 0.0) || !std::isfinite(c.checkpoint_period_s)) {
     return Bad(ck, "period_s", absl::StrCat(c.checkpoint_period_s, " has to be > 0"));
   }
+  if (c.max_held_chunks < 0) {
+    return Bad(dds, "max_held_chunks", absl::StrCat(c.max_held_chunks, " has to be >= 0"));
+  }
+  if (!(c.hold_timeout_s > 0.0) || !std::isfinite(c.hold_timeout_s)) {
+    return Bad(dds, "hold_timeout_s", absl::StrCat(c.hold_timeout_s, " has to be > 0"));
+  }
+  if (c.fsync != "every_chunk" && c.fsync != "interval") {
+    return Bad(du, "fsync", absl::StrCat("'", c.fsync, "' is neither every_chunk nor interval"));
+  }
+  if (c.fsync_interval_ms < 1 || c.fsync_interval_ms > 60000) {
+    return Bad(du, "fsync_interval_ms", absl::StrCat(c.fsync_interval_ms, " is outside 1..60000"));
+  }
+  if (c.segment_mb < 1 || c.segment_mb > 4096) {
+    return Bad(du, "segment_mb", absl::StrCat(c.segment_mb, " is outside 1..4096"));
+  }
   return c;
 }
 
@@ -156,7 +187,10 @@ int CheckConfig(const std::string& config_path) {
             << (c.metrics_address.empty() ? "(none)" : c.metrics_address) << ", DDS domain "
             << c.domain_id << " topic " << c.topic << ", agent " << c.agent << ", sequences "
             << c.sequence_length << ", max " << c.max_size << ", checkpoint "
-            << (c.checkpoint_path.empty() ? "(none)" : c.checkpoint_path) << std::endl;
+            << (c.checkpoint_path.empty() ? "(none)" : c.checkpoint_path) << ", durability "
+            << (c.durability_dir.empty() ? "(none)"
+                                         : absl::StrCat(c.durability_dir, " fsync ", c.fsync))
+            << std::endl;
   return 0;
 }
 
@@ -194,7 +228,17 @@ int Run(const std::string& config_path) {
           absl::StrCat("checkpoint.path: cannot create ", dir.string(), ": ", ec.message())));
     }
   }
-  if (!c.checkpoint_path.empty() && std::filesystem::exists(c.checkpoint_path, ec)) {
+  if (!c.durability_dir.empty()) {
+    table = LoadSnapshotTable(c.durability_dir, topt);
+    if (!table.ok()) return Fail(table.status());
+    if (*table != nullptr) {
+      std::fprintf(stderr, "rpl-replay: restored %lld sequences from the snapshot in %s\n",
+                   static_cast<long long>((*table)->size()), c.durability_dir.c_str());
+    }
+  }
+  if (table.ok() && *table != nullptr) {
+    // From the durability snapshot.
+  } else if (!c.checkpoint_path.empty() && std::filesystem::exists(c.checkpoint_path, ec)) {
     table = Table::Load(c.checkpoint_path, topt);
     if (!table.ok()) return Fail(table.status());
     std::fprintf(stderr, "rpl-replay: restored %lld sequences from %s\n",
@@ -211,6 +255,12 @@ int Run(const std::string& config_path) {
   io.obs_size = c.obs_size();
   io.sequence_length = c.sequence_length;
   io.discount = c.discount;
+  io.max_held_chunks = c.max_held_chunks;
+  io.hold_timeout = absl::Seconds(c.hold_timeout_s);
+  io.log.dir = c.durability_dir;
+  io.log.fsync = c.fsync == "interval" ? FsyncPolicy::kInterval : FsyncPolicy::kEveryChunk;
+  io.log.fsync_interval = absl::Milliseconds(c.fsync_interval_ms);
+  io.log.segment_bytes = static_cast<int64_t>(c.segment_mb) << 20;
   auto ingest = ExperienceIngest::Create(io, table->get());
   if (!ingest.ok()) return Fail(ingest.status());
 
@@ -247,6 +297,12 @@ int Run(const std::string& config_path) {
     sig = sigtimedwait(&stop, nullptr, &ts);
     if (sig == SIGINT || sig == SIGTERM) break;
     if (sig < 0 && errno == EAGAIN) {
+      if (!c.durability_dir.empty()) {
+        if (absl::Status s = (*ingest)->Snapshot(); !s.ok()) {
+          std::fprintf(stderr, "rpl-replay: snapshot failed: %s\n",
+                       std::string(s.message()).c_str());
+        }
+      }
       if (!c.checkpoint_path.empty()) Checkpoint(**table, c.checkpoint_path).IgnoreError();
       next_checkpoint = absl::Now() + period;
     }
@@ -255,11 +311,19 @@ int Run(const std::string& config_path) {
   metrics.reset();
   (*server)->Shutdown();
   (*ingest)->Stop();
+  int rc = 0;
+  if (!c.durability_dir.empty()) {
+    if (absl::Status s = (*ingest)->Snapshot(); !s.ok()) {
+      // The log still holds everything since the last snapshot: nothing is lost.
+      std::fprintf(stderr, "rpl-replay: snapshot failed: %s\n", std::string(s.message()).c_str());
+      rc = 1;
+    }
+  }
   (*table)->Close();
   if (!c.checkpoint_path.empty()) {
     if (absl::Status s = Checkpoint(**table, c.checkpoint_path); !s.ok()) return 1;
   }
-  return 0;
+  return rc;
 }
 
 }  // namespace

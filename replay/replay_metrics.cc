@@ -72,6 +72,33 @@ std::vector<MetricFamily> ReplayMetrics::Collect() const {
   out.push_back(One("rpl_replay_insert_failures_total", "Sequences the table refused.", C,
                     c.insert_failures));
   out.push_back(One("rpl_replay_vehicles", "Distinct vehicles seen.", G, c.vehicles));
+  out.push_back(One("rpl_replay_held_chunks",
+                    "Out-of-order chunks held waiting for the steps before them.", G,
+                    c.held_chunks));
+  out.push_back(One("rpl_replay_acks_published_total",
+                    "ExperienceAck samples published (durable step per vehicle).", C,
+                    c.acks_published));
+  out.push_back(One("rpl_replay_log_bytes", "Bytes in the durability log's segment files.", G,
+                    c.log_bytes));
+  out.push_back(One("rpl_replay_log_records_total",
+                    "Accepted chunks appended to the durability log since start.", C,
+                    c.log_records));
+  out.push_back(One("rpl_replay_log_errors_total",
+                    "Durability log appends or fsyncs that failed (steps left unacknowledged).",
+                    C, c.log_errors));
+  out.push_back(One("rpl_replay_snapshots_total", "Snapshots written since start.", C,
+                    c.snapshots));
+  out.push_back(One("rpl_replay_recovery_seconds",
+                    "Time the start-up recovery took (snapshot state + log replay).", G,
+                    c.recovery_seconds));
+  out.push_back(One("rpl_replay_recovered_steps",
+                    "Transitions (steps) replayed from the durability log at start-up.", G,
+                    c.recovered_steps));
+  out.push_back(One("rpl_replay_recovered_chunks",
+                    "Log records replayed at start-up.", G, c.recovered_chunks));
+  out.push_back(One("rpl_replay_log_torn_tail_bytes",
+                    "Bytes of a torn last record cut from the log at start-up.", G,
+                    c.torn_tail_bytes));
   MetricFamily steps{"rpl_replay_vehicle_steps_accepted_total", "Steps accepted, per vehicle.", C,
                      {}};
   MetricFamily missing{"rpl_replay_vehicle_missing_steps_total",

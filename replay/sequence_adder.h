@@ -5,6 +5,7 @@
 #ifndef RPL_REPLAY_SEQUENCE_ADDER_H_
 #define RPL_REPLAY_SEQUENCE_ADDER_H_
 
+#include <utility>
 #include <vector>
 
 #include "replay/sequence.h"
@@ -24,6 +25,10 @@ class SequenceAdder {
   bool Add(const float* step, Sequence* out);
   // Steps gathered towards the next sequence.
   int pending_steps() const { return static_cast<int>(steps_.size()) / width_; }
+  // The gathered steps' floats (pending_steps() rows), and their restoration from a snapshot
+  // (`rows` holds a multiple of `width` floats, fewer than `length` rows).
+  const std::vector<float>& pending() const { return steps_; }
+  void Restore(std::vector<float> rows) { steps_ = std::move(rows); }
 
  private:
   int length_, width_;

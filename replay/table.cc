@@ -396,6 +396,10 @@ absl::Status Table::TryInsert(Sequence sequence) {
   return InsertImpl(std::move(sequence), absl::ZeroDuration(), /*wait=*/false);
 }
 
+absl::Status Table::InsertUnlimited(Sequence sequence) {
+  return InsertImpl(std::move(sequence), absl::ZeroDuration(), /*wait=*/false, /*limit=*/false);
+}
+
 absl::StatusOr<std::vector<Sequence>> Table::Sample(int n, absl::Duration timeout) {
   return SampleImpl(n, timeout, /*wait=*/true);
 }
@@ -404,13 +408,14 @@ absl::StatusOr<std::vector<Sequence>> Table::TrySample(int n) {
   return SampleImpl(n, absl::ZeroDuration(), /*wait=*/false);
 }
 
-absl::Status Table::InsertImpl(Sequence sequence, absl::Duration timeout, bool wait) {
+absl::Status Table::InsertImpl(Sequence sequence, absl::Duration timeout, bool wait,
+                              bool limit) {
   RETURN_IF_ERROR(ValidateSequence(sequence, options_.spec));
   auto item = std::make_shared<Sequence>(std::move(sequence));
   std::unique_lock<std::mutex> lock(mu_);
   if (closed_) return absl::FailedPreconditionError("insert into a closed replay table");
-  auto can_insert = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
-    return closed_ || rate_limiter_.CanInsert(static_cast<int64_t>(items_.size()), 1);
+  auto can_insert = [this, limit]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    return !limit || closed_ || rate_limiter_.CanInsert(static_cast<int64_t>(items_.size()), 1);
   };
   if (!can_insert()) {
     if (!wait) {

@@ -89,6 +89,10 @@ class Table {
   absl::Status Insert(Sequence sequence, absl::Duration timeout);
   // As Insert, but never waits: ResourceExhausted if the rate limiter blocks the insert.
   absl::Status TryInsert(Sequence sequence);
+  // As Insert, but the rate limiter never holds it back (the insert still counts): for
+  // experience admitted earlier, replayed from the durability log at recovery or finished
+  // while the ingest stops. Errors: InvalidArgument, FailedPrecondition as Insert.
+  absl::Status InsertUnlimited(Sequence sequence);
 
   // Returns `n` sequences (copies) drawn uniformly at random with replacement, waiting up to
   // `timeout` until the rate limiter allows n samples at once. Errors: InvalidArgument (n < 1,
@@ -117,7 +121,8 @@ class Table {
  private:
   explicit Table(const TableOptions& options);
 
-  absl::Status InsertImpl(Sequence sequence, absl::Duration timeout, bool wait);
+  absl::Status InsertImpl(Sequence sequence, absl::Duration timeout, bool wait,
+                          bool limit = true);
   absl::StatusOr<std::vector<Sequence>> SampleImpl(int n, absl::Duration timeout, bool wait);
   // Waits on `cv` until `ready()` or the timeout; true if ready() held at the end.
   template <typename Predicate>

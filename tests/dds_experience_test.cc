@@ -251,7 +251,18 @@ TEST_F(DdsExperienceTest, RejectsBadChunksByReasonAndKeepsTheVehiclesState) {
 }
 
 TEST_F(DdsExperienceTest, DropsDuplicatesAndOverlapsAndCountsGaps) {
-  Start(/*sequence_length=*/4, /*chunk_steps=*/8);
+  replay::TableOptions topt;
+  topt.max_size = 10000;
+  topt.spec = {4, kObsSize + 5};
+  IngestOptions io;
+  io.sequence_length = 4;
+  io.discount = discount_;
+  io.max_held_chunks = 0;  // a gap is accepted at once (see HoldsAnOutOfOrderChunk... below)
+  ExperienceWriterOptions wo;
+  wo.chunk_steps = 8;
+  wo.match_timeout = absl::Seconds(5);
+  StartWith(topt, io, wo);
+  if (HasFatalFailure()) return;
   auto chunk = [](uint64_t first, int n) {
     ExperienceChunkRecord c;
     c.vehicle_id = "truck-7";
@@ -284,6 +295,227 @@ TEST_F(DdsExperienceTest, DropsDuplicatesAndOverlapsAndCountsGaps) {
     // Every sequence holds consecutive steps: obs[0] = 7000 + step number.
     for (int t = 1; t < s.length; ++t) EXPECT_EQ(s.at(t, 0), s.at(0, 0) + t) << s.at(0, 0);
   }
+}
+
+// A chunk that overtook the steps before it (as after a reconnect, when a new chunk can beat the
+// resend of the unacknowledged ones) waits for them: no gap, nothing lost.
+TEST_F(DdsExperienceTest, HoldsAnOutOfOrderChunkUntilTheStepsBeforeItArrive) {
+  Start(/*sequence_length=*/4, /*chunk_steps=*/8);
+  auto chunk = [](uint64_t first, int n) {
+    ExperienceChunkRecord c;
+    c.vehicle_id = "truck-3";
+    c.first_step = first;
+    for (int t = 0; t < n; ++t) c.steps.push_back(MakeStep(3, static_cast<int>(first) + t, false));
+    return c;
+  };
+  ASSERT_TRUE(writer_->WriteChunk(chunk(0, 10)).ok());
+  ASSERT_TRUE(writer_->WriteChunk(chunk(20, 5)).ok());  // early: held
+  Drain();
+  EXPECT_EQ(ingest_->counters().held_chunks, 1);
+  EXPECT_EQ(ingest_->counters().steps_accepted, 10);
+  ASSERT_TRUE(writer_->WriteChunk(chunk(5, 15)).ok());  // 5..9 again, 10..19: fills the hole
+  Drain();
+  const replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.held_chunks, 0);
+  EXPECT_EQ(c.steps_accepted, 25);
+  EXPECT_EQ(c.gaps, 0);
+  EXPECT_EQ(c.missing_steps, 0);
+  EXPECT_EQ(c.duplicate_steps, 5);
+  EXPECT_EQ(ingest_->vehicle_counters()["truck-3"].next_step, 25u);
+  // 25 consecutive rows: sequences of 4 end at 3, 6, ..., 24.
+  EXPECT_EQ(c.sequences_inserted, 8);
+}
+
+TEST_F(DdsExperienceTest, AcceptsTheGapOnceAHeldChunkTimesOut) {
+  replay::TableOptions topt;
+  topt.max_size = 10000;
+  topt.spec = {4, kObsSize + 5};
+  IngestOptions io;
+  io.sequence_length = 4;
+  io.hold_timeout = absl::Milliseconds(200);
+  ExperienceWriterOptions wo;
+  wo.match_timeout = absl::Seconds(5);
+  StartWith(topt, io, wo);
+  if (HasFatalFailure()) return;
+  ExperienceChunkRecord a, b;
+  a.vehicle_id = b.vehicle_id = "truck-4";
+  for (int t = 0; t < 5; ++t) a.steps.push_back(MakeStep(4, t, false));
+  b.first_step = 8;
+  for (int t = 8; t < 12; ++t) b.steps.push_back(MakeStep(4, t, false));
+  ASSERT_TRUE(writer_->WriteChunk(a).ok());
+  ASSERT_TRUE(writer_->WriteChunk(b).ok());
+  Drain();
+  const absl::Time deadline = absl::Now() + absl::Seconds(5);
+  while (ingest_->counters().gaps == 0 && absl::Now() < deadline) {
+    absl::SleepFor(absl::Milliseconds(20));
+  }
+  const replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.gaps, 1);
+  EXPECT_EQ(c.missing_steps, 3);
+  EXPECT_EQ(c.steps_accepted, 9);
+  EXPECT_EQ(c.held_chunks, 0);
+}
+
+// The replay side's durability in one process: an ingest with a log dies without a snapshot
+// (the crash case: its table is gone), a new table and ingest on the same directory recover
+// every step from the log, acknowledge it, and drop the repeats as duplicates.
+TEST_F(DdsExperienceTest, RecoversTheTableAndAccountingFromTheLogAndDropsRepeats) {
+  const std::string dir = (std::filesystem::path(::testing::TempDir()) /
+                           ("dds_durability_" + std::to_string(getpid())))
+                              .string();
+  std::filesystem::remove_all(dir);
+  replay::TableOptions topt;
+  topt.max_size = 10000;
+  topt.spec = {4, kObsSize + 5};
+  IngestOptions io;
+  io.sequence_length = 4;
+  io.log.dir = dir;
+  ExperienceWriterOptions wo;
+  wo.chunk_steps = 5;
+  wo.match_timeout = absl::Seconds(5);
+  wo.resend_buffer_steps = 1000;
+  StartWith(topt, io, wo);
+  if (HasFatalFailure()) return;
+  for (int t = 0; t < 23; ++t) ASSERT_TRUE(writer_->Add("a", 0, 1, MakeStep(1, t, t == 22)).ok());
+  for (int t = 0; t < 12; ++t) ASSERT_TRUE(writer_->Add("b", 0, 1, MakeStep(2, t, false)).ok());
+  ASSERT_TRUE(writer_->Flush().ok());
+  // Acknowledged once durable: the resend buffer empties.
+  ASSERT_TRUE(writer_->WaitForDurable(absl::Seconds(10)).ok()) << writer_->unacked_steps();
+  EXPECT_EQ(writer_->acked_step("a"), 23u);
+  EXPECT_EQ(writer_->acked_step("b"), 12u);
+  const int64_t size_before = table_->size();
+  const auto before = ingest_->vehicle_counters();
+  EXPECT_GT(ingest_->counters().log_records, 0);
+  // A snapshot covers the first part; more steps go to the log after it.
+  ASSERT_TRUE(ingest_->Snapshot().ok());
+  for (int t = 12; t < 20; ++t) ASSERT_TRUE(writer_->Add("b", 0, 1, MakeStep(2, t, false)).ok());
+  ASSERT_TRUE(writer_->Flush().ok());
+  ASSERT_TRUE(writer_->WaitForDurable(absl::Seconds(10)).ok());
+  const int64_t size_after = table_->size();
+  EXPECT_GT(size_after, size_before);
+  writer_.reset();
+  ingest_->Stop();  // no snapshot after it: as if killed
+  ingest_.reset();
+  table_.reset();
+
+  auto table = replay::LoadSnapshotTable(dir, topt);
+  ASSERT_TRUE(table.ok()) << table.status();
+  ASSERT_NE(*table, nullptr);
+  EXPECT_EQ((*table)->size(), size_before);
+  table_ = std::move(*table);
+  io.domain_id = domain_id_;
+  io.topic = topic_;
+  auto ingest = ExperienceIngest::Create(io, table_.get());
+  ASSERT_TRUE(ingest.ok()) << ingest.status();
+  ingest_ = std::move(*ingest);
+  EXPECT_EQ(table_->size(), size_after);
+  replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.recovered_steps, 8);
+  EXPECT_GE(c.recovery_seconds, 0.0);
+  auto v = ingest_->vehicle_counters();
+  EXPECT_EQ(v["a"].steps_accepted, 23);
+  EXPECT_EQ(v["a"].next_step, 23u);
+  EXPECT_EQ(v["b"].steps_accepted, 20);
+  EXPECT_EQ(v["b"].next_step, 20u);
+  EXPECT_EQ(before.at("b").steps_accepted, 12);
+
+  // A restarted writer without a resend buffer repeats old steps: dropped, counted.
+  wo.resend_buffer_steps = 0;
+  wo.domain_id = domain_id_;
+  wo.topic = topic_;
+  auto writer = ExperienceWriter::Create(wo);
+  ASSERT_TRUE(writer.ok());
+  writer_ = std::move(*writer);
+  ExperienceChunkRecord again;
+  again.vehicle_id = "b";
+  again.first_step = 15;
+  for (int t = 15; t < 22; ++t) again.steps.push_back(MakeStep(2, t, false));
+  ASSERT_TRUE(writer_->WriteChunk(again).ok());
+  Drain();
+  c = ingest_->counters();
+  EXPECT_EQ(c.duplicate_steps, 5);
+  EXPECT_EQ(c.steps_accepted, 2);
+  EXPECT_EQ(ingest_->vehicle_counters()["b"].next_step, 22u);
+  // A writer with a resend buffer that starts after the restart continues after the ack.
+  wo.resend_buffer_steps = 100;
+  auto late = ExperienceWriter::Create(wo);
+  ASSERT_TRUE(late.ok());
+  const absl::Time deadline = absl::Now() + absl::Seconds(5);
+  while ((*late)->acked_step("b") != 22u && absl::Now() < deadline) {
+    ASSERT_TRUE((*late)->Service().ok());
+    absl::SleepFor(absl::Milliseconds(10));
+  }
+  EXPECT_EQ((*late)->acked_step("b"), 22u);  // TRANSIENT_LOCAL: the latest ack at once
+  ASSERT_TRUE((*late)->Add("b", 1, 1, MakeStep(2, 22, false)).ok());
+  EXPECT_EQ((*late)->next_step("b"), 23u);
+  late->reset();
+  ingest_->Stop();
+  std::filesystem::remove_all(dir);
+}
+
+// The actor side: the replay service goes away and comes back (on the same data directory);
+// the writer keeps what was not acknowledged, resends it when the new reader matches, and the
+// restarted service ends up with every step once.
+TEST_F(DdsExperienceTest, ResendsUnacknowledgedChunksToARestartedReplay) {
+  const std::string dir = (std::filesystem::path(::testing::TempDir()) /
+                           ("dds_resend_" + std::to_string(getpid())))
+                              .string();
+  std::filesystem::remove_all(dir);
+  replay::TableOptions topt;
+  topt.max_size = 10000;
+  topt.spec = {4, kObsSize + 5};
+  IngestOptions io;
+  io.sequence_length = 4;
+  io.log.dir = dir;
+  io.domain_id = domain_id_;
+  io.topic = topic_;
+  ExperienceWriterOptions wo;
+  wo.chunk_steps = 5;
+  wo.match_timeout = absl::Seconds(5);
+  wo.max_blocking = absl::Milliseconds(200);
+  wo.resend_buffer_steps = 40;
+  StartWith(topt, io, wo);
+  if (HasFatalFailure()) return;
+  int t = 0;
+  for (; t < 30; ++t) ASSERT_TRUE(writer_->Add("c", 0, 1, MakeStep(5, t, false)).ok());
+  ASSERT_TRUE(writer_->WaitForDurable(absl::Seconds(10)).ok());
+  ingest_->Stop();  // the service goes away (no snapshot)
+  ingest_.reset();
+  table_.reset();
+  while (writer_->matched_readers() > 0) absl::SleepFor(absl::Milliseconds(5));
+  // Written to nobody; kept. The buffer (40 steps) fills: the writer waits, drops nothing.
+  absl::Status s;
+  for (; t < 200; ++t) {
+    s = writer_->Add("c", 0, 1, MakeStep(5, t, false));
+    if (!s.ok()) break;
+  }
+  ASSERT_TRUE(absl::IsDeadlineExceeded(s)) << s;
+  EXPECT_NE(s.message().find("resend buffer is full"), std::string::npos) << s;
+  EXPECT_EQ(writer_->unacked_steps(), 40);
+  EXPECT_EQ(writer_->dropped_steps(), 0);
+  const uint64_t published = writer_->next_step("c");
+
+  auto table = replay::LoadSnapshotTable(dir, topt);
+  ASSERT_TRUE(table.ok());
+  table_ = *table ? std::move(*table) : std::move(*replay::Table::Create(topt));
+  auto ingest = ExperienceIngest::Create(io, table_.get());
+  ASSERT_TRUE(ingest.ok()) << ingest.status();
+  ingest_ = std::move(*ingest);
+  absl::Status flushed;
+  const absl::Time until = absl::Now() + absl::Seconds(20);
+  do {
+    flushed = writer_->Flush();
+  } while (absl::IsDeadlineExceeded(flushed) && absl::Now() < until);
+  ASSERT_TRUE(flushed.ok()) << flushed;
+  ASSERT_TRUE(writer_->WaitForDurable(absl::Seconds(20)).ok()) << writer_->unacked_steps();
+  EXPECT_GE(writer_->resent_steps(), 40);
+  const auto v = ingest_->vehicle_counters();
+  EXPECT_EQ(v.at("c").steps_accepted, static_cast<int64_t>(published));
+  EXPECT_EQ(v.at("c").missing_steps, 0);
+  EXPECT_EQ(v.at("c").next_step, published);
+  writer_.reset();
+  ingest_->Stop();
+  std::filesystem::remove_all(dir);
 }
 
 TEST_F(DdsExperienceTest, WriterSplitsChunksAtSizeEpisodeAndPolicyVersion) {

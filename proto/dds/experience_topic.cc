@@ -29,4 +29,24 @@ absl::Status OpenExperienceTopic(int domain_id, const std::string& topic,
   return absl::OkStatus();
 }
 
+std::string AckTopicName(const std::string& experience_topic) {
+  return experience_topic + "_ack";
+}
+
+absl::Status CreateAckTopic(dds_entity_t participant, const std::string& name,
+                            dds_entity_t* topic_entity, dds_qos_t** qos) {
+  dds_qos_t* q = dds_create_qos();
+  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
+  dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
+  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 1);
+  *topic_entity = dds_create_topic(participant, &rpl_ExperienceAck_desc, name.c_str(), q, nullptr);
+  if (*topic_entity < 0) {
+    const dds_return_t rc = *topic_entity;
+    dds_delete_qos(q);
+    return DdsError("dds_create_topic", rc);
+  }
+  *qos = q;
+  return absl::OkStatus();
+}
+
 }  // namespace rpl::dds
