@@ -559,6 +559,11 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     while (!Stopped(stop) && !(*writer)->WaitForReader(absl::Milliseconds(100))) {
     }
   }
+  // The replay service's acks of this actor's vehicles (a restarted actor continues their step
+  // numbers after what the service holds).
+  if (config.resend_buffer_steps > 0 && !Stopped(stop)) {
+    (*writer)->WaitForAckWriter(absl::Seconds(2));
+  }
 
   // The policy acting now (none: the source alone).
   std::optional<policy::AgentPolicy> agent;
@@ -809,6 +814,9 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
                    config.actor_id.c_str(), std::string(durable.message()).c_str());
     }
   }
+  PrintLine(print, absl::StrCat("experience resent_steps ", (*writer)->resent_steps(),
+                                " dropped_steps ", (*writer)->dropped_steps(), " unacked_steps ",
+                                (*writer)->unacked_steps()));
   for (const VehicleState& v : vehicles) {
     PrintLine(print, absl::StrCat("final ", v.id, " steps ", v.steps, " experience_steps ",
                                   v.reported_experience_steps, " episodes ", v.episodes_finished));

@@ -154,6 +154,23 @@ absl::Status ExperienceWriter::WriteResends() {
   return absl::OkStatus();
 }
 
+bool ExperienceWriter::WaitForAckWriter(absl::Duration timeout) {
+  if (ack_reader_ <= 0) return false;
+  const absl::Time deadline = absl::Now() + timeout;
+  dds_subscription_matched_status_t st;
+  while (dds_get_subscription_matched_status(ack_reader_, &st) >= 0 && st.current_count == 0) {
+    if (absl::Now() >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  const absl::Time settle = absl::Now() + absl::Milliseconds(100);
+  while (absl::Now() < settle) {
+    PollAcks();
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  PollAcks();
+  return true;
+}
+
 absl::Status ExperienceWriter::Service() {
   if (!resend()) return absl::OkStatus();
   PollAcks();

@@ -135,6 +135,11 @@ class ExperienceWriter {
   // by every Add and WritePending). Errors as WritePending.
   absl::Status Service();
 
+  // With a resend buffer: waits up to `timeout` for the replay service's ack writer to match
+  // and then briefly (100 ms) for its stored acks, so that the vehicles of a restarted actor
+  // continue numbering after what the service holds. True if an ack writer matched.
+  bool WaitForAckWriter(absl::Duration timeout);
+
   // Waits up to `timeout` for at least one matched reader; true if there is one.
   bool WaitForReader(absl::Duration timeout);
   int matched_readers() const;

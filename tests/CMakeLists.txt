@@ -105,3 +105,14 @@ if(TARGET web_dashboard_test)
   add_dependencies(web_dashboard_test rpl rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(web_dashboard_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
+
+# Crash faults as processes: rpl-replay killed with SIGKILL mid-run and restarted on its data
+# directory (no transition lost), rpl-learner killed and restarted (versions never reused).
+rpl_test(crash_recovery_test SOURCES crash_recovery_test.cc
+  LIBS rpl_metrics absl::strings)
+if(TARGET crash_recovery_test)
+  add_dependencies(crash_recovery_test rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(crash_recovery_test PRIVATE
+    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()

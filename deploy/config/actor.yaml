@@ -32,6 +32,20 @@ dds:
 # Steps per experience chunk, 1..4096 (25 steps are 5 s of driving at 0.2 s a step). A chunk
 # also ends at an episode's end and when the policy version changes.
 chunk_steps: 25
+# Resend buffer (docs/reliability.md): experience steps written but not yet acknowledged durable
+# by the replay service (topic rpl_experience_ack) are kept, and written again when a replay
+# reader matches anew (the service restarted, the network healed) or acks stall for
+# resend_stall_s seconds (> 0). When the buffer holds resend_buffer_steps steps the vehicles
+# wait (back-pressure, counted in rpl_actor_experience_backpressure_waits_total): nothing is
+# dropped (rpl_actor_experience_dropped_steps_total stays 0). 0: no buffer, no acks awaited (a
+# replay restart or a network cut longer than the DDS lease loses what was in flight). 0 or >=
+# chunk_steps; about 100 bytes a step. Metrics: rpl_actor_resend_buffer_steps (fill),
+# rpl_actor_experience_resent_steps_total.
+resend_buffer_steps: 50000
+resend_stall_s: 3
+# At the end of a run (max_episodes reached), how long (s, >= 0) to wait for the last acks,
+# resending as needed, before exiting.
+final_ack_timeout_s: 30
 # Routes: cycle specs as `rpl eval --cycle` takes them (a shipped name, see `rpl inspect
 # cycles`; a CSV path time_s,speed_mps; several joined by '+'). Vehicle i drives
 # routes[i % number of routes]; one route is one episode.

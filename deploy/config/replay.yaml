@@ -1,6 +1,6 @@
 # rpl-replay --config deploy/config/replay.yaml: the replay service (DDS experience ingest ->
 # replay table -> gRPC ReplayService). Every key is optional; the values below are the
-# defaults except checkpoint.path. Unknown keys are rejected.
+# defaults except checkpoint.path and durability.dir. Unknown keys are rejected.
 
 # Where the gRPC server listens, host:port. Port 0 picks a free port; the bound address is
 # printed on stdout as "listening on 127.0.0.1:PORT".
@@ -18,6 +18,13 @@ dds:
   # limiter holds inserts back, the reader refuses more, reliable delivery makes the actors
   # resend, and their writes block: back-pressure that paces the vehicles to the learner.
   max_pending_chunks: 1024
+  # A chunk that starts after a vehicle's next expected step (it overtook the actor's resend of
+  # the steps in between, after a reconnect) is held for up to hold_timeout_s seconds (> 0),
+  # at most max_held_chunks per vehicle (>= 0; 0: accept the gap at once), waiting for them;
+  # then the gap is accepted and its steps counted missing. Keep hold_timeout_s above the
+  # actors' resend_stall_s.
+  max_held_chunks: 256
+  hold_timeout_s: 10
 
 # The agent whose experience is stored: rpl (6 observation floats) or rl (4). A row holds the
 # observation plus 5 floats (torque, gear, reward, discount, log-probability).
@@ -42,9 +49,30 @@ rate_limiter:
   # >= max(1, samples_per_insert).
   error_buffer: 0
 
+durability:
+  # The replay service's data directory (docs/reliability.md): every accepted chunk is appended
+  # to a write-ahead log there (segment files experience-N.log, each record length + CRC-32C
+  # framed) before it is acknowledged to the actor (topic rpl_experience_ack); every
+  # checkpoint.period_s and on SIGINT / SIGTERM a snapshot (snapshot-N.table + .ingest: the table
+  # and the per-vehicle accounting) replaces the segments it covers. On start the newest
+  # snapshot is loaded and the log after it replayed (a torn last record is cut off and
+  # logged; a corrupt record elsewhere stops the start with an error naming the file and
+  # offset, deleting nothing), so even kill -9 loses no acknowledged step. Empty: no log (a
+  # crash loses everything since the last checkpoint; acks are sent once in memory).
+  dir: runs/replay/data
+  # When appended records are fsync'ed: every_chunk (fdatasync before each ack: survives kill -9
+  # and power loss) or interval (at most every fsync_interval_ms, acks after the fsync: survives
+  # kill -9, a power loss may lose the last interval; fewer disk flushes).
+  fsync: every_chunk
+  # With fsync: interval, the longest wait before an fsync, 1..60000 ms.
+  fsync_interval_ms: 100
+  # A log segment is closed and a new one started at this size, 1..4096 MiB.
+  segment_mb: 64
+
 checkpoint:
   # The table's checkpoint file (replay/README.md, "Checkpoint format"): restored on start when
-  # it exists, written every period_s and on SIGINT / SIGTERM. Empty: no checkpoints.
+  # it exists (and durability.dir holds no snapshot), written every period_s and on SIGINT /
+  # SIGTERM. Empty: no checkpoint file (durability snapshots still follow period_s).
   path: runs/replay/table.ckpt
   # Seconds between checkpoints, > 0.
   period_s: 300

@@ -41,6 +41,11 @@ data:
       samples_per_insert: 4
       error_buffer: 400
 
+    durability:
+      # On the rpl-replay-data volume: the write-ahead log and snapshots (docs/reliability.md);
+      # a restart, even after kill -9, recovers every acknowledged step.
+      dir: /var/lib/rpl/replay/data
+      fsync: every_chunk
     checkpoint:
       # On the rpl-replay-data volume: restored when the container restarts.
       path: /var/lib/rpl/replay/table.ckpt
