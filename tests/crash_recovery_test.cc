@@ -306,7 +306,18 @@ TEST_F(LearnerCrashTest, KillNineResumesFromTheCheckpointAndNeverReusesAVersion)
     EXPECT_EQ(files_after.at(name), bytes) << name << " was rewritten";
   }
 
-  // The actor's applied versions never go back.
+  // The actor reconnects and applies a version of the restarted learner; its applied versions
+  // never go back.
+  bool applied_new = false;
+  const absl::Time reconnect = absl::Now() + absl::Seconds(30);
+  while (!applied_new && absl::Now() < reconnect) {
+    Drain(&learner_, absl::ZeroDuration());
+    for (const std::string& l : Drain(actors_[0].get(), absl::Milliseconds(100))) {
+      uint64_t v;
+      if (parse(l, "applied policy version ", &v) && v > max_on_disk) applied_new = true;
+    }
+  }
+  EXPECT_TRUE(applied_new) << Logs("actor-a0");
   learner_.Signal(SIGINT);
   learner_.ReadToEnd(absl::Seconds(30));
   EXPECT_EQ(learner_.Wait(absl::Seconds(30)), 0) << Logs("learner-restarted");
@@ -322,7 +333,7 @@ TEST_F(LearnerCrashTest, KillNineResumesFromTheCheckpointAndNeverReusesAVersion)
     last = std::max(last, v);
     ++applied;
   }
-  EXPECT_GE(applied, 2);
+  EXPECT_GE(applied, 3);
   std::printf("RESULT fault=learner_kill9 versions_before=%llu..%llu versions_after=%llu..%llu "
               "actor_last_applied=%llu\n",
               static_cast<unsigned long long>(*before.begin()),
