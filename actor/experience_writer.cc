@@ -137,7 +137,15 @@ void ExperienceWriter::CheckResend() {
   if (!rematch && !stalled) return;
   resend_queue_.clear();
   for (const auto& [id, q] : unacked_) {
-    for (const ExperienceChunkRecord& c : q) resend_queue_.push_back(c);
+    if (q.empty()) continue;
+    if (rematch) {
+      // A new reader (a restarted replay service) may lack any of them.
+      for (const ExperienceChunkRecord& c : q) resend_queue_.push_back(c);
+    } else {
+      // A stall: the oldest unacknowledged chunk is what holds the vehicle's ack back (the
+      // replay service holds later ones until it arrives).
+      resend_queue_.push_back(q.front());
+    }
   }
   last_ack_progress_ = now;
 }

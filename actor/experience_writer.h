@@ -16,7 +16,8 @@
 // reconnecting writer gets the latest at once). The writer keeps every written chunk until it
 // is acknowledged, and writes the unacknowledged ones again, oldest first and before any new
 // chunk, when a reader is matched anew (the publication-matched count went up: a restarted
-// replay service, a healed network) or when acks stalled for resend_stall. When the kept
+// replay service, a healed network); when acks stalled for resend_stall although the reader
+// took everything, each vehicle's oldest unacknowledged chunk is written again. When the kept
 // chunks would exceed resend_buffer_steps the writer waits (back-pressure, as for a slow
 // reader: Add / WritePending return DeadlineExceeded after max_blocking and the chunk stays
 // pending); nothing is dropped. A vehicle first seen after an ack for it arrived (a restarted

@@ -274,6 +274,7 @@ void ExperienceIngest::TakeAll() {
       }
     }
     dds_return_loan(reader_, samples.data(), n);
+    MaybeAck();  // one fsync (every_chunk) for the batch, then its acks
     if (n < max) return;
   }
 }
@@ -454,9 +455,13 @@ void ExperienceIngest::InsertSequences(std::vector<Sequence>& ready, bool recove
     if (recovering) {
       s = table_->InsertUnlimited(std::move(seq));
     } else {
-      do {
+      s = table_->Insert(seq, absl::Milliseconds(100));
+      // Blocked by the rate limiter: acknowledge what is logged first, so that the actors'
+      // resend buffers drain while the stream waits.
+      if (absl::IsDeadlineExceeded(s)) MaybeAck();
+      while (absl::IsDeadlineExceeded(s) && !stopping_.load()) {
         s = table_->Insert(seq, absl::Milliseconds(100));
-      } while (absl::IsDeadlineExceeded(s) && !stopping_.load());
+      }
       // Logged steps must reach the table, or a snapshot after the stop would lose them.
       if (absl::IsDeadlineExceeded(s) && log_ != nullptr) s = table_->InsertUnlimited(seq);
     }
@@ -509,7 +514,7 @@ void ExperienceIngest::AddCounters(const std::string& id, const IngestCounters& 
 
 void ExperienceIngest::MaybeAck() {
   if (log_ != nullptr && !log_->synced()) {
-    if (options_.log.fsync == FsyncPolicy::kInterval && !log_->SyncDue(absl::Now())) return;
+    if (!log_->SyncDue(absl::Now())) return;
     if (absl::Status s = log_->Sync(); !s.ok()) {
       std::fprintf(stderr, "rpl-replay: durability log: %s\n", std::string(s.message()).c_str());
       IngestCounters d;

@@ -370,7 +370,6 @@ absl::Status ExperienceLog::Append(const LoggedChunk& chunk) {
   ++records_appended_;
   if (!dirty_) dirty_since_ = absl::Now();
   dirty_ = true;
-  if (options_.fsync == FsyncPolicy::kEveryChunk) return Sync();
   return absl::OkStatus();
 }
 
@@ -384,7 +383,8 @@ absl::Status ExperienceLog::Sync() {
 }
 
 bool ExperienceLog::SyncDue(absl::Time now) const {
-  return dirty_ && now - dirty_since_ >= options_.fsync_interval;
+  if (!dirty_) return false;
+  return options_.fsync == FsyncPolicy::kEveryChunk || now - dirty_since_ >= options_.fsync_interval;
 }
 
 absl::StatusOr<uint64_t> ExperienceLog::Rotate() {

@@ -57,10 +57,13 @@ std::string EncodeLoggedChunk(const LoggedChunk& chunk);
 // DataLoss naming what is wrong when `bytes` is not an encoded chunk.
 absl::StatusOr<LoggedChunk> DecodeLoggedChunk(absl::string_view bytes);
 
+// When the owner of the log (the ingest) fsyncs, and so when it may acknowledge.
 enum class FsyncPolicy {
-  kEveryChunk,  // fdatasync after every append: an acknowledged chunk survives a power loss
-  kInterval,    // fdatasync at most every fsync_interval: survives kill -9 of the process (the
-                // page cache keeps the bytes) but a power loss may lose the last interval
+  kEveryChunk,  // before any chunk is acknowledged it is fdatasync'ed (group commit: one
+                // fdatasync for the chunks appended since the last one): survives kill -9 and
+                // power loss
+  kInterval,    // fdatasync at most every fsync_interval, acks after it: survives kill -9 of
+                // the process; a power loss may lose the acks of the last interval
 };
 
 struct ExperienceLogOptions {
@@ -113,14 +116,14 @@ class ExperienceLog {
                       const std::function<absl::Status(const LoggedChunk&)>& fn,
                       LogRecoveryStats* stats);
 
-  // Appends one record (rotating at segment_bytes) and, with kEveryChunk, fsyncs it. Errors:
+  // Appends one record (rotating at segment_bytes); it is durable after Sync(). Errors:
   // Internal naming the file (then the log should not be used further).
   absl::Status Append(const LoggedChunk& chunk);
   // Fsyncs the current segment if anything was appended since the last sync.
   absl::Status Sync();
   // True when everything appended has been fsync'ed.
   bool synced() const { return !dirty_; }
-  // With kInterval: true when an unsynced append is older than fsync_interval.
+  // True when something is unsynced and, with kInterval, older than fsync_interval.
   bool SyncDue(absl::Time now) const;
   // Closes the current segment and starts a new one; returns its number, which a snapshot
   // taken now should carry.

@@ -96,7 +96,10 @@ TEST_F(ExperienceLogTest, ReplaysRecordsInOrderAcrossReopens) {
     auto log = Open();
     ASSERT_TRUE(log->Append(MakeChunk("a", 0, 3)).ok());
     ASSERT_TRUE(log->Append(MakeChunk("b", 0, 2)).ok());
-    EXPECT_TRUE(log->synced());  // every_chunk
+    EXPECT_FALSE(log->synced());
+    EXPECT_TRUE(log->SyncDue(absl::Now()));  // every_chunk: at once
+    ASSERT_TRUE(log->Sync().ok());
+    EXPECT_TRUE(log->synced());
     EXPECT_EQ(log->records_appended(), 2);
   }
   {

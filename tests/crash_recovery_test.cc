@@ -283,16 +283,21 @@ TEST_F(LearnerCrashTest, KillNineResumesFromTheCheckpointAndNeverReusesAVersion)
         << "out_dir: " << (dir_ / "learner").string() << "\n"
         << learner_settings;
   }
+  const absl::Time restarted = absl::Now();
   ASSERT_TRUE(learner_.Spawn({RPL_LEARNER, "--config", (dir_ / "learner.yaml").string()},
                              Err("learner-restarted")));
   ASSERT_EQ(learner_.WaitForLine("listening on ", absl::Seconds(30)), address)
       << Logs("learner-restarted");
   std::set<uint64_t> after;
+  double first_version_s = -1;
   const absl::Time until = absl::Now() + absl::Seconds(30);
   while (absl::Now() < until && after.size() < 2) {
     for (const std::string& l : Drain(&learner_, absl::Milliseconds(100))) {
       uint64_t v;
       if (parse(l, "published version ", &v)) after.insert(v);
+    }
+    if (after.size() == 1 && first_version_s < 0) {
+      first_version_s = absl::ToDoubleSeconds(absl::Now() - restarted);
     }
   }
   ASSERT_GE(after.size(), 2u) << Logs("learner-restarted");
@@ -335,12 +340,13 @@ TEST_F(LearnerCrashTest, KillNineResumesFromTheCheckpointAndNeverReusesAVersion)
   }
   EXPECT_GE(applied, 3);
   std::printf("RESULT fault=learner_kill9 versions_before=%llu..%llu versions_after=%llu..%llu "
-              "actor_last_applied=%llu\n",
+              "actor_last_applied=%llu time_to_first_version_s=%.2f (restart -> first version "
+              "published)\n",
               static_cast<unsigned long long>(*before.begin()),
               static_cast<unsigned long long>(*before.rbegin()),
               static_cast<unsigned long long>(*after.begin()),
               static_cast<unsigned long long>(*after.rbegin()),
-              static_cast<unsigned long long>(last));
+              static_cast<unsigned long long>(last), first_version_s);
   replay_.Signal(SIGINT);
   EXPECT_EQ(replay_.Wait(absl::Seconds(30)), 0) << Logs("replay");
 }

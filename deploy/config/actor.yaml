@@ -34,8 +34,8 @@ dds:
 chunk_steps: 25
 # Resend buffer (docs/reliability.md): experience steps written but not yet acknowledged durable
 # by the replay service (topic rpl_experience_ack) are kept, and written again when a replay
-# reader matches anew (the service restarted, the network healed) or acks stall for
-# resend_stall_s seconds (> 0). When the buffer holds resend_buffer_steps steps the vehicles
+# reader matches anew (the service restarted, the network healed); when acks stall for
+# resend_stall_s seconds (> 0), each vehicle's oldest unacknowledged chunk is written again. When the buffer holds resend_buffer_steps steps the vehicles
 # wait (back-pressure, counted in rpl_actor_experience_backpressure_waits_total): nothing is
 # dropped (rpl_actor_experience_dropped_steps_total stays 0). 0: no buffer, no acks awaited (a
 # replay restart or a network cut longer than the DDS lease loses what was in flight). 0 or >=

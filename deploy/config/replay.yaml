@@ -60,9 +60,10 @@ durability:
   # offset, deleting nothing), so even kill -9 loses no acknowledged step. Empty: no log (a
   # crash loses everything since the last checkpoint; acks are sent once in memory).
   dir: runs/replay/data
-  # When appended records are fsync'ed: every_chunk (fdatasync before each ack: survives kill -9
-  # and power loss) or interval (at most every fsync_interval_ms, acks after the fsync: survives
-  # kill -9, a power loss may lose the last interval; fewer disk flushes).
+  # When appended records are fsync'ed: every_chunk (fdatasync before any ack, one per batch of
+  # chunks taken: survives kill -9 and power loss) or interval (at most every
+  # fsync_interval_ms, acks after the fsync: survives kill -9; a power loss may lose the last
+  # interval; fewer disk flushes).
   fsync: every_chunk
   # With fsync: interval, the longest wait before an fsync, 1..60000 ms.
   fsync_interval_ms: 100
