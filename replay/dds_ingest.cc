@@ -401,7 +401,9 @@ void ExperienceIngest::Accept(VehicleState& v, const LoggedChunk& c, bool recove
   if (n == 0) return;
   if (log_ != nullptr && !recovering) {
     if (absl::Status s = log_->Append(c); !s.ok()) {
-      // Kept in memory but never acknowledged (the actor keeps it): see log_errors.
+      // Kept in memory but never acknowledged from now on (the actors keep what they wrote):
+      // see log_errors.
+      log_broken_ = true;
       delta->log_errors += 1;
       std::fprintf(stderr, "rpl-replay: durability log: %s\n", std::string(s.message()).c_str());
     } else {
@@ -513,10 +515,12 @@ void ExperienceIngest::AddCounters(const std::string& id, const IngestCounters& 
 }
 
 void ExperienceIngest::MaybeAck() {
+  if (log_broken_) return;
   if (log_ != nullptr && !log_->synced()) {
     if (!log_->SyncDue(absl::Now())) return;
     if (absl::Status s = log_->Sync(); !s.ok()) {
       std::fprintf(stderr, "rpl-replay: durability log: %s\n", std::string(s.message()).c_str());
+      log_broken_ = true;
       IngestCounters d;
       d.log_errors = 1;
       AddCounters("", d, {});

@@ -246,6 +246,7 @@ class ExperienceIngest {
   int32_t participant_ = 0, topic_ = 0, reader_ = 0, read_condition_ = 0, guard_ = 0, waitset_ = 0;
   int32_t ack_topic_ = 0, ack_writer_ = 0;
   std::unique_ptr<ExperienceLog> log_;  // null without options.log.dir
+  bool log_broken_ = false;  // an append or fsync failed: no more acks (reader thread only)
   std::thread thread_;
   std::atomic<bool> stopping_{false};
   bool stopped_ = false;  // Stop() has run; touched only by Stop() and the destructor

@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "absl/time/clock.h"
+#include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
 #include "actor/experience_writer.h"
 #include "gtest/gtest.h"
@@ -328,6 +329,74 @@ TEST_F(ReplayBinaryTest, ServesCheckpointsOnSigtermAndRestores) {
     ASSERT_TRUE(child.Signal(SIGINT));
     EXPECT_EQ(child.Wait(absl::Seconds(5)), 0) << ReadFile(dir_ / "stderr.txt");
   }
+}
+
+// With a durability dir, a SIGKILL loses nothing: the restart recovers every sequence from the
+// write-ahead log (no snapshot was ever written). A corrupt record inside the log stops the
+// next start with exit 1 naming the file and the offset, and deletes nothing.
+TEST_F(ReplayBinaryTest, DurabilityDirSurvivesSigkillAndRefusesACorruptLog) {
+  const fs::path data = dir_ / "data";
+  const std::string config = WriteConfig(
+      absl::StrCat("durability:\n  dir: ", data.string(), "\n  fsync: every_chunk\n"));
+  {
+    Child child;
+    const std::string address = Start(&child, config);
+    ASSERT_NE(address, "");
+    Publish();
+    auto client = ReplayClient::Create({.server_address = address});
+    ASSERT_TRUE(client.ok());
+    const absl::Time deadline = absl::Now() + absl::Seconds(5);
+    absl::StatusOr<rpl::v1::ReplayInfo> info;
+    do {
+      info = (*client)->GetInfo();
+      ASSERT_TRUE(info.ok()) << info.status();
+      if (info->size() == 2 * kSequencesPerVehicle) break;
+      absl::SleepFor(absl::Milliseconds(20));
+    } while (absl::Now() < deadline);
+    ASSERT_EQ(info->size(), 2 * kSequencesPerVehicle);
+    child.Kill();  // SIGKILL: no checkpoint, no snapshot
+  }
+  ASSERT_FALSE(fs::exists(dir_ / "table.ckpt"));
+  std::vector<fs::path> segments;
+  for (const auto& e : fs::directory_iterator(data)) {
+    if (e.path().extension() == ".log") segments.push_back(e.path());
+  }
+  ASSERT_EQ(segments.size(), 1u);
+  {
+    Child child;
+    const std::string address = Start(&child, config);
+    ASSERT_NE(address, "");
+    auto client = ReplayClient::Create({.server_address = address});
+    ASSERT_TRUE(client.ok());
+    auto info = (*client)->GetInfo();
+    ASSERT_TRUE(info.ok()) << info.status();
+    EXPECT_EQ(info->size(), 2 * kSequencesPerVehicle) << ReadFile(dir_ / "stderr.txt");
+    EXPECT_NE(ReadFile(dir_ / "stderr.txt").find("recovered 2 vehicles"), std::string::npos)
+        << ReadFile(dir_ / "stderr.txt");
+    child.Kill();
+  }
+  // Corrupt the first record's payload; more records follow it, so this is not a torn tail.
+  const auto size = fs::file_size(segments[0]);
+  {
+    std::fstream f(segments[0], std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(20);
+    f.put('\x7f');
+  }
+  Child child;
+  child.Spawn({RPL_REPLAY, "--config", config}, (dir_ / "stderr.txt").string());
+  EXPECT_EQ(child.Wait(absl::Seconds(10)), 1);
+  const std::string err = ReadFile(dir_ / "stderr.txt");
+  EXPECT_NE(err.find(segments[0].string() + ": offset 0: record checksum mismatch"),
+            std::string::npos)
+      << err;
+  EXPECT_EQ(fs::file_size(segments[0]), size);
+
+  const std::string bad = WriteConfig("durability:\n  dir: x\n  fsync: sometimes\n");
+  Child child2;
+  child2.Spawn({RPL_REPLAY, "--config", bad}, (dir_ / "stderr.txt").string());
+  EXPECT_EQ(child2.Wait(absl::Seconds(5)), 2);
+  EXPECT_NE(ReadFile(dir_ / "stderr.txt").find("durability.fsync"), std::string::npos)
+      << ReadFile(dir_ / "stderr.txt");
 }
 
 TEST_F(ReplayBinaryTest, BadConfigExitsTwoNamingTheField) {
