@@ -128,3 +128,14 @@ if(TARGET fault_partition_test)
     RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
     RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
 endif()
+
+# Crash faults as processes: rpl-replay killed with SIGKILL mid-run and restarted on its data
+# directory (no transition lost), rpl-learner killed and restarted (versions never reused).
+rpl_test(crash_recovery_test SOURCES crash_recovery_test.cc
+  LIBS rpl_metrics absl::strings LABELS fault)
+if(TARGET crash_recovery_test)
+  add_dependencies(crash_recovery_test rpl-replay rpl-learner rpl-actor)
+  target_compile_definitions(crash_recovery_test PRIVATE
+    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
