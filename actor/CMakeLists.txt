@@ -7,7 +7,7 @@ target_link_libraries(rpl_actor_dds PUBLIC rpl_common absl::status absl::statuso
 find_package(gRPC CONFIG REQUIRED)
 
 add_library(rpl_policy_client policy_client.cc)
-target_link_libraries(rpl_policy_client PUBLIC rpl_policy rpl_proto rpl_sha256 gRPC::grpc++
+target_link_libraries(rpl_policy_client PUBLIC rpl_policy rpl_proto rpl_sha256 rpl_signing gRPC::grpc++
   absl::time)
 
 # Real servers on 127.0.0.1:0: the learner's PolicyServer and the client against it.
@@ -16,7 +16,7 @@ rpl_test(policy_api_test SOURCES policy_api_test.cc
 
 # The actor: a batched group of trucks driving on the published policy (actor.h), and
 # rpl-actor, the actor as its own process.
-add_library(rpl_actor actor.cc)
+add_library(rpl_actor actor.cc safety_envelope.cc)
 target_link_libraries(rpl_actor PUBLIC rpl_actor_dds rpl_policy_client rpl_policy rpl_fleet_sim
   rpl_metrics rpl_common absl::status absl::statusor absl::strings absl::str_format absl::time)
 
@@ -30,3 +30,5 @@ if(TARGET actor_test)
   add_dependencies(actor_test rpl-actor)
   target_compile_definitions(actor_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
 endif()
+
+rpl_test(safety_envelope_test SOURCES safety_envelope_test.cc LIBS rpl_actor)

@@ -60,6 +60,25 @@ std::optional<Problem> FirstProblem(const ActorConfig& c) {
     return Problem{"", "policy_address",
                    absl::StrCat("'", c.policy_address, "' is not host:port (or empty)")};
   }
+  for (const std::string& k : c.policy_public_keys) {
+    if (k.empty()) return Problem{"", "policy_public_keys", "holds an empty path"};
+  }
+  if (c.require_signed.value_or(false) && c.policy_public_keys.empty()) {
+    return Problem{"", "require_signed",
+                   "is true but policy_public_keys is empty (no key to check signatures with)"};
+  }
+  if (absl::Status s = c.safety.Validate(); !s.ok()) {
+    // "safety.FIELD (...) ...": the section and the key.
+    const std::string msg(s.message());
+    static const std::string kFields[] = {"max_residual_torque_nm", "min_torque_nm",
+                                          "max_torque_nm", "max_policy_age_s"};
+    for (const std::string& f : kFields) {
+      if (msg.rfind("safety." + f + " ", 0) == 0) {
+        return Problem{"safety", f.c_str(), msg.substr(7 + f.size() + 1)};
+      }
+    }
+    return Problem{"", "safety", msg};
+  }
   if (c.metrics_address.rfind(':') == std::string::npos) {
     return Problem{"", "metrics_address",
                    absl::StrCat("'", c.metrics_address, "' is not host:port")};
@@ -152,8 +171,23 @@ struct ActorMetrics {
             CounterFamily(r, "rpl_actor_policy_versions_applied_total", "Policy versions applied")
                 .Add({})),
         rejects(CounterFamily(r, "rpl_actor_policy_rejects_total",
-                              "Policy versions rejected (verification, agent kind, gearbox)")
-                    .Add({})),
+                              "Policy versions rejected, by reason (signature, digest, shape, "
+                              "finiteness, agent kind, gearbox, version order, age)")),
+        clamps(CounterFamily(r, "rpl_actor_safety_clamps_total",
+                             "Vehicle commands the safety envelope changed, by bound (residual, "
+                             "torque, gear)")),
+        peak_torque(GaugeFamily(r, "rpl_actor_peak_torque_nm",
+                                "Largest |wheel torque| since start, N*m, by what: applied (the "
+                                "command after the safety envelope), residual (what the policy "
+                                "added to the source, after safety.max_residual_torque_nm)")),
+        fallback(GaugeFamily(r, "rpl_actor_policy_fallback",
+                             "1 while the vehicles drive the source policy because the policy "
+                             "outlived safety.max_policy_age_s")
+                     .Add({})),
+        fallbacks(CounterFamily(r, "rpl_actor_policy_fallbacks_total",
+                                "Times the vehicles fell back to the source policy (policy "
+                                "older than safety.max_policy_age_s)")
+                      .Add({})),
         actor_version(
             GaugeFamily(r, "rpl_actor_policy_version", "Policy version applied last (0: none)")
                 .Add({})),
@@ -175,7 +209,11 @@ struct ActorMetrics {
   prometheus::Family<prometheus::Counter>& episodes;
   prometheus::Family<prometheus::Counter>& experience_steps;
   prometheus::Counter& versions_applied;
-  prometheus::Counter& rejects;
+  prometheus::Family<prometheus::Counter>& rejects;
+  prometheus::Family<prometheus::Counter>& clamps;
+  prometheus::Family<prometheus::Gauge>& peak_torque;
+  prometheus::Gauge& fallback;
+  prometheus::Counter& fallbacks;
   prometheus::Gauge& actor_version;
   prometheus::Gauge& steps_per_second;
   prometheus::Counter* backpressure_waits;
@@ -225,12 +263,18 @@ class PolicyQueue {
 class PolicyWatcher {
  public:
   PolicyWatcher(const ActorConfig& config, int num_gears, PolicyQueue* queue,
-                prometheus::Counter* rejects)
-      : config_(config), num_gears_(num_gears), queue_(queue), rejects_(rejects) {}
+                prometheus::Family<prometheus::Counter>* rejects,
+                std::shared_ptr<const PolicyTrust> trust)
+      : config_(config),
+        num_gears_(num_gears),
+        queue_(queue),
+        rejects_(rejects),
+        trust_(std::move(trust)) {}
 
   absl::Status Start() {
-    auto client = PolicyClient::Create(
-        {.server_address = config_.policy_address, .vehicle_id = config_.actor_id});
+    auto client = PolicyClient::Create({.server_address = config_.policy_address,
+                                        .vehicle_id = config_.actor_id,
+                                        .trust = trust_});
     if (!client.ok()) return client.status();
     client_ = *std::move(client);
     thread_ = std::thread([this] { Run(); });
@@ -254,36 +298,68 @@ class PolicyWatcher {
     return stopping_;
   }
 
-  void Reject(const std::string& why) {
+  // One line naming the version (the message starts with "policy version N") and the reason.
+  void Reject(const std::string& reason, const std::string& why) {
     // A reconnect streams the newest version again: count each distinct rejection once.
-    if (!rejected_.insert(why).second) return;
-    rejects_->Increment();
-    std::fprintf(stderr, "rpl-actor: %s: rejected policy: %s\n", config_.actor_id.c_str(),
-                 why.c_str());
+    if (!rejected_.insert(reason + "|" + why).second) return;
+    rejects_->Add({{"reason", reason}}).Increment();
+    std::fprintf(stderr, "rpl-actor: %s: rejected policy (reason %s): %s\n",
+                 config_.actor_id.c_str(), reason.c_str(), why.c_str());
   }
 
   bool OnPolicy(absl::StatusOr<FetchedPolicy> p) {
     if (stopping()) return false;
     backoff_ = absl::Milliseconds(100);
     if (!p.ok()) {
-      Reject(std::string(p.status().message()));
+      Reject(RejectReasonOf(p.status()), std::string(p.status().message()));
       return true;
     }
     after_ = std::max(after_, p->version);
+    const std::string where = absl::StrCat("policy version ", p->version);
     if (p->policy.kind != config_.agent) {
-      Reject(absl::StrCat("policy version ", p->version, ": a ",
-                          policy::AgentKindName(p->policy.kind), " policy, this actor runs ",
-                          policy::AgentKindName(config_.agent)));
+      Reject(kRejectAgentKind, absl::StrCat(where, ": a ", policy::AgentKindName(p->policy.kind),
+                                            " policy, this actor runs ",
+                                            policy::AgentKindName(config_.agent)));
       return true;
     }
     if (p->policy.controller.num_gears != num_gears_) {
-      Reject(absl::StrCat("policy version ", p->version, ": trained for ",
-                          p->policy.controller.num_gears, " gears, these trucks have ",
-                          num_gears_));
+      Reject(kRejectGearbox, absl::StrCat(where, ": trained for ", p->policy.controller.num_gears,
+                                          " gears, these trucks have ", num_gears_));
       return true;
     }
-    if (p->version <= last_queued_) return true;  // already queued (a reconnect)
+    // Versions only go up. The same number again is a reconnect when its bytes are the same.
+    if (p->version == last_queued_) {
+      if (p->weights_sha256 != last_queued_sha256_) {
+        Reject(kRejectVersionConflict,
+               absl::StrCat(where, ": already applied with sha256 ", last_queued_sha256_,
+                            ", now offered with ", p->weights_sha256));
+      }
+      return true;
+    }
+    if (p->version < last_queued_) {
+      Reject(kRejectOlderVersion,
+             absl::StrCat(where, " is older than version ", last_queued_,
+                          " already accepted (a rollback is published as a newer version)"));
+      return true;
+    }
+    if (config_.safety.max_policy_age_s > 0) {
+      const double age_s = (absl::ToUnixMillis(absl::Now()) - p->create_time_unix_ms) / 1000.0;
+      if (age_s > config_.safety.max_policy_age_s) {
+        Reject(kRejectExpired, absl::StrCat(where, ": created ", absl::StrFormat("%.1f", age_s),
+                                            " s ago, more than safety.max_policy_age_s ",
+                                            config_.safety.max_policy_age_s));
+        return true;
+      }
+    }
     last_queued_ = p->version;
+    last_queued_sha256_ = p->weights_sha256;
+    if (p->rollback) {
+      std::fprintf(stderr,
+                   "rpl-actor: %s: policy version %llu is a signed rollback to the weights of "
+                   "version %llu\n",
+                   config_.actor_id.c_str(), static_cast<unsigned long long>(p->version),
+                   static_cast<unsigned long long>(p->rollback_to_version));
+    }
     queue_->Push(*std::move(p));
     return true;
   }
@@ -309,7 +385,8 @@ class PolicyWatcher {
   const ActorConfig& config_;
   const int num_gears_;
   PolicyQueue* const queue_;
-  prometheus::Counter* const rejects_;
+  prometheus::Family<prometheus::Counter>* const rejects_;
+  const std::shared_ptr<const PolicyTrust> trust_;
   std::unique_ptr<PolicyClient> client_;
   std::thread thread_;
   std::mutex mu_;
@@ -317,6 +394,7 @@ class PolicyWatcher {
   bool stopping_ = false;  // guarded by mu_
   // Touched by the watch thread only.
   uint64_t after_ = 0, last_queued_ = 0;
+  std::string last_queued_sha256_;
   absl::Duration backoff_ = absl::Milliseconds(100);
   std::set<std::string> rejected_;
 };
@@ -393,6 +471,14 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
   root.Read("agent", &agent);
   root.Read("policy_address", &c.policy_address);
   root.Read("metrics_address", &c.metrics_address);
+  root.Read("policy_public_keys", &c.policy_public_keys);
+  std::string require_signed = "auto";
+  root.Read("require_signed", &require_signed);
+  YamlSection safety = root.Section("safety");
+  safety.Read("max_residual_torque_nm", &c.safety.max_residual_torque_nm);
+  safety.Read("min_torque_nm", &c.safety.min_torque_nm);
+  safety.Read("max_torque_nm", &c.safety.max_torque_nm);
+  safety.Read("max_policy_age_s", &c.safety.max_policy_age_s);
   YamlSection dds = root.Section("dds");
   dds.Read("domain_id", &c.domain_id);
   dds.Read("topic", &c.topic);
@@ -413,13 +499,24 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
         absl::StrCat(root.Where("agent"), ": '", agent, "' is neither rl nor rpl"));
   }
   c.agent = *kind;
+  if (require_signed == "true") {
+    c.require_signed = true;
+  } else if (require_signed == "false") {
+    c.require_signed = false;
+  } else if (require_signed != "auto") {
+    return absl::InvalidArgumentError(absl::StrCat(
+        root.Where("require_signed"), ": '", require_signed, "' is none of true, false, auto"));
+  }
   auto id = ResolveActorId(c.actor_id);
   if (!id.ok()) {
     return absl::UnavailableError(absl::StrCat(root.Where("actor_id"), ": ", id.status().message()));
   }
   c.actor_id = *std::move(id);
   if (auto p = FirstProblem(c)) {
-    const std::string where = *p->section ? dds.Where(p->key) : root.Where(p->key);
+    const std::string section = p->section;
+    const std::string where = section == "dds"      ? dds.Where(p->key)
+                              : section == "safety" ? safety.Where(p->key)
+                                                    : root.Where(p->key);
     return absl::InvalidArgumentError(absl::StrCat(where, ": ", p->what));
   }
   for (const std::string& r : c.routes) {
@@ -439,7 +536,11 @@ std::string ActorConfigSummary(const ActorConfig& c) {
       ", DDS domain ", c.domain_id, " topics ", c.topic, " / ", c.telemetry_topic, ", chunk ",
       c.chunk_steps, " steps, routes [", absl::StrJoin(c.routes, ", "), "], noise ",
       c.noise ? "on" : "off", ", eval every ", c.eval_every_episodes, ", max episodes ",
-      c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed);
+      c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed,
+      ", trusted keys ", c.policy_public_keys.size(), c.requires_signed() ? " (signed only)" : "",
+      ", safety residual <= ", c.safety.max_residual_torque_nm, " Nm, torque ",
+      c.safety.min_torque_nm, "..", c.safety.max_torque_nm, " Nm, max policy age ",
+      c.safety.max_policy_age_s > 0 ? absl::StrCat(c.safety.max_policy_age_s, " s") : "none");
 }
 
 absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
@@ -513,10 +614,34 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   auto telemetry = TelemetryWriter::Create(config.domain_id, config.telemetry_topic);
   if (!telemetry.ok()) return telemetry.status();
 
+  // Every reason is exported from the start (at 0), so that sums and rates have series.
+  for (const char* r :
+       {kRejectUnsigned, kRejectUnknownKey, kRejectBadSignature, kRejectSha256, kRejectShape,
+        kRejectNonFinite, kRejectMetadata, kRejectMalformed, kRejectAgentKind, kRejectGearbox,
+        kRejectOlderVersion, kRejectVersionConflict, kRejectExpired}) {
+    metrics.rejects.Add({{"reason", r}});
+  }
+  prometheus::Counter& clamps_residual = metrics.clamps.Add({{"bound", "residual"}});
+  prometheus::Counter& clamps_torque = metrics.clamps.Add({{"bound", "torque"}});
+  prometheus::Counter& clamps_gear = metrics.clamps.Add({{"bound", "gear"}});
+  prometheus::Gauge& peak_applied = metrics.peak_torque.Add({{"what", "applied"}});
+  prometheus::Gauge& peak_residual = metrics.peak_torque.Add({{"what", "residual"}});
+  double peak_applied_nm = 0.0, peak_residual_nm = 0.0;
+
+  auto trust = std::make_shared<PolicyTrust>();
+  {
+    auto keys = TrustedKeys::Load(config.policy_public_keys);
+    if (!keys.ok()) {
+      return absl::Status(keys.status().code(),
+                          absl::StrCat("policy_public_keys: ", keys.status().message()));
+    }
+    trust->keys = *std::move(keys);
+    trust->require_signed = config.requires_signed();
+  }
   PolicyQueue queue;
   std::unique_ptr<PolicyWatcher> watcher;
   if (!config.policy_address.empty()) {
-    watcher = std::make_unique<PolicyWatcher>(config, num_gears, &queue, &metrics.rejects);
+    watcher = std::make_unique<PolicyWatcher>(config, num_gears, &queue, &metrics.rejects, trust);
     if (absl::Status s = watcher->Start(); !s.ok()) return s;
   }
 
@@ -531,6 +656,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   // The policy acting now (none: the source alone).
   std::optional<policy::AgentPolicy> agent;
   uint64_t version = 0;
+  int64_t version_create_time_unix_ms = 0;
   policy::ControllerConfig source_controller;  // observation scaling before any policy
   source_controller.num_gears = num_gears;
 
@@ -573,7 +699,9 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     // Apply the next queued version (one per step: every version acts at least one step).
     if (std::optional<FetchedPolicy> p = queue.Pop()) {
       version = p->version;
+      version_create_time_unix_ms = p->create_time_unix_ms;
       agent = std::move(p->policy);
+      metrics.fallback.Set(0);
       metrics.versions_applied.Increment();
       metrics.actor_version.Set(static_cast<double>(version));
       for (VehicleState& v : vehicles) v.version->Set(static_cast<double>(version));
@@ -582,6 +710,24 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
                    agent->actor.ArchitectureString().c_str(),
                    agent->residual_active ? "on" : "off");
       PrintLine(print, absl::StrCat("applied policy version ", version));
+    }
+    // A policy that outlived its age limit gives way to the source policy.
+    if (agent && config.safety.max_policy_age_s > 0 &&
+        absl::ToUnixMillis(absl::Now()) - version_create_time_unix_ms >
+            config.safety.max_policy_age_s * 1000.0) {
+      std::fprintf(stderr,
+                   "rpl-actor: %s: policy version %llu is older than safety.max_policy_age_s %g "
+                   "s: driving the source policy alone\n",
+                   config.actor_id.c_str(), static_cast<unsigned long long>(version),
+                   config.safety.max_policy_age_s);
+      PrintLine(print, absl::StrCat("fallback to the source policy (version ", version,
+                                    " expired)"));
+      agent.reset();
+      version = 0;
+      metrics.fallback.Set(1);
+      metrics.fallbacks.Increment();
+      metrics.actor_version.Set(0);
+      for (VehicleState& v : vehicles) v.version->Set(0);
     }
     const policy::ControllerConfig& controller = agent ? agent->controller : source_controller;
 
@@ -623,6 +769,22 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
         }
         log_prob = d->LogProb(i, a.torque, a.gear);
         cmd = policy::MixAction(kind, agent->controller, vobs[i], a, residual);
+      }
+      // The envelope, on every command (source-only ones too): nothing reaches the truck
+      // outside it.
+      EnvelopeClamps hit;
+      cmd = ApplySafetyEnvelope(config.safety, kind, src_torque[i], fleet.gear(i), num_gears, cmd,
+                                &hit);
+      if (hit.residual) clamps_residual.Increment();
+      if (hit.torque) clamps_torque.Increment();
+      if (hit.gear) clamps_gear.Increment();
+      if (std::abs(cmd.torque_nm) > peak_applied_nm) {
+        peak_applied_nm = std::abs(cmd.torque_nm);
+        peak_applied.Set(peak_applied_nm);
+      }
+      if (std::abs(hit.residual_nm) > peak_residual_nm) {
+        peak_residual_nm = std::abs(hit.residual_nm);
+        peak_residual.Set(peak_residual_nm);
       }
       actions[i] = a;
       log_probs[i] = log_prob;

@@ -14,9 +14,16 @@
 // A watch thread streams published versions (actor::PolicyClient::Watch, reconnecting with
 // backoff while the learner is down or restarts) and queues every verified version of the
 // configured agent kind; the stepping thread applies queued versions in order between steps,
-// one per step, so every version acts for at least one step. A version that fails
-// verification, is of the other agent kind or was trained for another gearbox is rejected
-// (counted, logged on stderr); the vehicles keep the last good one. The residual gate is the
+// one per step, so every version acts for at least one step. A version is rejected when its
+// signature does not verify under policy_public_keys (or it is unsigned and signatures are
+// required), its digest, shape or finiteness check fails, it is of the other agent kind or was
+// trained for another gearbox, it is not newer than the version last accepted (versions only
+// go up; a rollback is a new, higher, signed version carrying older weights), the same number
+// arrives with other bytes, or it is older than safety.max_policy_age_s. Each rejection is
+// counted in rpl_actor_policy_rejects_total{reason} and logged once on stderr with the version
+// and the reason; the vehicles keep the last good version (or the source policy). Every
+// command passes the safety envelope (actor/safety_envelope.h) before it reaches the truck, and
+// a policy that outlives max_policy_age_s is dropped for the source policy. The residual gate is the
 // published policy's residual_active. The residual of every vehicle comes from one batched
 // forward pass per step (policy::ActionDistributions).
 #ifndef RPL_ACTOR_ACTOR_H_
@@ -25,11 +32,13 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "actor/safety_envelope.h"
 #include "fleet_sim/config.h"
 #include "policy/controller.h"
 
@@ -47,6 +56,15 @@ struct ActorConfig {
   policy::AgentKind agent = policy::AgentKind::kRpl;
   // The learner's PolicyService, "host:port"; empty: drive the source policy only. Default empty.
   std::string policy_address;
+  // Public keys (PEM files; `rpl keygen` writes policy_signing_key.pub.pem) whose signatures
+  // this actor trusts on published versions (docs/security.md). Empty (the default):
+  // signatures are not checked.
+  std::vector<std::string> policy_public_keys;
+  // Reject unsigned versions. Unset (YAML `auto`, the default): true exactly when
+  // policy_public_keys is set. true without keys is an error.
+  std::optional<bool> require_signed;
+  // The envelope every command is held in, and the policy age limit (actor/safety_envelope.h).
+  SafetyConfig safety;
   // Where the Prometheus endpoint listens, "host:port" (port 0: a free port). Default
   // 127.0.0.1:0.
   std::string metrics_address = "127.0.0.1:0";
@@ -77,6 +95,7 @@ struct ActorConfig {
   fleet_sim::SimConfig sim;
 
   std::string vehicle_id(int i) const { return actor_id + "-v" + std::to_string(i); }
+  bool requires_signed() const { return require_signed.value_or(!policy_public_keys.empty()); }
 
   // OK, or InvalidArgument naming the first bad field and its value ("vehicles (0) has to be
   // in 1..1024"). Routes are not resolved here (RunActor and LoadActorConfig do).

@@ -477,5 +477,100 @@ TEST_F(PolicyApiTest, ReflectionListsThePolicyService) {
   EXPECT_THAT(text, HasSubstr("name: \"grpc.health.v1.Health\""));
 }
 
+TEST_F(PolicyApiTest, SignedVersionsVerifyUnderTheTrustedKeyOnly) {
+  auto key = std::make_shared<const SigningKey>(*SigningKey::Generate());
+  auto other = *SigningKey::Generate();
+  server_.reset();
+  store_ = *PolicyStore::Open({.signing_key = key});
+  StartServer();
+  ASSERT_TRUE(store_->Publish(SmallPolicy(1)).ok());
+
+  auto trusted = std::make_shared<PolicyTrust>();
+  trusted->keys.Add(key->public_key());
+  trusted->require_signed = true;
+  auto client = *PolicyClient::Create(
+      {.server_address = server_->address(), .vehicle_id = "truck-1", .trust = trusted});
+  auto got = client->FetchLatest();
+  ASSERT_TRUE(got.ok()) << got.status();
+  EXPECT_TRUE(got->signature_verified);
+  EXPECT_EQ(got->signing_key_id, key->key_id());
+
+  // Another vehicle trusts another key only.
+  auto wrong = std::make_shared<PolicyTrust>();
+  wrong->keys.Add(other.public_key());
+  wrong->require_signed = true;
+  auto stranger = *PolicyClient::Create(
+      {.server_address = server_->address(), .vehicle_id = "truck-2", .trust = wrong});
+  auto refused = stranger->FetchLatest();
+  ASSERT_FALSE(refused.ok());
+  EXPECT_TRUE(absl::IsPermissionDenied(refused.status())) << refused.status();
+  EXPECT_EQ(RejectReasonOf(refused.status()), kRejectUnknownKey);
+  EXPECT_THAT(refused.status().message(), HasSubstr("policy version 1"));
+
+  // An unsigned server, to a vehicle that requires signatures.
+  server_.reset();
+  store_ = *PolicyStore::Open({});
+  StartServer();
+  ASSERT_TRUE(store_->Publish(SmallPolicy(2)).ok());
+  auto strict = *PolicyClient::Create(
+      {.server_address = server_->address(), .vehicle_id = "truck-1", .trust = trusted});
+  auto unsigned_version = strict->FetchLatest();
+  ASSERT_FALSE(unsigned_version.ok());
+  EXPECT_EQ(RejectReasonOf(unsigned_version.status()), kRejectUnsigned);
+  // Without a requirement it passes, unverified.
+  auto lenient_trust = std::make_shared<PolicyTrust>();
+  lenient_trust->keys.Add(key->public_key());
+  auto lenient = *PolicyClient::Create(
+      {.server_address = server_->address(), .vehicle_id = "truck-1", .trust = lenient_trust});
+  auto passed = lenient->FetchLatest();
+  ASSERT_TRUE(passed.ok()) << passed.status();
+  EXPECT_FALSE(passed->signature_verified);
+}
+
+TEST(VerifyPolicyVersionTest, TamperingIsRejectedWithItsReason) {
+  auto key = std::make_shared<const SigningKey>(*SigningKey::Generate());
+  auto store = *PolicyStore::Open({.signing_key = key});
+  auto p = store->Publish(SmallPolicy(1));
+  ASSERT_TRUE(p.ok());
+  rpl::v1::PolicyVersion m;
+  learner::ToProto(**p, true, &m);
+  PolicyTrust trust;
+  trust.keys.Add(key->public_key());
+  trust.require_signed = true;
+  ASSERT_TRUE(VerifyPolicyVersion(m, &trust).ok());
+
+  // One byte of the weights (and the digest to match): the signed digest differs.
+  rpl::v1::PolicyVersion a = m;
+  std::string w = a.weights();
+  w[w.size() / 3] ^= 0x10;
+  a.set_weights(w);
+  a.set_weights_sha256(Sha256Hex(w));
+  EXPECT_EQ(RejectReasonOf(VerifyPolicyVersion(a, &trust).status()), kRejectBadSignature);
+  // One byte of the weights alone: the digest check (after the signature) catches it.
+  rpl::v1::PolicyVersion b = m;
+  b.set_weights(w);
+  EXPECT_EQ(RejectReasonOf(VerifyPolicyVersion(b, &trust).status()), kRejectSha256);
+  // The manifest: version, creation time, shape, rollback flag, one signature byte.
+  rpl::v1::PolicyVersion c = m;
+  c.set_create_time_unix_ms(c.create_time_unix_ms() + 1);
+  EXPECT_EQ(RejectReasonOf(VerifyPolicyVersion(c, &trust).status()), kRejectBadSignature);
+  rpl::v1::PolicyVersion d = m;
+  d.set_layer_sizes(1, 9);
+  EXPECT_EQ(RejectReasonOf(VerifyPolicyVersion(d, &trust).status()), kRejectBadSignature);
+  rpl::v1::PolicyVersion e = m;
+  e.set_rollback(true);
+  e.set_rollback_to_version(1);
+  EXPECT_EQ(RejectReasonOf(VerifyPolicyVersion(e, &trust).status()), kRejectBadSignature);
+  rpl::v1::PolicyVersion f = m;
+  std::string sig = f.signature();
+  sig[0] ^= 1;
+  f.set_signature(sig);
+  EXPECT_EQ(RejectReasonOf(VerifyPolicyVersion(f, &trust).status()), kRejectBadSignature);
+  // Without trust settings the old checks still hold: the digest
+  EXPECT_EQ(RejectReasonOf(VerifyPolicyVersion(b).status()), kRejectSha256);
+  // (and the file checksum below the digest).
+  EXPECT_EQ(RejectReasonOf(VerifyPolicyVersion(a).status()), kRejectMalformed);
+}
+
 }  // namespace
 }  // namespace rpl::actor

@@ -2,9 +2,14 @@
 
 #include <chrono>
 #include <cmath>
+#include <optional>
 
+#include "absl/strings/numbers.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "absl/strings/cord.h"
+#include "common/policy_manifest.h"
 #include "common/sha256.h"
 #include "policy/weights.h"
 
@@ -15,7 +20,23 @@ std::string Join(const std::vector<int64_t>& v) {
   return absl::StrCat("[", absl::StrJoin(v, ", "), "]");
 }
 
+constexpr char kReasonPayload[] = "type.rpl-powertrain/policy-reject-reason";
+
+absl::Status Reason(absl::Status s, absl::string_view reason) {
+  return WithRejectReason(std::move(s), reason);
+}
+
 }  // namespace
+
+std::string RejectReasonOf(const absl::Status& status) {
+  auto r = status.GetPayload(kReasonPayload);
+  return r ? std::string(*r) : std::string(kRejectMalformed);
+}
+
+absl::Status WithRejectReason(absl::Status status, absl::string_view reason) {
+  status.SetPayload(kReasonPayload, absl::Cord(reason));
+  return status;
+}
 
 absl::Status PolicyClientOptions::Validate() const {
   if (server_address.empty()) return absl::InvalidArgumentError("server_address is empty");
@@ -33,50 +54,121 @@ absl::Status FromGrpc(const grpc::Status& s, absl::string_view what) {
                       absl::StrCat(what, ": ", s.error_message()));
 }
 
-absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& m) {
+absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& m,
+                                                  const PolicyTrust* trust) {
   const std::string where = absl::StrCat("policy version ", m.version());
-  if (m.version() == 0) return absl::FailedPreconditionError("policy version 0 is not valid");
-  if (m.weights().empty()) return absl::DataLossError(absl::StrCat(where, ": no weight bytes"));
-  if (m.weights_size_bytes() != 0 && m.weights_size_bytes() != m.weights().size()) {
-    return absl::DataLossError(absl::StrCat(where, ": weights_size_bytes says ",
-                                            m.weights_size_bytes(), ", received ",
-                                            m.weights().size(), " bytes"));
+  if (m.version() == 0) {
+    return Reason(absl::FailedPreconditionError("policy version 0 is not valid"), kRejectMalformed);
+  }
+  // The signature first: nothing of an unauthenticated message is looked at further.
+  bool verified = false;
+  if (trust != nullptr && !trust->keys.empty()) {
+    PolicyManifest manifest;
+    manifest.version = m.version();
+    manifest.create_time_unix_ms = m.create_time_unix_ms();
+    manifest.agent_kind = m.agent_kind() == rpl::v1::AGENT_KIND_RL    ? "rl"
+                          : m.agent_kind() == rpl::v1::AGENT_KIND_RPL ? "rpl"
+                                                                      : "unspecified";
+    manifest.layer_sizes.assign(m.layer_sizes().begin(), m.layer_sizes().end());
+    manifest.weights_sha256 = m.weights_sha256();
+    manifest.weights_size_bytes = m.weights_size_bytes();
+    manifest.residual_active = m.residual_active();
+    manifest.rollback = m.rollback();
+    manifest.rollback_to_version = m.rollback_to_version();
+    manifest.key_id = m.signing_key_id();
+    switch (CheckManifestSignature(trust->keys, manifest, m.signature())) {
+      case SignatureCheck::kOk:
+        verified = true;
+        break;
+      case SignatureCheck::kUnsigned:
+        if (trust->require_signed) {
+          return Reason(absl::PermissionDeniedError(
+                            absl::StrCat(where, ": unsigned, and this vehicle requires signed "
+                                                "policies")),
+                        kRejectUnsigned);
+        }
+        break;
+      case SignatureCheck::kUnknownKey:
+        return Reason(absl::PermissionDeniedError(absl::StrCat(
+                          where, ": signed by key '", m.signing_key_id(),
+                          "', which this vehicle does not trust")),
+                      kRejectUnknownKey);
+      case SignatureCheck::kBadSignature:
+        return Reason(absl::PermissionDeniedError(absl::StrCat(
+                          where, ": the signature does not verify under key ",
+                          m.signing_key_id(), " (altered manifest or forged signature)")),
+                      kRejectBadSignature);
+    }
+  }
+  if (m.weights().empty()) {
+    return Reason(absl::DataLossError(absl::StrCat(where, ": no weight bytes")), kRejectMalformed);
+  }
+  if ((verified || m.weights_size_bytes() != 0) && m.weights_size_bytes() != m.weights().size()) {
+    return Reason(absl::DataLossError(absl::StrCat(where, ": weights_size_bytes says ",
+                                                   m.weights_size_bytes(), ", received ",
+                                                   m.weights().size(), " bytes")),
+                  kRejectSha256);
   }
   const std::string sha = Sha256Hex(m.weights());
   if (sha != m.weights_sha256()) {
-    return absl::DataLossError(absl::StrCat(where, ": sha256 mismatch: advertised '",
-                                            m.weights_sha256(), "', computed '", sha, "'"));
+    return Reason(absl::DataLossError(absl::StrCat(where, ": sha256 mismatch: advertised '",
+                                                   m.weights_sha256(), "', computed '", sha,
+                                                   "'")),
+                  kRejectSha256);
   }
   absl::StatusOr<policy::WeightSet> w = policy::ParseWeights(m.weights(), where);
-  if (!w.ok()) return w.status();
+  if (!w.ok()) {
+    // The parser refuses a NaN or infinite parameter itself ("parameter N is not finite").
+    const bool non_finite = absl::StrContains(w.status().message(), "is not finite");
+    return Reason(w.status(), non_finite ? kRejectNonFinite : kRejectMalformed);
+  }
   if (w->version != m.version()) {
-    return absl::FailedPreconditionError(
-        absl::StrCat(where, ": the weights hold version ", w->version));
+    return Reason(absl::FailedPreconditionError(
+                      absl::StrCat(where, ": the weights hold version ", w->version)),
+                  kRejectMetadata);
+  }
+  // The rollback mark inside the weights (PolicyStore's "rollback_to_version") and the message's.
+  uint64_t rollback_to = 0;
+  if (auto r = w->metadata.find("rollback_to_version"); r != w->metadata.end()) {
+    if (!absl::SimpleAtoi(r->second, &rollback_to)) rollback_to = 0;
+  }
+  if (m.rollback() != (rollback_to != 0) || m.rollback_to_version() != rollback_to) {
+    return Reason(absl::FailedPreconditionError(absl::StrCat(
+                      where, ": rollback says ", m.rollback(), " to ", m.rollback_to_version(),
+                      ", the weights' metadata says ", rollback_to)),
+                  kRejectMetadata);
   }
   absl::StatusOr<policy::AgentPolicy> p = policy::PolicyFromWeights(*w);
-  if (!p.ok())
-    return absl::FailedPreconditionError(absl::StrCat(where, ": ", p.status().message()));
+  if (!p.ok()) {
+    return Reason(absl::FailedPreconditionError(absl::StrCat(where, ": ", p.status().message())),
+                  kRejectMalformed);
+  }
   const rpl::v1::AgentKind kind =
       p->kind == policy::AgentKind::kRl ? rpl::v1::AGENT_KIND_RL : rpl::v1::AGENT_KIND_RPL;
   if (kind != m.agent_kind()) {
-    return absl::FailedPreconditionError(
-        absl::StrCat(where, ": agent_kind says ", rpl::v1::AgentKind_Name(m.agent_kind()),
-                     ", the weights hold ", policy::AgentKindName(p->kind), " policy"));
+    return Reason(absl::FailedPreconditionError(absl::StrCat(
+                      where, ": agent_kind says ", rpl::v1::AgentKind_Name(m.agent_kind()),
+                      ", the weights hold ", policy::AgentKindName(p->kind), " policy")),
+                  kRejectMetadata);
   }
   const std::vector<int64_t> advertised(m.layer_sizes().begin(), m.layer_sizes().end());
   if (advertised != p->actor.layer_sizes()) {
-    return absl::FailedPreconditionError(
-        absl::StrCat(where, ": network shape mismatch: layer_sizes says ", Join(advertised),
-                     ", the actor is ", Join(p->actor.layer_sizes())));
+    return Reason(absl::FailedPreconditionError(absl::StrCat(
+                      where, ": network shape mismatch: layer_sizes says ", Join(advertised),
+                      ", the actor is ", Join(p->actor.layer_sizes()))),
+                  kRejectShape);
   }
   if (m.residual_active() != p->residual_active) {
-    return absl::FailedPreconditionError(
-        absl::StrCat(where, ": residual_active says ", m.residual_active(),
-                     ", the weights' metadata says ", p->residual_active));
+    return Reason(absl::FailedPreconditionError(
+                      absl::StrCat(where, ": residual_active says ", m.residual_active(),
+                                   ", the weights' metadata says ", p->residual_active)),
+                  kRejectMetadata);
   }
   for (int l = 0; l < p->actor.num_layers(); ++l) {
     if (!p->actor.weights(l).allFinite() || !p->actor.biases(l).allFinite()) {
-      return absl::DataLossError(absl::StrCat(where, ": layer ", l, " has a non-finite parameter"));
+      return Reason(
+          absl::DataLossError(absl::StrCat(where, ": layer ", l, " has a non-finite parameter")),
+          kRejectNonFinite);
     }
   }
   FetchedPolicy out;
@@ -85,6 +177,10 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
   out.weights = m.weights();
   out.weights_sha256 = sha;
   out.policy = *std::move(p);
+  out.rollback = m.rollback();
+  out.rollback_to_version = m.rollback_to_version();
+  out.signing_key_id = m.signing_key_id();
+  out.signature_verified = verified;
   return out;
 }
 
@@ -118,7 +214,7 @@ absl::StatusOr<FetchedPolicy> PolicyClient::FetchLatest() {
       !s.ok()) {
     return s;
   }
-  return VerifyPolicyVersion(resp);
+  return VerifyPolicyVersion(resp, options_.trust.get());
 }
 
 absl::StatusOr<FetchedPolicy> PolicyClient::Fetch(uint64_t version) {
@@ -130,7 +226,7 @@ absl::StatusOr<FetchedPolicy> PolicyClient::Fetch(uint64_t version) {
   if (absl::Status s = FromGrpc(stub_->GetPolicy(ctx.get(), req, &resp), "GetPolicy"); !s.ok()) {
     return s;
   }
-  return VerifyPolicyVersion(resp);
+  return VerifyPolicyVersion(resp, options_.trust.get());
 }
 
 absl::StatusOr<uint64_t> PolicyClient::CheckForUpdate(uint64_t current_version) {
@@ -164,7 +260,7 @@ absl::Status PolicyClient::Watch(
   rpl::v1::PolicyVersion msg;
   bool stopped = false;
   while (reader->Read(&msg)) {
-    if (!on_policy(VerifyPolicyVersion(msg))) {
+    if (!on_policy(VerifyPolicyVersion(msg, options_.trust.get()))) {
       stopped = true;
       ctx->TryCancel();
       break;

@@ -1,12 +1,16 @@
 // The vehicle's side of the policy API: fetches (or watches for) published policy versions,
 // verifies them and hands back a ready-to-use AgentPolicy.
 //
-// Every version is checked before it is returned: the SHA-256 of the weight bytes equals the
+// Every version is checked before it is returned: with trusted keys, its signature (over the
+// canonical manifest, common/policy_manifest.h) verifies under one of them (an unsigned version
+// passes only when signatures are not required); the SHA-256 of the weight bytes equals the
 // advertised digest, the bytes parse as a policy file (policy::ParseWeights), the version,
 // agent kind, residual flag and actor layer sizes inside them equal the advertised metadata,
 // and every parameter is finite. Anything else is rejected with a status naming the reason
-// (DataLoss for damaged bytes, FailedPrecondition for metadata that does not match); a
-// rejected version is never returned in part.
+// (DataLoss for damaged bytes, FailedPrecondition for metadata that does not match,
+// PermissionDenied for a signature problem); a rejected version is never returned in part. The
+// status also carries a short reason label (RejectReasonOf), as the actor's
+// rpl_actor_policy_rejects_total{reason} counts it.
 //
 // Thread-safe: a PolicyClient may be used from several threads at once, with at most one
 // Watch() in progress (Cancel() ends that one).
@@ -22,10 +26,39 @@
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "grpcpp/grpcpp.h"
+#include "common/signing.h"
 #include "policy/agent_policy.h"
 #include "rpl/v1/policy.grpc.pb.h"
 
 namespace rpl::actor {
+
+// Reason labels of rejected versions.
+inline constexpr char kRejectUnsigned[] = "unsigned";            // no signature, one required
+inline constexpr char kRejectUnknownKey[] = "unknown_key";       // signed by an untrusted key
+inline constexpr char kRejectBadSignature[] = "bad_signature";   // does not verify
+inline constexpr char kRejectSha256[] = "sha256";                // digest or size mismatch
+inline constexpr char kRejectShape[] = "shape";                  // layer sizes mismatch
+inline constexpr char kRejectNonFinite[] = "non_finite";         // NaN or infinite parameter
+inline constexpr char kRejectMetadata[] = "metadata";            // other metadata mismatch
+inline constexpr char kRejectMalformed[] = "malformed";          // unparsable, version 0, empty
+inline constexpr char kRejectAgentKind[] = "agent_kind";         // the actor's other agent
+inline constexpr char kRejectGearbox[] = "gearbox";              // trained for other gears
+inline constexpr char kRejectOlderVersion[] = "older_version";   // not newer than the applied
+inline constexpr char kRejectVersionConflict[] = "version_conflict";  // same number, other bytes
+inline constexpr char kRejectExpired[] = "expired";              // older than max_policy_age_s
+
+// The reason label a verification error carries; kRejectMalformed when it carries none.
+std::string RejectReasonOf(const absl::Status& status);
+// `status` with the reason label attached.
+absl::Status WithRejectReason(absl::Status status, absl::string_view reason);
+
+// What the vehicle requires of signatures.
+struct PolicyTrust {
+  // The public keys whose signatures are accepted.
+  TrustedKeys keys;
+  // Reject unsigned versions. (With no keys every signature is ignored: nothing to check.)
+  bool require_signed = false;
+};
 
 struct PolicyClientOptions {
   // The policy server, "host:port"; required.
@@ -34,6 +67,8 @@ struct PolicyClientOptions {
   std::string vehicle_id;
   // Deadline of each unary call. Default 5 s.
   absl::Duration rpc_timeout = absl::Seconds(5);
+  // Signature checks of every received version; null: none (digest, shape, finiteness only).
+  std::shared_ptr<const PolicyTrust> trust;
 
   // InvalidArgument naming the first bad field.
   absl::Status Validate() const;
@@ -46,10 +81,16 @@ struct FetchedPolicy {
   std::string weights;         // the policy file's bytes, verbatim
   std::string weights_sha256;  // lowercase hex
   policy::AgentPolicy policy;
+  bool rollback = false;
+  uint64_t rollback_to_version = 0;
+  std::string signing_key_id;  // empty when unsigned
+  bool signature_verified = false;
 };
 
-// Verifies `message` as described above and returns the policy it carries.
-absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& message);
+// Verifies `message` as described above (signatures under `trust`, none when null) and returns
+// the policy it carries.
+absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& message,
+                                                  const PolicyTrust* trust = nullptr);
 
 class PolicyClient {
  public:

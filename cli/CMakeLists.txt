@@ -9,7 +9,7 @@ rpl_test(dashboard_server_test SOURCES dashboard_server_test.cc
   LIBS rpl_dashboard_server nlohmann_json::nlohmann_json)
 
 add_library(rpl_fleet_launcher fleet.cc)
-target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_metrics rpl_dashboard_server
+target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_metrics rpl_signing rpl_dashboard_server
   absl::status absl::strings absl::str_format absl::time yaml-cpp)
 
 # rpl report: Figure 3, Figure 4 and Table 2 from training runs (gnuplot).

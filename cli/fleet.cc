@@ -31,6 +31,7 @@
 #include "cli/dashboard_server.h"
 #include "common/find_binary.h"
 #include "common/metrics.h"
+#include "common/signing.h"
 #include "common/dds_loopback.h"
 #include "common/status_macros.h"
 #include "yaml-cpp/yaml.h"
@@ -450,6 +451,30 @@ absl::Status RunFleet(const FleetOptions& options) {
   std::printf("rpl fleet: replay on %s (metrics %s)\n", replay_address->c_str(),
               replay_metrics->c_str());
 
+  // The policy signing key: out/keys/ (made on the first run, reused after), unless the config
+  // names its own or signing is off.
+  std::string public_key_path;
+  if (options.sign && !config.learner["signing_key_path"]) {
+    const fs::path keys = out / "keys";
+    const fs::path priv = keys / kPrivateKeyFileName;
+    std::error_code ec;
+    if (!fs::exists(priv, ec)) {
+      auto key = WriteNewKeyPair(keys.string());
+      if (!key.ok()) return fail(key.status());
+      std::printf("rpl fleet: new policy signing key %s in %s\n", key->key_id().c_str(),
+                  keys.c_str());
+    }
+    auto key = SigningKey::Load(priv.string());
+    if (!key.ok()) return fail(key.status());
+    public_key_path = (keys / kPublicKeyFileName).string();
+    if (auto pub = VerifyingKey::Load(public_key_path); !pub.ok() || pub->key_id() != key->key_id()) {
+      // A missing or stale public half: write it again from the private key.
+      if (auto s = key->public_key().Save(public_key_path); !s.ok()) return fail(s);
+    }
+    config.learner["signing_key_path"] = priv.string();
+    std::printf("rpl fleet: versions signed with key %s\n", key->key_id().c_str());
+  }
+
   // Learner.
   YAML::Node lc = config.learner;
   lc["replay_address"] = *replay_address;
@@ -481,6 +506,9 @@ absl::Status RunFleet(const FleetOptions& options) {
     ac["metrics_address"] = "127.0.0.1:0";
     ac["agent"] = config.agent;
     ac["dds"]["domain_id"] = config.domain_id;
+    if (!public_key_path.empty() && !ac["policy_public_keys"]) {
+      ac["policy_public_keys"].push_back(public_key_path);
+    }
     const fs::path path = out / "config" / ("actor-" + id + ".yaml");
     if (auto s = WriteYaml(ac, path, header); !s.ok()) return fail(s);
     actors.push_back(std::make_unique<Process>("actor-" + id, out / "logs"));

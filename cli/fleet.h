@@ -49,6 +49,11 @@ struct FleetOptions {
   bool prometheus = false;
   // The web dashboard's address (HOST:PORT, port 0: a free one; "off": none).
   std::string dashboard_address = "127.0.0.1:0";
+  // Sign the published versions (docs/security.md): a key pair in OUT/keys/ (made once, then
+  // reused) whose private half the learner signs with and whose public half every actor
+  // trusts and requires. Skipped when the fleet config's learner section sets
+  // signing_key_path itself. Default true; `rpl fleet up --unsigned` turns it off.
+  bool sign = true;
   // Where the binaries are; empty: next to rpl, or the build tree's layout.
   std::string bin_dir;
 };

@@ -27,6 +27,7 @@
 #include "bench/sim_bench.h"
 #include "common/allocator.h"
 #include "common/atomic_file.h"
+#include "common/signing.h"
 #include "fleet_sim/config.h"
 #include "fleet_sim/cycle.h"
 #include "fleet_sim/eval.h"
@@ -45,6 +46,86 @@ using nlohmann::json;
 int Fail(const absl::Status& s) {
   std::fprintf(stderr, "rpl: %s\n", std::string(s.message()).c_str());
   return absl::IsInvalidArgument(s) || absl::IsNotFound(s) ? 2 : 1;
+}
+
+// rpl keygen: a new policy signing key pair in `dir`.
+int RunKeygen(const std::string& dir, bool force, bool as_json) {
+  auto key = WriteNewKeyPair(dir, force);
+  if (!key.ok()) return Fail(key.status());
+  const std::string priv = (std::filesystem::path(dir) / kPrivateKeyFileName).string();
+  const std::string pub = (std::filesystem::path(dir) / kPublicKeyFileName).string();
+  if (as_json) {
+    std::cout << json{{"key_id", key->key_id()}, {"private_key", priv}, {"public_key", pub}}.dump()
+              << std::endl;
+  } else {
+    std::cout << "key " << key->key_id() << "\n  private (learner's signing_key_path, mode 0600): "
+              << priv << "\n  public (actors' policy_public_keys): " << pub << std::endl;
+  }
+  return 0;
+}
+
+json PolicyJson(const learner::PublishedPolicy& p) {
+  return json{{"version", p.version},
+              {"create_time_unix_ms", p.create_time_unix_ms},
+              {"agent", policy::AgentKindName(p.kind)},
+              {"layer_sizes", p.layer_sizes},
+              {"sha256", p.weights_sha256},
+              {"residual_active", p.residual_active},
+              {"rollback", p.rollback},
+              {"rollback_to_version", p.rollback_to_version},
+              {"signing_key_id", p.signing_key_id}};
+}
+
+absl::StatusOr<std::unique_ptr<learner::PolicyStore>> OpenStore(const std::string& dir,
+                                                                const std::string& key_path) {
+  if (!std::filesystem::is_directory(dir)) {
+    return absl::NotFoundError("--store " + dir + ": not a directory");
+  }
+  learner::PolicyStoreOptions options{.directory = dir};
+  if (!key_path.empty()) {
+    auto key = SigningKey::Load(key_path);
+    if (!key.ok()) return key.status();
+    options.signing_key = std::make_shared<const SigningKey>(*std::move(key));
+  }
+  return learner::PolicyStore::Open(options);
+}
+
+// rpl policy rollback: a signed rollback version in a (stopped) learner's store.
+int RunPolicyRollback(const std::string& store_dir, uint64_t to, const std::string& key_path,
+                      bool as_json) {
+  auto store = OpenStore(store_dir, key_path);
+  if (!store.ok()) return Fail(store.status());
+  auto p = (*store)->PublishRollback(to);
+  if (!p.ok()) return Fail(p.status());
+  if (as_json) {
+    std::cout << PolicyJson(**p).dump() << std::endl;
+  } else {
+    std::cout << "published version " << (*p)->version << ": rollback to the weights of version "
+              << (*p)->rollback_to_version << " (sha256 " << (*p)->weights_sha256
+              << ", signed by key " << (*p)->signing_key_id << ")" << std::endl;
+  }
+  return 0;
+}
+
+// rpl policy list: the versions a store holds (verified with --key).
+int RunPolicyList(const std::string& store_dir, const std::string& key_path, bool as_json) {
+  auto store = OpenStore(store_dir, key_path);
+  if (!store.ok()) return Fail(store.status());
+  json all = json::array();
+  for (const auto& p : (*store)->List()) {
+    if (as_json) {
+      all.push_back(PolicyJson(*p));
+    } else {
+      std::cout << "version " << p->version << " created_ms " << p->create_time_unix_ms << " "
+                << policy::AgentKindName(p->kind) << " residual "
+                << (p->residual_active ? "on" : "off") << " sha256 " << p->weights_sha256
+                << (p->rollback ? " rollback_to " + std::to_string(p->rollback_to_version) : "")
+                << (p->signing_key_id.empty() ? " unsigned" : " key " + p->signing_key_id)
+                << std::endl;
+    }
+  }
+  if (as_json) std::cout << all.dump() << std::endl;
+  return (*store)->load_errors().empty() ? 0 : 1;
 }
 
 absl::StatusOr<fleet_sim::SimConfig> LoadConfig(const std::string& path) {
@@ -769,11 +850,47 @@ int main(int argc, char** argv) {
                        "Seconds between progress lines")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  bool fleet_unsigned = false;
+  fleet_up->add_flag("--unsigned", fleet_unsigned,
+                     "Publish unsigned policies (default: sign with OUT/keys/policy_signing_key.pem)");
   fleet_up->add_flag("--prometheus", fleet_options.prometheus,
                      "Also start a Prometheus server scraping every process");
   fleet_up->add_option("--dashboard", fleet_options.dashboard_address,
                        "The web dashboard's HOST:PORT (port 0: a free port; off: no dashboard)")
       ->capture_default_str();
+
+  // rpl keygen
+  CLI::App* keygen = app.add_subcommand(
+      "keygen", "Make an Ed25519 policy signing key pair (docs/security.md)");
+  std::string keygen_out;
+  bool keygen_force = false;
+  keygen->add_option("--out", keygen_out,
+                     "Directory for policy_signing_key.pem (0600) and policy_signing_key.pub.pem")
+      ->required();
+  keygen->add_flag("--force", keygen_force, "Replace an existing key");
+  keygen->add_flag("--json", as_json, "Print JSON");
+
+  // rpl policy rollback | list
+  CLI::App* policy_cmd = app.add_subcommand("policy", "A learner's policy store");
+  policy_cmd->require_subcommand(1);
+  CLI::App* rollback = policy_cmd->add_subcommand(
+      "rollback",
+      "Publish a signed rollback to an earlier version's weights (stop the learner first)");
+  std::string policy_store_dir, policy_key;
+  uint64_t rollback_to = 0;
+  rollback->add_option("--store", policy_store_dir,
+                       "The store directory (the learner's OUT_DIR/policy_versions)")
+      ->required();
+  rollback->add_option("--to", rollback_to, "The version whose weights the fleet goes back to")
+      ->required()
+      ->check(CLI::PositiveNumber);
+  rollback->add_option("--key", policy_key, "The learner's signing key (policy_signing_key.pem)")
+      ->required();
+  rollback->add_flag("--json", as_json, "Print JSON");
+  CLI::App* list = policy_cmd->add_subcommand("list", "List the versions of a store");
+  list->add_option("--store", policy_store_dir, "The store directory")->required();
+  list->add_option("--key", policy_key, "Verify every version's signature with this key");
+  list->add_flag("--json", as_json, "Print JSON");
 
   // rpl health
   CLI::App* health = app.add_subcommand(
@@ -832,6 +949,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (fleet_up->parsed()) {
+    fleet_options.sign = !fleet_unsigned;
     absl::Status s = cli::RunFleet(fleet_options);
     if (!s.ok()) {
       std::fprintf(stderr, "rpl fleet up: %s\n", std::string(s.message()).c_str());
@@ -839,6 +957,11 @@ int main(int argc, char** argv) {
     }
     return 0;
   }
+  if (keygen->parsed()) return RunKeygen(keygen_out, keygen_force, as_json);
+  if (rollback->parsed()) {
+    return RunPolicyRollback(policy_store_dir, rollback_to, policy_key, as_json);
+  }
+  if (list->parsed()) return RunPolicyList(policy_store_dir, policy_key, as_json);
   if (health->parsed()) {
     if (health_grpc.empty() && health_metrics.empty()) {
       std::fprintf(stderr, "rpl health: give --grpc HOST:PORT and/or --metrics HOST:PORT\n");

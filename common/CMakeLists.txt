@@ -23,3 +23,8 @@ add_library(rpl_metrics metrics.cc)
 target_link_libraries(rpl_metrics PUBLIC rpl_common prometheus-cpp::core prometheus-cpp::pull
   absl::time)
 rpl_test(metrics_test SOURCES metrics_test.cc LIBS rpl_metrics)
+
+# Ed25519 signing keys and the signed policy manifest (docs/security.md).
+add_library(rpl_signing signing.cc policy_manifest.cc)
+target_link_libraries(rpl_signing PUBLIC rpl_common PRIVATE rpl_sha256 OpenSSL::Crypto)
+rpl_test(signing_test SOURCES signing_test.cc LIBS rpl_signing)

@@ -53,7 +53,7 @@ rpl_test(learner_learning_test SOURCES learning_test.cc LIBS rpl_learner_train)
 
 # The store of published policy versions, and the gRPC PolicyService over it.
 add_library(rpl_policy_store policy_store.cc)
-target_link_libraries(rpl_policy_store PUBLIC rpl_learner rpl_sha256 absl::time)
+target_link_libraries(rpl_policy_store PUBLIC rpl_learner rpl_sha256 rpl_signing absl::time)
 
 find_package(gRPC CONFIG REQUIRED)
 add_library(rpl_policy_service policy_service.cc)

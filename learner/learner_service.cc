@@ -15,6 +15,7 @@
 #include "absl/time/clock.h"
 #include "common/atomic_file.h"
 #include "common/metrics.h"
+#include "common/signing.h"
 #include "common/status_macros.h"
 #include "common/yaml_config.h"
 #include "fleet_sim/gearbox.h"
@@ -229,6 +230,7 @@ absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path) {
   root.Read("listen_address", &c.listen_address);
   root.Read("metrics_address", &c.metrics_address);
   root.Read("out_dir", &c.out_dir);
+  root.Read("signing_key_path", &c.signing_key_path);
   root.Read("batch_transitions", &c.batch_transitions);
   root.Read("sequence_length", &c.sequence_length);
   root.Read("publish_every_updates", &c.publish_every_updates);
@@ -293,8 +295,20 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
     return absl::InvalidArgumentError(
         absl::StrCat("out_dir: cannot create ", config.out_dir, ": ", ec.message()));
   }
+  std::shared_ptr<const SigningKey> signing_key;
+  if (!config.signing_key_path.empty()) {
+    absl::StatusOr<SigningKey> key = SigningKey::Load(config.signing_key_path);
+    if (!key.ok()) {
+      return absl::Status(key.status().code(),
+                          absl::StrCat("signing_key_path: ", key.status().message()));
+    }
+    signing_key = std::make_shared<const SigningKey>(*std::move(key));
+    log(absl::StrCat("signing published versions with key ", signing_key->key_id(), " (",
+                     config.signing_key_path, ")"));
+  }
   ASSIGN_OR_RETURN(std::unique_ptr<PolicyStore> store,
-                   PolicyStore::Open({.directory = PolicyVersionsDir(config.out_dir)}));
+                   PolicyStore::Open({.directory = PolicyVersionsDir(config.out_dir),
+                                      .signing_key = signing_key}));
   MpoConfig mpo = config.mpo;
   mpo.seed = config.seed;
   ASSIGN_OR_RETURN(std::unique_ptr<LearnerCore> core,
@@ -352,7 +366,15 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
   };
 
   // The current network, at once: vehicles get it and the gate flag before any update.
-  ASSIGN_OR_RETURN(std::shared_ptr<const PublishedPolicy> first, core->Publish());
+  // Over a rollback (`rpl policy rollback` while the learner was stopped) nothing is published
+  // at start: the fleet stays on the rollback until the next scheduled publication.
+  std::shared_ptr<const PublishedPolicy> first = store->Latest();
+  if (first != nullptr && first->rollback) {
+    log(absl::StrCat("holding rollback version ", first->version, " (the weights of version ",
+                     first->rollback_to_version, ") until the next publication"));
+  } else {
+    ASSIGN_OR_RETURN(first, core->Publish());
+  }
 
   ASSIGN_OR_RETURN(std::unique_ptr<MetricsServer> metrics_server,
                    MetricsServer::Start(config.metrics_address));

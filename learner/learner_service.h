@@ -51,6 +51,10 @@ struct LearnerConfig {
   std::string listen_address = "127.0.0.1:0";   // the PolicyService (port 0: a free port)
   std::string metrics_address = "127.0.0.1:0";  // the Prometheus endpoint
   std::string out_dir = "runs/learner";         // checkpoint/ and policy_versions/
+  // The Ed25519 private key (PEM, mode 0600; `rpl keygen` makes one) that signs every
+  // published version (docs/security.md). Relative paths are taken from the working directory,
+  // as out_dir. Empty (the default): versions are published unsigned.
+  std::string signing_key_path;
   // Transitions per update, drawn as ceil(batch_transitions / (sequence_length - 1))
   // sequences of sequence_length steps, as `rpl train` draws them.
   int batch_transitions = 3072;

@@ -46,6 +46,10 @@ void ToProto(const PublishedPolicy& p, bool with_weights, rpl::v1::PolicyVersion
   if (with_weights) out->set_weights(p.weights);
   out->set_residual_active(p.residual_active);
   out->set_weights_size_bytes(p.weights.size());
+  out->set_signature(p.signature);
+  out->set_signing_key_id(p.signing_key_id);
+  out->set_rollback(p.rollback);
+  out->set_rollback_to_version(p.rollback_to_version);
 }
 
 // The series of one registry; thread-safe (prometheus-cpp metrics are).

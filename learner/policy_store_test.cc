@@ -4,7 +4,9 @@
 #include <fstream>
 #include <thread>
 
+#include "common/policy_manifest.h"
 #include "common/sha256.h"
+#include "common/signing.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "policy/weights.h"
@@ -141,6 +143,123 @@ TEST(PolicyStoreTest, CloseWakesWaitersAndStopsPublishing) {
   closer.join();
   EXPECT_LT(absl::Now() - start, absl::Seconds(2));
   EXPECT_TRUE(absl::IsFailedPrecondition(store->Publish(SmallPolicy()).status()));
+}
+
+std::shared_ptr<const SigningKey> NewKey() {
+  return std::make_shared<const SigningKey>(*SigningKey::Generate());
+}
+
+bool Verifies(const SigningKey& key, const PublishedPolicy& p) {
+  return key.public_key().Verify(CanonicalManifestBytes(p.manifest()), p.signature);
+}
+
+TEST(PolicyStoreTest, SignsEveryVersionAndReloadsOnlyThoseThatVerify) {
+  const std::string dir = TempDir();
+  auto key = NewKey();
+  {
+    auto store = *PolicyStore::Open({.directory = dir, .signing_key = key});
+    for (uint64_t v = 1; v <= 4; ++v) {
+      auto p = store->Publish(SmallPolicy(v));
+      ASSERT_TRUE(p.ok()) << p.status();
+      EXPECT_EQ((*p)->signing_key_id, key->key_id());
+      EXPECT_EQ((*p)->signature.size(), kSignatureBytes);
+      EXPECT_TRUE(Verifies(*key, **p));
+    }
+  }
+  // The store reloads what it stored, signatures included.
+  {
+    auto store = *PolicyStore::Open({.directory = dir, .signing_key = key});
+    EXPECT_TRUE(store->load_errors().empty()) << store->load_errors()[0];
+    ASSERT_EQ(store->latest_version(), 4u);
+    for (const auto& p : store->List()) EXPECT_TRUE(Verifies(*key, *p)) << p->version;
+  }
+  // Version 2's weights are replaced by another valid policy file of that number (a forgery
+  // that parses), version 3's signature file is garbage, version 4's signature is of another
+  // key.
+  const std::string v2 = (fs::path(dir) / PolicyVersionFileName(2)).string();
+  std::ofstream(v2, std::ios::binary | std::ios::trunc)
+      << *policy::SerializeWeights(PolicyToWeights(SmallPolicy(7), 2));
+  const std::string sig3 = (fs::path(dir) / PolicySignatureFileName(3)).string();
+  std::ofstream(sig3) << "key_id abc\nsignature 00\n";
+  auto other = NewKey();
+  const std::string other_dir = dir + "_other";
+  fs::remove_all(other_dir);
+  {
+    auto store = *PolicyStore::Open({.directory = other_dir, .signing_key = other});
+    auto p = store->Publish(SmallPolicy(9));
+    ASSERT_TRUE(p.ok());
+  }
+  fs::copy_file(fs::path(other_dir) / PolicySignatureFileName(1),
+                fs::path(dir) / PolicySignatureFileName(4), fs::copy_options::overwrite_existing);
+  auto store = *PolicyStore::Open({.directory = dir, .signing_key = key});
+  ASSERT_EQ(store->load_errors().size(), 3u);
+  EXPECT_THAT(store->load_errors()[0], HasSubstr(v2));
+  EXPECT_THAT(store->load_errors()[0], HasSubstr("does not verify"));
+  EXPECT_THAT(store->load_errors()[1], HasSubstr(sig3));
+  EXPECT_THAT(store->load_errors()[2], HasSubstr(PolicyVersionFileName(4)));
+  EXPECT_THAT(store->load_errors()[2], HasSubstr("signed by key " + other->key_id()));
+  EXPECT_EQ(store->latest_version(), 1u);
+  // The numbers are never handed out again, and nothing on disk was removed.
+  auto v5 = store->Publish(SmallPolicy(5));
+  ASSERT_TRUE(v5.ok());
+  EXPECT_EQ((*v5)->version, 5u);
+  EXPECT_TRUE(fs::exists(v2));
+  // A store without a key keeps unsigned versions; a key then refuses them.
+  const std::string plain = dir + "_plain";
+  fs::remove_all(plain);
+  { ASSERT_TRUE((*PolicyStore::Open({.directory = plain}))->Publish(SmallPolicy()).ok()); }
+  auto signing = *PolicyStore::Open({.directory = plain, .signing_key = key});
+  ASSERT_EQ(signing->load_errors().size(), 1u);
+  EXPECT_THAT(signing->load_errors()[0], HasSubstr("unsigned"));
+}
+
+TEST(PolicyStoreTest, RollbackRepublishesOldWeightsUnderANewSignedNumber) {
+  const std::string dir = TempDir();
+  auto key = NewKey();
+  std::string v1_sha;
+  {
+    auto store = *PolicyStore::Open({.directory = dir, .signing_key = key});
+    auto v1 = store->Publish(SmallPolicy(1));
+    ASSERT_TRUE(store->Publish(SmallPolicy(2)).ok());
+    auto r = store->PublishRollback(1);
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ((*r)->version, 3u);
+    EXPECT_TRUE((*r)->rollback);
+    EXPECT_EQ((*r)->rollback_to_version, 1u);
+    EXPECT_TRUE(Verifies(*key, **r));
+    // The same network as version 1.
+    auto a = PolicyFromWeights(*policy::ParseWeights((*v1)->weights));
+    auto b = PolicyFromWeights(*policy::ParseWeights((*r)->weights));
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(a->actor.weights(0), b->actor.weights(0));
+    // A rollback of the rollback names the original.
+    auto rr = store->PublishRollback(3);
+    ASSERT_TRUE(rr.ok());
+    EXPECT_EQ((*rr)->rollback_to_version, 1u);
+    EXPECT_TRUE(absl::IsNotFound(store->PublishRollback(9).status()));
+    // Publishing a file never makes a rollback.
+    auto plain = store->PublishBytes((*r)->weights);
+    ASSERT_TRUE(plain.ok());
+    EXPECT_FALSE((*plain)->rollback);
+  }
+  auto store = *PolicyStore::Open({.directory = dir, .signing_key = key});
+  EXPECT_TRUE(store->load_errors().empty());
+  auto r = store->Get(3);
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE((*r)->rollback);
+  EXPECT_EQ((*r)->rollback_to_version, 1u);
+  EXPECT_TRUE(Verifies(*key, **r));
+}
+
+TEST(PolicyStoreTest, ADirectoryIsHeldByOneStoreAtATime) {
+  const std::string dir = TempDir();
+  auto first = PolicyStore::Open({.directory = dir});
+  ASSERT_TRUE(first.ok());
+  auto second = PolicyStore::Open({.directory = dir});
+  EXPECT_TRUE(absl::IsFailedPrecondition(second.status())) << second.status();
+  EXPECT_THAT(second.status().message(), HasSubstr("in use by another process"));
+  first->reset();
+  EXPECT_TRUE(PolicyStore::Open({.directory = dir}).ok());
 }
 
 }  // namespace

@@ -105,3 +105,12 @@ if(TARGET web_dashboard_test)
   add_dependencies(web_dashboard_test rpl rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(web_dashboard_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
+
+# Signed policies and the safety envelope: rpl-actor as a process against an in-test
+# PolicyService streaming signed, tampered, replayed and rolled-back versions (real gRPC and DDS).
+rpl_test(policy_signing_test SOURCES policy_signing_test.cc
+  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner rpl_signing)
+if(TARGET policy_signing_test)
+  add_dependencies(policy_signing_test rpl-actor)
+  target_compile_definitions(policy_signing_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()

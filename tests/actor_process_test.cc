@@ -223,7 +223,10 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   }
   EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_versions_applied_total"), 3.0);
   EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_version"), 3.0);
-  EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total"), 0.0);
+  for (const char* reason : {"agent_kind", "bad_signature", "unsigned", "older_version"}) {
+    EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", reason}}), 0.0)
+        << reason;
+  }
 
   // A version of the other agent kind is rejected; the vehicles keep version 3 and drive on.
   ASSERT_TRUE((*store)->Publish(SmallPolicy(9, policy::AgentKind::kRl)).ok());
@@ -233,9 +236,11 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   do {
     absl::SleepFor(absl::Milliseconds(50));
     samples = Scrape(metrics);
-  } while (FindMetric(samples, "rpl_actor_policy_rejects_total").value_or(0) < 1 &&
+  } while (FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", "agent_kind"}})
+                   .value_or(0) < 1 &&
            absl::Now() < deadline);
-  EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total"), 1.0);
+  EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", "agent_kind"}}),
+            1.0);
   EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_version"), 3.0);
   absl::SleepFor(absl::Milliseconds(300));
   samples = Scrape(metrics);

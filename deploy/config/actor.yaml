@@ -20,6 +20,27 @@ policy_address: 127.0.0.1:50051
 # The Prometheus endpoint (http://HOST:PORT/metrics), host:port; port 0 picks a free port.
 # The bound address is printed on stdout as "metrics on 127.0.0.1:PORT".
 metrics_address: 127.0.0.1:0
+# Public keys (PEM files; `rpl keygen` writes policy_signing_key.pub.pem) whose Ed25519
+# signatures on published versions this actor trusts (docs/security.md). A version signed by
+# another key, or whose signature does not verify, is rejected. Empty: signatures unchecked.
+policy_public_keys: []
+# Reject unsigned versions: true, false, or auto (true exactly when policy_public_keys is set).
+# true without keys is an error.
+require_signed: auto
+
+# The safety envelope every command passes before it reaches the truck (whatever the weights
+# or a policy's controller scales say), counted in rpl_actor_safety_clamps_total{bound}.
+safety:
+  # Largest residual |applied torque - source torque| at the wheels, N*m, > 0 (RPL agent).
+  max_residual_torque_nm: 5000
+  # Bounds of the applied wheel torque, N*m (min < max). Gear changes are always held to one
+  # step and to gears 1..N.
+  min_torque_nm: -60000
+  max_torque_nm: 60000
+  # A policy created more than this many seconds ago is not applied, and one acting that gets
+  # this old is dropped for the source policy (rpl_actor_policy_fallback 1, the vehicles'
+  # rpl_vehicle_policy_version 0) until a fresh version arrives. 0: no limit.
+  max_policy_age_s: 0
 
 dds:
   # DDS domain of the fleet, 0..230 (the replay service's domain).

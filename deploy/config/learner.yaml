@@ -18,6 +18,11 @@ metrics_address: 127.0.0.1:0
 # Holds checkpoint/ (restored on start when present) and policy_versions/ (the published
 # versions; numbering continues across restarts).
 out_dir: runs/learner
+# The Ed25519 private key (PEM, mode 0600) that signs every published version; `rpl keygen
+# --out DIR` writes one (DIR/policy_signing_key.pem) and its public half for the vehicles.
+# Relative paths are taken from the working directory, as out_dir. Empty (the default):
+# versions are published unsigned, and vehicles that require signatures reject them.
+signing_key_path: ''
 
 # Transitions per update, >= 1. Drawn as ceil(batch_transitions / (sequence_length - 1))
 # sequences of sequence_length steps, as `rpl train` draws them (3072: 205 sequences).
