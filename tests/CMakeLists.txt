@@ -1,5 +1,5 @@
 # Tests that span components live here; unit tests sit beside their code.
-rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner rpl_policy_client
+rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner rpl_policy_client rpl_policy_store
   nlohmann_json::nlohmann_json)  # rpl_learner: writes a policy file for serve-policy
 if(TARGET cli_test)
   add_dependencies(cli_test rpl)
@@ -31,7 +31,7 @@ endif()
 
 # rpl-learner against rpl-replay, both as processes (DDS experience in, verified policies out).
 rpl_test(learner_service_test SOURCES learner_service_test.cc
-  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics)
+  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics rpl_policy_store)
 if(TARGET learner_service_test)
   add_dependencies(learner_service_test rpl-learner rpl-replay)
   target_compile_definitions(learner_service_test PRIVATE

@@ -1,5 +1,6 @@
 // The `rpl` binary as a user runs it: exit codes, JSON output, error messages, trace files.
 #include <signal.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -15,9 +16,11 @@
 
 #include "actor/policy_client.h"
 #include "common/csv.h"
+#include "common/signing.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "learner/agent_eval.h"
+#include "learner/policy_store.h"
 #include "nlohmann/json.hpp"
 #include "policy/weights.h"
 
@@ -414,6 +417,63 @@ TEST(CliTest, ReportOnAFolderWithoutRunsIsAClearError) {
   Result r = Rpl("report " + empty);
   EXPECT_EQ(r.exit_code, 2) << r.out;
   EXPECT_THAT(r.out, HasSubstr("no training output (curve.csv)"));
+}
+
+TEST(CliTest, KeygenThenRollbackAndListASignedStore) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::path(TempPath("x")).parent_path();
+  fs::remove_all(dir / "keys");
+  fs::remove_all(dir / "store");
+  Result k = Rpl("keygen --out " + (dir / "keys").string() + " --json");
+  ASSERT_EQ(k.exit_code, 0) << k.out;
+  const auto kj = nlohmann::json::parse(k.out);
+  const std::string key_path = kj["private_key"];
+  struct stat st {};
+  ASSERT_EQ(::stat(key_path.c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 0777, 0600);
+  EXPECT_TRUE(fs::exists(dir / "keys" / rpl::kPublicKeyFileName));
+  // A second keygen does not replace the key.
+  Result again = Rpl("keygen --out " + (dir / "keys").string());
+  EXPECT_NE(again.exit_code, 0);
+  EXPECT_THAT(again.out, HasSubstr("already exists"));
+
+  // A learner's store: two signed versions.
+  auto key = rpl::SigningKey::Load(key_path);
+  ASSERT_TRUE(key.ok()) << key.status();
+  EXPECT_EQ(key->key_id(), kj["key_id"]);
+  {
+    auto store = rpl::learner::PolicyStore::Open(
+        {.directory = (dir / "store").string(),
+         .signing_key = std::make_shared<const rpl::SigningKey>(*key)});
+    ASSERT_TRUE(store.ok()) << store.status();
+    for (uint64_t seed = 1; seed <= 2; ++seed) {
+      rpl::learner::AgentPolicy p;
+      p.actor = *rpl::policy::Mlp::Create({6, 8, rpl::policy::kHeadSize}, {.seed = seed});
+      ASSERT_TRUE((*store)->Publish(p).ok());
+    }
+  }
+  const std::string store_arg = " --store " + (dir / "store").string();
+  Result r = Rpl("policy rollback" + store_arg + " --to 1 --key " + key_path + " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const auto rj = nlohmann::json::parse(r.out);
+  EXPECT_EQ(rj["version"], 3);
+  EXPECT_EQ(rj["rollback"], true);
+  EXPECT_EQ(rj["rollback_to_version"], 1);
+  EXPECT_EQ(rj["signing_key_id"], kj["key_id"]);
+  Result l = Rpl("policy list" + store_arg + " --key " + key_path + " --json");
+  ASSERT_EQ(l.exit_code, 0) << l.out;
+  const auto lj = nlohmann::json::parse(l.out);
+  ASSERT_EQ(lj.size(), 3u);
+  EXPECT_EQ(lj[2]["rollback"], true);
+  // A version that is not there, and a key that did not sign the store.
+  Result missing = Rpl("policy rollback" + store_arg + " --to 9 --key " + key_path);
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_THAT(missing.out, HasSubstr("version 9 is not published"));
+  ASSERT_EQ(Rpl("keygen --out " + (dir / "other").string() + " --force").exit_code, 0);
+  Result wrong = Rpl("policy list" + store_arg + " --key " +
+                     (dir / "other" / rpl::kPrivateKeyFileName).string());
+  EXPECT_EQ(wrong.exit_code, 1);
+  EXPECT_THAT(wrong.out, HasSubstr("signed by key"));
 }
 
 }  // namespace

@@ -74,6 +74,22 @@ TEST_F(FleetUpTest, RunsTheSystemPrintsProgressAndStopsEveryProcessOnSigint) {
   for (const auto& a : info["actors"]) endpoints.push_back(a["metrics"]);
   ASSERT_EQ(endpoints.size(), 4u);
   for (const std::string& e : endpoints) EXPECT_TRUE(HttpGet(e, "/metrics").ok()) << e;
+  // Signed end to end: the actors applied versions and rejected none for want of a signature.
+  for (const auto& a : info["actors"]) {
+    auto body = HttpGet(a["metrics"], "/metrics");
+    ASSERT_TRUE(body.ok()) << body.status();
+    const auto samples = ParseMetrics(*body);
+    EXPECT_GT(FindMetric(samples, "rpl_actor_policy_version").value_or(0), 0.0);
+    for (const char* reason : {"unsigned", "bad_signature", "unknown_key"}) {
+      EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", reason}}), 0.0)
+          << reason;
+    }
+  }
+  EXPECT_TRUE(fs::exists(dir_ / "out" / "keys" / "policy_signing_key.pem"));
+  EXPECT_TRUE(fs::exists(dir_ / "out" / "learner" / "policy_versions" / "policy_v00000001.sig"));
+  EXPECT_NE(ReadFile((dir_ / "out" / "config" / "actor-a0.yaml").string())
+                .find("policy_signing_key.pub.pem"),
+            std::string::npos);
 
   fleet.Signal(SIGINT);
   EXPECT_EQ(fleet.Wait(absl::Seconds(120)), 0) << ReadFile((dir_ / "fleet.err").string());

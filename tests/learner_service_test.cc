@@ -21,6 +21,8 @@
 #include "actor/experience_writer.h"
 #include "actor/policy_client.h"
 #include "common/metrics.h"
+#include "common/signing.h"
+#include "learner/policy_store.h"
 #include "gtest/gtest.h"
 #include "replay/replay_client.h"
 #include "tests/process_util.h"
@@ -486,6 +488,74 @@ TEST_F(LearnerServiceTest, CorruptOrMismatchedCheckpointIsAnErrorNamingTheFile) 
     EXPECT_EQ(code, 1);
     EXPECT_NE(err.find("cannot restore the checkpoint"), std::string::npos) << err;
   }
+}
+
+TEST_F(LearnerServiceTest, SignsWhatItPublishesAndHoldsARollbackAcrossARestart) {
+  auto key = WriteNewKeyPair((dir_ / "keys").string());
+  ASSERT_TRUE(key.ok()) << key.status();
+  const std::string key_path = (dir_ / "keys" / kPrivateKeyFileName).string();
+  auto trust = std::make_shared<actor::PolicyTrust>();
+  trust->keys.Add(key->public_key());
+  trust->require_signed = true;
+  // No replay service: the learner publishes its first version and retries.
+  const std::string config =
+      WriteLearnerConfig("127.0.0.1:1", "signing_key_path: " + key_path + "\n");
+  const std::string store_dir = (out_dir_ / "policy_versions").string();
+  {
+    Child learner;
+    const auto [address, metrics_address] = StartLearner(&learner, config, "learner.err");
+    ASSERT_FALSE(address.empty());
+    auto client = *actor::PolicyClient::Create(
+        {.server_address = address, .vehicle_id = "truck-1", .trust = trust});
+    auto p = client->FetchLatest();
+    ASSERT_TRUE(p.ok()) << p.status();
+    EXPECT_EQ(p->version, 1u);
+    EXPECT_TRUE(p->signature_verified);
+    EXPECT_EQ(p->signing_key_id, key->key_id());
+    EXPECT_NE(Stderr("learner.err").find("signing published versions with key " + key->key_id()),
+              std::string::npos);
+    // The running learner holds its store: nobody else can publish into it.
+    auto busy = learner::PolicyStore::Open({.directory = store_dir});
+    EXPECT_TRUE(absl::IsFailedPrecondition(busy.status())) << busy.status();
+    ASSERT_TRUE(learner.Signal(SIGTERM));
+    EXPECT_EQ(learner.Wait(absl::Seconds(10)), 0) << Stderr("learner.err");
+  }
+  // The learner stopped: a rollback to version 1 (as `rpl policy rollback` makes it).
+  {
+    auto store = learner::PolicyStore::Open(
+        {.directory = store_dir, .signing_key = std::make_shared<const SigningKey>(*key)});
+    ASSERT_TRUE(store.ok()) << store.status();
+    EXPECT_TRUE((*store)->load_errors().empty());
+    auto r = (*store)->PublishRollback(1);
+    ASSERT_TRUE(r.ok()) << r.status();
+    ASSERT_EQ((*r)->version, 2u);
+  }
+  // Restarted, the learner serves the rollback instead of publishing over it.
+  {
+    Child learner;
+    const auto [address, metrics_address] = StartLearner(&learner, config, "learner2.err");
+    ASSERT_FALSE(address.empty());
+    auto client = *actor::PolicyClient::Create(
+        {.server_address = address, .vehicle_id = "truck-1", .trust = trust});
+    auto p = client->FetchLatest();
+    ASSERT_TRUE(p.ok()) << p.status();
+    EXPECT_EQ(p->version, 2u);
+    EXPECT_TRUE(p->rollback);
+    EXPECT_EQ(p->rollback_to_version, 1u);
+    EXPECT_TRUE(p->signature_verified);
+    EXPECT_NE(Stderr("learner2.err").find("holding rollback version 2"), std::string::npos)
+        << Stderr("learner2.err");
+    ASSERT_TRUE(learner.Signal(SIGTERM));
+    EXPECT_EQ(learner.Wait(absl::Seconds(10)), 0) << Stderr("learner2.err");
+  }
+  // A key file that is not there is an error naming it.
+  const std::string missing = (dir_ / "nope.pem").string();
+  const std::string bad = WriteLearnerConfig("127.0.0.1:1", "signing_key_path: " + missing + "\n",
+                                             "bad.yaml");
+  Child learner;
+  ASSERT_TRUE(learner.Spawn({RPL_LEARNER, "--config", bad}, (dir_ / "bad.err").string()));
+  EXPECT_NE(learner.Wait(absl::Seconds(20)), 0);
+  EXPECT_NE(Stderr("bad.err").find(missing), std::string::npos) << Stderr("bad.err");
 }
 
 }  // namespace
