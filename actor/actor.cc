@@ -526,6 +526,11 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
           absl::StrCat(root.Where("routes"), ": '", r, "': ", cycle.status().message()));
     }
   }
+  // The keys are read here too, so that --check-config catches a missing or bad one.
+  if (auto keys = TrustedKeys::Load(c.policy_public_keys); !keys.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(root.Where("policy_public_keys"), ": ", keys.status().message()));
+  }
   return c;
 }
 

@@ -4,6 +4,7 @@
 // deterministic drives per seed, per-vehicle variation, every published step accepted, each
 // vehicle's baseline MPG (rpl_vehicle_baseline_mpg) equal to its evaluation drive on the source.
 #include "actor/actor.h"
+#include "common/signing.h"
 
 #include <fcntl.h>
 #include <sys/wait.h>
@@ -174,6 +175,15 @@ TEST_F(ActorConfigTest, BadValuesNameTheField) {
       {"actor_id: 'a b'\n", "actor.yaml:1: actor_id: 'a b' may hold only"},
       {"vehicles: many\n", "actor.yaml:1: vehicles"},
       {"sim:\n  dt_s: -1\n", "dt_s"},
+      {"require_signed: true\n",
+       "actor.yaml:1: require_signed: is true but policy_public_keys is empty"},
+      {"require_signed: maybe\n", "actor.yaml:1: require_signed: 'maybe' is none of"},
+      {"safety:\n  max_torque_nm: -70000\n", "actor.yaml:2: safety.max_torque_nm: (-70000)"},
+      {"safety:\n  max_residual_torque_nm: 0\n", "actor.yaml:2: safety.max_residual_torque_nm"},
+      {"safety:\n  max_policy_age_s: -1\n", "actor.yaml:2: safety.max_policy_age_s"},
+      {"safety:\n  max_torque: 1\n", "safety.max_torque"},
+      {"policy_public_keys: [/nonexistent/k.pem]\n",
+       "actor.yaml:1: policy_public_keys: public key /nonexistent/k.pem: no such file"},
   };
   for (const Case& k : cases) {
     auto c = LoadActorConfig(Write(k.yaml));
@@ -181,6 +191,28 @@ TEST_F(ActorConfigTest, BadValuesNameTheField) {
     EXPECT_TRUE(absl::IsInvalidArgument(c.status())) << c.status();
     EXPECT_THAT(c.status().message(), HasSubstr(k.want)) << k.yaml;
   }
+}
+
+TEST_F(ActorConfigTest, LoadsTrustedKeysAndTheSafetyEnvelope) {
+  auto key = WriteNewKeyPair((dir_ / "keys").string(), /*overwrite=*/true);
+  ASSERT_TRUE(key.ok()) << key.status();
+  const std::string pub = (dir_ / "keys" / kPublicKeyFileName).string();
+  auto c = LoadActorConfig(Write("policy_public_keys: ['" + pub + "']\nsafety:\n" +
+                                 "  max_residual_torque_nm: 1200\n  min_torque_nm: -9000\n" +
+                                 "  max_torque_nm: 8000\n  max_policy_age_s: 3600\n"));
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->policy_public_keys, (std::vector<std::string>{pub}));
+  EXPECT_TRUE(c->requires_signed());  // auto: a key is set
+  EXPECT_DOUBLE_EQ(c->safety.max_residual_torque_nm, 1200.0);
+  EXPECT_DOUBLE_EQ(c->safety.min_torque_nm, -9000.0);
+  EXPECT_DOUBLE_EQ(c->safety.max_torque_nm, 8000.0);
+  EXPECT_DOUBLE_EQ(c->safety.max_policy_age_s, 3600.0);
+  c = LoadActorConfig(Write("policy_public_keys: ['" + pub + "']\nrequire_signed: false\n"));
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_FALSE(c->requires_signed());
+  c = LoadActorConfig(Write(""));
+  ASSERT_TRUE(c.ok());
+  EXPECT_FALSE(c->requires_signed());  // no keys: nothing to check
 }
 
 TEST_F(ActorConfigTest, ValidateNamesTheField) {
