@@ -317,9 +317,9 @@ class PolicyWatcher {
     after_ = std::max(after_, p->version);
     const std::string where = absl::StrCat("policy version ", p->version);
     if (p->policy.kind != config_.agent) {
-      Reject(kRejectAgentKind, absl::StrCat(where, ": a ", policy::AgentKindName(p->policy.kind),
-                                            " policy, this actor runs ",
-                                            policy::AgentKindName(config_.agent)));
+      Reject(kRejectAgentKind,
+             absl::StrCat(where, ": a ", policy::AgentKindName(p->policy.kind),
+                          " policy, this actor runs ", policy::AgentKindName(config_.agent)));
       return true;
     }
     if (p->policy.controller.num_gears != num_gears_) {
@@ -541,8 +541,8 @@ std::string ActorConfigSummary(const ActorConfig& c) {
       ", DDS domain ", c.domain_id, " topics ", c.topic, " / ", c.telemetry_topic, ", chunk ",
       c.chunk_steps, " steps, routes [", absl::StrJoin(c.routes, ", "), "], noise ",
       c.noise ? "on" : "off", ", eval every ", c.eval_every_episodes, ", max episodes ",
-      c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed,
-      ", trusted keys ", c.policy_public_keys.size(), c.requires_signed() ? " (signed only)" : "",
+      c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed, ", trusted keys ",
+      c.policy_public_keys.size(), c.requires_signed() ? " (signed only)" : "",
       ", safety residual <= ", c.safety.max_residual_torque_nm, " Nm, torque ",
       c.safety.min_torque_nm, "..", c.safety.max_torque_nm, " Nm, max policy age ",
       c.safety.max_policy_age_s > 0 ? absl::StrCat(c.safety.max_policy_age_s, " s") : "none");
@@ -725,14 +725,16 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
                    "s: driving the source policy alone\n",
                    config.actor_id.c_str(), static_cast<unsigned long long>(version),
                    config.safety.max_policy_age_s);
-      PrintLine(print, absl::StrCat("fallback to the source policy (version ", version,
-                                    " expired)"));
+      const uint64_t expired_version = version;
       agent.reset();
       version = 0;
       metrics.fallback.Set(1);
       metrics.fallbacks.Increment();
       metrics.actor_version.Set(0);
       for (VehicleState& v : vehicles) v.version->Set(0);
+      // After the metrics, so that a reader of this line sees them.
+      PrintLine(print, absl::StrCat("fallback to the source policy (version ", expired_version,
+                                    " expired)"));
     }
     const policy::ControllerConfig& controller = agent ? agent->controller : source_controller;
 

@@ -23,9 +23,9 @@
 // counted in rpl_actor_policy_rejects_total{reason} and logged once on stderr with the version
 // and the reason; the vehicles keep the last good version (or the source policy). Every
 // command passes the safety envelope (actor/safety_envelope.h) before it reaches the truck, and
-// a policy that outlives max_policy_age_s is dropped for the source policy. The residual gate is the
-// published policy's residual_active. The residual of every vehicle comes from one batched
-// forward pass per step (policy::ActionDistributions).
+// a policy that outlives max_policy_age_s is dropped for the source policy. The residual gate
+// is the published policy's residual_active. The residual of every vehicle comes from one
+// batched forward pass per step (policy::ActionDistributions).
 #ifndef RPL_ACTOR_ACTOR_H_
 #define RPL_ACTOR_ACTOR_H_
 

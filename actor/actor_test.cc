@@ -4,7 +4,6 @@
 // deterministic drives per seed, per-vehicle variation, every published step accepted, each
 // vehicle's baseline MPG (rpl_vehicle_baseline_mpg) equal to its evaluation drive on the source.
 #include "actor/actor.h"
-#include "common/signing.h"
 
 #include <fcntl.h>
 #include <sys/wait.h>
@@ -21,6 +20,7 @@
 
 #include "absl/strings/str_split.h"
 #include "common/metrics.h"
+#include "common/signing.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "replay/dds_ingest.h"

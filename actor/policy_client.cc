@@ -4,11 +4,11 @@
 #include <cmath>
 #include <optional>
 
-#include "absl/strings/numbers.h"
+#include "absl/strings/cord.h"
 #include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
-#include "absl/strings/cord.h"
 #include "common/policy_manifest.h"
 #include "common/sha256.h"
 #include "policy/weights.h"
@@ -83,20 +83,21 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
       case SignatureCheck::kUnsigned:
         if (trust->require_signed) {
           return Reason(absl::PermissionDeniedError(
-                            absl::StrCat(where, ": unsigned, and this vehicle requires signed "
-                                                "policies")),
+                            absl::StrCat(where,
+                                         ": unsigned, and this vehicle requires signed "
+                                         "policies")),
                         kRejectUnsigned);
         }
         break;
       case SignatureCheck::kUnknownKey:
-        return Reason(absl::PermissionDeniedError(absl::StrCat(
-                          where, ": signed by key '", m.signing_key_id(),
-                          "', which this vehicle does not trust")),
-                      kRejectUnknownKey);
+        return Reason(
+            absl::PermissionDeniedError(absl::StrCat(where, ": signed by key '", m.signing_key_id(),
+                                                     "', which this vehicle does not trust")),
+            kRejectUnknownKey);
       case SignatureCheck::kBadSignature:
         return Reason(absl::PermissionDeniedError(absl::StrCat(
-                          where, ": the signature does not verify under key ",
-                          m.signing_key_id(), " (altered manifest or forged signature)")),
+                          where, ": the signature does not verify under key ", m.signing_key_id(),
+                          " (altered manifest or forged signature)")),
                       kRejectBadSignature);
     }
   }
@@ -112,8 +113,7 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
   const std::string sha = Sha256Hex(m.weights());
   if (sha != m.weights_sha256()) {
     return Reason(absl::DataLossError(absl::StrCat(where, ": sha256 mismatch: advertised '",
-                                                   m.weights_sha256(), "', computed '", sha,
-                                                   "'")),
+                                                   m.weights_sha256(), "', computed '", sha, "'")),
                   kRejectSha256);
   }
   absl::StatusOr<policy::WeightSet> w = policy::ParseWeights(m.weights(), where);

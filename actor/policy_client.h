@@ -25,27 +25,27 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
-#include "grpcpp/grpcpp.h"
 #include "common/signing.h"
+#include "grpcpp/grpcpp.h"
 #include "policy/agent_policy.h"
 #include "rpl/v1/policy.grpc.pb.h"
 
 namespace rpl::actor {
 
 // Reason labels of rejected versions.
-inline constexpr char kRejectUnsigned[] = "unsigned";            // no signature, one required
-inline constexpr char kRejectUnknownKey[] = "unknown_key";       // signed by an untrusted key
-inline constexpr char kRejectBadSignature[] = "bad_signature";   // does not verify
-inline constexpr char kRejectSha256[] = "sha256";                // digest or size mismatch
-inline constexpr char kRejectShape[] = "shape";                  // layer sizes mismatch
-inline constexpr char kRejectNonFinite[] = "non_finite";         // NaN or infinite parameter
-inline constexpr char kRejectMetadata[] = "metadata";            // other metadata mismatch
-inline constexpr char kRejectMalformed[] = "malformed";          // unparsable, version 0, empty
-inline constexpr char kRejectAgentKind[] = "agent_kind";         // the actor's other agent
-inline constexpr char kRejectGearbox[] = "gearbox";              // trained for other gears
-inline constexpr char kRejectOlderVersion[] = "older_version";   // not newer than the applied
+inline constexpr char kRejectUnsigned[] = "unsigned";           // no signature, one required
+inline constexpr char kRejectUnknownKey[] = "unknown_key";      // signed by an untrusted key
+inline constexpr char kRejectBadSignature[] = "bad_signature";  // does not verify
+inline constexpr char kRejectSha256[] = "sha256";               // digest or size mismatch
+inline constexpr char kRejectShape[] = "shape";                 // layer sizes mismatch
+inline constexpr char kRejectNonFinite[] = "non_finite";        // NaN or infinite parameter
+inline constexpr char kRejectMetadata[] = "metadata";           // other metadata mismatch
+inline constexpr char kRejectMalformed[] = "malformed";         // unparsable, version 0, empty
+inline constexpr char kRejectAgentKind[] = "agent_kind";        // the actor's other agent
+inline constexpr char kRejectGearbox[] = "gearbox";             // trained for other gears
+inline constexpr char kRejectOlderVersion[] = "older_version";  // not newer than the applied
 inline constexpr char kRejectVersionConflict[] = "version_conflict";  // same number, other bytes
-inline constexpr char kRejectExpired[] = "expired";              // older than max_policy_age_s
+inline constexpr char kRejectExpired[] = "expired";                   // older than max_policy_age_s
 
 // The reason label a verification error carries; kRejectMalformed when it carries none.
 std::string RejectReasonOf(const absl::Status& status);

@@ -9,8 +9,8 @@ namespace rpl::actor {
 
 absl::Status SafetyConfig::Validate() const {
   if (!(max_residual_torque_nm > 0) || !std::isfinite(max_residual_torque_nm)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "safety.max_residual_torque_nm (", max_residual_torque_nm, ") has to be > 0"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("safety.max_residual_torque_nm (", max_residual_torque_nm, ") has to be > 0"));
   }
   if (!std::isfinite(min_torque_nm) || !std::isfinite(max_torque_nm) ||
       !(min_torque_nm < max_torque_nm)) {
@@ -19,8 +19,8 @@ absl::Status SafetyConfig::Validate() const {
                      ") has to be finite and > safety.min_torque_nm (", min_torque_nm, ")"));
   }
   if (!(max_policy_age_s >= 0) || !std::isfinite(max_policy_age_s)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "safety.max_policy_age_s (", max_policy_age_s, ") has to be >= 0 (0: no limit)"));
+    return absl::InvalidArgumentError(absl::StrCat("safety.max_policy_age_s (", max_policy_age_s,
+                                                   ") has to be >= 0 (0: no limit)"));
   }
   return absl::OkStatus();
 }
@@ -31,8 +31,7 @@ policy::TruckCommand ApplySafetyEnvelope(const SafetyConfig& s, policy::AgentKin
   *clamps = {};
   double t = cmd.torque_nm;
   if (!std::isfinite(t)) {
-    t = kind == policy::AgentKind::kRpl && std::isfinite(source_torque_nm) ? source_torque_nm
-                                                                            : 0.0;
+    t = kind == policy::AgentKind::kRpl && std::isfinite(source_torque_nm) ? source_torque_nm : 0.0;
     clamps->torque = true;
   }
   if (kind == policy::AgentKind::kRpl) {

@@ -467,7 +467,8 @@ absl::Status RunFleet(const FleetOptions& options) {
     auto key = SigningKey::Load(priv.string());
     if (!key.ok()) return fail(key.status());
     public_key_path = (keys / kPublicKeyFileName).string();
-    if (auto pub = VerifyingKey::Load(public_key_path); !pub.ok() || pub->key_id() != key->key_id()) {
+    auto pub = VerifyingKey::Load(public_key_path);
+    if (!pub.ok() || pub->key_id() != key->key_id()) {
       // A missing or stale public half: write it again from the private key.
       if (auto s = key->public_key().Save(public_key_path); !s.ok()) return fail(s);
     }

@@ -58,8 +58,9 @@ int RunKeygen(const std::string& dir, bool force, bool as_json) {
     std::cout << json{{"key_id", key->key_id()}, {"private_key", priv}, {"public_key", pub}}.dump()
               << std::endl;
   } else {
-    std::cout << "key " << key->key_id() << "\n  private (learner's signing_key_path, mode 0600): "
-              << priv << "\n  public (actors' policy_public_keys): " << pub << std::endl;
+    std::cout << "key " << key->key_id()
+              << "\n  private (learner's signing_key_path, mode 0600): " << priv
+              << "\n  public (actors' policy_public_keys): " << pub << std::endl;
   }
   return 0;
 }
@@ -851,8 +852,9 @@ int main(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
   bool fleet_unsigned = false;
-  fleet_up->add_flag("--unsigned", fleet_unsigned,
-                     "Publish unsigned policies (default: sign with OUT/keys/policy_signing_key.pem)");
+  fleet_up->add_flag(
+      "--unsigned", fleet_unsigned,
+      "Publish unsigned policies (default: sign with OUT/keys/policy_signing_key.pem)");
   fleet_up->add_flag("--prometheus", fleet_options.prometheus,
                      "Also start a Prometheus server scraping every process");
   fleet_up->add_option("--dashboard", fleet_options.dashboard_address,
@@ -860,12 +862,13 @@ int main(int argc, char** argv) {
       ->capture_default_str();
 
   // rpl keygen
-  CLI::App* keygen = app.add_subcommand(
-      "keygen", "Make an Ed25519 policy signing key pair (docs/security.md)");
+  CLI::App* keygen =
+      app.add_subcommand("keygen", "Make an Ed25519 policy signing key pair (docs/security.md)");
   std::string keygen_out;
   bool keygen_force = false;
-  keygen->add_option("--out", keygen_out,
-                     "Directory for policy_signing_key.pem (0600) and policy_signing_key.pub.pem")
+  keygen
+      ->add_option("--out", keygen_out,
+                   "Directory for policy_signing_key.pem (0600) and policy_signing_key.pub.pem")
       ->required();
   keygen->add_flag("--force", keygen_force, "Replace an existing key");
   keygen->add_flag("--json", as_json, "Print JSON");
@@ -878,8 +881,9 @@ int main(int argc, char** argv) {
       "Publish a signed rollback to an earlier version's weights (stop the learner first)");
   std::string policy_store_dir, policy_key;
   uint64_t rollback_to = 0;
-  rollback->add_option("--store", policy_store_dir,
-                       "The store directory (the learner's OUT_DIR/policy_versions)")
+  rollback
+      ->add_option("--store", policy_store_dir,
+                   "The store directory (the learner's OUT_DIR/policy_versions)")
       ->required();
   rollback->add_option("--to", rollback_to, "The version whose weights the fleet goes back to")
       ->required()

@@ -38,7 +38,7 @@ SignatureCheck CheckManifestSignature(const TrustedKeys& trusted, const PolicyMa
   const VerifyingKey* k = trusted.Find(m.key_id);
   if (k == nullptr) return SignatureCheck::kUnknownKey;
   return k->Verify(CanonicalManifestBytes(m), signature) ? SignatureCheck::kOk
-                                                        : SignatureCheck::kBadSignature;
+                                                         : SignatureCheck::kBadSignature;
 }
 
 }  // namespace rpl

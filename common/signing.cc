@@ -147,9 +147,8 @@ absl::StatusOr<VerifyingKey> VerifyingKey::Load(const std::string& path) {
   }
   auto owned = Own(k);
   if (EVP_PKEY_get_id(k) != EVP_PKEY_ED25519) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("public key ", path, ": not an Ed25519 key (", EVP_PKEY_get0_type_name(k),
-                     ")"));
+    return absl::InvalidArgumentError(absl::StrCat("public key ", path, ": not an Ed25519 key (",
+                                                   EVP_PKEY_get0_type_name(k), ")"));
   }
   unsigned char raw[32];
   size_t len = sizeof raw;
@@ -163,8 +162,8 @@ absl::StatusOr<VerifyingKey> VerifyingKey::Load(const std::string& path) {
 absl::Status VerifyingKey::Save(const std::string& path) const {
   std::unique_ptr<BIO, decltype(&BIO_free)> bio(BIO_new(BIO_s_mem()), BIO_free);
   if (!bio || PEM_write_bio_PUBKEY(bio.get(), key_.get()) != 1) {
-    return absl::InternalError(absl::StrCat(path, ": cannot encode the public key: ",
-                                            OpenSslError()));
+    return absl::InternalError(
+        absl::StrCat(path, ": cannot encode the public key: ", OpenSslError()));
   }
   char* data = nullptr;
   const long n = BIO_get_mem_data(bio.get(), &data);
@@ -195,7 +194,8 @@ absl::StatusOr<SigningKey> SigningKey::FromPkey(EVP_PKEY* pkey, const std::strin
         absl::StrCat(where, ": cannot read the public key: ", OpenSslError()));
   }
   auto pub = VerifyingKey::FromRaw(absl::string_view(reinterpret_cast<const char*>(raw), len));
-  if (!pub.ok()) return absl::InvalidArgumentError(absl::StrCat(where, ": ", pub.status().message()));
+  if (!pub.ok())
+    return absl::InvalidArgumentError(absl::StrCat(where, ": ", pub.status().message()));
   s.public_ = *std::move(pub);
   return s;
 }
@@ -211,9 +211,9 @@ absl::StatusOr<SigningKey> SigningKey::Load(const std::string& path) {
   if (!pem.ok()) return pem.status();
   struct stat st {};
   if (::stat(path.c_str(), &st) == 0 && (st.st_mode & 077) != 0) {
-    return absl::PermissionDeniedError(absl::StrCat(
-        "private key ", path, ": readable by group or others (mode ",
-        absl::StrFormat("%04o", st.st_mode & 07777), "); chmod 600 it"));
+    return absl::PermissionDeniedError(
+        absl::StrCat("private key ", path, ": readable by group or others (mode ",
+                     absl::StrFormat("%04o", st.st_mode & 07777), "); chmod 600 it"));
   }
   std::unique_ptr<BIO, decltype(&BIO_free)> bio(BIO_new_mem_buf(pem->data(), pem->size()),
                                                 BIO_free);
@@ -233,10 +233,10 @@ absl::StatusOr<SigningKey> SigningKey::Load(const std::string& path) {
 
 absl::Status SigningKey::Save(const std::string& path) const {
   std::unique_ptr<BIO, decltype(&BIO_free)> bio(BIO_new(BIO_s_mem()), BIO_free);
-  if (!bio || PEM_write_bio_PrivateKey(bio.get(), key_.get(), nullptr, nullptr, 0, nullptr,
-                                       nullptr) != 1) {
-    return absl::InternalError(absl::StrCat(path, ": cannot encode the private key: ",
-                                            OpenSslError()));
+  if (!bio ||
+      PEM_write_bio_PrivateKey(bio.get(), key_.get(), nullptr, nullptr, 0, nullptr, nullptr) != 1) {
+    return absl::InternalError(
+        absl::StrCat(path, ": cannot encode the private key: ", OpenSslError()));
   }
   char* data = nullptr;
   const long n = BIO_get_mem_data(bio.get(), &data);
@@ -251,8 +251,7 @@ absl::StatusOr<std::string> SigningKey::Sign(absl::string_view message) const {
   std::string sig(kSignatureBytes, '\0');
   size_t len = sig.size();
   if (EVP_DigestSign(ctx.get(), reinterpret_cast<unsigned char*>(sig.data()), &len,
-                     reinterpret_cast<const unsigned char*>(message.data()),
-                     message.size()) != 1 ||
+                     reinterpret_cast<const unsigned char*>(message.data()), message.size()) != 1 ||
       len != kSignatureBytes) {
     return absl::InternalError(absl::StrCat("sign: ", OpenSslError()));
   }

@@ -202,8 +202,8 @@ absl::Status PolicyStore::LoadDirectory() {
     if (sig_in) {
       std::ostringstream sig_text;
       sig_text << sig_in.rdbuf();
-      if (absl::Status s = ParseSignatureFile(sig_text.str(), &pub->signing_key_id,
-                                              &pub->signature);
+      if (absl::Status s =
+              ParseSignatureFile(sig_text.str(), &pub->signing_key_id, &pub->signature);
           !s.ok()) {
         skip(absl::StrCat(sig_path, ": ", s.message()));
         continue;

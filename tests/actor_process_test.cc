@@ -239,8 +239,7 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   } while (FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", "agent_kind"}})
                    .value_or(0) < 1 &&
            absl::Now() < deadline);
-  EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", "agent_kind"}}),
-            1.0);
+  EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", "agent_kind"}}), 1.0);
   EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_version"), 3.0);
   absl::SleepFor(absl::Milliseconds(300));
   samples = Scrape(metrics);

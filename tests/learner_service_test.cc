@@ -22,11 +22,11 @@
 #include "actor/policy_client.h"
 #include "common/metrics.h"
 #include "common/signing.h"
-#include "learner/policy_store.h"
 #include "gtest/gtest.h"
+#include "learner/policy_store.h"
 #include "replay/replay_client.h"
-#include "tests/process_util.h"
 #include "tests/dds_test_util.h"
+#include "tests/process_util.h"
 
 namespace rpl {
 namespace {
@@ -550,8 +550,8 @@ TEST_F(LearnerServiceTest, SignsWhatItPublishesAndHoldsARollbackAcrossARestart) 
   }
   // A key file that is not there is an error naming it.
   const std::string missing = (dir_ / "nope.pem").string();
-  const std::string bad = WriteLearnerConfig("127.0.0.1:1", "signing_key_path: " + missing + "\n",
-                                             "bad.yaml");
+  const std::string bad =
+      WriteLearnerConfig("127.0.0.1:1", "signing_key_path: " + missing + "\n", "bad.yaml");
   Child learner;
   ASSERT_TRUE(learner.Spawn({RPL_LEARNER, "--config", bad}, (dir_ / "bad.err").string()));
   EXPECT_NE(learner.Wait(absl::Seconds(20)), 0);

@@ -227,7 +227,8 @@ class PolicySigningTest : public ::testing::Test {
     const fs::path config = dir_ / "actor.yaml";
     std::ofstream(config) << "actor_id: s0\nvehicles: " << kVehicles << "\nagent: rpl\n"
                           << "policy_address: 127.0.0.1:" << port_ << "\n"
-                          << "policy_public_keys: ['" << (dir_ / "keys" / kPublicKeyFileName).string()
+                          << "policy_public_keys: ['"
+                          << (dir_ / "keys" / kPublicKeyFileName).string()
                           << "']\nmetrics_address: 127.0.0.1:0\n"
                           << "dds:\n  domain_id: " << domain_id_ << "\n  topic: " << topic_
                           << "\n  telemetry_topic: " << topic_ << "_telemetry\n"
