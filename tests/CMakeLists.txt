@@ -1,5 +1,5 @@
 # Tests that span components live here; unit tests sit beside their code.
-rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner rpl_policy_client
+rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner rpl_policy_client rpl_policy_store
   nlohmann_json::nlohmann_json)  # rpl_learner: writes a policy file for serve-policy
 if(TARGET cli_test)
   add_dependencies(cli_test rpl)
@@ -31,7 +31,7 @@ endif()
 
 # rpl-learner against rpl-replay, both as processes (DDS experience in, verified policies out).
 rpl_test(learner_service_test SOURCES learner_service_test.cc
-  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics)
+  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics rpl_policy_store)
 if(TARGET learner_service_test)
   add_dependencies(learner_service_test rpl-learner rpl-replay)
   target_compile_definitions(learner_service_test PRIVATE
@@ -138,4 +138,13 @@ if(TARGET crash_recovery_test)
   target_compile_definitions(crash_recovery_test PRIVATE
     RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
     RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
+
+# Signed policies and the safety envelope: rpl-actor as a process against an in-test
+# PolicyService streaming signed, tampered, replayed and rolled-back versions (real gRPC and DDS).
+rpl_test(policy_signing_test SOURCES policy_signing_test.cc
+  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner rpl_signing)
+if(TARGET policy_signing_test)
+  add_dependencies(policy_signing_test rpl-actor)
+  target_compile_definitions(policy_signing_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
 endif()
