@@ -7,7 +7,7 @@ target_link_libraries(rpl_actor_dds PUBLIC rpl_common absl::status absl::statuso
 find_package(gRPC CONFIG REQUIRED)
 
 add_library(rpl_policy_client policy_client.cc)
-target_link_libraries(rpl_policy_client PUBLIC rpl_policy rpl_proto rpl_sha256 gRPC::grpc++
+target_link_libraries(rpl_policy_client PUBLIC rpl_policy rpl_proto rpl_sha256 rpl_tls gRPC::grpc++
   absl::time)
 
 # Real servers on 127.0.0.1:0: the learner's PolicyServer and the client against it.

@@ -230,7 +230,8 @@ class PolicyWatcher {
 
   absl::Status Start() {
     auto client = PolicyClient::Create(
-        {.server_address = config_.policy_address, .vehicle_id = config_.actor_id});
+        {.server_address = config_.policy_address, .vehicle_id = config_.actor_id,
+         .tls = config_.tls});
     if (!client.ok()) return client.status();
     client_ = *std::move(client);
     thread_ = std::thread([this] { Run(); });
@@ -405,7 +406,11 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
   root.Read("realtime_factor", &c.realtime_factor);
   root.Read("seed", &c.seed);
   fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
+  ReadTlsConfig(root.Section("tls"), path, &c.tls);
   if (absl::Status s = doc->Finish(); !s.ok()) return s;
+  if (absl::Status s = CheckTlsFiles(c.tls); !s.ok()) {
+    return absl::Status(s.code(), absl::StrCat(doc->file(), ": ", s.message()));
+  }
 
   auto kind = policy::ParseAgentKind(agent);
   if (!kind.ok()) {
@@ -439,7 +444,8 @@ std::string ActorConfigSummary(const ActorConfig& c) {
       ", DDS domain ", c.domain_id, " topics ", c.topic, " / ", c.telemetry_topic, ", chunk ",
       c.chunk_steps, " steps, routes [", absl::StrJoin(c.routes, ", "), "], noise ",
       c.noise ? "on" : "off", ", eval every ", c.eval_every_episodes, ", max episodes ",
-      c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed);
+      c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed,
+      c.policy_address.empty() ? "" : absl::StrCat(", gRPC ", TlsSummary(c.tls)));
 }
 
 absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,

@@ -30,6 +30,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "common/tls.h"
 #include "fleet_sim/config.h"
 #include "policy/controller.h"
 
@@ -47,6 +48,9 @@ struct ActorConfig {
   policy::AgentKind agent = policy::AgentKind::kRpl;
   // The learner's PolicyService, "host:port"; empty: drive the source policy only. Default empty.
   std::string policy_address;
+  // Transport security toward the PolicyService (common/tls.h): tls.cert is this actor's client
+  // certificate, spiffe://rpl/<fleet>/actor/<actor_id>. Default: plaintext (with a warning).
+  TlsConfig tls = {};
   // Where the Prometheus endpoint listens, "host:port" (port 0: a free port). Default
   // 127.0.0.1:0.
   std::string metrics_address = "127.0.0.1:0";

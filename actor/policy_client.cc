@@ -91,8 +91,10 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
 absl::StatusOr<std::unique_ptr<PolicyClient>> PolicyClient::Create(
     const PolicyClientOptions& options) {
   if (absl::Status s = options.Validate(); !s.ok()) return s;
-  return std::make_unique<PolicyClient>(
-      grpc::CreateChannel(options.server_address, grpc::InsecureChannelCredentials()), options);
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
+      MakeChannel(options.server_address, options.tls);
+  if (!channel.ok()) return channel.status();
+  return std::make_unique<PolicyClient>(*std::move(channel), options);
 }
 
 PolicyClient::PolicyClient(std::shared_ptr<grpc::Channel> channel, PolicyClientOptions options)

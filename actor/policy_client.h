@@ -21,6 +21,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "common/tls.h"
 #include "grpcpp/grpcpp.h"
 #include "policy/agent_policy.h"
 #include "rpl/v1/policy.grpc.pb.h"
@@ -34,6 +35,9 @@ struct PolicyClientOptions {
   std::string vehicle_id;
   // Deadline of each unary call. Default 5 s.
   absl::Duration rpc_timeout = absl::Seconds(5);
+  // Transport security (common/tls.h): with tls.enabled() the channel verifies the server
+  // against tls.ca and presents tls.cert / tls.key; otherwise plaintext.
+  TlsConfig tls = {};
 
   // InvalidArgument naming the first bad field.
   absl::Status Validate() const;
@@ -53,7 +57,8 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
 
 class PolicyClient {
  public:
-  // A client over an insecure channel to options.server_address.
+  // A client over a channel to options.server_address with options.tls's credentials.
+  // Errors: a bad option, or a TLS file that is missing or bad (naming it).
   static absl::StatusOr<std::unique_ptr<PolicyClient>> Create(const PolicyClientOptions& options);
   // A client over `channel` (e.g. one with credentials).
   PolicyClient(std::shared_ptr<grpc::Channel> channel, PolicyClientOptions options);

@@ -9,7 +9,7 @@ rpl_test(dashboard_server_test SOURCES dashboard_server_test.cc
   LIBS rpl_dashboard_server nlohmann_json::nlohmann_json)
 
 add_library(rpl_fleet_launcher fleet.cc)
-target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_metrics rpl_dashboard_server
+target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_tls rpl_metrics rpl_dashboard_server
   absl::status absl::strings absl::str_format absl::time yaml-cpp)
 
 # rpl report: Figure 3, Figure 4 and Table 2 from training runs (gnuplot).
@@ -20,7 +20,7 @@ target_link_libraries(rpl_report PUBLIC rpl_learner rpl_fleet_sim nlohmann_json:
 # rpl health: gRPC health and metrics probes for container health checks.
 find_package(gRPC CONFIG REQUIRED)
 add_library(rpl_health health.cc)
-target_link_libraries(rpl_health PUBLIC rpl_common absl::status absl::time PRIVATE gRPC::grpc++
+target_link_libraries(rpl_health PUBLIC rpl_common rpl_tls absl::status absl::time PRIVATE gRPC::grpc++
   absl::strings)
 
 add_executable(rpl rpl_main.cc)

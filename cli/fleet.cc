@@ -33,6 +33,7 @@
 #include "common/metrics.h"
 #include "common/dds_loopback.h"
 #include "common/status_macros.h"
+#include "common/dev_certs.h"
 #include "yaml-cpp/yaml.h"
 
 namespace rpl::cli {
@@ -200,9 +201,11 @@ absl::StatusOr<FleetConfig> LoadFleetConfig(const std::string& path) {
   if (!root.IsMap()) return absl::InvalidArgumentError(absl::StrCat(path, ": not a mapping"));
   // Keys of each section that the fleet sets itself.
   const std::map<std::string, std::set<std::string>> reserved = {
-      {"replay", {"listen_address", "metrics_address", "agent"}},
-      {"learner", {"replay_address", "listen_address", "metrics_address", "out_dir", "agent"}},
-      {"actor", {"actor_id", "vehicles", "policy_address", "metrics_address", "agent"}},
+      {"replay", {"listen_address", "metrics_address", "agent", "tls"}},
+      {"learner",
+       {"replay_address", "listen_address", "metrics_address", "out_dir", "agent", "tls",
+        "fleet"}},
+      {"actor", {"actor_id", "vehicles", "policy_address", "metrics_address", "agent", "tls"}},
   };
   try {
     for (const auto& kv : root) {
@@ -427,8 +430,38 @@ absl::Status RunFleet(const FleetOptions& options) {
     return s;
   };
 
+  // Transport security: a dev-mode fleet CA and certificates under OUT/certs (made afresh each
+  // run), or plaintext with --insecure.
+  const fs::path certs_dir = out / "certs";
+  auto tls_node = [&](const std::string& name) {
+    YAML::Node n(YAML::NodeType::Map);
+    if (options.insecure) {
+      n["insecure"] = true;
+    } else {
+      n["ca"] = (certs_dir / "ca.crt").string();
+      n["cert"] = (certs_dir / (name + ".crt")).string();
+      n["key"] = (certs_dir / (name + ".key")).string();
+    }
+    return n;
+  };
+  if (!options.insecure) {
+    DevCertsOptions co;
+    co.out_dir = certs_dir.string();
+    co.fleet = options.fleet;
+    for (int i = 0; i < options.actors; ++i) co.actor_ids.push_back(absl::StrCat("a", i));
+    co.overwrite = true;
+    if (auto s = WriteDevCerts(co); !s.ok()) {
+      return fail(absl::Status(s.code(), absl::StrCat("certificates: ", s.message())));
+    }
+    std::printf("rpl fleet: mutual TLS, fleet %s, certificates in %s\n", options.fleet.c_str(),
+                certs_dir.string().c_str());
+  } else {
+    std::printf("rpl fleet: plaintext gRPC (--insecure)\n");
+  }
+
   // Replay.
   YAML::Node rc = config.replay;
+  rc["tls"] = tls_node("server");
   rc["listen_address"] = "127.0.0.1:0";
   rc["metrics_address"] = "127.0.0.1:0";
   rc["agent"] = config.agent;
@@ -457,6 +490,12 @@ absl::Status RunFleet(const FleetOptions& options) {
   lc["metrics_address"] = "127.0.0.1:0";
   lc["out_dir"] = (out / "learner").string();
   lc["agent"] = config.agent;
+  lc["tls"] = tls_node("server");
+  if (!options.insecure) {
+    lc["tls"]["client_cert"] = (certs_dir / "learner.crt").string();
+    lc["tls"]["client_key"] = (certs_dir / "learner.key").string();
+    lc["fleet"] = options.fleet;
+  }
   if (auto s = WriteYaml(lc, out / "config" / "learner.yaml", header); !s.ok()) return fail(s);
   learner = std::make_unique<Process>("learner", out / "logs");
   if (auto s = learner->Spawn({learner_bin, "--config", (out / "config" / "learner.yaml").string()});
@@ -480,6 +519,7 @@ absl::Status RunFleet(const FleetOptions& options) {
     ac["policy_address"] = *policy_address;
     ac["metrics_address"] = "127.0.0.1:0";
     ac["agent"] = config.agent;
+    ac["tls"] = tls_node("actor-" + id);
     ac["dds"]["domain_id"] = config.domain_id;
     const fs::path path = out / "config" / ("actor-" + id + ".yaml");
     if (auto s = WriteYaml(ac, path, header); !s.ok()) return fail(s);
@@ -577,7 +617,14 @@ absl::Status RunFleet(const FleetOptions& options) {
     std::ofstream f(out / "fleet.json", std::ios::trunc);
     f << "{\"replay\":{\"address\":\"" << *replay_address << "\",\"metrics\":\""
       << endpoints.replay_metrics << "\"},\"learner\":{\"address\":\"" << *policy_address
-      << "\",\"metrics\":\"" << endpoints.learner_metrics << "\"},\"actors\":[";
+      << "\",\"metrics\":\"" << endpoints.learner_metrics << "\"},";
+    if (!options.insecure) {
+      f << "\"tls\":{\"fleet\":\"" << options.fleet << "\",\"ca\":\""
+        << (certs_dir / "ca.crt").string() << "\",\"cert\":\""
+        << (certs_dir / "operator.crt").string() << "\",\"key\":\""
+        << (certs_dir / "operator.key").string() << "\"},";
+    }
+    f << "\"actors\":[";
     for (size_t i = 0; i < endpoints.actor_metrics.size(); ++i) {
       f << (i ? "," : "") << "{\"id\":\"a" << i << "\",\"metrics\":\"" << endpoints.actor_metrics[i]
         << "\",\"vehicles\":" << options.vehicles_per_actor << "}";

@@ -49,6 +49,15 @@ struct FleetOptions {
   bool prometheus = false;
   // The web dashboard's address (HOST:PORT, port 0: a free one; "off": none).
   std::string dashboard_address = "127.0.0.1:0";
+  // Plaintext gRPC between the processes. Default false: `rpl fleet up` makes a dev-mode fleet
+  // CA and certificates under OUT/certs (common/dev_certs.h; afresh each run) and writes tls
+  // sections into every config: replay and learner present certs/server.crt, the learner
+  // presents certs/learner.crt to the replay, actor aI presents certs/actor-aI.crt, and the
+  // learner serves fleet `fleet`. fleet.json's "tls" names the CA and the operator
+  // certificate for tools (`rpl health --tls-*`).
+  bool insecure = false;
+  // The fleet's name in its certificates (see common/tls.h).
+  std::string fleet = "local";
   // Where the binaries are; empty: next to rpl, or the build tree's layout.
   std::string bin_dir;
 };

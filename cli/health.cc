@@ -42,9 +42,11 @@ int MsLeft(absl::Time deadline) {
 }  // namespace
 
 absl::Status CheckGrpcHealth(const std::string& address, const std::string& service,
-                             absl::Duration timeout) {
+                             absl::Duration timeout, const TlsConfig& tls) {
   if (service.size() > 127) return absl::InvalidArgumentError("service name too long");
-  auto channel = grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> made = MakeChannel(address, tls);
+  if (!made.ok()) return made.status();
+  std::shared_ptr<grpc::Channel> channel = *std::move(made);
   grpc::ClientContext ctx;
   ctx.set_deadline(absl::ToChronoTime(absl::Now() + timeout));
   // grpc.health.v1.HealthCheckRequest { string service = 1; }, hand-encoded: Debian ships the

@@ -27,6 +27,7 @@
 #include "bench/sim_bench.h"
 #include "common/allocator.h"
 #include "common/atomic_file.h"
+#include "common/dev_certs.h"
 #include "fleet_sim/config.h"
 #include "fleet_sim/cycle.h"
 #include "fleet_sim/eval.h"
@@ -775,6 +776,37 @@ int main(int argc, char** argv) {
                        "The web dashboard's HOST:PORT (port 0: a free port; off: no dashboard)")
       ->capture_default_str();
 
+  fleet_up->add_flag("--insecure", fleet_options.insecure,
+                     "Plaintext gRPC between the processes (default: mutual TLS with "
+                     "certificates made under OUT/certs)");
+  fleet_up->add_option("--fleet", fleet_options.fleet, "The fleet's name in its certificates")
+      ->capture_default_str();
+
+  // rpl certs
+  CLI::App* certs = app.add_subcommand(
+      "certs", "Development mode: make a fleet CA and the server and client certificates of a "
+               "fleet (OpenSSL; keys 0600)");
+  DevCertsOptions certs_options;
+  int certs_actors = 0;
+  certs->add_option("--out", certs_options.out_dir, "Directory for the PEM files")->required();
+  certs->add_option("--fleet", certs_options.fleet, "The fleet's name")->required();
+  certs->add_option("--actors", certs_actors,
+                    "Actor client certificates for ids a0 ... a{N-1} (as `rpl fleet up` names "
+                    "its actors)")
+      ->check(CLI::NonNegativeNumber);
+  certs->add_option("--actor-ids", certs_options.actor_ids,
+                    "Further actor ids to issue certificates for (comma-separated)")
+      ->delimiter(',');
+  certs->add_option("--dns", certs_options.dns_names,
+                    "Extra DNS names of the server certificate (comma-separated)")
+      ->delimiter(',');
+  certs->add_option("--ip", certs_options.ip_addresses,
+                    "Extra IP addresses of the server certificate (comma-separated)")
+      ->delimiter(',');
+  certs->add_option("--days", certs_options.validity_days, "Validity of every certificate")
+      ->capture_default_str();
+  certs->add_flag("--force", certs_options.overwrite, "Replace an existing CA in --out");
+
   // rpl health
   CLI::App* health = app.add_subcommand(
       "health", "Probe a service (container / pod health checks): exit 0 healthy, 1 not");
@@ -786,6 +818,15 @@ int main(int argc, char** argv) {
                      "Service name for --grpc (default: the whole server)");
   health->add_option("--metrics", health_metrics,
                      "Metrics endpoint host:port: GET /metrics is 200");
+  TlsConfig health_tls;
+  health->add_option("--tls-ca", health_tls.ca_file,
+                     "For --grpc over TLS: the fleet CA certificate (PEM)");
+  health->add_option("--tls-cert", health_tls.cert_file,
+                     "For --grpc over TLS: a client certificate of the fleet CA (PEM)");
+  health->add_option("--tls-key", health_tls.key_file, "For --grpc over TLS: its key (PEM)");
+  health->add_option("--tls-server-name", health_tls.server_name,
+                     "For --grpc over TLS: the name the server certificate must carry "
+                     "(default: the host of --grpc)");
   health->add_option("--timeout", health_timeout_s, "Seconds per probe")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
@@ -839,6 +880,21 @@ int main(int argc, char** argv) {
     }
     return 0;
   }
+  if (certs->parsed()) {
+    std::vector<std::string> ids;
+    for (int i = 0; i < certs_actors; ++i) ids.push_back("a" + std::to_string(i));
+    ids.insert(ids.end(), certs_options.actor_ids.begin(), certs_options.actor_ids.end());
+    certs_options.actor_ids = ids;
+    absl::Status s = WriteDevCerts(certs_options);
+    if (!s.ok()) {
+      std::fprintf(stderr, "rpl certs: %s\n", std::string(s.message()).c_str());
+      return absl::IsInvalidArgument(s) || absl::IsFailedPrecondition(s) ? 2 : 1;
+    }
+    std::printf("rpl certs: fleet %s CA, server, learner, operator and %zu actor certificates "
+                "in %s\n",
+                certs_options.fleet.c_str(), ids.size(), certs_options.out_dir.c_str());
+    return 0;
+  }
   if (health->parsed()) {
     if (health_grpc.empty() && health_metrics.empty()) {
       std::fprintf(stderr, "rpl health: give --grpc HOST:PORT and/or --metrics HOST:PORT\n");
@@ -847,7 +903,7 @@ int main(int argc, char** argv) {
     const absl::Duration timeout = absl::Seconds(health_timeout_s);
     int rc = 0;
     if (!health_grpc.empty()) {
-      absl::Status s = cli::CheckGrpcHealth(health_grpc, health_service, timeout);
+      absl::Status s = cli::CheckGrpcHealth(health_grpc, health_service, timeout, health_tls);
       std::printf("grpc %s: %s\n", health_grpc.c_str(),
                   s.ok() ? "SERVING" : std::string(s.message()).c_str());
       if (!s.ok()) rc = absl::IsInvalidArgument(s) ? 2 : 1;

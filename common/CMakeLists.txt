@@ -23,3 +23,10 @@ add_library(rpl_metrics metrics.cc)
 target_link_libraries(rpl_metrics PUBLIC rpl_common prometheus-cpp::core prometheus-cpp::pull
   absl::time)
 rpl_test(metrics_test SOURCES metrics_test.cc LIBS rpl_metrics)
+
+# Transport security of the gRPC endpoints: PEM loading and checks, credentials, peer identity
+# (tls.cc), and the development-mode fleet CA and certificates (dev_certs.cc, `rpl certs`).
+find_package(gRPC CONFIG REQUIRED)
+add_library(rpl_tls tls.cc dev_certs.cc)
+target_link_libraries(rpl_tls PUBLIC rpl_common gRPC::grpc++ absl::status absl::statusor
+  absl::strings PRIVATE OpenSSL::SSL OpenSSL::Crypto)

@@ -57,7 +57,7 @@ target_link_libraries(rpl_policy_store PUBLIC rpl_learner rpl_sha256 absl::time)
 
 find_package(gRPC CONFIG REQUIRED)
 add_library(rpl_policy_service policy_service.cc)
-target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto rpl_metrics gRPC::grpc++
+target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto rpl_metrics rpl_tls gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection)
 
 # rpl-learner: the learner service as its own process (replay samples -> updates -> policies).

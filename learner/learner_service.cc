@@ -184,6 +184,16 @@ absl::Status LearnerConfig::Validate() const {
     return Invalid("metrics_address", absl::StrCat("'", metrics_address, "' is not host:port"));
   }
   if (out_dir.empty()) return Invalid("out_dir", "is empty");
+  RETURN_IF_ERROR(tls.Validate());  // "tls.FIELD ..."
+  if (tls.enabled() && fleet.empty()) {
+    return Invalid("fleet", "is required with tls (the fleet whose actors this learner serves)");
+  }
+  if (!fleet.empty()) {
+    if (auto id = ParseIdentityUri(IdentityUri({fleet, "learner", "learner"})); !id.ok()) {
+      return Invalid("fleet", absl::StrCat("'", fleet,
+                                           "' has to be 1..64 bytes of letters, digits, _ . -"));
+    }
+  }
   if (sequence_length < 2) {
     return Invalid("sequence_length", absl::StrCat(sequence_length, " has to be >= 2"));
   }
@@ -229,6 +239,8 @@ absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path) {
   root.Read("listen_address", &c.listen_address);
   root.Read("metrics_address", &c.metrics_address);
   root.Read("out_dir", &c.out_dir);
+  root.Read("fleet", &c.fleet);
+  ReadTlsConfig(root.Section("tls"), path, &c.tls);
   root.Read("batch_transitions", &c.batch_transitions);
   root.Read("sequence_length", &c.sequence_length);
   root.Read("publish_every_updates", &c.publish_every_updates);
@@ -266,6 +278,9 @@ absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path) {
     }
     return absl::InvalidArgumentError(
         absl::StrCat(section.Where(field.substr(begin).c_str()), msg.substr(field.size())));
+  }
+  if (absl::Status files = CheckTlsFiles(c.tls); !files.ok()) {
+    return absl::Status(files.code(), absl::StrCat(doc.file(), ": ", files.message()));
   }
   return c;
 }
@@ -366,7 +381,9 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
   ASSIGN_OR_RETURN(
       std::unique_ptr<PolicyServer> server,
       PolicyServer::Start(store.get(), {.listen_address = config.listen_address,
-                                        .metrics_registry = &metrics_server->registry()}));
+                                        .metrics_registry = &metrics_server->registry(),
+                                        .tls = config.tls,
+                                        .fleet = config.fleet}));
   metrics.updates.Increment(static_cast<double>(learner.num_updates()));
   metrics.sampled_transitions.Increment(static_cast<double>(state.sampled_transitions));
   if (core->gate().critic_loss_ema() >= 0) {
@@ -378,13 +395,16 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
                    config.replay_address, ", batches of ", config.sequences_per_batch(), " x ",
                    config.sequence_length, " steps, publish every ", config.publish_every_updates,
                    ", checkpoint every ", config.checkpoint_every_updates, " updates, out_dir ",
-                   config.out_dir));
+                   config.out_dir, ", gRPC ", TlsSummary(config.tls),
+                   config.fleet.empty() ? "" : absl::StrCat(", fleet ", config.fleet)));
+  if (config.tls.unset()) log(absl::StrCat("warning: gRPC ", TlsSummary(config.tls)));
   if (callbacks.on_listening) callbacks.on_listening(server->address());
   if (callbacks.on_metrics) callbacks.on_metrics(metrics_server->address());
   if (callbacks.on_published) callbacks.on_published(first->version, learner.num_updates());
 
   ASSIGN_OR_RETURN(std::unique_ptr<replay::ReplayClient> client,
-                   replay::ReplayClient::Create({.server_address = config.replay_address}));
+                   replay::ReplayClient::Create(
+                       {.server_address = config.replay_address, .tls = config.tls}));
   // Wakes a Next() that waits for the replay service (e.g. on its rate limiter) once stopping.
   std::atomic<bool> loop_done{false};
   std::thread interrupter([&] {

@@ -39,6 +39,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "common/tls.h"
 #include "fleet_sim/config.h"
 #include "learner/mpo_learner.h"
 #include "policy/controller.h"
@@ -51,6 +52,12 @@ struct LearnerConfig {
   std::string listen_address = "127.0.0.1:0";   // the PolicyService (port 0: a free port)
   std::string metrics_address = "127.0.0.1:0";  // the Prometheus endpoint
   std::string out_dir = "runs/learner";         // checkpoint/ and policy_versions/
+  // The fleet whose certificates the PolicyService serves (PolicyServerOptions::fleet);
+  // required with TLS.
+  std::string fleet;
+  // Transport security of both ends (common/tls.h): the PolicyService presents tls.cert, the
+  // replay client presents tls.client_cert (else tls.cert).
+  TlsConfig tls = {};
   // Transitions per update, drawn as ceil(batch_transitions / (sequence_length - 1))
   // sequences of sequence_length steps, as `rpl train` draws them.
   int batch_transitions = 3072;
@@ -78,7 +85,7 @@ struct LearnerConfig {
 };
 
 // Reads a YAML file with the keys above (replay_retry_* are not configurable) and sections
-// controller, mpo and sim. Unknown keys are rejected; errors name the file, line and field.
+// tls, controller, mpo and sim; the TLS files named are loaded and checked (errors name them). Unknown keys are rejected; errors name the file, line and field.
 absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path);
 
 // What RunLearner reports as it goes; every callback is optional and called from the calling

@@ -101,8 +101,8 @@ class PolicyApiMetrics {
 };
 
 PolicyServiceImpl::PolicyServiceImpl(PolicyStore* store, absl::Duration watch_poll_period,
-                                     prometheus::Registry* metrics_registry)
-    : store_(store), watch_poll_period_(watch_poll_period) {
+                                     prometheus::Registry* metrics_registry, std::string fleet)
+    : store_(store), watch_poll_period_(watch_poll_period), fleet_(std::move(fleet)) {
   if (metrics_registry == nullptr) return;
   try {
     metrics_ = std::make_unique<PolicyApiMetrics>(*metrics_registry);
@@ -115,7 +115,8 @@ grpc::Status PolicyServiceImpl::GetLatestPolicy(grpc::ServerContext* context,
                                                 const rpl::v1::GetLatestPolicyRequest* request,
                                                 rpl::v1::PolicyVersion* response) {
   const auto start = std::chrono::steady_clock::now();
-  grpc::Status s = DoGetLatestPolicy(request, response);
+  grpc::Status s = Authorize(*context, &request->vehicle_id());
+  if (s.ok()) s = DoGetLatestPolicy(request, response);
   if (metrics_) {
     metrics_->Record(PolicyApiMetrics::kGetLatestPolicy, start, s,
                      s.ok() ? response->ByteSizeLong() : 0);
@@ -127,7 +128,8 @@ grpc::Status PolicyServiceImpl::GetPolicy(grpc::ServerContext* context,
                                           const rpl::v1::GetPolicyRequest* request,
                                           rpl::v1::PolicyVersion* response) {
   const auto start = std::chrono::steady_clock::now();
-  grpc::Status s = DoGetPolicy(request, response);
+  grpc::Status s = Authorize(*context, &request->vehicle_id());
+  if (s.ok()) s = DoGetPolicy(request, response);
   if (metrics_) {
     metrics_->Record(PolicyApiMetrics::kGetPolicy, start, s, s.ok() ? response->ByteSizeLong() : 0);
   }
@@ -138,7 +140,8 @@ grpc::Status PolicyServiceImpl::CheckForUpdate(grpc::ServerContext* context,
                                                const rpl::v1::CheckForUpdateRequest* request,
                                                rpl::v1::CheckForUpdateResponse* response) {
   const auto start = std::chrono::steady_clock::now();
-  grpc::Status s = DoCheckForUpdate(request, response);
+  grpc::Status s = Authorize(*context, &request->vehicle_id());
+  if (s.ok()) s = DoCheckForUpdate(request, response);
   if (metrics_) {
     metrics_->Record(PolicyApiMetrics::kCheckForUpdate, start, s,
                      s.ok() ? response->ByteSizeLong() : 0);
@@ -150,12 +153,42 @@ grpc::Status PolicyServiceImpl::ListVersions(grpc::ServerContext* context,
                                              const rpl::v1::ListVersionsRequest* request,
                                              rpl::v1::ListVersionsResponse* response) {
   const auto start = std::chrono::steady_clock::now();
-  grpc::Status s = DoListVersions(request, response);
+  grpc::Status s = Authorize(*context, nullptr);
+  if (s.ok()) s = DoListVersions(request, response);
   if (metrics_) {
     metrics_->Record(PolicyApiMetrics::kListVersions, start, s,
                      s.ok() ? response->ByteSizeLong() : 0);
   }
   return s;
+}
+
+grpc::Status PolicyServiceImpl::Authorize(const grpc::ServerContextBase& context,
+                                          const std::string* vehicle_id) const {
+  if (fleet_.empty()) return grpc::Status::OK;
+  const auto denied = [](const std::string& why) {
+    return grpc::Status(grpc::StatusCode::PERMISSION_DENIED, why);
+  };
+  std::shared_ptr<const grpc::AuthContext> auth = context.auth_context();
+  if (auth == nullptr) return denied("the call has no authentication context");
+  absl::StatusOr<PeerIdentity> peer = PeerIdentityOf(*auth);
+  if (!peer.ok()) return denied(std::string(peer.status().message()));
+  const std::string who = IdentityUri(*peer);
+  if (peer->fleet != fleet_) {
+    return denied(absl::StrCat("the client certificate (", who, ") is for fleet '", peer->fleet,
+                               "'; this learner serves fleet '", fleet_, "'"));
+  }
+  if (peer->role == "learner" || peer->role == "operator") return grpc::Status::OK;
+  if (peer->role != "actor") {
+    return denied(absl::StrCat("the client certificate (", who, ") has role '", peer->role,
+                               "'; the policy API serves roles actor, learner and operator"));
+  }
+  if (vehicle_id == nullptr) return grpc::Status::OK;
+  if (*vehicle_id != peer->id && vehicle_id->rfind(peer->id + "-", 0) != 0) {
+    return denied(absl::StrCat("vehicle_id '", *vehicle_id, "' is not covered by the client "
+                               "certificate of actor '", peer->id, "' (", who, "): it covers '",
+                               peer->id, "' and '", peer->id, "-*'"));
+  }
+  return grpc::Status::OK;
 }
 
 grpc::Status PolicyServiceImpl::DoGetLatestPolicy(const rpl::v1::GetLatestPolicyRequest* request,
@@ -338,6 +371,10 @@ class PolicyServiceImpl::WatchReactor : public grpc::ServerWriteReactor<rpl::v1:
 grpc::ServerWriteReactor<rpl::v1::PolicyVersion>* PolicyServiceImpl::WatchPolicies(
     grpc::CallbackServerContext* context, const rpl::v1::WatchPoliciesRequest* request) {
   auto* reactor = new WatchReactor(this, request->after_version());
+  if (grpc::Status s = Authorize(*context, &request->vehicle_id()); !s.ok()) {
+    reactor->FinishWith(s);
+    return reactor;
+  }
   if (grpc::Status s = NeedVehicleId(request->vehicle_id()); !s.ok()) {
     reactor->FinishWith(s);  // OnDone unregisters (a no-op) and deletes it
     return reactor;
@@ -434,15 +471,26 @@ absl::StatusOr<std::unique_ptr<PolicyServer>> PolicyServer::Start(
   std::unique_ptr<PolicyServer> s(new PolicyServer());
   s->store_ = store;
   s->options_ = options;
-  s->service_ = std::make_unique<PolicyServiceImpl>(store, options.watch_poll_period,
-                                                    options.metrics_registry);
+  if (options.tls.enabled() && options.fleet.empty()) {
+    return absl::InvalidArgumentError(
+        "fleet is required with TLS (the fleet whose certificates the policy API serves)");
+  }
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> creds =
+      MakeServerCredentials(options.tls);
+  if (!creds.ok()) {
+    return absl::Status(creds.status().code(),
+                        absl::StrCat("policy server: ", creds.status().message()));
+  }
+  s->service_ = std::make_unique<PolicyServiceImpl>(
+      store, options.watch_poll_period, options.metrics_registry,
+      options.tls.enabled() ? options.fleet : std::string());
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   // Without this gRPC lets a second server bind a port in use and splits traffic between them.
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
-  builder.AddListeningPort(options.listen_address, grpc::InsecureServerCredentials(), &s->port_);
+  builder.AddListeningPort(options.listen_address, *creds, &s->port_);
   builder.RegisterService(s->service_.get());
   s->server_ = builder.BuildAndStart();
   if (s->server_ == nullptr || s->port_ == 0) {

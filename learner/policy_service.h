@@ -17,6 +17,7 @@
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "common/tls.h"
 #include "grpcpp/grpcpp.h"
 #include "learner/policy_store.h"
 #include "prometheus/registry.h"
@@ -45,10 +46,13 @@ class PolicyServiceImpl : public rpl::v1::PolicyService::WithCallbackMethod_Watc
  public:
   // `watch_poll_period`: how often a WatchPolicies stream re-checks for cancellation and
   // shutdown while no new version arrives. `metrics_registry`: where the API's metrics are
-  // registered (see PolicyServerOptions); null: none. It must outlive the service.
+  // registered (see PolicyServerOptions); null: none. It must outlive the service. `fleet`:
+  // non-empty: every call is authorised against the peer's certificate identity (see
+  // PolicyServerOptions::fleet); empty: no checks (a plaintext server).
   explicit PolicyServiceImpl(PolicyStore* store,
                              absl::Duration watch_poll_period = absl::Milliseconds(100),
-                             prometheus::Registry* metrics_registry = nullptr);
+                             prometheus::Registry* metrics_registry = nullptr,
+                             std::string fleet = "");
   ~PolicyServiceImpl() override;
 
   grpc::Status GetLatestPolicy(grpc::ServerContext* context,
@@ -72,6 +76,10 @@ class PolicyServiceImpl : public rpl::v1::PolicyService::WithCallbackMethod_Watc
 
  private:
   friend class WatchReactor;
+  // OK when fleet_ is empty or the peer's identity may make this call: PERMISSION_DENIED
+  // saying why otherwise. `vehicle_id`: the request's, null for calls without one.
+  grpc::Status Authorize(const grpc::ServerContextBase& context,
+                         const std::string* vehicle_id) const;
   grpc::Status DoGetLatestPolicy(const rpl::v1::GetLatestPolicyRequest* request,
                                  rpl::v1::PolicyVersion* response);
   grpc::Status DoGetPolicy(const rpl::v1::GetPolicyRequest* request,
@@ -91,6 +99,7 @@ class PolicyServiceImpl : public rpl::v1::PolicyService::WithCallbackMethod_Watc
 
   PolicyStore* const store_;
   const absl::Duration watch_poll_period_;
+  const std::string fleet_;
   std::atomic<bool> shutting_down_{false};
   std::unique_ptr<PolicyApiMetrics> metrics_;  // null: no metrics
   std::atomic<bool> stop_dispatcher_{false};
@@ -121,7 +130,17 @@ struct PolicyServerOptions {
   //   rpl_policy_api_request_duration_seconds{method}  histogram of call durations (a
   //                                                    WatchPolicies call: the stream's life)
   //   rpl_policy_api_watchers                          WatchPolicies streams open now
+  // Calls refused by the fleet scoping below count with code "PERMISSION_DENIED".
   prometheus::Registry* metrics_registry = nullptr;
+  // Transport security (common/tls.h): with tls.enabled() the server presents tls.cert and
+  // requires a client certificate signed by tls.ca; otherwise plaintext.
+  TlsConfig tls = {};
+  // The fleet this learner serves; required with TLS, ignored without. Every call's peer must
+  // carry the identity spiffe://rpl/<fleet>/<role>/<id> of this fleet, else PERMISSION_DENIED.
+  // Role "actor" (a vehicle group) may only name vehicles it owns: a request's vehicle_id must
+  // be <id> or start with "<id>-" (rpl-actor names its vehicles <actor_id>-v<i> and sends its
+  // actor id); roles "learner" and "operator" are fleet-wide; any other role is refused.
+  std::string fleet = "";
 };
 
 // A running policy server. Not copyable; Shutdown() (or the destructor) stops it.

@@ -25,10 +25,10 @@ target_link_libraries(rpl_replay_dds PUBLIC rpl_replay PRIVATE rpl_dds_types Cyc
 # The gRPC ReplayService over a table (and the ingest's counters), and its client.
 find_package(gRPC CONFIG REQUIRED)
 add_library(rpl_replay_service replay_service.cc)
-target_link_libraries(rpl_replay_service PUBLIC rpl_replay rpl_replay_dds rpl_proto gRPC::grpc++
+target_link_libraries(rpl_replay_service PUBLIC rpl_replay rpl_replay_dds rpl_proto rpl_tls gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection)
 add_library(rpl_replay_client replay_client.cc)
-target_link_libraries(rpl_replay_client PUBLIC rpl_common rpl_proto gRPC::grpc++ absl::status
+target_link_libraries(rpl_replay_client PUBLIC rpl_common rpl_tls rpl_proto gRPC::grpc++ absl::status
   absl::statusor absl::time)
 
 # Its Prometheus metrics, read from the table and the ingest at scrape time.

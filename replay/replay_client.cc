@@ -18,9 +18,10 @@ absl::StatusOr<std::unique_ptr<ReplayClient>> ReplayClient::Create(
   }
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(-1);  // batches may be large
-  auto channel =
-      grpc::CreateCustomChannel(options.server_address, grpc::InsecureChannelCredentials(), args);
-  return std::unique_ptr<ReplayClient>(new ReplayClient(std::move(channel), options));
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
+      MakeChannel(options.server_address, options.tls, args);
+  if (!channel.ok()) return channel.status();
+  return std::unique_ptr<ReplayClient>(new ReplayClient(*std::move(channel), options));
 }
 
 ReplayClient::ReplayClient(std::shared_ptr<grpc::Channel> channel, const ReplayClientOptions& o)

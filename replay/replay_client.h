@@ -14,6 +14,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "common/tls.h"
 #include "grpcpp/grpcpp.h"
 #include "rpl/v1/replay.grpc.pb.h"
 
@@ -35,11 +36,15 @@ struct ReplayClientOptions {
   std::string server_address;
   // Deadline of a GetInfo call. Default 5 s.
   absl::Duration rpc_timeout = absl::Seconds(5);
+  // Transport security (common/tls.h): with tls.enabled() the channel verifies the server
+  // against tls.ca and presents tls.client_cert (else tls.cert); otherwise plaintext.
+  TlsConfig tls = {};
 };
 
 class ReplayClient {
  public:
-  // Creates the channel (it connects lazily). InvalidArgument for an empty address.
+  // Creates the channel (it connects lazily). InvalidArgument for an empty address; a TLS file
+  // that is missing or bad: its error (naming the file).
   static absl::StatusOr<std::unique_ptr<ReplayClient>> Create(const ReplayClientOptions& options);
   ~ReplayClient();
 

@@ -53,6 +53,7 @@ struct ReplayConfig {
   double error_buffer = 0.0;
   std::string checkpoint_path;  // empty: no checkpoints
   double checkpoint_period_s = 300.0;
+  TlsConfig tls;  // the tls section (common/tls.h)
 
   int obs_size() const { return agent == "rl" ? 4 : 6; }
 };
@@ -86,7 +87,11 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   YamlSection ck = root.Section("checkpoint");
   ck.Read("path", &c.checkpoint_path);
   ck.Read("period_s", &c.checkpoint_period_s);
+  ReadTlsConfig(root.Section("tls"), path, &c.tls);
   if (absl::Status s = doc->Finish(); !s.ok()) return s;
+  if (absl::Status s = CheckTlsFiles(c.tls); !s.ok()) {
+    return absl::Status(s.code(), absl::StrCat(doc->file(), ": ", s.message()));
+  }
 
   if (c.listen_address.rfind(':') == std::string::npos) {
     return Bad(root, "listen_address", absl::StrCat("'", c.listen_address, "' is not host:port"));
@@ -156,7 +161,8 @@ int CheckConfig(const std::string& config_path) {
             << (c.metrics_address.empty() ? "(none)" : c.metrics_address) << ", DDS domain "
             << c.domain_id << " topic " << c.topic << ", agent " << c.agent << ", sequences "
             << c.sequence_length << ", max " << c.max_size << ", checkpoint "
-            << (c.checkpoint_path.empty() ? "(none)" : c.checkpoint_path) << std::endl;
+            << (c.checkpoint_path.empty() ? "(none)" : c.checkpoint_path) << ", "
+            << TlsSummary(c.tls) << std::endl;
   return 0;
 }
 
@@ -214,8 +220,9 @@ int Run(const std::string& config_path) {
   auto ingest = ExperienceIngest::Create(io, table->get());
   if (!ingest.ok()) return Fail(ingest.status());
 
-  auto server =
-      ReplayServer::Start(table->get(), ingest->get(), {.listen_address = c.listen_address});
+  if (c.tls.unset()) std::fprintf(stderr, "rpl-replay: warning: gRPC %s\n", TlsSummary(c.tls).c_str());
+  auto server = ReplayServer::Start(table->get(), ingest->get(),
+                                    {.listen_address = c.listen_address, .tls = c.tls});
   if (!server.ok()) {
     (*ingest)->Stop();
     return Fail(server.status());

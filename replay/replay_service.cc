@@ -168,6 +168,12 @@ absl::StatusOr<std::unique_ptr<ReplayServer>> ReplayServer::Start(
   }
   std::unique_ptr<ReplayServer> s(new ReplayServer());
   s->options_ = options;
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> creds =
+      MakeServerCredentials(options.tls);
+  if (!creds.ok()) {
+    return absl::Status(creds.status().code(),
+                        absl::StrCat("replay server: ", creds.status().message()));
+  }
   s->service_ = std::make_unique<ReplayServiceImpl>(table, ingest, options.poll_period);
 
   grpc::EnableDefaultHealthCheckService(true);
@@ -177,7 +183,7 @@ absl::StatusOr<std::unique_ptr<ReplayServer>> ReplayServer::Start(
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   // Batches are big (3072 transitions x 11 floats is 135 kB; allow much larger ones).
   builder.SetMaxSendMessageSize(-1);
-  builder.AddListeningPort(options.listen_address, grpc::InsecureServerCredentials(), &s->port_);
+  builder.AddListeningPort(options.listen_address, *creds, &s->port_);
   builder.RegisterService(s->service_.get());
   s->server_ = builder.BuildAndStart();
   if (s->server_ == nullptr || s->port_ == 0) {

@@ -15,6 +15,7 @@
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "common/tls.h"
 #include "grpcpp/grpcpp.h"
 #include "replay/dds_ingest.h"
 #include "replay/table.h"
@@ -76,6 +77,9 @@ struct ReplayServerOptions {
   absl::Duration poll_period = absl::Milliseconds(100);
   // How long Shutdown() waits for calls in progress before cancelling them. Default 2 s.
   absl::Duration shutdown_grace = absl::Seconds(2);
+  // Transport security (common/tls.h): with tls.enabled() the server presents tls.cert and
+  // requires a client certificate signed by tls.ca (the learner's); otherwise plaintext.
+  TlsConfig tls = {};
 };
 
 // A running replay server. Not copyable; Shutdown() (or the destructor) stops it.

@@ -49,7 +49,7 @@ endif()
 # The distributed system as processes: rpl-replay, rpl-learner, two rpl-actor processes of four
 # vehicles, a real Prometheus server (versions, per-vehicle accounting, per-vehicle MPG).
 rpl_test(fleet_integration_test SOURCES fleet_integration_test.cc
-  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings)
+  LIBS rpl_metrics rpl_tls nlohmann_json::nlohmann_json absl::strings)
 if(TARGET fleet_integration_test)
   add_dependencies(fleet_integration_test rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(fleet_integration_test PRIVATE
@@ -104,4 +104,15 @@ rpl_test(web_dashboard_test SOURCES web_dashboard_test.cc
 if(TARGET web_dashboard_test)
   add_dependencies(web_dashboard_test rpl rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(web_dashboard_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
+endif()
+
+# Transport security: mutual TLS to the PolicyService and the ReplayService with dev-mode
+# certificates, refusals (plaintext, another CA, another fleet, a vehicle outside the
+# certificate), PEM file errors, and `rpl certs`.
+rpl_test(tls_test SOURCES tls_test.cc
+  LIBS rpl_policy_client rpl_policy_service rpl_replay_service rpl_replay_client rpl_metrics
+  rpl_tls absl::strings)
+if(TARGET tls_test)
+  add_dependencies(tls_test rpl)
+  target_compile_definitions(tls_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()

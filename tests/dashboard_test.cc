@@ -213,6 +213,7 @@ TEST_F(DashboardTest, EveryQueryOfTheFleetDashboardReturnsSeries) {
   Child& learner = learner_;
   std::vector<std::unique_ptr<Child>>& actors = actors_;
   const std::string& policy_address = policy_address_;
+  const TlsConfig tls = ClientTls("operator");  // fleet-wide: any vehicle id
   auto prometheus = PrometheusServer::Start(targets, dir_ / "prometheus");
   ASSERT_NE(prometheus, nullptr);
 
@@ -220,7 +221,7 @@ TEST_F(DashboardTest, EveryQueryOfTheFleetDashboardReturnsSeries) {
   std::atomic<bool> stop_calls{false};
   std::thread caller([&] {
     auto client = actor::PolicyClient::Create(
-        {.server_address = policy_address, .vehicle_id = "dashboard-test"});
+        {.server_address = policy_address, .vehicle_id = "dashboard-test", .tls = tls});
     if (!client.ok()) return;
     while (!stop_calls.load()) {
       (void)(*client)->CheckForUpdate(0);

@@ -1,6 +1,7 @@
 // `rpl fleet up` as a user runs it: the whole system as processes on loopback, progress lines,
 // an orderly stop on SIGINT (Ctrl-C) that leaves no process behind, and clear errors for a bad
-// fleet config.
+// fleet config. The processes talk mutual TLS (the default) with certificates under OUT/certs.
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -74,6 +75,24 @@ TEST_F(FleetUpTest, RunsTheSystemPrintsProgressAndStopsEveryProcessOnSigint) {
   for (const auto& a : info["actors"]) endpoints.push_back(a["metrics"]);
   ASSERT_EQ(endpoints.size(), 4u);
   for (const std::string& e : endpoints) EXPECT_TRUE(HttpGet(e, "/metrics").ok()) << e;
+
+  // The gRPC links run mutual TLS with the fleet's dev-mode certificates: the operator pair
+  // fleet.json names passes the health check of both servers, a plaintext probe does not.
+  ASSERT_TRUE(info.contains("tls")) << info.dump();
+  EXPECT_EQ(info["tls"]["fleet"], "local");
+  for (const std::string server : {info["replay"]["address"], info["learner"]["address"]}) {
+    const std::string tls_probe =
+        absl::StrCat(RPL_CLI, " health --grpc ", server, " --tls-ca ",
+                     std::string(info["tls"]["ca"]), " --tls-cert ",
+                     std::string(info["tls"]["cert"]), " --tls-key ",
+                     std::string(info["tls"]["key"]), " >/dev/null 2>&1");
+    EXPECT_EQ(std::system(tls_probe.c_str()), 0) << tls_probe;
+    const std::string plain_probe =
+        absl::StrCat(RPL_CLI, " health --timeout 2 --grpc ", server, " >/dev/null 2>&1");
+    EXPECT_NE(std::system(plain_probe.c_str()), 0) << plain_probe;
+  }
+  EXPECT_NE(ReadFile((dir_ / "out" / "config" / "actor-a0.yaml").string()).find("actor-a0.crt"),
+            std::string::npos);
 
   fleet.Signal(SIGINT);
   EXPECT_EQ(fleet.Wait(absl::Seconds(120)), 0) << ReadFile((dir_ / "fleet.err").string());

@@ -2,7 +2,9 @@
 // that the fixture completes with the keys it sets itself (addresses on 127.0.0.1:0, this test's
 // DDS domain, the learner's replay address, the actors' policy address), in a temp directory
 // of the test's own, with a short CSV route. Every process is killed when the fixture ends
-// unless the test stopped it. Include after defining RPL_REPLAY, RPL_LEARNER and RPL_ACTOR.
+// unless the test stopped it. The processes talk mutual TLS, as `rpl fleet up` runs them:
+// SetUpFleet makes a dev-mode fleet CA and certificates (fleet "test") in DIR/certs; TlsYaml()
+// gives a config's tls section and ClientTls() a TlsConfig for in-test clients. Include after defining RPL_REPLAY, RPL_LEARNER and RPL_ACTOR.
 #ifndef RPL_TESTS_LOCAL_FLEET_UTIL_H_
 #define RPL_TESTS_LOCAL_FLEET_UTIL_H_
 
@@ -15,6 +17,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/dev_certs.h"
 #include "gtest/gtest.h"
 #include "tests/dds_test_util.h"
 #include "tests/process_util.h"
@@ -31,6 +34,11 @@ class LocalFleetTest : public ::testing::Test {
     std::filesystem::create_directories(dir_);
     dds_config_ = testing_dds::UseLoopbackDdsConfig(name);
     domain_ = testing_dds::DomainIdForCurrentTest(name);
+    DevCertsOptions certs;
+    certs.out_dir = certs_dir();
+    certs.fleet = kFleet;
+    certs.actor_ids = {"a0", "a1", "a2", "a3"};
+    ASSERT_TRUE(WriteDevCerts(certs).ok());
     std::ofstream route(route_path());
     route << "time_s,speed_mps\n";
     const double accel_end = 0.2 * route_s, cruise_end = 0.75 * route_s, stop = 0.95 * route_s;
@@ -48,7 +56,22 @@ class LocalFleetTest : public ::testing::Test {
     if (!HasFailure()) std::filesystem::remove_all(dir_);
   }
 
+  static constexpr char kFleet[] = "test";
   std::string route_path() const { return (dir_ / "route.csv").string(); }
+  std::string certs_dir() const { return (dir_ / "certs").string(); }
+  // A TlsConfig of the certificate pair `name` ("server", "learner", "operator", "actor-a0").
+  TlsConfig ClientTls(const std::string& name) const { return DevTlsConfig(certs_dir(), name); }
+  // A config's tls section presenting `name`'s pair (and `client`'s toward the replay).
+  std::string TlsYaml(const std::string& name, const std::string& client = "") const {
+    const TlsConfig t = ClientTls(name);
+    std::string y = absl::StrCat("tls:\n  ca: ", t.ca_file, "\n  cert: ", t.cert_file,
+                                 "\n  key: ", t.key_file, "\n");
+    if (!client.empty()) {
+      const TlsConfig c = ClientTls(client);
+      absl::StrAppend(&y, "  client_cert: ", c.cert_file, "\n  client_key: ", c.key_file, "\n");
+    }
+    return y;
+  }
   std::string Err(const std::string& name) const { return (dir_ / (name + ".err")).string(); }
   std::string Logs(const std::string& name) const { return testing_process::ReadFile(Err(name)); }
 
@@ -57,7 +80,7 @@ class LocalFleetTest : public ::testing::Test {
     const auto path = dir_ / "replay.yaml";
     std::ofstream(path) << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
                         << "dds:\n  domain_id: " << domain_ << "\nagent: rpl\n"
-                        << settings;
+                        << TlsYaml("server") << settings;
     replay_.Spawn({RPL_REPLAY, "--config", path.string()}, Err("replay"));
     replay_address_ = replay_.WaitForLine("listening on ", absl::Seconds(20));
     ASSERT_NE(replay_address_, "") << Logs("replay");
@@ -71,7 +94,8 @@ class LocalFleetTest : public ::testing::Test {
     std::ofstream(path) << "agent: rpl\nreplay_address: " << replay_address_ << "\n"
                         << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
                         << "out_dir: " << (dir_ / "learner").string() << "\n"
-                        << settings;
+                        << "fleet: " << kFleet << "\n"
+                        << TlsYaml("server", "learner") << settings;
     learner_.Spawn({RPL_LEARNER, "--config", path.string()}, Err("learner"));
     policy_address_ = learner_.WaitForLine("listening on ", absl::Seconds(30));
     ASSERT_NE(policy_address_, "") << Logs("learner");
@@ -87,7 +111,7 @@ class LocalFleetTest : public ::testing::Test {
                         << "\nagent: rpl\npolicy_address: " << policy_address_
                         << "\nmetrics_address: 127.0.0.1:0\ndds:\n  domain_id: " << domain_
                         << "\nroutes: [" << route_path() << "]\n"
-                        << settings;
+                        << TlsYaml("actor-" + id) << settings;
     actors_.push_back(std::make_unique<testing_process::Child>());
     actors_.back()->Spawn({RPL_ACTOR, "--config", path.string()}, Err("actor-" + id));
     const std::string m = actors_.back()->WaitForLine("metrics on ", absl::Seconds(30));

@@ -21,6 +21,17 @@ policy_address: 127.0.0.1:50051
 # The bound address is printed on stdout as "metrics on 127.0.0.1:PORT".
 metrics_address: 127.0.0.1:0
 
+# Transport security (docs/security.md, "Transport security"). Paths relative to this file's
+# directory. Without a tls section gRPC is plaintext and a warning is printed at start;
+# `tls: {insecure: true}` asks for plaintext deliberately. `rpl certs` makes dev-mode files.
+# tls:
+#   ca: certs/ca.crt        # the fleet CA certificate(s), PEM: verifies the peer
+#   cert: certs/actor-a0.crt   # this process's certificate, PEM (client certificate with the URI SAN
+#                           # spiffe://rpl/<fleet>/actor/<actor_id>)
+#   key: certs/actor-a0.key    # its private key, PEM (unencrypted; keep it 0600)
+#   server_name: rpl-learner  # the name the learner's certificate must carry, when it is not
+#                             # the host of policy_address
+
 dds:
   # DDS domain of the fleet, 0..230 (the replay service's domain).
   domain_id: 0

@@ -1,7 +1,9 @@
 # rpl fleet up --config deploy/config/fleet.yaml --actors 2 --vehicles-per-actor 4
 # The whole system on this machine. Each section is the config of one component (the keys of
 # deploy/config/replay.yaml, learner.yaml and actor.yaml); the fleet sets the addresses, ids,
-# DDS domain and agent itself (setting them here is an error). Unknown keys are rejected by the
+# DDS domain, agent and tls sections itself (setting them here is an error): by default mutual
+# TLS with dev-mode certificates made under OUT/certs (`rpl fleet up --fleet NAME` names the
+# fleet, default local; `--insecure`: plaintext; docs/security.md). Unknown keys are rejected by the
 # component that reads them, naming the generated file in OUT/config/.
 #
 # These settings are sized for a 2-core machine, after docs/results/rpl_small.yaml (small

@@ -15,6 +15,22 @@ listen_address: 127.0.0.1:0
 # The Prometheus endpoint (http://HOST:PORT/metrics), host:port; port 0 picks a free port,
 # printed as "metrics on 127.0.0.1:PORT".
 metrics_address: 127.0.0.1:0
+# Transport security (docs/security.md, "Transport security"). Paths relative to this file's
+# directory. Without a tls section gRPC is plaintext and a warning is printed at start;
+# `tls: {insecure: true}` asks for plaintext deliberately. `rpl certs` makes dev-mode files.
+# tls:
+#   ca: certs/ca.crt        # the fleet CA certificate(s), PEM: verifies the peer
+#   cert: certs/server.crt   # this process's certificate, PEM (the PolicyService's server certificate)
+#   key: certs/server.key    # its private key, PEM (unencrypted; keep it 0600)
+#   client_cert: certs/learner.crt  # presented to the replay service; default: cert
+#   client_key: certs/learner.key
+#   server_name: rpl-replay         # the name the replay's certificate must carry, when it is
+#                                   # not the host of replay_address
+# The fleet this learner serves; required with tls. Every PolicyService caller's certificate
+# must be of this fleet (spiffe://rpl/<fleet>/<role>/<id>), and an actor's certificate covers
+# only its own vehicle ids (<id>, <id>-*); other calls end with PERMISSION_DENIED.
+# fleet: depot-7
+
 # Holds checkpoint/ (restored on start when present) and policy_versions/ (the published
 # versions; numbering continues across restarts).
 out_dir: runs/learner

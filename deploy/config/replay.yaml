@@ -9,6 +9,15 @@ listen_address: 127.0.0.1:0
 # picks a free port; empty: none. The series are listed in replay/replay_metrics.h.
 metrics_address: 127.0.0.1:0
 
+# Transport security (docs/security.md, "Transport security"). Paths relative to this file's
+# directory. Without a tls section gRPC is plaintext and a warning is printed at start;
+# `tls: {insecure: true}` asks for plaintext deliberately. `rpl certs` makes dev-mode files.
+# tls:
+#   ca: certs/ca.crt        # the fleet CA certificate(s), PEM: verifies the peer
+#   cert: certs/server.crt   # this process's certificate, PEM (the ReplayService's server certificate); clients
+#                           # (the learner) must present a certificate of tls.ca
+#   key: certs/server.key    # its private key, PEM (unencrypted; keep it 0600)
+
 dds:
   # DDS domain of the fleet's experience stream, 0..230 (the actors' domain).
   domain_id: 0

@@ -1,0 +1,385 @@
+// Transport security of the gRPC endpoints over real gRPC on 127.0.0.1:0, with certificates
+// from the dev-mode generator (common/dev_certs.h): mutual TLS to the PolicyService and the
+// ReplayService, refusals of plaintext clients, of certificates of another CA, of another
+// fleet and of vehicles outside a certificate's identity (PERMISSION_DENIED, counted in the
+// policy API's metrics), the errors for missing and garbage PEM files, and `rpl certs` as a
+// user runs it.
+#include <sys/stat.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include "absl/strings/str_cat.h"
+#include "actor/policy_client.h"
+#include "common/dev_certs.h"
+#include "common/metrics.h"
+#include "common/tls.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "learner/policy_service.h"
+#include "learner/policy_store.h"
+#include "policy/mlp.h"
+#include "policy/weights.h"
+#include "prometheus/text_serializer.h"
+#include "replay/replay_client.h"
+#include "replay/replay_service.h"
+#include "replay/table.h"
+
+namespace rpl {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+learner::AgentPolicy SmallPolicy() {
+  learner::AgentPolicy p;
+  p.kind = policy::AgentKind::kRpl;
+  p.actor = *policy::Mlp::Create({policy::ObservationSize(p.kind), 8, policy::kHeadSize},
+                                 {.seed = 1});
+  return p;
+}
+
+std::string ReadAll(const fs::path& p) {
+  std::ifstream f(p);
+  return std::string(std::istreambuf_iterator<char>(f), {});
+}
+
+class TlsTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::path(::testing::TempDir()) / absl::StrCat("tls_", info->name(), "_", getpid());
+    fs::remove_all(dir_);
+    DevCertsOptions o;
+    o.out_dir = (dir_ / "alpha").string();
+    o.fleet = "alpha";
+    o.actor_ids = {"a0", "a1"};
+    ASSERT_TRUE(WriteDevCerts(o).ok());
+    // Same fleet name, another CA.
+    o.out_dir = (dir_ / "rogue").string();
+    ASSERT_TRUE(WriteDevCerts(o).ok());
+    // Fleet A's CA, fleet B's identity; and a certificate without an rpl identity.
+    ASSERT_TRUE(IssueClientCert(alpha(), "beta-a0", {"beta", "actor", "a0"}).ok());
+    ASSERT_TRUE(IssueClientCert(alpha(), "anonymous", {"", "", "anonymous"}).ok());
+
+    store_ = *learner::PolicyStore::Open({});
+    ASSERT_TRUE(store_->Publish(SmallPolicy()).ok());
+    auto server = learner::PolicyServer::Start(
+        store_.get(), {.listen_address = "127.0.0.1:0",
+                       .metrics_registry = &registry_,
+                       .tls = DevTlsConfig(alpha(), "server"),
+                       .fleet = "alpha"});
+    ASSERT_TRUE(server.ok()) << server.status();
+    server_ = *std::move(server);
+  }
+  void TearDown() override {
+    server_.reset();
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
+
+  std::string alpha() const { return (dir_ / "alpha").string(); }
+
+  absl::StatusOr<actor::FetchedPolicy> Fetch(const TlsConfig& tls, const std::string& vehicle) {
+    auto client = actor::PolicyClient::Create({.server_address = server_->address(),
+                                               .vehicle_id = vehicle,
+                                               .rpc_timeout = absl::Seconds(5),
+                                               .tls = tls});
+    if (!client.ok()) return client.status();
+    return (*client)->FetchLatest();
+  }
+
+  double Requests(const std::string& method, const std::string& code) {
+    auto samples = ParseMetrics(prometheus::TextSerializer().Serialize(registry_.Collect()));
+    return FindMetric(samples, "rpl_policy_api_requests_total",
+                      {{"method", method}, {"code", code}})
+        .value_or(0);
+  }
+
+  fs::path dir_;
+  prometheus::Registry registry_;
+  std::unique_ptr<learner::PolicyStore> store_;
+  std::unique_ptr<learner::PolicyServer> server_;
+};
+
+TEST_F(TlsTest, PolicyServiceRoundTripOverMutualTls) {
+  auto got = Fetch(DevTlsConfig(alpha(), "actor-a0"), "a0");
+  ASSERT_TRUE(got.ok()) << got.status();
+  EXPECT_EQ(got->version, 1u);
+  // A vehicle of the actor ("<actor_id>-v<i>") and the fleet-wide roles.
+  EXPECT_TRUE(Fetch(DevTlsConfig(alpha(), "actor-a0"), "a0-v3").ok());
+  EXPECT_TRUE(Fetch(DevTlsConfig(alpha(), "learner"), "anything").ok());
+  EXPECT_TRUE(Fetch(DevTlsConfig(alpha(), "operator"), "a1-v0").ok());
+  EXPECT_EQ(Requests("GetLatestPolicy", "OK"), 4);
+}
+
+TEST_F(TlsTest, WatchAndCheckForUpdateOverMutualTls) {
+  auto client = *actor::PolicyClient::Create({.server_address = server_->address(),
+                                              .vehicle_id = "a1",
+                                              .tls = DevTlsConfig(alpha(), "actor-a1")});
+  auto update = client->CheckForUpdate(0);
+  ASSERT_TRUE(update.ok()) << update.status();
+  EXPECT_EQ(*update, 1u);
+  uint64_t seen = 0;
+  absl::Status s = client->Watch(0, [&](absl::StatusOr<actor::FetchedPolicy> p) {
+    EXPECT_TRUE(p.ok()) << p.status();
+    if (p.ok()) seen = p->version;
+    return false;
+  });
+  EXPECT_TRUE(s.ok()) << s;
+  EXPECT_EQ(seen, 1u);
+}
+
+TEST_F(TlsTest, PlaintextClientAgainstTlsServerFails) {
+  TlsConfig plaintext;
+  plaintext.insecure = true;
+  auto got = Fetch(plaintext, "a0");
+  ASSERT_FALSE(got.ok());
+  EXPECT_TRUE(absl::IsUnavailable(got.status())) << got.status();
+}
+
+TEST_F(TlsTest, ClientWithoutCertificateIsRefused) {
+  // Verifies the server but presents nothing: the handshake fails.
+  TlsConfig tls = DevTlsConfig(alpha(), "actor-a0");
+  auto ca = ReadAll(tls.ca_file);
+  grpc::SslCredentialsOptions opts;
+  opts.pem_root_certs = ca;
+  auto channel = grpc::CreateChannel(server_->address(), grpc::SslCredentials(opts));
+  actor::PolicyClient client(channel, {.server_address = server_->address(), .vehicle_id = "a0"});
+  auto got = client.FetchLatest();
+  ASSERT_FALSE(got.ok());
+  EXPECT_TRUE(absl::IsUnavailable(got.status())) << got.status();
+}
+
+TEST_F(TlsTest, ClientCertificateOfAnotherCaIsRefused) {
+  // The rogue client trusts alpha's server (so that only the client side can fail) but
+  // presents a certificate of the rogue CA.
+  TlsConfig tls = DevTlsConfig((dir_ / "rogue").string(), "actor-a0");
+  tls.ca_file = DevTlsConfig(alpha(), "server").ca_file;
+  auto got = Fetch(tls, "a0");
+  ASSERT_FALSE(got.ok());
+  EXPECT_TRUE(absl::IsUnavailable(got.status())) << got.status();
+  EXPECT_EQ(Requests("GetLatestPolicy", "OK"), 0);
+}
+
+TEST_F(TlsTest, ServerCertificateOfAnotherCaIsRefusedByTheClient) {
+  TlsConfig tls = DevTlsConfig(alpha(), "actor-a0");
+  tls.ca_file = DevTlsConfig((dir_ / "rogue").string(), "server").ca_file;
+  auto got = Fetch(tls, "a0");
+  ASSERT_FALSE(got.ok());
+  EXPECT_TRUE(absl::IsUnavailable(got.status())) << got.status();
+}
+
+TEST_F(TlsTest, CertificateOfAnotherFleetIsPermissionDenied) {
+  auto got = Fetch(DevTlsConfig(alpha(), "beta-a0"), "a0");
+  ASSERT_TRUE(absl::IsPermissionDenied(got.status())) << got.status();
+  EXPECT_THAT(got.status().message(), HasSubstr("fleet 'beta'"));
+  EXPECT_THAT(got.status().message(), HasSubstr("serves fleet 'alpha'"));
+  EXPECT_EQ(Requests("GetLatestPolicy", "PERMISSION_DENIED"), 1);
+}
+
+TEST_F(TlsTest, CertificateWithoutIdentityIsPermissionDenied) {
+  auto got = Fetch(DevTlsConfig(alpha(), "anonymous"), "a0");
+  ASSERT_TRUE(absl::IsPermissionDenied(got.status())) << got.status();
+  EXPECT_THAT(got.status().message(), HasSubstr("carries no rpl identity"));
+}
+
+TEST_F(TlsTest, VehicleOutsideTheCertificatesIdentityIsPermissionDenied) {
+  const TlsConfig a0 = DevTlsConfig(alpha(), "actor-a0");
+  for (const std::string vehicle : {"a1", "a1-v0", "a00", "a0x-v1", "v0-a0"}) {
+    auto got = Fetch(a0, vehicle);
+    ASSERT_TRUE(absl::IsPermissionDenied(got.status())) << vehicle << ": " << got.status();
+    EXPECT_THAT(got.status().message(), HasSubstr("is not covered by the client certificate"));
+  }
+  // Every method with a vehicle id is scoped, the stream too.
+  auto client = *actor::PolicyClient::Create(
+      {.server_address = server_->address(), .vehicle_id = "a1-v0", .tls = a0});
+  EXPECT_TRUE(absl::IsPermissionDenied(client->CheckForUpdate(0).status()));
+  EXPECT_TRUE(absl::IsPermissionDenied(client->Fetch(1).status()));
+  absl::Status watch = client->Watch(0, [](auto) { return false; });
+  EXPECT_TRUE(absl::IsPermissionDenied(watch)) << watch;
+  EXPECT_EQ(Requests("GetLatestPolicy", "PERMISSION_DENIED"), 5);
+  EXPECT_EQ(Requests("CheckForUpdate", "PERMISSION_DENIED"), 1);
+  EXPECT_EQ(Requests("GetPolicy", "PERMISSION_DENIED"), 1);
+  EXPECT_EQ(Requests("WatchPolicies", "PERMISSION_DENIED"), 1);
+}
+
+TEST_F(TlsTest, ReplayServiceRoundTripOverMutualTls) {
+  replay::TableOptions topt;
+  topt.max_size = 100;
+  topt.spec = {4, 3};
+  auto table = replay::Table::Create(topt);
+  ASSERT_TRUE(table.ok()) << table.status();
+  auto server = replay::ReplayServer::Start(
+      table->get(), nullptr,
+      {.listen_address = "127.0.0.1:0", .tls = DevTlsConfig(alpha(), "server")});
+  ASSERT_TRUE(server.ok()) << server.status();
+
+  TlsConfig learner = DevTlsConfig(alpha(), "server");  // as learner.yaml: the server pair
+  learner.client_cert_file = DevTlsConfig(alpha(), "learner").cert_file;
+  learner.client_key_file = DevTlsConfig(alpha(), "learner").key_file;
+  auto client = replay::ReplayClient::Create(
+      {.server_address = (*server)->address(), .tls = learner});
+  ASSERT_TRUE(client.ok()) << client.status();
+  auto info = (*client)->GetInfo();
+  ASSERT_TRUE(info.ok()) << info.status();
+
+  TlsConfig plaintext;
+  plaintext.insecure = true;
+  auto plain = replay::ReplayClient::Create(
+      {.server_address = (*server)->address(), .rpc_timeout = absl::Seconds(3),
+       .tls = plaintext});
+  ASSERT_TRUE(plain.ok());
+  EXPECT_TRUE(absl::IsUnavailable((*plain)->GetInfo().status()));
+
+  TlsConfig rogue = DevTlsConfig((dir_ / "rogue").string(), "learner");
+  rogue.ca_file = learner.ca_file;
+  auto other = replay::ReplayClient::Create(
+      {.server_address = (*server)->address(), .rpc_timeout = absl::Seconds(3), .tls = rogue});
+  ASSERT_TRUE(other.ok());
+  EXPECT_TRUE(absl::IsUnavailable((*other)->GetInfo().status()));
+}
+
+TEST_F(TlsTest, MissingAndGarbagePemFilesNameTheFile) {
+  const TlsConfig good = DevTlsConfig(alpha(), "actor-a0");
+  const std::string missing = (dir_ / "nope.crt").string();
+  auto m = LoadTlsMaterial(good.ca_file, missing, good.key_file);
+  ASSERT_TRUE(absl::IsNotFound(m.status())) << m.status();
+  EXPECT_THAT(m.status().message(), HasSubstr(missing));
+  EXPECT_THAT(m.status().message(), HasSubstr("no such file"));
+
+  const fs::path garbage = dir_ / "garbage.pem";
+  std::ofstream(garbage) << "this is not PEM\n";
+  m = LoadTlsMaterial(garbage.string(), good.cert_file, good.key_file);
+  ASSERT_TRUE(absl::IsInvalidArgument(m.status())) << m.status();
+  EXPECT_THAT(m.status().message(), HasSubstr(garbage.string()));
+  EXPECT_THAT(m.status().message(), HasSubstr("not a PEM certificate"));
+
+  m = LoadTlsMaterial(good.ca_file, good.cert_file, garbage.string());
+  ASSERT_TRUE(absl::IsInvalidArgument(m.status())) << m.status();
+  EXPECT_THAT(m.status().message(), HasSubstr("not a PEM private key"));
+
+  const fs::path empty = dir_ / "empty.pem";
+  std::ofstream(empty).flush();
+  m = LoadTlsMaterial(empty.string(), good.cert_file, good.key_file);
+  EXPECT_THAT(m.status().message(), HasSubstr("is empty"));
+
+  // A key of another certificate.
+  m = LoadTlsMaterial(good.ca_file, good.cert_file, DevTlsConfig(alpha(), "actor-a1").key_file);
+  ASSERT_TRUE(absl::IsInvalidArgument(m.status())) << m.status();
+  EXPECT_THAT(m.status().message(), HasSubstr("does not belong to the certificate"));
+
+  // The servers and clients report the same errors.
+  TlsConfig bad = DevTlsConfig(alpha(), "server");
+  bad.cert_file = missing;
+  auto server = learner::PolicyServer::Start(
+      store_.get(), {.listen_address = "127.0.0.1:0", .tls = bad, .fleet = "alpha"});
+  ASSERT_FALSE(server.ok());
+  EXPECT_THAT(server.status().message(), HasSubstr(missing));
+  auto client = actor::PolicyClient::Create(
+      {.server_address = server_->address(), .vehicle_id = "a0", .tls = bad});
+  ASSERT_FALSE(client.ok());
+  EXPECT_THAT(client.status().message(), HasSubstr(missing));
+  // TLS without a fleet at the policy server.
+  server = learner::PolicyServer::Start(
+      store_.get(), {.listen_address = "127.0.0.1:0", .tls = DevTlsConfig(alpha(), "server")});
+  EXPECT_TRUE(absl::IsInvalidArgument(server.status())) << server.status();
+}
+
+TEST(TlsConfigTest, YamlSectionResolvesPathsAgainstTheConfigFile) {
+  auto doc = YamlDocument::LoadString(
+      "tls:\n  ca: certs/ca.crt\n  cert: /abs/server.crt\n  key: server.key\n", "/etc/rpl/x.yaml");
+  ASSERT_TRUE(doc.ok());
+  TlsConfig c;
+  ReadTlsConfig(doc->root().Section("tls"), "/etc/rpl/x.yaml", &c);
+  ASSERT_TRUE(doc->Finish().ok());
+  EXPECT_EQ(c.ca_file, "/etc/rpl/certs/ca.crt");
+  EXPECT_EQ(c.cert_file, "/abs/server.crt");
+  EXPECT_EQ(c.key_file, "/etc/rpl/server.key");
+  EXPECT_TRUE(c.enabled());
+  EXPECT_TRUE(c.Validate().ok());
+
+  TlsConfig both = c;
+  both.insecure = true;
+  EXPECT_THAT(both.Validate().message(), HasSubstr("tls.ca"));
+  TlsConfig no_key = c;
+  no_key.key_file.clear();
+  EXPECT_THAT(no_key.Validate().message(), HasSubstr("tls.key is required"));
+  EXPECT_TRUE(TlsConfig{}.Validate().ok());
+  EXPECT_TRUE(TlsConfig{}.unset());
+}
+
+TEST(TlsIdentityTest, ParsesOnlyWellFormedUris) {
+  auto id = ParseIdentityUri("spiffe://rpl/fleet-a/actor/truck.7");
+  ASSERT_TRUE(id.ok()) << id.status();
+  EXPECT_EQ(id->fleet, "fleet-a");
+  EXPECT_EQ(id->role, "actor");
+  EXPECT_EQ(id->id, "truck.7");
+  EXPECT_EQ(IdentityUri(*id), "spiffe://rpl/fleet-a/actor/truck.7");
+  for (const char* bad : {"spiffe://other/a/actor/x", "spiffe://rpl/a/actor", "spiffe://rpl//actor/x",
+                          "spiffe://rpl/a/actor/x/y", "spiffe://rpl/a b/actor/x"}) {
+    EXPECT_FALSE(ParseIdentityUri(bad).ok()) << bad;
+  }
+}
+
+TEST(RplCertsTest, WritesUsableFilesWithPrivateKeys) {
+  const fs::path dir = fs::path(::testing::TempDir()) / absl::StrCat("rpl_certs_", getpid());
+  fs::remove_all(dir);
+  const std::string cmd = absl::StrCat(RPL_CLI, " certs --out ", dir.string(),
+                                       " --fleet depot-7 --actors 2 --dns learner.example",
+                                       " --ip 10.1.2.3 2>&1");
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  for (const std::string name :
+       {"ca", "server", "learner", "operator", "actor-a0", "actor-a1"}) {
+    struct stat st;
+    ASSERT_EQ(stat((dir / (name + ".key")).c_str(), &st), 0) << name;
+    EXPECT_EQ(st.st_mode & 0777, 0600u) << name;
+    ASSERT_EQ(stat((dir / (name + ".crt")).c_str(), &st), 0) << name;
+    EXPECT_EQ(st.st_mode & 0777, 0644u) << name;
+    if (name != "ca") {
+      auto m = LoadTlsMaterial((dir / "ca.crt").string(), (dir / (name + ".crt")).string(),
+                               (dir / (name + ".key")).string());
+      EXPECT_TRUE(m.ok()) << name << ": " << m.status();
+    }
+  }
+  EXPECT_FALSE(fs::exists(dir / "actor-a2.crt"));
+  // The CA is not replaced without --force.
+  const std::string ca = ReadAll(dir / "ca.crt");
+  EXPECT_NE(std::system(cmd.c_str()), 0);
+  EXPECT_EQ(ReadAll(dir / "ca.crt"), ca);
+  ASSERT_EQ(std::system((cmd.substr(0, cmd.size() - 5) + " --force 2>&1").c_str()), 0);
+  EXPECT_NE(ReadAll(dir / "ca.crt"), ca);
+
+  // The files serve: a policy server of fleet depot-7 on the extra IP's fallback 127.0.0.1.
+  auto store = *learner::PolicyStore::Open({});
+  ASSERT_TRUE(store->Publish(SmallPolicy()).ok());
+  auto server = learner::PolicyServer::Start(
+      store.get(), {.listen_address = "127.0.0.1:0",
+                    .tls = DevTlsConfig(dir.string(), "server"),
+                    .fleet = "depot-7"});
+  ASSERT_TRUE(server.ok()) << server.status();
+  auto client = actor::PolicyClient::Create({.server_address = (*server)->address(),
+                                             .vehicle_id = "a1-v0",
+                                             .tls = DevTlsConfig(dir.string(), "actor-a1")});
+  ASSERT_TRUE(client.ok());
+  auto got = (*client)->FetchLatest();
+  EXPECT_TRUE(got.ok()) << got.status();
+  // "localhost" is in the server certificate too.
+  auto by_name = actor::PolicyClient::Create(
+      {.server_address = absl::StrCat("localhost:", (*server)->port()),
+       .vehicle_id = "a0",
+       .tls = DevTlsConfig(dir.string(), "actor-a0")});
+  EXPECT_TRUE((*by_name)->CheckForUpdate(0).ok());
+  fs::remove_all(dir);
+
+  // Bad arguments exit 2 with a message.
+  EXPECT_NE(std::system(absl::StrCat(RPL_CLI, " certs --out ", dir.string(),
+                                     " --fleet 'bad fleet' 2>/dev/null")
+                            .c_str()),
+            0);
+}
+
+}  // namespace
+}  // namespace rpl
