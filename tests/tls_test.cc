@@ -13,6 +13,7 @@
 #include <string>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
 #include "actor/policy_client.h"
 #include "common/dev_certs.h"
 #include "common/metrics.h"
@@ -203,6 +204,10 @@ TEST_F(TlsTest, VehicleOutsideTheCertificatesIdentityIsPermissionDenied) {
   EXPECT_EQ(Requests("GetLatestPolicy", "PERMISSION_DENIED"), 5);
   EXPECT_EQ(Requests("CheckForUpdate", "PERMISSION_DENIED"), 1);
   EXPECT_EQ(Requests("GetPolicy", "PERMISSION_DENIED"), 1);
+  // A stream is counted in its OnDone, which may run just after the client saw the status.
+  for (int i = 0; i < 200 && Requests("WatchPolicies", "PERMISSION_DENIED") < 1; ++i) {
+    absl::SleepFor(absl::Milliseconds(10));
+  }
   EXPECT_EQ(Requests("WatchPolicies", "PERMISSION_DENIED"), 1);
 }
 
