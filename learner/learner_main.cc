@@ -34,7 +34,8 @@ int CheckConfig(const std::string& config_path) {
   }
   std::cout << "config ok: replay " << config->replay_address << ", listen "
             << config->listen_address << ", metrics " << config->metrics_address << ", out_dir "
-            << config->out_dir << std::endl;
+            << config->out_dir << ", gRPC " << rpl::TlsSummary(config->tls)
+            << (config->fleet.empty() ? "" : ", fleet " + config->fleet) << std::endl;
   return 0;
 }
 

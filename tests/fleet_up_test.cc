@@ -127,6 +127,17 @@ TEST_F(FleetUpTest, ABadFleetConfigIsAClearErrorAndStartsNothing) {
   EXPECT_NE(ReadFile((dir_ / "typo.err").string()).find("fleet.yaml:1: agnet: unknown key"),
             std::string::npos)
       << ReadFile((dir_ / "typo.err").string());
+
+  // The fleet writes the tls sections itself.
+  std::ofstream(config, std::ios::trunc) << "actor:\n  tls:\n    insecure: true\n";
+  Child tls;
+  tls.Spawn({RPL_CLI, "fleet", "up", "--config", config.string(), "--out",
+             (dir_ / "out").string()},
+            (dir_ / "tls.err").string());
+  EXPECT_EQ(tls.Wait(absl::Seconds(20)), 2);
+  EXPECT_NE(ReadFile((dir_ / "tls.err").string()).find("fleet.yaml:2: actor.tls: is set by the fleet"),
+            std::string::npos)
+      << ReadFile((dir_ / "tls.err").string());
 }
 
 TEST_F(FleetUpTest, AComponentThatCannotStartStopsTheFleetNamingIt) {
