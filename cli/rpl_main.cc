@@ -433,9 +433,11 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
 
 // Downloads the latest (or a given) version and writes it as a policy file.
 int RunFetchPolicy(const std::string& server, const std::string& vehicle, const std::string& out,
-                   uint64_t version, double timeout_s, bool as_json) {
-  auto client = actor::PolicyClient::Create(
-      {.server_address = server, .vehicle_id = vehicle, .rpc_timeout = absl::Seconds(timeout_s)});
+                   uint64_t version, double timeout_s, const TlsConfig& tls, bool as_json) {
+  auto client = actor::PolicyClient::Create({.server_address = server,
+                                             .vehicle_id = vehicle,
+                                             .rpc_timeout = absl::Seconds(timeout_s),
+                                             .tls = tls});
   if (!client.ok()) return Fail(client.status());
   auto got = version > 0 ? (*client)->Fetch(version) : (*client)->FetchLatest();
   if (!got.ok()) return Fail(got.status());
@@ -727,6 +729,11 @@ int main(int argc, char** argv) {
   fetch->add_option("--timeout", fetch_timeout_s, "Seconds per call")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  TlsConfig fetch_tls;
+  fetch->add_option("--tls-ca", fetch_tls.ca_file, "Over TLS: the fleet CA certificate (PEM)");
+  fetch->add_option("--tls-cert", fetch_tls.cert_file,
+                    "Over TLS: a client certificate of the fleet covering --vehicle (PEM)");
+  fetch->add_option("--tls-key", fetch_tls.key_file, "Over TLS: its key (PEM)");
   fetch->add_flag("--json", as_json, "Print JSON");
 
   // rpl report
@@ -918,7 +925,7 @@ int main(int argc, char** argv) {
   }
   if (fetch->parsed()) {
     return RunFetchPolicy(fetch_server, vehicle, fetch_out, fetch_version, fetch_timeout_s,
-                          as_json);
+                          fetch_tls, as_json);
   }
   return 2;
 }

@@ -377,6 +377,19 @@ TEST(RplCertsTest, WritesUsableFilesWithPrivateKeys) {
        .vehicle_id = "a0",
        .tls = DevTlsConfig(dir.string(), "actor-a0")});
   EXPECT_TRUE((*by_name)->CheckForUpdate(0).ok());
+  // `rpl fetch-policy` over TLS: its own vehicle, and one outside the certificate.
+  const TlsConfig a1 = DevTlsConfig(dir.string(), "actor-a1");
+  auto fetch = [&](const std::string& vehicle) {
+    return std::system(absl::StrCat(RPL_CLI, " fetch-policy --server ", (*server)->address(),
+                                    " --vehicle ", vehicle, " --out ",
+                                    (dir / "fetched.rplw").string(), " --tls-ca ", a1.ca_file,
+                                    " --tls-cert ", a1.cert_file, " --tls-key ", a1.key_file,
+                                    " >/dev/null 2>&1")
+                           .c_str());
+  };
+  EXPECT_EQ(fetch("a1-v2"), 0);
+  EXPECT_TRUE(fs::exists(dir / "fetched.rplw"));
+  EXPECT_NE(fetch("a0-v2"), 0);
   fs::remove_all(dir);
 
   // Bad arguments exit 2 with a message.
