@@ -423,6 +423,17 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
     return absl::UnavailableError(absl::StrCat(root.Where("actor_id"), ": ", id.status().message()));
   }
   c.actor_id = *std::move(id);
+  if (c.tls.enabled()) {
+    // An actor certificate of another actor id would have every policy call refused.
+    auto m = LoadTlsMaterial(c.tls.ca_file, c.tls.cert_file, c.tls.key_file);
+    auto ident = m.ok() ? CertificateIdentity(m->cert_pem) : m.status();
+    if (ident.ok() && ident->role == "actor" && ident->id != c.actor_id) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          root.Section("tls").Where("cert"), ": ", c.tls.cert_file, " is the certificate of actor '",
+          ident->id, "' (", IdentityUri(*ident), "), this actor is '", c.actor_id,
+          "': the learner would refuse its vehicles"));
+    }
+  }
   if (auto p = FirstProblem(c)) {
     const std::string where = *p->section ? dds.Where(p->key) : root.Where(p->key);
     return absl::InvalidArgumentError(absl::StrCat(where, ": ", p->what));

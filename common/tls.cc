@@ -289,6 +289,17 @@ std::string IdentityUri(const PeerIdentity& id) {
   return absl::StrCat(kUriPrefix, id.fleet, "/", id.role, "/", id.id);
 }
 
+absl::StatusOr<PeerIdentity> CertificateIdentity(const std::string& cert_pem) {
+  BioPtr bio = MemBio(cert_pem);
+  X509Ptr cert(PEM_read_bio_X509(bio.get(), nullptr, nullptr, nullptr));
+  ERR_clear_error();
+  if (cert == nullptr) return absl::InvalidArgumentError("not a PEM certificate");
+  for (const std::string& u : UriSans(cert.get())) {
+    if (auto id = ParseIdentityUri(u); id.ok()) return *id;
+  }
+  return absl::NotFoundError("the certificate carries no spiffe://rpl/<fleet>/<role>/<id> URI");
+}
+
 absl::StatusOr<PeerIdentity> PeerIdentityOf(const grpc::AuthContext& auth) {
   if (!auth.IsPeerAuthenticated()) {
     return absl::PermissionDeniedError(

@@ -112,6 +112,10 @@ absl::StatusOr<PeerIdentity> ParseIdentityUri(const std::string& uri);
 // The URI of `identity`.
 std::string IdentityUri(const PeerIdentity& identity);
 
+// The rpl identity of the first certificate in `cert_pem` (its first URI SAN that parses);
+// NotFound when it has none, InvalidArgument when it is not a PEM certificate.
+absl::StatusOr<PeerIdentity> CertificateIdentity(const std::string& cert_pem);
+
 // The identity of the peer of a call, from its verified client certificate's URI SANs (the
 // first that parses). PermissionDenied saying why when the call has no authenticated peer
 // (plaintext) or the certificate carries no rpl identity.

@@ -113,6 +113,7 @@ rpl_test(tls_test SOURCES tls_test.cc
   LIBS rpl_policy_client rpl_policy_service rpl_replay_service rpl_replay_client rpl_metrics
   rpl_tls absl::strings)
 if(TARGET tls_test)
-  add_dependencies(tls_test rpl)
-  target_compile_definitions(tls_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
+  add_dependencies(tls_test rpl rpl-actor)
+  target_compile_definitions(tls_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
 endif()

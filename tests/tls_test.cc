@@ -293,6 +293,30 @@ TEST_F(TlsTest, MissingAndGarbagePemFilesNameTheFile) {
   EXPECT_TRUE(absl::IsInvalidArgument(server.status())) << server.status();
 }
 
+TEST_F(TlsTest, ActorConfigWithRelativePathsAndAMismatchedCertificate) {
+  // Paths relative to the config file's directory, wherever the process runs.
+  auto check = [&](const std::string& actor_id, const std::string& pair) {
+    const fs::path config = dir_ / "actor.yaml";
+    std::ofstream(config, std::ios::trunc)
+        << "actor_id: " << actor_id << "\npolicy_address: 127.0.0.1:1\ntls:\n  ca: alpha/ca.crt\n"
+        << "  cert: alpha/" << pair << ".crt\n  key: alpha/" << pair << ".key\n";
+    const fs::path out = dir_ / "check.out";
+    const int rc = std::system(absl::StrCat("cd / && ", RPL_ACTOR, " --config ", config.string(),
+                                            " --check-config >", out.string(), " 2>&1")
+                                   .c_str());
+    return std::make_pair(WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, ReadAll(out));
+  };
+  auto [ok_rc, ok_out] = check("a0", "actor-a0");
+  EXPECT_EQ(ok_rc, 0) << ok_out;
+  EXPECT_THAT(ok_out, HasSubstr("gRPC TLS (ca " + alpha()));
+  auto [bad_rc, bad_out] = check("a0", "actor-a1");
+  EXPECT_EQ(bad_rc, 2) << bad_out;
+  EXPECT_THAT(bad_out, HasSubstr("is the certificate of actor 'a1'"));
+  auto [missing_rc, missing_out] = check("a0", "actor-a7");
+  EXPECT_EQ(missing_rc, 2) << missing_out;
+  EXPECT_THAT(missing_out, HasSubstr(alpha() + "/actor-a7.crt: no such file"));
+}
+
 TEST(TlsConfigTest, YamlSectionResolvesPathsAgainstTheConfigFile) {
   auto doc = YamlDocument::LoadString(
       "tls:\n  ca: certs/ca.crt\n  cert: /abs/server.crt\n  key: server.key\n", "/etc/rpl/x.yaml");
