@@ -1,10 +1,12 @@
 // The fleet's processes for tests: rpl-replay, rpl-learner and rpl-actor started from configs
-// that the fixture completes with the keys it sets itself (addresses on 127.0.0.1:0, this test's
-// DDS domain, the learner's replay address, the actors' policy address), in a temp directory
-// of the test's own, with a short CSV route. Every process is killed when the fixture ends
-// unless the test stopped it. The processes talk mutual TLS, as `rpl fleet up` runs them:
-// SetUpFleet makes a dev-mode fleet CA and certificates (fleet "test") in DIR/certs; TlsYaml()
-// gives a config's tls section and ClientTls() a TlsConfig for in-test clients. Include after defining RPL_REPLAY, RPL_LEARNER and RPL_ACTOR.
+// that the fixture completes with the keys it sets itself (addresses on `host_`:0, 127.0.0.1
+// unless the test sets another, this test's DDS domain, the learner's replay address, the
+// actors' policy address), in a temp directory of the test's own, with a short CSV route. Every
+// process is killed when the fixture ends unless the test stopped it. The processes talk mutual
+// TLS, as `rpl fleet up` runs them: StartReplay makes a dev-mode fleet CA and certificates
+// (fleet "test", the server certificate also naming `host_`) in DIR/certs, StartActor issues
+// each actor's certificate; TlsYaml() gives a config's tls section and ClientTls() a TlsConfig
+// for in-test clients. Include after defining RPL_REPLAY, RPL_LEARNER and RPL_ACTOR.
 #ifndef RPL_TESTS_LOCAL_FLEET_UTIL_H_
 #define RPL_TESTS_LOCAL_FLEET_UTIL_H_
 
@@ -34,11 +36,6 @@ class LocalFleetTest : public ::testing::Test {
     std::filesystem::create_directories(dir_);
     dds_config_ = testing_dds::UseLoopbackDdsConfig(name);
     domain_ = testing_dds::DomainIdForCurrentTest(name);
-    DevCertsOptions certs;
-    certs.out_dir = certs_dir();
-    certs.fleet = kFleet;
-    certs.actor_ids = {"a0", "a1", "a2", "a3"};
-    ASSERT_TRUE(WriteDevCerts(certs).ok());
     std::ofstream route(route_path());
     route << "time_s,speed_mps\n";
     const double accel_end = 0.2 * route_s, cruise_end = 0.75 * route_s, stop = 0.95 * route_s;
@@ -59,6 +56,17 @@ class LocalFleetTest : public ::testing::Test {
   static constexpr char kFleet[] = "test";
   std::string route_path() const { return (dir_ / "route.csv").string(); }
   std::string certs_dir() const { return (dir_ / "certs").string(); }
+  // The fleet CA and the server, learner and operator certificates, once (the server
+  // certificate names `host_` too).
+  void EnsureCerts() {
+    if (std::filesystem::exists(dir_ / "certs" / "ca.key")) return;
+    DevCertsOptions certs;
+    certs.out_dir = certs_dir();
+    certs.fleet = kFleet;
+    if (host_ != "127.0.0.1") certs.ip_addresses = {host_};
+    absl::Status s = WriteDevCerts(certs);
+    ASSERT_TRUE(s.ok()) << s;
+  }
   // A TlsConfig of the certificate pair `name` ("server", "learner", "operator", "actor-a0").
   TlsConfig ClientTls(const std::string& name) const { return DevTlsConfig(certs_dir(), name); }
   // A config's tls section presenting `name`'s pair (and `client`'s toward the replay).
@@ -77,8 +85,10 @@ class LocalFleetTest : public ::testing::Test {
 
   // rpl-replay with `settings` (YAML keys besides addresses, domain and agent).
   void StartReplay(const std::string& settings) {
+    EnsureCerts();
     const auto path = dir_ / "replay.yaml";
-    std::ofstream(path) << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
+    std::ofstream(path) << "listen_address: " << host_ << ":0\nmetrics_address: " << host_
+                        << ":0\n"
                         << "dds:\n  domain_id: " << domain_ << "\nagent: rpl\n"
                         << TlsYaml("server") << settings;
     replay_.Spawn({RPL_REPLAY, "--config", path.string()}, Err("replay"));
@@ -89,37 +99,57 @@ class LocalFleetTest : public ::testing::Test {
   }
 
   // rpl-learner sampling the replay, with `settings` (besides addresses, out_dir and agent).
-  void StartLearner(const std::string& settings) {
-    const auto path = dir_ / "learner.yaml";
+  // `listen_address` empty: `host_`:0. `log` names the stderr file (Logs(log)); a restart
+  // passes the first run's policy_address_ and another log name.
+  void StartLearner(const std::string& settings, const std::string& listen_address = "",
+                    const std::string& log = "learner") {
+    const auto path = dir_ / (log + ".yaml");
     std::ofstream(path) << "agent: rpl\nreplay_address: " << replay_address_ << "\n"
-                        << "listen_address: 127.0.0.1:0\nmetrics_address: 127.0.0.1:0\n"
+                        << "listen_address: "
+                        << (listen_address.empty() ? host_ + ":0" : listen_address)
+                        << "\nmetrics_address: " << host_ << ":0\n"
                         << "out_dir: " << (dir_ / "learner").string() << "\n"
                         << "fleet: " << kFleet << "\n"
                         << TlsYaml("server", "learner") << settings;
-    learner_.Spawn({RPL_LEARNER, "--config", path.string()}, Err("learner"));
+    learner_.Spawn({RPL_LEARNER, "--config", path.string()}, Err(log));
     policy_address_ = learner_.WaitForLine("listening on ", absl::Seconds(30));
-    ASSERT_NE(policy_address_, "") << Logs("learner");
+    ASSERT_NE(policy_address_, "") << Logs(log);
     learner_metrics_ = learner_.WaitForLine("metrics on ", absl::Seconds(5));
-    ASSERT_NE(learner_metrics_, "") << Logs("learner");
+    ASSERT_NE(learner_metrics_, "") << Logs(log);
   }
 
   // rpl-actor `id` with `vehicles` trucks on the route, watching the learner, with `settings`
-  // (besides id, vehicles, addresses, domain, agent and routes).
-  void StartActor(const std::string& id, int vehicles, const std::string& settings) {
+  // (besides id, vehicles, addresses, domain, agent and routes). `launcher`: words put before
+  // the binary (e.g. `ip netns exec NS env CYCLONEDDS_URI=FILE`); `metrics_host`: the host
+  // of its metrics address (empty: `host_`).
+  void StartActor(const std::string& id, int vehicles, const std::string& settings,
+                  const std::vector<std::string>& launcher = {},
+                  const std::string& metrics_host = "") {
+    EnsureCerts();
+    if (!std::filesystem::exists(dir_ / "certs" / ("actor-" + id + ".crt"))) {
+      absl::Status s = IssueClientCert(certs_dir(), "actor-" + id, {kFleet, "actor", id});
+      ASSERT_TRUE(s.ok()) << s;
+    }
     const auto path = dir_ / ("actor-" + id + ".yaml");
     std::ofstream(path) << "actor_id: " << id << "\nvehicles: " << vehicles
                         << "\nagent: rpl\npolicy_address: " << policy_address_
-                        << "\nmetrics_address: 127.0.0.1:0\ndds:\n  domain_id: " << domain_
+                        << "\nmetrics_address: " << (metrics_host.empty() ? host_ : metrics_host)
+                        << ":0\ndds:\n  domain_id: " << domain_
                         << "\nroutes: [" << route_path() << "]\n"
                         << TlsYaml("actor-" + id) << settings;
+    std::vector<std::string> args = launcher;
+    for (const std::string& a : {std::string(RPL_ACTOR), std::string("--config"), path.string()}) {
+      args.push_back(a);
+    }
     actors_.push_back(std::make_unique<testing_process::Child>());
-    actors_.back()->Spawn({RPL_ACTOR, "--config", path.string()}, Err("actor-" + id));
+    actors_.back()->Spawn(args, Err("actor-" + id));
     const std::string m = actors_.back()->WaitForLine("metrics on ", absl::Seconds(30));
     ASSERT_NE(m, "") << Logs("actor-" + id);
     actor_metrics_.push_back(m);
   }
 
   std::filesystem::path dir_;
+  std::string host_ = "127.0.0.1";  // the address the processes bind (port 0)
   std::string dds_config_;
   int domain_ = 0;
   testing_process::Child replay_, learner_;
