@@ -301,7 +301,8 @@ class PolicyWatcher {
   absl::Status Start() {
     auto client = PolicyClient::Create({.server_address = config_.policy_address,
                                         .vehicle_id = config_.actor_id,
-                                        .trust = trust_});
+                                        .trust = trust_,
+                                        .tls = config_.tls});
     if (!client.ok()) return client.status();
     client_ = *std::move(client);
     thread_ = std::thread([this] { Run(); });
@@ -521,7 +522,11 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
   root.Read("realtime_factor", &c.realtime_factor);
   root.Read("seed", &c.seed);
   fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
+  ReadTlsConfig(root.Section("tls"), path, &c.tls);
   if (absl::Status s = doc->Finish(); !s.ok()) return s;
+  if (absl::Status s = CheckTlsFiles(c.tls); !s.ok()) {
+    return absl::Status(s.code(), absl::StrCat(doc->file(), ": ", s.message()));
+  }
 
   auto kind = policy::ParseAgentKind(agent);
   if (!kind.ok()) {
@@ -542,6 +547,17 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
     return absl::UnavailableError(absl::StrCat(root.Where("actor_id"), ": ", id.status().message()));
   }
   c.actor_id = *std::move(id);
+  if (c.tls.enabled()) {
+    // An actor certificate of another actor id would have every policy call refused.
+    auto m = LoadTlsMaterial(c.tls.ca_file, c.tls.cert_file, c.tls.key_file);
+    auto ident = m.ok() ? CertificateIdentity(m->cert_pem) : m.status();
+    if (ident.ok() && ident->role == "actor" && ident->id != c.actor_id) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          root.Section("tls").Where("cert"), ": ", c.tls.cert_file, " is the certificate of actor '",
+          ident->id, "' (", IdentityUri(*ident), "), this actor is '", c.actor_id,
+          "': the learner would refuse its vehicles"));
+    }
+  }
   if (auto p = FirstProblem(c)) {
     const std::string section = p->section;
     const std::string where = section == "dds"      ? dds.Where(p->key)
@@ -575,7 +591,8 @@ std::string ActorConfigSummary(const ActorConfig& c) {
       c.policy_public_keys.size(), c.requires_signed() ? " (signed only)" : "",
       ", safety residual <= ", c.safety.max_residual_torque_nm, " Nm, torque ",
       c.safety.min_torque_nm, "..", c.safety.max_torque_nm, " Nm, max policy age ",
-      c.safety.max_policy_age_s > 0 ? absl::StrCat(c.safety.max_policy_age_s, " s") : "none");
+      c.safety.max_policy_age_s > 0 ? absl::StrCat(c.safety.max_policy_age_s, " s") : "none",
+      c.policy_address.empty() ? "" : absl::StrCat(", gRPC ", TlsSummary(c.tls)));
 }
 
 absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,

@@ -39,6 +39,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "actor/safety_envelope.h"
+#include "common/tls.h"
 #include "fleet_sim/config.h"
 #include "policy/controller.h"
 
@@ -65,6 +66,9 @@ struct ActorConfig {
   std::optional<bool> require_signed;
   // The envelope every command is held in, and the policy age limit (actor/safety_envelope.h).
   SafetyConfig safety;
+  // Transport security toward the PolicyService (common/tls.h): tls.cert is this actor's client
+  // certificate, spiffe://rpl/<fleet>/actor/<actor_id>. Default: plaintext (with a warning).
+  TlsConfig tls = {};
   // Where the Prometheus endpoint listens, "host:port" (port 0: a free port). Default
   // 127.0.0.1:0.
   std::string metrics_address = "127.0.0.1:0";

@@ -62,6 +62,7 @@ struct ReplayConfig {
   int segment_mb = 64;
   int max_held_chunks = 256;
   double hold_timeout_s = 10.0;
+  TlsConfig tls;  // the tls section (common/tls.h)
 
   int obs_size() const { return agent == "rl" ? 4 : 6; }
 };
@@ -102,7 +103,11 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   du.Read("fsync", &c.fsync);
   du.Read("fsync_interval_ms", &c.fsync_interval_ms);
   du.Read("segment_mb", &c.segment_mb);
+  ReadTlsConfig(root.Section("tls"), path, &c.tls);
   if (absl::Status s = doc->Finish(); !s.ok()) return s;
+  if (absl::Status s = CheckTlsFiles(c.tls); !s.ok()) {
+    return absl::Status(s.code(), absl::StrCat(doc->file(), ": ", s.message()));
+  }
 
   if (c.listen_address.rfind(':') == std::string::npos) {
     return Bad(root, "listen_address", absl::StrCat("'", c.listen_address, "' is not host:port"));
@@ -190,7 +195,7 @@ int CheckConfig(const std::string& config_path) {
             << (c.checkpoint_path.empty() ? "(none)" : c.checkpoint_path) << ", durability "
             << (c.durability_dir.empty() ? "(none)"
                                          : absl::StrCat(c.durability_dir, " fsync ", c.fsync))
-            << std::endl;
+            << ", " << TlsSummary(c.tls) << std::endl;
   return 0;
 }
 
@@ -264,8 +269,9 @@ int Run(const std::string& config_path) {
   auto ingest = ExperienceIngest::Create(io, table->get());
   if (!ingest.ok()) return Fail(ingest.status());
 
-  auto server =
-      ReplayServer::Start(table->get(), ingest->get(), {.listen_address = c.listen_address});
+  if (c.tls.unset()) std::fprintf(stderr, "rpl-replay: warning: gRPC %s\n", TlsSummary(c.tls).c_str());
+  auto server = ReplayServer::Start(table->get(), ingest->get(),
+                                    {.listen_address = c.listen_address, .tls = c.tls});
   if (!server.ok()) {
     (*ingest)->Stop();
     return Fail(server.status());

@@ -49,7 +49,7 @@ endif()
 # The distributed system as processes: rpl-replay, rpl-learner, two rpl-actor processes of four
 # vehicles, a real Prometheus server (versions, per-vehicle accounting, per-vehicle MPG).
 rpl_test(fleet_integration_test SOURCES fleet_integration_test.cc
-  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings)
+  LIBS rpl_metrics rpl_tls nlohmann_json::nlohmann_json absl::strings)
 if(TARGET fleet_integration_test)
   add_dependencies(fleet_integration_test rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(fleet_integration_test PRIVATE
@@ -106,6 +106,18 @@ if(TARGET web_dashboard_test)
   target_compile_definitions(web_dashboard_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
 
+# Transport security: mutual TLS to the PolicyService and the ReplayService with dev-mode
+# certificates, refusals (plaintext, another CA, another fleet, a vehicle outside the
+# certificate), PEM file errors, and `rpl certs`.
+rpl_test(tls_test SOURCES tls_test.cc
+  LIBS rpl_policy_client rpl_policy_service rpl_replay_service rpl_replay_client rpl_metrics
+  rpl_tls absl::strings)
+if(TARGET tls_test)
+  add_dependencies(tls_test rpl rpl-actor)
+  target_compile_definitions(tls_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
+
 # Fault injection (label `fault`: `ctest -L fault`). rpl-learner killed with SIGKILL mid-run and
 # restarted on its out_dir and port: versions stay monotonic, vehicles keep driving, recovery.
 rpl_test(fault_learner_crash_test SOURCES fault_learner_crash_test.cc
@@ -121,7 +133,7 @@ endif()
 # off for 60 s and healed; per-vehicle accounting of the replay against what it published.
 # Needs root and iproute2 (skips otherwise).
 rpl_test(fault_partition_test SOURCES fault_partition_test.cc
-  LIBS rpl_metrics absl::strings absl::str_format LABELS fault)
+  LIBS rpl_metrics rpl_tls absl::strings absl::str_format LABELS fault)
 if(TARGET fault_partition_test)
   add_dependencies(fault_partition_test rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(fault_partition_test PRIVATE

@@ -2,8 +2,11 @@
 // that the fixture completes with the keys it sets itself (addresses on `host_`:0, 127.0.0.1
 // unless the test sets another, this test's DDS domain, the learner's replay address, the
 // actors' policy address), in a temp directory of the test's own, with a short CSV route. Every
-// process is killed when the fixture ends unless the test stopped it. Include after defining
-// RPL_REPLAY, RPL_LEARNER and RPL_ACTOR.
+// process is killed when the fixture ends unless the test stopped it. The processes talk mutual
+// TLS, as `rpl fleet up` runs them: StartReplay makes a dev-mode fleet CA and certificates
+// (fleet "test", the server certificate also naming `host_`) in DIR/certs, StartActor issues
+// each actor's certificate; TlsYaml() gives a config's tls section and ClientTls() a TlsConfig
+// for in-test clients. Include after defining RPL_REPLAY, RPL_LEARNER and RPL_ACTOR.
 #ifndef RPL_TESTS_LOCAL_FLEET_UTIL_H_
 #define RPL_TESTS_LOCAL_FLEET_UTIL_H_
 
@@ -16,6 +19,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/dev_certs.h"
 #include "gtest/gtest.h"
 #include "tests/dds_test_util.h"
 #include "tests/process_util.h"
@@ -49,17 +53,44 @@ class LocalFleetTest : public ::testing::Test {
     if (!HasFailure()) std::filesystem::remove_all(dir_);
   }
 
+  static constexpr char kFleet[] = "test";
   std::string route_path() const { return (dir_ / "route.csv").string(); }
+  std::string certs_dir() const { return (dir_ / "certs").string(); }
+  // The fleet CA and the server, learner and operator certificates, once (the server
+  // certificate names `host_` too).
+  void EnsureCerts() {
+    if (std::filesystem::exists(dir_ / "certs" / "ca.key")) return;
+    DevCertsOptions certs;
+    certs.out_dir = certs_dir();
+    certs.fleet = kFleet;
+    if (host_ != "127.0.0.1") certs.ip_addresses = {host_};
+    absl::Status s = WriteDevCerts(certs);
+    ASSERT_TRUE(s.ok()) << s;
+  }
+  // A TlsConfig of the certificate pair `name` ("server", "learner", "operator", "actor-a0").
+  TlsConfig ClientTls(const std::string& name) const { return DevTlsConfig(certs_dir(), name); }
+  // A config's tls section presenting `name`'s pair (and `client`'s toward the replay).
+  std::string TlsYaml(const std::string& name, const std::string& client = "") const {
+    const TlsConfig t = ClientTls(name);
+    std::string y = absl::StrCat("tls:\n  ca: ", t.ca_file, "\n  cert: ", t.cert_file,
+                                 "\n  key: ", t.key_file, "\n");
+    if (!client.empty()) {
+      const TlsConfig c = ClientTls(client);
+      absl::StrAppend(&y, "  client_cert: ", c.cert_file, "\n  client_key: ", c.key_file, "\n");
+    }
+    return y;
+  }
   std::string Err(const std::string& name) const { return (dir_ / (name + ".err")).string(); }
   std::string Logs(const std::string& name) const { return testing_process::ReadFile(Err(name)); }
 
   // rpl-replay with `settings` (YAML keys besides addresses, domain and agent).
   void StartReplay(const std::string& settings) {
+    EnsureCerts();
     const auto path = dir_ / "replay.yaml";
     std::ofstream(path) << "listen_address: " << host_ << ":0\nmetrics_address: " << host_
                         << ":0\n"
                         << "dds:\n  domain_id: " << domain_ << "\nagent: rpl\n"
-                        << settings;
+                        << TlsYaml("server") << settings;
     replay_.Spawn({RPL_REPLAY, "--config", path.string()}, Err("replay"));
     replay_address_ = replay_.WaitForLine("listening on ", absl::Seconds(20));
     ASSERT_NE(replay_address_, "") << Logs("replay");
@@ -78,7 +109,8 @@ class LocalFleetTest : public ::testing::Test {
                         << (listen_address.empty() ? host_ + ":0" : listen_address)
                         << "\nmetrics_address: " << host_ << ":0\n"
                         << "out_dir: " << (dir_ / "learner").string() << "\n"
-                        << settings;
+                        << "fleet: " << kFleet << "\n"
+                        << TlsYaml("server", "learner") << settings;
     learner_.Spawn({RPL_LEARNER, "--config", path.string()}, Err(log));
     policy_address_ = learner_.WaitForLine("listening on ", absl::Seconds(30));
     ASSERT_NE(policy_address_, "") << Logs(log);
@@ -93,13 +125,18 @@ class LocalFleetTest : public ::testing::Test {
   void StartActor(const std::string& id, int vehicles, const std::string& settings,
                   const std::vector<std::string>& launcher = {},
                   const std::string& metrics_host = "") {
+    EnsureCerts();
+    if (!std::filesystem::exists(dir_ / "certs" / ("actor-" + id + ".crt"))) {
+      absl::Status s = IssueClientCert(certs_dir(), "actor-" + id, {kFleet, "actor", id});
+      ASSERT_TRUE(s.ok()) << s;
+    }
     const auto path = dir_ / ("actor-" + id + ".yaml");
     std::ofstream(path) << "actor_id: " << id << "\nvehicles: " << vehicles
                         << "\nagent: rpl\npolicy_address: " << policy_address_
                         << "\nmetrics_address: " << (metrics_host.empty() ? host_ : metrics_host)
                         << ":0\ndds:\n  domain_id: " << domain_
                         << "\nroutes: [" << route_path() << "]\n"
-                        << settings;
+                        << TlsYaml("actor-" + id) << settings;
     std::vector<std::string> args = launcher;
     for (const std::string& a : {std::string(RPL_ACTOR), std::string("--config"), path.string()}) {
       args.push_back(a);
