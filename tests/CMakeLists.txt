@@ -144,7 +144,7 @@ endif()
 # Crash faults as processes: rpl-replay killed with SIGKILL mid-run and restarted on its data
 # directory (no transition lost), rpl-learner killed and restarted (versions never reused).
 rpl_test(crash_recovery_test SOURCES crash_recovery_test.cc
-  LIBS rpl_metrics absl::strings LABELS fault)
+  LIBS rpl_metrics rpl_tls absl::strings LABELS fault)
 if(TARGET crash_recovery_test)
   add_dependencies(crash_recovery_test rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(crash_recovery_test PRIVATE
