@@ -302,7 +302,8 @@ class PolicyWatcher {
     auto client = PolicyClient::Create({.server_address = config_.policy_address,
                                         .vehicle_id = config_.actor_id,
                                         .trust = trust_,
-                                        .tls = config_.tls});
+                                        .tls = config_.tls,
+                                        .watch_wait_for_ready = true});
     if (!client.ok()) return client.status();
     client_ = *std::move(client);
     thread_ = std::thread([this] { Run(); });

@@ -187,8 +187,13 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
 absl::StatusOr<std::unique_ptr<PolicyClient>> PolicyClient::Create(
     const PolicyClientOptions& options) {
   if (absl::Status s = options.Validate(); !s.ok()) return s;
+  // Reconnect promptly to a server that comes back (gRPC's default backoff grows to 120 s).
+  grpc::ChannelArguments args;
+  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
+  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
+  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 2000);
   absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
-      MakeChannel(options.server_address, options.tls);
+      MakeChannel(options.server_address, options.tls, args);
   if (!channel.ok()) return channel.status();
   return std::make_unique<PolicyClient>(*std::move(channel), options);
 }
@@ -247,6 +252,7 @@ absl::StatusOr<uint64_t> PolicyClient::CheckForUpdate(uint64_t current_version) 
 absl::Status PolicyClient::Watch(
     uint64_t after_version, const std::function<bool(absl::StatusOr<FetchedPolicy>)>& on_policy) {
   auto ctx = NewContext(false);
+  if (options_.watch_wait_for_ready) ctx->set_wait_for_ready(true);
   {
     std::lock_guard<std::mutex> lock(mutex_);
     if (cancelled_) {

@@ -73,6 +73,11 @@ struct PolicyClientOptions {
   // Transport security (common/tls.h): with tls.enabled() the channel verifies the server
   // against tls.ca and presents tls.cert / tls.key; otherwise plaintext.
   TlsConfig tls = {};
+  // Watch() waits for the server to be reachable (gRPC wait-for-ready) instead of failing at
+  // once with UNAVAILABLE while it is down; Cancel() still ends the wait. The vehicles set it,
+  // so that a watch is re-established as soon as a restarted learner listens again (the
+  // channel retries its connection every 100 ms to 2 s, PolicyClient::Create).
+  bool watch_wait_for_ready = false;
 
   // InvalidArgument naming the first bad field.
   absl::Status Validate() const;

@@ -130,7 +130,7 @@ TEST_F(ReplayCrashTest, KillNineOfReplayMidRunLosesNoTransition) {
     std::ofstream(dir_ / "replay.yaml")
         << "listen_address: " << address << "\nmetrics_address: 127.0.0.1:0\n"
         << "dds:\n  domain_id: " << domain_ << "\nagent: rpl\n"
-        << ReplaySettings();
+        << TlsYaml("server") << ReplaySettings();
   }
   const absl::Time restarted = absl::Now();
   ASSERT_TRUE(replay_.Spawn({RPL_REPLAY, "--config", (dir_ / "replay.yaml").string()},
@@ -281,7 +281,8 @@ TEST_F(LearnerCrashTest, KillNineResumesFromTheCheckpointAndNeverReusesAVersion)
         << "agent: rpl\nreplay_address: " << replay_address_ << "\n"
         << "listen_address: " << address << "\nmetrics_address: 127.0.0.1:0\n"
         << "out_dir: " << (dir_ / "learner").string() << "\n"
-        << learner_settings;
+        << "fleet: " << kFleet << "\n"
+        << TlsYaml("server", "learner") << learner_settings;
   }
   const absl::Time restarted = absl::Now();
   ASSERT_TRUE(learner_.Spawn({RPL_LEARNER, "--config", (dir_ / "learner.yaml").string()},

@@ -2,6 +2,8 @@
 #ifndef RPL_TESTS_DDS_TEST_UTIL_H_
 #define RPL_TESTS_DDS_TEST_UTIL_H_
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -26,13 +28,27 @@ inline std::string UseLoopbackDdsConfig(const std::string& prefix) {
   return path;
 }
 
-// A DDS domain id in 1..229 for the running test: distinct per (salt, test name, process), so
-// that tests running in parallel never see each other's samples.
+// A DDS domain id in 1..229 for the running test, distinct from every domain that another test
+// process on this machine holds: the search starts at a hash of (salt, test name, process) and
+// takes the first id whose lock file (/tmp/rpl_test_dds_domains/ID.lock) it can flock; the lock
+// is held until this process exits, so tests running in parallel never share a domain (a hash
+// alone collided: two tests' "a0-v0" vehicles in one domain).
 inline int DomainIdForCurrentTest(const std::string& salt) {
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
   const std::string name = salt + info->test_suite_name() + "." + info->name();
   const size_t h = std::hash<std::string>()(name) ^ (static_cast<size_t>(getpid()) * 2654435761u);
-  return 1 + static_cast<int>(h % 229);
+  const std::filesystem::path dir = "/tmp/rpl_test_dds_domains";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  for (size_t i = 0; i < 229; ++i) {
+    const int id = 1 + static_cast<int>((h + i) % 229);
+    const std::string lock = (dir / (std::to_string(id) + ".lock")).string();
+    const int fd = open(lock.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0666);
+    if (fd < 0) break;
+    if (flock(fd, LOCK_EX | LOCK_NB) == 0) return id;  // fd stays open: the lock is held
+    close(fd);
+  }
+  return 1 + static_cast<int>(h % 229);  // no lock directory, or all held: the hash alone
 }
 
 }  // namespace rpl::testing_dds
