@@ -13,6 +13,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
+#include "common/atomic_dir.h"
 #include "common/atomic_file.h"
 #include "common/metrics.h"
 #include "common/status_macros.h"
@@ -312,6 +313,9 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
   const std::string ckpt = LearnerCheckpointDir(config.out_dir);
   ServiceState state;
   state.agent = config.agent;
+  // A checkpoint interrupted by a crash leaves checkpoint.next beside a complete checkpoint/.
+  ASSIGN_OR_RETURN(std::string recovered, RecoverDirectory(ckpt));
+  if (!recovered.empty()) log(recovered);
   bool have_ckpt = false;
   for (const char* f : kCheckpointFiles) have_ckpt = have_ckpt || fs::exists(ckpt + "/" + f, ec);
   if (have_ckpt) {
@@ -339,14 +343,16 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
     log(absl::StrCat("restored ", ckpt, " at update ", learner.num_updates(), " (residual ",
                      core->gate().policy_applied() ? "active" : "off", ")"));
   }
+  // The three files as one set: written into checkpoint.next, then swapped in
+  // (common/atomic_dir.h).
   auto checkpoint = [&]() -> absl::Status {
-    fs::create_directories(ckpt, ec);
-    if (ec) return absl::InternalError(absl::StrCat(ckpt, ": cannot create: ", ec.message()));
-    RETURN_IF_ERROR(learner.Save(ckpt));
     state.updates = learner.num_updates();
     state.residual_active = core->gate().open();
     state.critic_loss_ema = core->gate().critic_loss_ema();
-    RETURN_IF_ERROR(WriteFileAtomically(ckpt + "/" + kStateFile, FormatState(state)));
+    RETURN_IF_ERROR(ReplaceDirectoryAtomically(ckpt, [&](const std::string& dir) -> absl::Status {
+      RETURN_IF_ERROR(learner.Save(dir));
+      return WriteFileAtomically(dir + "/" + kStateFile, FormatState(state));
+    }));
     if (callbacks.on_checkpoint) callbacks.on_checkpoint(learner.num_updates());
     return absl::OkStatus();
   };

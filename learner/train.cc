@@ -2,12 +2,14 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <optional>
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "common/atomic_dir.h"
 #include "common/status_macros.h"
 #include "common/yaml_config.h"
 #include "fleet_sim/eval.h"
@@ -298,6 +300,15 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
 
   TrainerState state;
   state.rng_state = config.seed * 0x9E3779B97F4A7C15ULL + 5;
+  // A checkpoint interrupted by a crash leaves checkpoint.next beside a complete checkpoint/.
+  ASSIGN_OR_RETURN(const std::string recovered, RecoverDirectory(ckpt));
+  if (!recovered.empty()) {
+    if (hooks.log) {
+      hooks.log(recovered);
+    } else {
+      std::fprintf(stderr, "rpl train: %s\n", recovered.c_str());
+    }
+  }
   const bool have_ckpt = fs::exists(ckpt + "/trainer_state.txt");
   if (resume && have_ckpt) {
     ASSIGN_OR_RETURN(state, LoadTrainerState(ckpt + "/trainer_state.txt"));
@@ -432,9 +443,12 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     state.critic_loss_ema = gate.critic_loss_ema();
     const bool stopping = hooks.stop != nullptr && hooks.stop->load();
     if (cycle % config.checkpoint_every == 0 || cycle == config.cycles || stopping) {
-      RETURN_IF_ERROR(learner->Save(ckpt));
-      RETURN_IF_ERROR(table->Save(ckpt + "/replay.rplr"));
-      RETURN_IF_ERROR(SaveTrainerState(ckpt + "/trainer_state.txt", state));
+      // The four files as one set: written into checkpoint.next, then swapped in.
+      RETURN_IF_ERROR(ReplaceDirectoryAtomically(ckpt, [&](const std::string& dir) -> absl::Status {
+        RETURN_IF_ERROR(learner->Save(dir));
+        RETURN_IF_ERROR(table->Save(dir + "/replay.rplr"));
+        return SaveTrainerState(dir + "/trainer_state.txt", state);
+      }));
     }
     if (progress) progress(row);
     if (stopping && cycle < config.cycles) {

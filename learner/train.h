@@ -101,6 +101,8 @@ struct TrainHooks {
   // Checked after every cycle: when set, the loop writes a checkpoint of that cycle and returns
   // Cancelled (naming the cycle) without the final Table 2; `--resume` continues from there.
   const std::atomic<bool>* stop = nullptr;
+  // Log lines (a leftover of an interrupted checkpoint removed); null: stderr, "rpl train: ".
+  std::function<void(const std::string& line)> log;
 };
 absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, bool resume,
                          const std::function<void(const CurveRow&)>& progress,

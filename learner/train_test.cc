@@ -107,6 +107,43 @@ TEST(TrainTest, ResumeContinuesWhereTheCheckpointStopped) {
   EXPECT_THAT(resumed[3], ::testing::StartsWith("3,"));
 }
 
+// A crash in the middle of a checkpoint leaves checkpoint.next (a half-written set) beside the
+// complete checkpoint/: --resume removes it, says so, and continues exactly as from a clean one.
+TEST(TrainTest, ResumeAfterACrashInTheMiddleOfACheckpointUsesTheCompleteOne) {
+  namespace fs = std::filesystem;
+  const std::string out = OutDir(), clean = out + "_clean";
+  fs::remove_all(clean);
+  TrainConfig c = Tiny(policy::AgentKind::kRl);
+  c.cycles = 1;
+  ASSERT_TRUE(RunTraining(c, out, false, nullptr).ok());
+  fs::copy(out, clean, fs::copy_options::recursive);
+  fs::create_directories(out + "/checkpoint.next");
+  fs::copy(out + "/checkpoint/networks.rplw", out + "/checkpoint.next/networks.rplw");
+  std::ofstream(out + "/checkpoint.next/trainer_state.txt") << "next_cycle 9\n";
+  c.cycles = 2;
+  std::vector<std::string> log;
+  TrainHooks hooks;
+  hooks.log = [&](const std::string& line) { log.push_back(line); };
+  ASSERT_TRUE(RunTraining(c, out, /*resume=*/true, nullptr, hooks).ok());
+  ASSERT_EQ(log.size(), 1u);
+  EXPECT_THAT(log[0], HasSubstr("removed " + out + "/checkpoint.next"));
+  EXPECT_FALSE(fs::exists(out + "/checkpoint.next"));
+  ASSERT_TRUE(RunTraining(c, clean, /*resume=*/true, nullptr).ok());
+  std::vector<std::string> curve = Lines(out + "/curve.csv");
+  ASSERT_EQ(curve.size(), 3u);
+  EXPECT_THAT(curve[2], ::testing::StartsWith("2,"));
+  auto bytes = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  EXPECT_EQ(bytes(out + "/policy.rplw"), bytes(clean + "/policy.rplw"));
+  EXPECT_EQ(bytes(out + "/checkpoint/learner_state.bin"),
+            bytes(clean + "/checkpoint/learner_state.bin"));
+  fs::remove_all(clean);
+}
+
 TEST(TrainTest, CorruptCheckpointIsAClearError) {
   const std::string out = OutDir();
   TrainConfig c = Tiny(policy::AgentKind::kRl);

@@ -488,5 +488,94 @@ TEST_F(LearnerServiceTest, CorruptOrMismatchedCheckpointIsAnErrorNamingTheFile) 
   }
 }
 
+// A checkpoint is written into checkpoint.next and swapped in (common/atomic_dir.h). Whatever
+// instant a SIGKILL hit, out_dir holds one of the layouts below; each is built here by hand from
+// two real checkpoints (of updates 10 and 20), and the restarted learner must restore the complete
+// checkpoint of that instant, log and remove the leftover, serve, and exit 0 on SIGTERM.
+TEST_F(LearnerServiceTest, RestartsFromACompleteCheckpointWhereverACrashInterruptedOne) {
+  const fs::path sets = dir_ / "sets";
+  {
+    Child replay;
+    const std::string replay_address = StartReplay(&replay);
+    ASSERT_FALSE(replay_address.empty());
+    ASSERT_NO_FATAL_FAILURE(FeedReplay(replay_address));
+    for (int updates : {10, 20}) {
+      std::string text = ReadFile(WriteLearnerConfig(replay_address));
+      text.replace(text.find("max_updates: 0"), 14, "max_updates: " + std::to_string(updates));
+      const fs::path bounded = dir_ / "bounded.yaml";
+      std::ofstream(bounded) << text;
+      Child learner;
+      ASSERT_FALSE(StartLearner(&learner, bounded.string(), "make.err").first.empty());
+      ASSERT_EQ(learner.Wait(absl::Seconds(60)), 0) << Stderr("make.err");
+      ASSERT_EQ(CheckpointUpdates(out_dir_), updates);
+      EXPECT_FALSE(fs::exists(out_dir_ / "checkpoint.next"));
+      fs::create_directories(sets);
+      fs::copy(out_dir_ / "checkpoint", sets / std::to_string(updates),
+               fs::copy_options::recursive);
+    }
+    ASSERT_TRUE(replay.Signal(SIGTERM));
+    EXPECT_EQ(replay.Wait(absl::Seconds(10)), 0) << Stderr("replay.err");
+  }
+  const fs::path old_set = sets / "10", new_set = sets / "20";
+  // The new set as the crash left it while writing: MpoLearner::Save's files, not the state.
+  const fs::path partial = sets / "partial";
+  fs::create_directories(partial);
+  fs::copy(new_set / "networks.rplw", partial / "networks.rplw");
+  fs::copy(new_set / "learner_state.bin", partial / "learner_state.bin");
+
+  struct Layout {
+    const char* when;
+    std::vector<std::pair<fs::path, std::string>> dirs;  // set -> name in out_dir
+    int64_t restored;                                    // -1: no checkpoint, a fresh start
+  };
+  const std::vector<Layout> layouts = {
+      {"staging created", {{old_set, "checkpoint"}, {"", "checkpoint.next"}}, 10},
+      {"staging half written", {{old_set, "checkpoint"}, {partial, "checkpoint.next"}}, 10},
+      {"staging written and synced", {{old_set, "checkpoint"}, {new_set, "checkpoint.next"}}, 10},
+      {"swapped, old set not removed", {{new_set, "checkpoint"}, {old_set, "checkpoint.next"}}, 20},
+      {"rename fallback, between the renames",
+       {{old_set, "checkpoint.old"}, {new_set, "checkpoint.next"}},
+       10},
+      {"rename fallback, old set not removed",
+       {{new_set, "checkpoint"}, {old_set, "checkpoint.old"}},
+       20},
+      {"first checkpoint, staging half written", {{partial, "checkpoint.next"}}, -1},
+  };
+  int n = 0;
+  for (const Layout& l : layouts) {
+    SCOPED_TRACE(l.when);
+    out_dir_ = dir_ / ("case" + std::to_string(++n));
+    fs::create_directories(out_dir_);
+    for (const auto& [set, name] : l.dirs) {
+      if (set.empty()) {
+        fs::create_directories(out_dir_ / name);
+      } else {
+        fs::copy(set, out_dir_ / name, fs::copy_options::recursive);
+      }
+    }
+    const std::string err = "case" + std::to_string(n) + ".err";
+    const std::string config = WriteLearnerConfig("127.0.0.1:1", "", "case.yaml");
+    Child learner;
+    ASSERT_FALSE(StartLearner(&learner, config, err).first.empty()) << Stderr(err);
+    const auto [version, update] = ParsePublished(learner.ReadLine(absl::Seconds(5)));
+    EXPECT_EQ(version, 1u);
+    EXPECT_EQ(update, std::max<int64_t>(l.restored, 0)) << Stderr(err);
+    ASSERT_TRUE(learner.Signal(SIGTERM));
+    EXPECT_EQ(learner.Wait(absl::Seconds(10)), 0) << Stderr(err);
+    const std::string log = Stderr(err);
+    EXPECT_NE(log.find("(left by an interrupted replacement)"), std::string::npos) << log;
+    if (l.restored >= 0) {
+      EXPECT_NE(log.find("at update " + std::to_string(l.restored)), std::string::npos) << log;
+    } else {
+      EXPECT_EQ(log.find("restored"), std::string::npos) << log;
+    }
+    EXPECT_FALSE(fs::exists(out_dir_ / "checkpoint.next"));
+    EXPECT_FALSE(fs::exists(out_dir_ / "checkpoint.old"));
+    // No update without a replay service: the checkpoint is the one restored (a fresh start
+    // writes its first, of update 0, on SIGTERM).
+    EXPECT_EQ(CheckpointUpdates(out_dir_), std::max<int64_t>(l.restored, 0));
+  }
+}
+
 }  // namespace
 }  // namespace rpl
