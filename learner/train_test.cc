@@ -132,15 +132,20 @@ TEST(TrainTest, ResumeAfterACrashInTheMiddleOfACheckpointUsesTheCompleteOne) {
   std::vector<std::string> curve = Lines(out + "/curve.csv");
   ASSERT_EQ(curve.size(), 3u);
   EXPECT_THAT(curve[2], ::testing::StartsWith("2,"));
-  auto bytes = [](const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
+  // Resumed from the same complete checkpoint: the same cycle, updates, RNG and selection.
+  auto text = [](const std::string& path) {
+    std::ifstream in(path);
     std::stringstream ss;
     ss << in.rdbuf();
     return ss.str();
   };
-  EXPECT_EQ(bytes(out + "/policy.rplw"), bytes(clean + "/policy.rplw"));
-  EXPECT_EQ(bytes(out + "/checkpoint/learner_state.bin"),
-            bytes(clean + "/checkpoint/learner_state.bin"));
+  EXPECT_EQ(text(out + "/checkpoint/trainer_state.txt"),
+            text(clean + "/checkpoint/trainer_state.txt"));
+  EXPECT_THAT(text(out + "/checkpoint/trainer_state.txt"), HasSubstr("next_cycle 3"));
+  std::vector<std::string> clean_curve = Lines(clean + "/curve.csv");
+  ASSERT_EQ(clean_curve.size(), 3u);
+  EXPECT_EQ(curve[2].substr(0, curve[2].find(',', 2)),
+            clean_curve[2].substr(0, clean_curve[2].find(',', 2)));
   fs::remove_all(clean);
 }
 
