@@ -31,8 +31,10 @@
 #include "cli/dashboard_server.h"
 #include "common/find_binary.h"
 #include "common/metrics.h"
+#include "common/signing.h"
 #include "common/dds_loopback.h"
 #include "common/status_macros.h"
+#include "common/dev_certs.h"
 #include "yaml-cpp/yaml.h"
 
 namespace rpl::cli {
@@ -200,9 +202,11 @@ absl::StatusOr<FleetConfig> LoadFleetConfig(const std::string& path) {
   if (!root.IsMap()) return absl::InvalidArgumentError(absl::StrCat(path, ": not a mapping"));
   // Keys of each section that the fleet sets itself.
   const std::map<std::string, std::set<std::string>> reserved = {
-      {"replay", {"listen_address", "metrics_address", "agent"}},
-      {"learner", {"replay_address", "listen_address", "metrics_address", "out_dir", "agent"}},
-      {"actor", {"actor_id", "vehicles", "policy_address", "metrics_address", "agent"}},
+      {"replay", {"listen_address", "metrics_address", "agent", "tls"}},
+      {"learner",
+       {"replay_address", "listen_address", "metrics_address", "out_dir", "agent", "tls",
+        "fleet"}},
+      {"actor", {"actor_id", "vehicles", "policy_address", "metrics_address", "agent", "tls"}},
   };
   try {
     for (const auto& kv : root) {
@@ -427,8 +431,38 @@ absl::Status RunFleet(const FleetOptions& options) {
     return s;
   };
 
+  // Transport security: a dev-mode fleet CA and certificates under OUT/certs (made afresh each
+  // run), or plaintext with --insecure.
+  const fs::path certs_dir = out / "certs";
+  auto tls_node = [&](const std::string& name) {
+    YAML::Node n(YAML::NodeType::Map);
+    if (options.insecure) {
+      n["insecure"] = true;
+    } else {
+      n["ca"] = (certs_dir / "ca.crt").string();
+      n["cert"] = (certs_dir / (name + ".crt")).string();
+      n["key"] = (certs_dir / (name + ".key")).string();
+    }
+    return n;
+  };
+  if (!options.insecure) {
+    DevCertsOptions co;
+    co.out_dir = certs_dir.string();
+    co.fleet = options.fleet;
+    for (int i = 0; i < options.actors; ++i) co.actor_ids.push_back(absl::StrCat("a", i));
+    co.overwrite = true;
+    if (auto s = WriteDevCerts(co); !s.ok()) {
+      return fail(absl::Status(s.code(), absl::StrCat("certificates: ", s.message())));
+    }
+    std::printf("rpl fleet: mutual TLS, fleet %s, certificates in %s\n", options.fleet.c_str(),
+                certs_dir.string().c_str());
+  } else {
+    std::printf("rpl fleet: plaintext gRPC (--insecure)\n");
+  }
+
   // Replay.
   YAML::Node rc = config.replay;
+  rc["tls"] = tls_node("server");
   rc["listen_address"] = "127.0.0.1:0";
   rc["metrics_address"] = "127.0.0.1:0";
   rc["agent"] = config.agent;
@@ -450,6 +484,31 @@ absl::Status RunFleet(const FleetOptions& options) {
   std::printf("rpl fleet: replay on %s (metrics %s)\n", replay_address->c_str(),
               replay_metrics->c_str());
 
+  // The policy signing key: out/keys/ (made on the first run, reused after), unless the config
+  // names its own or signing is off.
+  std::string public_key_path;
+  if (options.sign && !config.learner["signing_key_path"]) {
+    const fs::path keys = out / "keys";
+    const fs::path priv = keys / kPrivateKeyFileName;
+    std::error_code ec;
+    if (!fs::exists(priv, ec)) {
+      auto key = WriteNewKeyPair(keys.string());
+      if (!key.ok()) return fail(key.status());
+      std::printf("rpl fleet: new policy signing key %s in %s\n", key->key_id().c_str(),
+                  keys.c_str());
+    }
+    auto key = SigningKey::Load(priv.string());
+    if (!key.ok()) return fail(key.status());
+    public_key_path = (keys / kPublicKeyFileName).string();
+    auto pub = VerifyingKey::Load(public_key_path);
+    if (!pub.ok() || pub->key_id() != key->key_id()) {
+      // A missing or stale public half: write it again from the private key.
+      if (auto s = key->public_key().Save(public_key_path); !s.ok()) return fail(s);
+    }
+    config.learner["signing_key_path"] = priv.string();
+    std::printf("rpl fleet: versions signed with key %s\n", key->key_id().c_str());
+  }
+
   // Learner.
   YAML::Node lc = config.learner;
   lc["replay_address"] = *replay_address;
@@ -457,6 +516,12 @@ absl::Status RunFleet(const FleetOptions& options) {
   lc["metrics_address"] = "127.0.0.1:0";
   lc["out_dir"] = (out / "learner").string();
   lc["agent"] = config.agent;
+  lc["tls"] = tls_node("server");
+  if (!options.insecure) {
+    lc["tls"]["client_cert"] = (certs_dir / "learner.crt").string();
+    lc["tls"]["client_key"] = (certs_dir / "learner.key").string();
+    lc["fleet"] = options.fleet;
+  }
   if (auto s = WriteYaml(lc, out / "config" / "learner.yaml", header); !s.ok()) return fail(s);
   learner = std::make_unique<Process>("learner", out / "logs");
   if (auto s = learner->Spawn({learner_bin, "--config", (out / "config" / "learner.yaml").string()});
@@ -480,7 +545,11 @@ absl::Status RunFleet(const FleetOptions& options) {
     ac["policy_address"] = *policy_address;
     ac["metrics_address"] = "127.0.0.1:0";
     ac["agent"] = config.agent;
+    ac["tls"] = tls_node("actor-" + id);
     ac["dds"]["domain_id"] = config.domain_id;
+    if (!public_key_path.empty() && !ac["policy_public_keys"]) {
+      ac["policy_public_keys"].push_back(public_key_path);
+    }
     const fs::path path = out / "config" / ("actor-" + id + ".yaml");
     if (auto s = WriteYaml(ac, path, header); !s.ok()) return fail(s);
     actors.push_back(std::make_unique<Process>("actor-" + id, out / "logs"));
@@ -577,7 +646,14 @@ absl::Status RunFleet(const FleetOptions& options) {
     std::ofstream f(out / "fleet.json", std::ios::trunc);
     f << "{\"replay\":{\"address\":\"" << *replay_address << "\",\"metrics\":\""
       << endpoints.replay_metrics << "\"},\"learner\":{\"address\":\"" << *policy_address
-      << "\",\"metrics\":\"" << endpoints.learner_metrics << "\"},\"actors\":[";
+      << "\",\"metrics\":\"" << endpoints.learner_metrics << "\"},";
+    if (!options.insecure) {
+      f << "\"tls\":{\"fleet\":\"" << options.fleet << "\",\"ca\":\""
+        << (certs_dir / "ca.crt").string() << "\",\"cert\":\""
+        << (certs_dir / "operator.crt").string() << "\",\"key\":\""
+        << (certs_dir / "operator.key").string() << "\"},";
+    }
+    f << "\"actors\":[";
     for (size_t i = 0; i < endpoints.actor_metrics.size(); ++i) {
       f << (i ? "," : "") << "{\"id\":\"a" << i << "\",\"metrics\":\"" << endpoints.actor_metrics[i]
         << "\",\"vehicles\":" << options.vehicles_per_actor << "}";

@@ -27,6 +27,8 @@
 #include "bench/sim_bench.h"
 #include "common/allocator.h"
 #include "common/atomic_file.h"
+#include "common/signing.h"
+#include "common/dev_certs.h"
 #include "fleet_sim/config.h"
 #include "fleet_sim/cycle.h"
 #include "fleet_sim/eval.h"
@@ -45,6 +47,87 @@ using nlohmann::json;
 int Fail(const absl::Status& s) {
   std::fprintf(stderr, "rpl: %s\n", std::string(s.message()).c_str());
   return absl::IsInvalidArgument(s) || absl::IsNotFound(s) ? 2 : 1;
+}
+
+// rpl keygen: a new policy signing key pair in `dir`.
+int RunKeygen(const std::string& dir, bool force, bool as_json) {
+  auto key = WriteNewKeyPair(dir, force);
+  if (!key.ok()) return Fail(key.status());
+  const std::string priv = (std::filesystem::path(dir) / kPrivateKeyFileName).string();
+  const std::string pub = (std::filesystem::path(dir) / kPublicKeyFileName).string();
+  if (as_json) {
+    std::cout << json{{"key_id", key->key_id()}, {"private_key", priv}, {"public_key", pub}}.dump()
+              << std::endl;
+  } else {
+    std::cout << "key " << key->key_id()
+              << "\n  private (learner's signing_key_path, mode 0600): " << priv
+              << "\n  public (actors' policy_public_keys): " << pub << std::endl;
+  }
+  return 0;
+}
+
+json PolicyJson(const learner::PublishedPolicy& p) {
+  return json{{"version", p.version},
+              {"create_time_unix_ms", p.create_time_unix_ms},
+              {"agent", policy::AgentKindName(p.kind)},
+              {"layer_sizes", p.layer_sizes},
+              {"sha256", p.weights_sha256},
+              {"residual_active", p.residual_active},
+              {"rollback", p.rollback},
+              {"rollback_to_version", p.rollback_to_version},
+              {"signing_key_id", p.signing_key_id}};
+}
+
+absl::StatusOr<std::unique_ptr<learner::PolicyStore>> OpenStore(const std::string& dir,
+                                                                const std::string& key_path) {
+  if (!std::filesystem::is_directory(dir)) {
+    return absl::NotFoundError("--store " + dir + ": not a directory");
+  }
+  learner::PolicyStoreOptions options{.directory = dir};
+  if (!key_path.empty()) {
+    auto key = SigningKey::Load(key_path);
+    if (!key.ok()) return key.status();
+    options.signing_key = std::make_shared<const SigningKey>(*std::move(key));
+  }
+  return learner::PolicyStore::Open(options);
+}
+
+// rpl policy rollback: a signed rollback version in a (stopped) learner's store.
+int RunPolicyRollback(const std::string& store_dir, uint64_t to, const std::string& key_path,
+                      bool as_json) {
+  auto store = OpenStore(store_dir, key_path);
+  if (!store.ok()) return Fail(store.status());
+  auto p = (*store)->PublishRollback(to);
+  if (!p.ok()) return Fail(p.status());
+  if (as_json) {
+    std::cout << PolicyJson(**p).dump() << std::endl;
+  } else {
+    std::cout << "published version " << (*p)->version << ": rollback to the weights of version "
+              << (*p)->rollback_to_version << " (sha256 " << (*p)->weights_sha256
+              << ", signed by key " << (*p)->signing_key_id << ")" << std::endl;
+  }
+  return 0;
+}
+
+// rpl policy list: the versions a store holds (verified with --key).
+int RunPolicyList(const std::string& store_dir, const std::string& key_path, bool as_json) {
+  auto store = OpenStore(store_dir, key_path);
+  if (!store.ok()) return Fail(store.status());
+  json all = json::array();
+  for (const auto& p : (*store)->List()) {
+    if (as_json) {
+      all.push_back(PolicyJson(*p));
+    } else {
+      std::cout << "version " << p->version << " created_ms " << p->create_time_unix_ms << " "
+                << policy::AgentKindName(p->kind) << " residual "
+                << (p->residual_active ? "on" : "off") << " sha256 " << p->weights_sha256
+                << (p->rollback ? " rollback_to " + std::to_string(p->rollback_to_version) : "")
+                << (p->signing_key_id.empty() ? " unsigned" : " key " + p->signing_key_id)
+                << std::endl;
+    }
+  }
+  if (as_json) std::cout << all.dump() << std::endl;
+  return (*store)->load_errors().empty() ? 0 : 1;
 }
 
 absl::StatusOr<fleet_sim::SimConfig> LoadConfig(const std::string& path) {
@@ -436,9 +519,11 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
 
 // Downloads the latest (or a given) version and writes it as a policy file.
 int RunFetchPolicy(const std::string& server, const std::string& vehicle, const std::string& out,
-                   uint64_t version, double timeout_s, bool as_json) {
-  auto client = actor::PolicyClient::Create(
-      {.server_address = server, .vehicle_id = vehicle, .rpc_timeout = absl::Seconds(timeout_s)});
+                   uint64_t version, double timeout_s, const TlsConfig& tls, bool as_json) {
+  auto client = actor::PolicyClient::Create({.server_address = server,
+                                             .vehicle_id = vehicle,
+                                             .rpc_timeout = absl::Seconds(timeout_s),
+                                             .tls = tls});
   if (!client.ok()) return Fail(client.status());
   auto got = version > 0 ? (*client)->Fetch(version) : (*client)->FetchLatest();
   if (!got.ok()) return Fail(got.status());
@@ -730,6 +815,11 @@ int main(int argc, char** argv) {
   fetch->add_option("--timeout", fetch_timeout_s, "Seconds per call")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  TlsConfig fetch_tls;
+  fetch->add_option("--tls-ca", fetch_tls.ca_file, "Over TLS: the fleet CA certificate (PEM)");
+  fetch->add_option("--tls-cert", fetch_tls.cert_file,
+                    "Over TLS: a client certificate of the fleet covering --vehicle (PEM)");
+  fetch->add_option("--tls-key", fetch_tls.key_file, "Over TLS: its key (PEM)");
   fetch->add_flag("--json", as_json, "Print JSON");
 
   // rpl report
@@ -773,11 +863,80 @@ int main(int argc, char** argv) {
                        "Seconds between progress lines")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  bool fleet_unsigned = false;
+  fleet_up->add_flag(
+      "--unsigned", fleet_unsigned,
+      "Publish unsigned policies (default: sign with OUT/keys/policy_signing_key.pem)");
   fleet_up->add_flag("--prometheus", fleet_options.prometheus,
                      "Also start a Prometheus server scraping every process");
   fleet_up->add_option("--dashboard", fleet_options.dashboard_address,
                        "The web dashboard's HOST:PORT (port 0: a free port; off: no dashboard)")
       ->capture_default_str();
+
+  // rpl keygen
+  CLI::App* keygen =
+      app.add_subcommand("keygen", "Make an Ed25519 policy signing key pair (docs/security.md)");
+  std::string keygen_out;
+  bool keygen_force = false;
+  keygen
+      ->add_option("--out", keygen_out,
+                   "Directory for policy_signing_key.pem (0600) and policy_signing_key.pub.pem")
+      ->required();
+  keygen->add_flag("--force", keygen_force, "Replace an existing key");
+  keygen->add_flag("--json", as_json, "Print JSON");
+
+  // rpl policy rollback | list
+  CLI::App* policy_cmd = app.add_subcommand("policy", "A learner's policy store");
+  policy_cmd->require_subcommand(1);
+  CLI::App* rollback = policy_cmd->add_subcommand(
+      "rollback",
+      "Publish a signed rollback to an earlier version's weights (stop the learner first)");
+  std::string policy_store_dir, policy_key;
+  uint64_t rollback_to = 0;
+  rollback
+      ->add_option("--store", policy_store_dir,
+                   "The store directory (the learner's OUT_DIR/policy_versions)")
+      ->required();
+  rollback->add_option("--to", rollback_to, "The version whose weights the fleet goes back to")
+      ->required()
+      ->check(CLI::PositiveNumber);
+  rollback->add_option("--key", policy_key, "The learner's signing key (policy_signing_key.pem)")
+      ->required();
+  rollback->add_flag("--json", as_json, "Print JSON");
+  CLI::App* list = policy_cmd->add_subcommand("list", "List the versions of a store");
+  list->add_option("--store", policy_store_dir, "The store directory")->required();
+  list->add_option("--key", policy_key, "Verify every version's signature with this key");
+  list->add_flag("--json", as_json, "Print JSON");
+  fleet_up->add_flag("--insecure", fleet_options.insecure,
+                     "Plaintext gRPC between the processes (default: mutual TLS with "
+                     "certificates made under OUT/certs)");
+  fleet_up->add_option("--fleet", fleet_options.fleet, "The fleet's name in its certificates")
+      ->capture_default_str();
+
+  // rpl certs
+  CLI::App* certs = app.add_subcommand(
+      "certs", "Development mode: make a fleet CA and the server and client certificates of a "
+               "fleet (OpenSSL; keys 0600)");
+  DevCertsOptions certs_options;
+  int certs_actors = 0;
+  certs->add_option("--out", certs_options.out_dir, "Directory for the PEM files")->required();
+  certs->add_option("--fleet", certs_options.fleet, "The fleet's name")->required();
+  certs->add_option("--actors", certs_actors,
+                    "Actor client certificates for ids a0 ... a{N-1} (as `rpl fleet up` names "
+                    "its actors)")
+      ->check(CLI::NonNegativeNumber);
+  certs->add_option("--actor-ids", certs_options.actor_ids,
+                    "Further actor ids to issue certificates for (comma-separated)")
+      ->delimiter(',');
+  certs->add_option("--dns", certs_options.dns_names,
+                    "Extra DNS names of the server certificate (comma-separated)")
+      ->delimiter(',');
+  certs->add_option("--ip", certs_options.ip_addresses,
+                    "Extra IP addresses of the server certificate (comma-separated)")
+      ->delimiter(',');
+  certs->add_option("--days", certs_options.validity_days, "Validity of every certificate")
+      ->capture_default_str();
+  certs->add_flag("--force", certs_options.overwrite, "Replace an existing CA in --out");
 
   // rpl health
   CLI::App* health = app.add_subcommand(
@@ -790,6 +949,15 @@ int main(int argc, char** argv) {
                      "Service name for --grpc (default: the whole server)");
   health->add_option("--metrics", health_metrics,
                      "Metrics endpoint host:port: GET /metrics is 200");
+  TlsConfig health_tls;
+  health->add_option("--tls-ca", health_tls.ca_file,
+                     "For --grpc over TLS: the fleet CA certificate (PEM)");
+  health->add_option("--tls-cert", health_tls.cert_file,
+                     "For --grpc over TLS: a client certificate of the fleet CA (PEM)");
+  health->add_option("--tls-key", health_tls.key_file, "For --grpc over TLS: its key (PEM)");
+  health->add_option("--tls-server-name", health_tls.server_name,
+                     "For --grpc over TLS: the name the server certificate must carry "
+                     "(default: the host of --grpc)");
   health->add_option("--timeout", health_timeout_s, "Seconds per probe")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
@@ -836,11 +1004,32 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (fleet_up->parsed()) {
+    fleet_options.sign = !fleet_unsigned;
     absl::Status s = cli::RunFleet(fleet_options);
     if (!s.ok()) {
       std::fprintf(stderr, "rpl fleet up: %s\n", std::string(s.message()).c_str());
       return absl::IsInvalidArgument(s) || absl::IsNotFound(s) ? 2 : 1;
     }
+    return 0;
+  }
+  if (keygen->parsed()) return RunKeygen(keygen_out, keygen_force, as_json);
+  if (rollback->parsed()) {
+    return RunPolicyRollback(policy_store_dir, rollback_to, policy_key, as_json);
+  }
+  if (list->parsed()) return RunPolicyList(policy_store_dir, policy_key, as_json);
+  if (certs->parsed()) {
+    std::vector<std::string> ids;
+    for (int i = 0; i < certs_actors; ++i) ids.push_back("a" + std::to_string(i));
+    ids.insert(ids.end(), certs_options.actor_ids.begin(), certs_options.actor_ids.end());
+    certs_options.actor_ids = ids;
+    absl::Status s = WriteDevCerts(certs_options);
+    if (!s.ok()) {
+      std::fprintf(stderr, "rpl certs: %s\n", std::string(s.message()).c_str());
+      return absl::IsInvalidArgument(s) || absl::IsFailedPrecondition(s) ? 2 : 1;
+    }
+    std::printf("rpl certs: fleet %s CA, server, learner, operator and %zu actor certificates "
+                "in %s\n",
+                certs_options.fleet.c_str(), ids.size(), certs_options.out_dir.c_str());
     return 0;
   }
   if (health->parsed()) {
@@ -851,7 +1040,7 @@ int main(int argc, char** argv) {
     const absl::Duration timeout = absl::Seconds(health_timeout_s);
     int rc = 0;
     if (!health_grpc.empty()) {
-      absl::Status s = cli::CheckGrpcHealth(health_grpc, health_service, timeout);
+      absl::Status s = cli::CheckGrpcHealth(health_grpc, health_service, timeout, health_tls);
       std::printf("grpc %s: %s\n", health_grpc.c_str(),
                   s.ok() ? "SERVING" : std::string(s.message()).c_str());
       if (!s.ok()) rc = absl::IsInvalidArgument(s) ? 2 : 1;
@@ -866,7 +1055,7 @@ int main(int argc, char** argv) {
   }
   if (fetch->parsed()) {
     return RunFetchPolicy(fetch_server, vehicle, fetch_out, fetch_version, fetch_timeout_s,
-                          as_json);
+                          fetch_tls, as_json);
   }
   return 2;
 }

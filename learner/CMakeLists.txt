@@ -53,11 +53,11 @@ rpl_test(learner_learning_test SOURCES learning_test.cc LIBS rpl_learner_train)
 
 # The store of published policy versions, and the gRPC PolicyService over it.
 add_library(rpl_policy_store policy_store.cc)
-target_link_libraries(rpl_policy_store PUBLIC rpl_learner rpl_sha256 absl::time)
+target_link_libraries(rpl_policy_store PUBLIC rpl_learner rpl_sha256 rpl_signing absl::time)
 
 find_package(gRPC CONFIG REQUIRED)
 add_library(rpl_policy_service policy_service.cc)
-target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto rpl_metrics gRPC::grpc++
+target_link_libraries(rpl_policy_service PUBLIC rpl_policy_store rpl_proto rpl_metrics rpl_tls gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection)
 
 # rpl-learner: the learner service as its own process (replay samples -> updates -> policies).

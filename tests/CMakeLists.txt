@@ -1,5 +1,5 @@
 # Tests that span components live here; unit tests sit beside their code.
-rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner rpl_policy_client
+rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner rpl_policy_client rpl_policy_store
   nlohmann_json::nlohmann_json)  # rpl_learner: writes a policy file for serve-policy
 if(TARGET cli_test)
   add_dependencies(cli_test rpl)
@@ -31,7 +31,7 @@ endif()
 
 # rpl-learner against rpl-replay, both as processes (DDS experience in, verified policies out).
 rpl_test(learner_service_test SOURCES learner_service_test.cc
-  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics)
+  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics rpl_policy_store)
 if(TARGET learner_service_test)
   add_dependencies(learner_service_test rpl-learner rpl-replay)
   target_compile_definitions(learner_service_test PRIVATE
@@ -49,7 +49,7 @@ endif()
 # The distributed system as processes: rpl-replay, rpl-learner, two rpl-actor processes of four
 # vehicles, a real Prometheus server (versions, per-vehicle accounting, per-vehicle MPG).
 rpl_test(fleet_integration_test SOURCES fleet_integration_test.cc
-  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings)
+  LIBS rpl_metrics rpl_tls nlohmann_json::nlohmann_json absl::strings)
 if(TARGET fleet_integration_test)
   add_dependencies(fleet_integration_test rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(fleet_integration_test PRIVATE
@@ -106,6 +106,18 @@ if(TARGET web_dashboard_test)
   target_compile_definitions(web_dashboard_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
 endif()
 
+# Transport security: mutual TLS to the PolicyService and the ReplayService with dev-mode
+# certificates, refusals (plaintext, another CA, another fleet, a vehicle outside the
+# certificate), PEM file errors, and `rpl certs`.
+rpl_test(tls_test SOURCES tls_test.cc
+  LIBS rpl_policy_client rpl_policy_service rpl_replay_service rpl_replay_client rpl_metrics
+  rpl_tls absl::strings)
+if(TARGET tls_test)
+  add_dependencies(tls_test rpl rpl-actor)
+  target_compile_definitions(tls_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>"
+    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
+
 # Fault injection (label `fault`: `ctest -L fault`). rpl-learner killed with SIGKILL mid-run and
 # restarted on its out_dir and port: versions stay monotonic, vehicles keep driving, recovery.
 rpl_test(fault_learner_crash_test SOURCES fault_learner_crash_test.cc
@@ -121,7 +133,7 @@ endif()
 # off for 60 s and healed; per-vehicle accounting of the replay against what it published.
 # Needs root and iproute2 (skips otherwise).
 rpl_test(fault_partition_test SOURCES fault_partition_test.cc
-  LIBS rpl_metrics absl::strings absl::str_format LABELS fault)
+  LIBS rpl_metrics rpl_tls absl::strings absl::str_format LABELS fault)
 if(TARGET fault_partition_test)
   add_dependencies(fault_partition_test rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(fault_partition_test PRIVATE
@@ -132,10 +144,19 @@ endif()
 # Crash faults as processes: rpl-replay killed with SIGKILL mid-run and restarted on its data
 # directory (no transition lost), rpl-learner killed and restarted (versions never reused).
 rpl_test(crash_recovery_test SOURCES crash_recovery_test.cc
-  LIBS rpl_metrics absl::strings LABELS fault)
+  LIBS rpl_metrics rpl_tls absl::strings LABELS fault)
 if(TARGET crash_recovery_test)
   add_dependencies(crash_recovery_test rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(crash_recovery_test PRIVATE
     RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
     RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
+endif()
+
+# Signed policies and the safety envelope: rpl-actor as a process against an in-test
+# PolicyService streaming signed, tampered, replayed and rolled-back versions (real gRPC and DDS).
+rpl_test(policy_signing_test SOURCES policy_signing_test.cc
+  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner rpl_signing)
+if(TARGET policy_signing_test)
+  add_dependencies(policy_signing_test rpl-actor)
+  target_compile_definitions(policy_signing_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
 endif()

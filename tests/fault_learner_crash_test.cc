@@ -78,9 +78,9 @@ class VersionWatcher {
     std::string sha256;
     absl::Time at;
   };
-  explicit VersionWatcher(const std::string& address) {
+  VersionWatcher(const std::string& address, const TlsConfig& tls) {
     auto client = actor::PolicyClient::Create(
-        {.server_address = address, .vehicle_id = "fault-watcher"});
+        {.server_address = address, .vehicle_id = "fault-watcher", .tls = tls});
     if (client.ok()) client_ = *std::move(client);
     thread_ = std::thread([this] { Run(); });
   }
@@ -181,7 +181,7 @@ TEST_F(FaultLearnerCrashTest, VersionsStayMonotonicVehiclesKeepDrivingAndRecover
                             "realtime_factor: 50\nseed: ", 21 + a, "\n"));
     if (HasFatalFailure()) return;
   }
-  VersionWatcher watcher(policy_address);
+  VersionWatcher watcher(policy_address, ClientTls("operator"));
 
   // Before the crash: kVersionsBeforeCrash versions published, a checkpoint written, every
   // actor applied the newest of them.
@@ -303,7 +303,8 @@ TEST_F(FaultLearnerCrashTest, VersionsStayMonotonicVehiclesKeepDrivingAndRecover
   EXPECT_TRUE(saw_before && saw_after) << "the watcher saw " << seen.size() << " versions";
   // Every number served before the crash still names the same weights.
   auto client = actor::PolicyClient::Create(
-      {.server_address = policy_address, .vehicle_id = "fault-checker"});
+      {.server_address = policy_address, .vehicle_id = "fault-checker",
+       .tls = ClientTls("operator")});
   ASSERT_TRUE(client.ok()) << client.status();
   for (const auto& [version, sha] : sha_of) {
     auto again = (*client)->Fetch(version);

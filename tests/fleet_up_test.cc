@@ -1,6 +1,7 @@
 // `rpl fleet up` as a user runs it: the whole system as processes on loopback, progress lines,
 // an orderly stop on SIGINT (Ctrl-C) that leaves no process behind, and clear errors for a bad
-// fleet config.
+// fleet config. The processes talk mutual TLS (the default) with certificates under OUT/certs.
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -74,6 +75,40 @@ TEST_F(FleetUpTest, RunsTheSystemPrintsProgressAndStopsEveryProcessOnSigint) {
   for (const auto& a : info["actors"]) endpoints.push_back(a["metrics"]);
   ASSERT_EQ(endpoints.size(), 4u);
   for (const std::string& e : endpoints) EXPECT_TRUE(HttpGet(e, "/metrics").ok()) << e;
+  // Signed end to end: the actors applied versions and rejected none for want of a signature.
+  for (const auto& a : info["actors"]) {
+    auto body = HttpGet(a["metrics"], "/metrics");
+    ASSERT_TRUE(body.ok()) << body.status();
+    const auto samples = ParseMetrics(*body);
+    EXPECT_GT(FindMetric(samples, "rpl_actor_policy_version").value_or(0), 0.0);
+    for (const char* reason : {"unsigned", "bad_signature", "unknown_key"}) {
+      EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", reason}}), 0.0)
+          << reason;
+    }
+  }
+  EXPECT_TRUE(fs::exists(dir_ / "out" / "keys" / "policy_signing_key.pem"));
+  EXPECT_TRUE(fs::exists(dir_ / "out" / "learner" / "policy_versions" / "policy_v00000001.sig"));
+  EXPECT_NE(ReadFile((dir_ / "out" / "config" / "actor-a0.yaml").string())
+                .find("policy_signing_key.pub.pem"),
+            std::string::npos);
+
+  // The gRPC links run mutual TLS with the fleet's dev-mode certificates: the operator pair
+  // fleet.json names passes the health check of both servers, a plaintext probe does not.
+  ASSERT_TRUE(info.contains("tls")) << info.dump();
+  EXPECT_EQ(info["tls"]["fleet"], "local");
+  for (const std::string server : {info["replay"]["address"], info["learner"]["address"]}) {
+    const std::string tls_probe =
+        absl::StrCat(RPL_CLI, " health --grpc ", server, " --tls-ca ",
+                     std::string(info["tls"]["ca"]), " --tls-cert ",
+                     std::string(info["tls"]["cert"]), " --tls-key ",
+                     std::string(info["tls"]["key"]), " >/dev/null 2>&1");
+    EXPECT_EQ(std::system(tls_probe.c_str()), 0) << tls_probe;
+    const std::string plain_probe =
+        absl::StrCat(RPL_CLI, " health --timeout 2 --grpc ", server, " >/dev/null 2>&1");
+    EXPECT_NE(std::system(plain_probe.c_str()), 0) << plain_probe;
+  }
+  EXPECT_NE(ReadFile((dir_ / "out" / "config" / "actor-a0.yaml").string()).find("actor-a0.crt"),
+            std::string::npos);
 
   fleet.Signal(SIGINT);
   EXPECT_EQ(fleet.Wait(absl::Seconds(120)), 0) << ReadFile((dir_ / "fleet.err").string());
@@ -108,6 +143,17 @@ TEST_F(FleetUpTest, ABadFleetConfigIsAClearErrorAndStartsNothing) {
   EXPECT_NE(ReadFile((dir_ / "typo.err").string()).find("fleet.yaml:1: agnet: unknown key"),
             std::string::npos)
       << ReadFile((dir_ / "typo.err").string());
+
+  // The fleet writes the tls sections itself.
+  std::ofstream(config, std::ios::trunc) << "actor:\n  tls:\n    insecure: true\n";
+  Child tls;
+  tls.Spawn({RPL_CLI, "fleet", "up", "--config", config.string(), "--out",
+             (dir_ / "out").string()},
+            (dir_ / "tls.err").string());
+  EXPECT_EQ(tls.Wait(absl::Seconds(20)), 2);
+  EXPECT_NE(ReadFile((dir_ / "tls.err").string()).find("fleet.yaml:2: actor.tls: is set by the fleet"),
+            std::string::npos)
+      << ReadFile((dir_ / "tls.err").string());
 }
 
 TEST_F(FleetUpTest, AComponentThatCannotStartStopsTheFleetNamingIt) {
