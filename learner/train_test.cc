@@ -107,6 +107,48 @@ TEST(TrainTest, ResumeContinuesWhereTheCheckpointStopped) {
   EXPECT_THAT(resumed[3], ::testing::StartsWith("3,"));
 }
 
+// A crash in the middle of a checkpoint leaves checkpoint.next (a half-written set) beside the
+// complete checkpoint/: --resume removes it, says so, and continues exactly as from a clean one.
+TEST(TrainTest, ResumeAfterACrashInTheMiddleOfACheckpointUsesTheCompleteOne) {
+  namespace fs = std::filesystem;
+  const std::string out = OutDir(), clean = out + "_clean";
+  fs::remove_all(clean);
+  TrainConfig c = Tiny(policy::AgentKind::kRl);
+  c.cycles = 1;
+  ASSERT_TRUE(RunTraining(c, out, false, nullptr).ok());
+  fs::copy(out, clean, fs::copy_options::recursive);
+  fs::create_directories(out + "/checkpoint.next");
+  fs::copy(out + "/checkpoint/networks.rplw", out + "/checkpoint.next/networks.rplw");
+  std::ofstream(out + "/checkpoint.next/trainer_state.txt") << "next_cycle 9\n";
+  c.cycles = 2;
+  std::vector<std::string> log;
+  TrainHooks hooks;
+  hooks.log = [&](const std::string& line) { log.push_back(line); };
+  ASSERT_TRUE(RunTraining(c, out, /*resume=*/true, nullptr, hooks).ok());
+  ASSERT_EQ(log.size(), 1u);
+  EXPECT_THAT(log[0], HasSubstr("removed " + out + "/checkpoint.next"));
+  EXPECT_FALSE(fs::exists(out + "/checkpoint.next"));
+  ASSERT_TRUE(RunTraining(c, clean, /*resume=*/true, nullptr).ok());
+  std::vector<std::string> curve = Lines(out + "/curve.csv");
+  ASSERT_EQ(curve.size(), 3u);
+  EXPECT_THAT(curve[2], ::testing::StartsWith("2,"));
+  // Resumed from the same complete checkpoint: the same cycle, updates, RNG and selection.
+  auto text = [](const std::string& path) {
+    std::ifstream in(path);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  EXPECT_EQ(text(out + "/checkpoint/trainer_state.txt"),
+            text(clean + "/checkpoint/trainer_state.txt"));
+  EXPECT_THAT(text(out + "/checkpoint/trainer_state.txt"), HasSubstr("next_cycle 3"));
+  std::vector<std::string> clean_curve = Lines(clean + "/curve.csv");
+  ASSERT_EQ(clean_curve.size(), 3u);
+  EXPECT_EQ(curve[2].substr(0, curve[2].find(',', 2)),
+            clean_curve[2].substr(0, clean_curve[2].find(',', 2)));
+  fs::remove_all(clean);
+}
+
 TEST(TrainTest, CorruptCheckpointIsAClearError) {
   const std::string out = OutDir();
   TrainConfig c = Tiny(policy::AgentKind::kRl);
