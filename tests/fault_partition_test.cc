@@ -165,7 +165,16 @@ TEST_F(FaultPartitionTest, CutActorLosesNothingWithinItsResendBufferAndCountsEve
   Child& cut_actor = *actors_[1];
   const std::string cut_metrics = actor_metrics_[1];
   const std::string accepted_metric = "rpl_replay_vehicle_steps_accepted_total";
-  auto accepted = [&] { return Scrape(replay_metrics_, accepted_metric); };
+  // The processes' stdout, read as the test goes: a pipe nobody reads fills and blocks the
+  // process (the learner prints a line per published version, the actors one per applied one).
+  auto drain = [&] {
+    learner_.ReadAvailable();
+    for (auto& a : actors_) a->ReadAvailable();
+  };
+  auto accepted = [&] {
+    drain();
+    return Scrape(replay_metrics_, accepted_metric);
+  };
 
   // Warm-up: both actors' experience arrives, the cut actor applied a version through the veth.
   absl::Time deadline = absl::Now() + absl::Seconds(30);
@@ -346,6 +355,7 @@ TEST_F(FaultPartitionTest, CutActorLosesNothingWithinItsResendBufferAndCountsEve
   RecordProperty("published_during_cut", static_cast<int>(published_during_cut));
 
   learner_.Signal(SIGINT);
+  learner_.ReadToEnd(absl::Seconds(30));
   EXPECT_EQ(learner_.Wait(absl::Seconds(30)), 0) << Logs("learner");
   replay_.Signal(SIGINT);
   EXPECT_EQ(replay_.Wait(absl::Seconds(30)), 0) << Logs("replay");

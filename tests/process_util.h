@@ -101,6 +101,23 @@ class Child {
     }
     return false;
   }
+  // Reads what the child has written so far without waiting, into lines() (a partial last
+  // line stays buffered). A test that leaves a chatty child running for long calls this now and
+  // then: a pipe nobody reads fills (64 KiB) and the child blocks in its next write.
+  void ReadAvailable() {
+    while (out_ >= 0) {
+      pollfd p{out_, POLLIN, 0};
+      if (poll(&p, 1, 0) <= 0) break;
+      char buf[4096];
+      const ssize_t n = read(out_, buf, sizeof buf);
+      if (n <= 0) break;
+      buffered_.append(buf, n);
+    }
+    for (size_t nl; (nl = buffered_.find('\n')) != std::string::npos;) {
+      lines_.push_back(buffered_.substr(0, nl));
+      buffered_.erase(0, nl + 1);
+    }
+  }
   // Reads every line up to EOF (or the timeout).
   void ReadToEnd(absl::Duration timeout) {
     const absl::Time deadline = absl::Now() + timeout;
