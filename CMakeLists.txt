@@ -11,6 +11,14 @@ endif()
 
 option(RPL_NATIVE "Tune for the building machine (-march=native); OFF for portable images" ON)
 option(RPL_BUILD_TESTS "Build the GoogleTest suites" ON)
+# Sanitizer builds (docs/fuzzing.md; scripts/sanitize.sh, scripts/fuzz.sh): "address" (ASan +
+# UBSan, every UBSan report fatal) or "thread" (TSan); empty (the default) for none. Both build
+# with -O1 -g -fno-omit-frame-pointer. C (the generated DDS types) and C++ alike.
+set(RPL_SANITIZE "" CACHE STRING "Sanitizers: empty, address (ASan+UBSan) or thread (TSan)")
+# The libFuzzer targets of fuzz/ (clang only, with RPL_SANITIZE=address): every library is
+# built with coverage instrumentation (-fsanitize=fuzzer-no-link), so the ASan test binaries
+# of the same build tree share its compile work.
+option(RPL_FUZZ "Build the libFuzzer targets in fuzz/ (clang, RPL_SANITIZE=address)" OFF)
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
@@ -22,6 +30,31 @@ if(RPL_NATIVE)
   add_compile_options(-march=native)
 endif()
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+if(RPL_FUZZ AND NOT (CMAKE_CXX_COMPILER_ID STREQUAL "Clang" AND RPL_SANITIZE STREQUAL "address"))
+  message(FATAL_ERROR "RPL_FUZZ=ON needs clang (CXX=clang++ CC=clang) and RPL_SANITIZE=address")
+endif()
+if(RPL_SANITIZE STREQUAL "address")
+  set(rpl_san_flags -fsanitize=address,undefined -fno-sanitize-recover=undefined)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    # float-divide-by-zero is not in clang's "undefined" group; the models divide by data.
+    list(APPEND rpl_san_flags -fsanitize=float-divide-by-zero)
+  endif()
+  if(RPL_FUZZ)
+    list(APPEND rpl_san_flags -fsanitize=fuzzer-no-link)
+  endif()
+elseif(RPL_SANITIZE STREQUAL "thread")
+  set(rpl_san_flags -fsanitize=thread)
+elseif(NOT RPL_SANITIZE STREQUAL "")
+  message(FATAL_ERROR "RPL_SANITIZE must be empty, address or thread, not '${RPL_SANITIZE}'")
+endif()
+if(NOT RPL_SANITIZE STREQUAL "")
+  add_compile_options(${rpl_san_flags} -O1 -g -fno-omit-frame-pointer)
+  add_link_options(${rpl_san_flags})
+  # -O1 after the build type's -O3: the last -O wins; assertions stay on (no NDEBUG).
+  set(CMAKE_CXX_FLAGS_RELEASE "")
+  set(CMAKE_C_FLAGS_RELEASE "")
+endif()
 
 find_package(absl CONFIG REQUIRED)
 find_package(yaml-cpp CONFIG REQUIRED)
@@ -66,3 +99,6 @@ add_subdirectory(actor)
 add_subdirectory(bench)
 add_subdirectory(cli)
 add_subdirectory(tests)
+if(RPL_FUZZ)
+  add_subdirectory(fuzz)
+endif()

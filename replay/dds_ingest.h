@@ -142,6 +142,8 @@ class ExperienceIngest {
   int matched_writers() const;
 
  private:
+  // fuzz/dds_chunk_fuzz.cc: runs ProcessChunk on an ingest without DDS entities.
+  friend class ExperienceIngestFuzzPeer;
   struct VehicleState {
     explicit VehicleState(int length, int width) : adder(length, width) {}
     uint64_t next_step = 0;

@@ -13,6 +13,7 @@ packages=(
   gnuplot-nox  # rpl report draws its figures with it
   docker-compose  # tests/deploy_test.cc validates deploy/docker-compose.yml offline
   chromium  # tests/web_dashboard_test.cc drives rpl fleet up's dashboard in headless Chromium
+  clang libclang-rt-14-dev  # scripts/fuzz.sh (libFuzzer) and scripts/sanitize.sh (ASan, TSan)
 )
 
 missing=()

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The full test suite: installs what is missing, builds, runs every test with ctest.
+# The full test suite: installs what is missing, builds, runs every test with ctest, the
+# README's main command, then the fuzz targets and the sanitizer builds (below).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -9,3 +10,26 @@ ctest --test-dir "${BUILD_DIR:-build}" -j 2 --output-on-failure --timeout 300
 bash scripts/run.sh fleet up --config deploy/config/fleet.yaml --actors 1 --vehicles-per-actor 2 \
   --duration 20 --out "${BUILD_DIR:-build}/fleet_smoke" > /dev/null
 echo "test: scripts/run.sh works"
+
+# Fuzzing and sanitizers (docs/fuzzing.md), after the suite. One clang ASan+UBSan tree
+# (build-asan) serves the fuzz targets and the ASan test subset; TSan has its own (build-tsan).
+#   RPL_CI_SANITIZERS=0      skips all three stages (e.g. a quick local run)
+#   RPL_CI_FUZZ=0, RPL_CI_ASAN=0, RPL_CI_TSAN=0   skip one stage
+#   RPL_CI_FUZZ_SECONDS=N    seconds per fuzz target (default 10; two targets run at once)
+if [ "${RPL_CI_SANITIZERS:-1}" != 0 ]; then
+  if [ "${RPL_CI_FUZZ:-1}" != 0 ]; then
+    start=$SECONDS
+    FUZZ_BUILD_DIR=build-asan bash scripts/fuzz.sh "${RPL_CI_FUZZ_SECONDS:-10}"
+    echo "test: fuzz stage took $((SECONDS - start)) s"
+  fi
+  if [ "${RPL_CI_ASAN:-1}" != 0 ]; then
+    start=$SECONDS
+    BUILD_DIR=build-asan bash scripts/sanitize.sh asan
+    echo "test: asan stage took $((SECONDS - start)) s"
+  fi
+  if [ "${RPL_CI_TSAN:-1}" != 0 ]; then
+    start=$SECONDS
+    BUILD_DIR=build-tsan bash scripts/sanitize.sh tsan
+    echo "test: tsan stage took $((SECONDS - start)) s"
+  fi
+fi

@@ -1,0 +1,80 @@
+# rpl-learner --config deploy/config/learner.yaml: the learner service (replay service samples
+# -> MPO updates with the RPL residual gate, as `rpl train` -> versions served over the gRPC
+# PolicyService). Every key but replay_address is optional; the values below are the defaults
+# except replay_address. Unknown keys are rejected; errors name the file, line and field.
+
+# The agent: rpl (residual on the source controller, 6 observation floats) or rl (4). Has to
+# match the replay service's agent.
+agent: rpl
+# Required: the ReplayService (rpl-replay) to sample from, host:port. When it cannot be reached
+# or restarts, the learner retries with backoff (100 ms doubling to 5 s) and logs it.
+replay_address: 127.0.0.1:50051
+# Where the PolicyService is served, host:port; port 0 picks a free port. The bound address is
+# printed on stdout as "listening on 127.0.0.1:PORT".
+listen_address: 127.0.0.1:0
+# The Prometheus endpoint (http://HOST:PORT/metrics), host:port; port 0 picks a free port,
+# printed as "metrics on 127.0.0.1:PORT".
+metrics_address: 127.0.0.1:0
+# Holds checkpoint/ (restored on start when present) and policy_versions/ (the published
+# versions; numbering continues across restarts).
+out_dir: runs/learner
+
+# Transitions per update, >= 1. Drawn as ceil(batch_transitions / (sequence_length - 1))
+# sequences of sequence_length steps, as `rpl train` draws them (3072: 205 sequences).
+batch_transitions: 3072
+# Steps per replayed sequence, >= 2 (the Retrace horizon + 1); has to equal the replay
+# service's sequence_length.
+sequence_length: 16
+# A new policy version every this many updates, >= 1 (and one at start). Each is printed as
+# "published version N at update U".
+publish_every_updates: 100
+# A checkpoint every this many updates, >= 1 (and one on SIGINT / SIGTERM and at max_updates).
+checkpoint_every_updates: 1000
+# Stop (checkpoint, exit 0) after this many updates in all, counted across restarts; 0: run
+# until SIGINT / SIGTERM.
+max_updates: 0
+# beta (Table 1): the RPL residual is applied, and the policy trained, once the moving average
+# of the critic loss falls below this; until then the published policy has residual_active
+# false. > 0.
+critic_loss_threshold: 0.1
+# Weight of the newest update in that moving average, in (0, 1].
+critic_loss_ema_rate: 0.05
+# Seed of the networks' initialisation and the learner's sampling.
+seed: 1
+
+# The controller the published policies carry, as in deploy/config/train_rpl.yaml.
+controller:
+  rl_torque_scale_nm: 25000   # wheel torque per unit action, RL agent
+  rpl_torque_scale_nm: 5000   # residual wheel torque per unit action, RPL agent
+  speed_scale_mps: 30
+  accel_scale_mps2: 2
+  source_torque_scale_nm: 20000
+
+# MPO with a Retrace critic (Table 1), as in deploy/config/train_rpl.yaml. The networks'
+# architecture has to match a checkpoint being restored.
+mpo:
+  hidden_sizes: [256, 256, 256]
+  actor_learning_rate: 5.0e-5
+  critic_learning_rate: 1.0e-4
+  dual_learning_rate: 0.01
+  discount: 0.99              # should equal the replay service's discount
+  retrace_lambda: 0.9
+  num_samples: 40
+  epsilon: 0.1
+  epsilon_mean: 0.1
+  epsilon_std: 0.001
+  epsilon_gear: 0.1
+  initial_temperature: 1.0
+  initial_alpha_mean: 1.0
+  initial_alpha_std: 10.0
+  initial_alpha_gear: 1.0
+  target_update_period: 100
+  max_grad_norm: 40
+  initial_std: 0.2
+  initial_keep_gear_logit: 2.0
+  min_std: 0.01
+  max_std: 1.0
+
+# The truck, as in deploy/config/sim.yaml: the learner reads its gearbox for the controller's
+# number of gears.
+sim: {}

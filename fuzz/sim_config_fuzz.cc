@@ -1,0 +1,17 @@
+// The simulator's config (fleet_sim/config.h; the sim section of every service config): the YAML text is written to a file and loaded with LoadSimConfig (strict keys, types, ranges;
+// errors name file:line and the field). Any input gives a config or a clear error.
+#include <cstddef>
+#include <cstdint>
+
+#include "fleet_sim/config.h"
+#include "fuzz/fuzz_util.h"
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  const std::string path = rpl::fuzz::WriteScratch(
+      "sim_config.yaml", std::string_view(reinterpret_cast<const char*>(data), size));
+  auto config = rpl::fleet_sim::LoadSimConfig(path);
+  if (config.ok()) return 0;
+  rpl::fuzz::Explain(config.status().ToString());
+  rpl::fuzz::Check(!config.status().message().empty(), "an error without a message");
+  return 0;
+}
