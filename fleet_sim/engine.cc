@@ -14,6 +14,9 @@ namespace rpl::fleet_sim {
 namespace {
 
 constexpr double kLowerHeatingValueJPerG = 42780.0;  // ADVISOR's diesel, J/g.
+// Most torque rows of the repaired map (the source's axis extended down to the motoring torque):
+// a finer torque step than that would take unbounded memory (and overflow the row count).
+constexpr int kMaxTorqueRows = 10000;
 
 // Linear interpolation of y(x) at q with x ascending; clamps outside [x0, xn].
 double Interp(const std::vector<double>& x, const std::vector<double>& y, double q) {
@@ -200,7 +203,14 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
 
   // Extend the torque axis downward to cover the motoring torque, and upward by one row
   // (linear extrapolation of the last segment) where full load exceeds the map's top torque.
-  int ext = std::max(0, static_cast<int>(std::ceil((torque_nm.front() - min_motoring) / dt)));
+  const double ext_rows = std::max(0.0, std::ceil((torque_nm.front() - min_motoring) / dt));
+  if (!(ext_rows + nts + 1 <= kMaxTorqueRows)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "torque step ", dt, " N*m is too fine: covering the motoring torque (", min_motoring,
+        " N*m) from the map's lowest torque (", torque_nm.front(), " N*m) takes ", ext_rows,
+        " more rows, more than ", kMaxTorqueRows, " in all"));
+  }
+  const int ext = static_cast<int>(ext_rows);
   double max_full_load = *std::max_element(m.max_torque_.begin(), m.max_torque_.end());
   const int top = max_full_load > torque_nm.back() ? 1 : 0;
   m.nt_ = nts + ext + top;

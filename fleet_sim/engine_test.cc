@@ -132,6 +132,22 @@ TEST(EngineTest, IncompleteGridIsRejected) {
   EXPECT_THAT(std::string(e.status().message()), HasSubstr("not a full grid"));
 }
 
+// Found by fuzz/engine_map_fuzz.cc (fuzz/corpus/engine_map/regression_torque_step_1e-9): a
+// torque step of 1e-9 N*m made the row count overflow an int (undefined behaviour) on its way
+// to an allocation of 10^11 rows per speed.
+TEST(EngineTest, TooFineATorqueStepIsAnErrorNotAHugeGrid) {
+  TempDir dir;
+  EngineConfig c;
+  c.fuel_map = dir.Write("map.csv",
+                         "rpm,torque_nm,fuel_g_per_s\n699,100.999999999,1\n699,101,2\n"
+                         "699,101.000000001,3\n2401,100.999999999,1\n2401,101,2\n"
+                         "2401,101.000000001,3\n");
+  auto e = EngineModel::Load(c);
+  ASSERT_FALSE(e.ok());
+  EXPECT_THAT(std::string(e.status().message()), HasSubstr(c.fuel_map + ": torque step"));
+  EXPECT_THAT(std::string(e.status().message()), HasSubstr("is too fine"));
+}
+
 TEST(EngineTest, MissingFullLoadFileIsNamed) {
   EngineConfig c;
   c.full_load = "/nonexistent/full_load.csv";

@@ -17,6 +17,11 @@
 namespace rpl::fleet_sim {
 namespace {
 
+// Upper bounds of a plausible gear ratio and final drive (trucks: about 0.7..15 and 2..7): a
+// larger one makes engine speeds overflow to infinity in the simulation.
+constexpr double kMaxGearRatio = 100.0;
+constexpr double kMaxFinalDriveRatio = 100.0;
+
 // final_drive.csv has text columns: transmission_file,final_drive_ratio,note.
 absl::StatusOr<double> LookUpFinalDrive(const std::string& table_path,
                                         const std::string& gearbox_file) {
@@ -45,6 +50,11 @@ absl::StatusOr<double> LookUpFinalDrive(const std::string& table_path,
       return absl::InvalidArgumentError(absl::StrCat(table_path, ":", line_no,
                                                      ": final_drive_ratio '", cells[1],
                                                      "' is not a positive number"));
+    }
+    if (ratio > kMaxFinalDriveRatio) {
+      return absl::InvalidArgumentError(absl::StrCat(table_path, ":", line_no,
+                                                     ": final_drive_ratio ", ratio,
+                                                     " must be <= ", kMaxFinalDriveRatio));
     }
     return ratio;
   }
@@ -86,7 +96,16 @@ absl::StatusOr<Gearbox> LoadGearbox(const TransmissionConfig& config) {
       return absl::InvalidArgumentError(absl::StrCat(gb.path, ":", r + 2, ": ratio ", ratio,
                                                      " must be > 0 and below the previous gear's"));
     }
+    if (ratio > kMaxGearRatio) {
+      return absl::InvalidArgumentError(absl::StrCat(gb.path, ":", r + 2, ": ratio ", ratio,
+                                                     " must be <= ", kMaxGearRatio));
+    }
     gb.ratios.push_back(ratio);
+  }
+  if (config.final_drive_ratio > kMaxFinalDriveRatio) {
+    return absl::InvalidArgumentError(absl::StrCat("transmission.final_drive_ratio (",
+                                                   config.final_drive_ratio, ") must be <= ",
+                                                   kMaxFinalDriveRatio));
   }
   if (config.final_drive_ratio > 0.0) {
     gb.final_drive_ratio = config.final_drive_ratio;

@@ -56,6 +56,30 @@ TEST(GearboxTest, RatiosMustFall) {
               HasSubstr(c.gearbox + ":3: ratio 6 must be > 0 and below the previous gear's"));
 }
 
+// Found by fuzz/gearbox_fuzz.cc (fuzz/corpus/gearbox/regression_ratio_1e308): ratios of
+// 1e308 were accepted and made the overall ratio (and the engine speed) infinite.
+TEST(GearboxTest, ImplausiblyLargeRatiosAreRejected) {
+  TempDir dir;
+  TransmissionConfig c;
+  c.gearbox = dir.Write("huge.csv", "gear,ratio\n1,1e308\n2,1e307\n");
+  c.final_drive_ratio = 4;
+  auto gb = LoadGearbox(c);
+  ASSERT_FALSE(gb.ok());
+  EXPECT_THAT(std::string(gb.status().message()),
+              HasSubstr(c.gearbox + ":2: ratio 1e+308 must be <= 100"));
+  c.gearbox = dir.Write("mine.csv", "gear,ratio\n1,5\n2,3\n");
+  dir.Write("final_drive.csv", "transmission_file,final_drive_ratio,note\nmine.csv,1e300,x\n");
+  c.final_drive_ratio = 0;
+  gb = LoadGearbox(c);
+  ASSERT_FALSE(gb.ok());
+  EXPECT_THAT(std::string(gb.status().message()), HasSubstr(":2: final_drive_ratio 1e+300 must be <= 100"));
+  c.final_drive_ratio = 1e300;
+  gb = LoadGearbox(c);
+  ASSERT_FALSE(gb.ok());
+  EXPECT_THAT(std::string(gb.status().message()),
+              HasSubstr("transmission.final_drive_ratio (1e+300) must be <= 100"));
+}
+
 TEST(GearboxTest, UnlistedGearboxNeedsAFinalDrive) {
   TempDir dir;
   TransmissionConfig c;

@@ -100,7 +100,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     chunk.first_step = first_step = ConsumeStep(in, first_step);
     chunk.policy_version = in.ConsumeIntegral<uint64_t>();
     uint32_t n = in.ConsumeIntegralInRange<uint32_t>(0, 12);
-    if (in.ConsumeIntegralInRange<int>(0, 15) == 0) {
+    if (in.ConsumeIntegralInRange<int>(0, 15) == 15) {  // 15, not 0: a spent input gives 0
       n = in.ConsumeIntegralInRange<uint32_t>(rpl_kMaxChunkSteps - 1, rpl_kMaxChunkSteps + 1);
     }
     std::vector<rpl_ExperienceStep> steps(n);
@@ -110,7 +110,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       std::memset(&s, 0, sizeof(s));
       const bool plain = i > 0 && in.remaining_bytes() == 0;  // out of bytes: a valid step
       uint32_t len = static_cast<uint32_t>(options.obs_size);
-      if (!plain && in.ConsumeIntegralInRange<int>(0, 15) == 0) {
+      if (!plain && in.ConsumeIntegralInRange<int>(0, 15) == 15) {
         len = in.ConsumeIntegralInRange<uint32_t>(0, rpl_kMaxObservationSize + 1);
       }
       observations[i].resize(len);

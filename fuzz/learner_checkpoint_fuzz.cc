@@ -39,7 +39,11 @@ void Restore(Fixture* f, bool fuzz_networks, std::string_view bytes) {
   rpl::fuzz::WriteScratch("checkpoint/learner_state.bin", fuzz_networks ? f->state : bytes);
   const int64_t before = f->learner->num_updates();
   absl::Status s = f->learner->Restore(dir);
-  if (!s.ok()) {
+  if (s.ok()) {
+    rpl::fuzz::Check(f->learner->num_updates() >= 0, "a restored learner with a negative update count");
+    return;
+  }
+  {
     rpl::fuzz::Explain(s.ToString());
     rpl::fuzz::Check(!s.message().empty(), "an error without a message");
     rpl::fuzz::Check(f->learner->num_updates() == before, "a failed restore changed the learner");

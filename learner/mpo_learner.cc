@@ -456,6 +456,16 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
   RETURN_IF_ERROR(r.Get(&updates));
   RETURN_IF_ERROR(r.Get(&rng_state));
   for (double& d : duals) RETURN_IF_ERROR(r.Get(&d));
+  if (updates < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": update count ", updates, " has to be >= 0"));
+  }
+  for (size_t k = 0; k < duals.size(); ++k) {
+    if (!std::isfinite(duals[k])) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, ": dual variable ", k, " is not finite (", duals[k], ")"));
+    }
+  }
   policy::AdamState a_state, c_state;
   policy::AdamStateT<double> d_state;
   RETURN_IF_ERROR(r.GetAdam(&a_state, actor.num_parameters()));

@@ -1,11 +1,13 @@
 #include "learner/mpo_learner.h"
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "policy/weights.h"
 
 namespace rpl::learner {
 namespace {
@@ -182,6 +184,46 @@ TEST(MpoLearnerTest, CheckpointRestoresExactlyAndRejectsCorruption) {
   auto c = MpoLearner::Create(2, other, false);
   ASSERT_TRUE(c.ok());
   EXPECT_FALSE((*c)->Restore(dir).ok());
+  std::filesystem::remove_all(dir);
+}
+
+// Found by fuzz/learner_checkpoint_fuzz.cc (a mutated learner_state.bin with its checksum
+// made right; fuzz/corpus/learner_checkpoint/regression_*): a negative update count or a
+// non-finite dual variable was restored as is. Both are errors naming the file; nothing
+// changes.
+TEST(MpoLearnerTest, RestoreRejectsANegativeUpdateCountAndNonFiniteDuals) {
+  const std::string dir =
+      (std::filesystem::path(::testing::TempDir()) / "mpo_learner_bad_state").string();
+  std::filesystem::remove_all(dir);
+  auto a = MpoLearner::Create(2, ToyConfig(), false);
+  ASSERT_TRUE(a.ok());
+  ASSERT_TRUE((*a)->Save(dir).ok());
+  const std::string path = dir + "/learner_state.bin";
+  std::string good;
+  {
+    std::ifstream in(path, std::ios::binary);
+    good.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  // Layout: magic "RPLS" (4), u32 version, i64 updates (offset 8), u64 rng state,
+  // 4 f64 duals (offset 24), ..., u64 FNV-1a of everything before.
+  auto write_patched = [&](size_t offset, const void* value, size_t n) {
+    std::string b = good;
+    std::memcpy(&b[offset], value, n);
+    const uint64_t sum = policy::Fnv1a64(absl::string_view(b.data(), b.size() - 8));
+    std::memcpy(&b[b.size() - 8], &sum, 8);
+    std::ofstream(path, std::ios::binary | std::ios::trunc) << b;
+  };
+  auto b = MpoLearner::Create(2, ToyConfig(), false);
+  ASSERT_TRUE(b.ok());
+  const int64_t negative = -1;
+  write_patched(8, &negative, 8);
+  absl::Status s = (*b)->Restore(dir);
+  EXPECT_THAT(std::string(s.message()), HasSubstr(path + ": update count -1 has to be >= 0"));
+  const double nan = std::nan("");
+  write_patched(24 + 8, &nan, 8);
+  s = (*b)->Restore(dir);
+  EXPECT_THAT(std::string(s.message()), HasSubstr(path + ": dual variable 1 is not finite"));
+  EXPECT_EQ((*b)->num_updates(), 0);
   std::filesystem::remove_all(dir);
 }
 

@@ -83,7 +83,10 @@ absl::Status PolicyStore::LoadDirectory() {
   }
   std::sort(files.begin(), files.end());
   std::lock_guard<std::mutex> lock(mutex_);
-  for (const auto& [v, path] : files) {
+  for (const auto& file : files) {
+    // Not a structured binding: clang before 16 cannot capture one in the lambda below.
+    const uint64_t v = file.first;
+    const std::string& path = file.second;
     // Numbers seen on disk are never handed out again, even when their file is unusable.
     next_version_ = std::max(next_version_, v + 1);
     auto skip = [&](absl::string_view why) {

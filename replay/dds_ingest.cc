@@ -18,6 +18,19 @@ using ::rpl::dds::DdsError;
 
 bool Finite(float v) { return std::isfinite(v); }
 
+// A vehicle may claim any 64-bit step number, so step differences (gaps, overlaps) are clamped
+// to the counters' int64 range, and the counters saturate there, rather than wrapping negative.
+int64_t StepCount(uint64_t n) {
+  return n > static_cast<uint64_t>(std::numeric_limits<int64_t>::max())
+             ? std::numeric_limits<int64_t>::max()
+             : static_cast<int64_t>(n);
+}
+void AddSaturating(int64_t* counter, int64_t n) {
+  *counter = n > std::numeric_limits<int64_t>::max() - *counter
+                 ? std::numeric_limits<int64_t>::max()
+                 : *counter + n;
+}
+
 }  // namespace
 
 const char* RejectReasonName(RejectReason reason) {
@@ -241,14 +254,14 @@ void ExperienceIngest::ProcessChunk(const rpl_ExperienceChunk& chunk) {
     uint64_t skip = 0;
     if (first + n <= v.next_step) {
       delta.duplicate_chunks = 1;
-      delta.duplicate_steps = static_cast<int64_t>(n);
+      delta.duplicate_steps = StepCount(n);
       skip = n;
     } else if (first < v.next_step) {
       skip = v.next_step - first;
-      delta.duplicate_steps = static_cast<int64_t>(skip);
+      delta.duplicate_steps = StepCount(skip);
     } else if (first > v.next_step) {
       delta.gaps = 1;
-      delta.missing_steps = static_cast<int64_t>(first - v.next_step);
+      delta.missing_steps = StepCount(first - v.next_step);
       v.adder.Clear();
     }
     if (skip < n) {
@@ -301,15 +314,15 @@ void ExperienceIngest::ProcessChunk(const rpl_ExperienceChunk& chunk) {
     c.sequences_inserted += delta.sequences_inserted;
     c.insert_failures += delta.insert_failures;
     c.gaps += delta.gaps;
-    c.missing_steps += delta.missing_steps;
+    AddSaturating(&c.missing_steps, delta.missing_steps);
     c.duplicate_chunks += delta.duplicate_chunks;
-    c.duplicate_steps += delta.duplicate_steps;
+    AddSaturating(&c.duplicate_steps, delta.duplicate_steps);
     c.vehicles += delta.vehicles;
     if (!id.empty()) {
       VehicleCounters& vc = vehicle_counters_[id];
       vc.steps_accepted += delta.steps_accepted;
-      vc.missing_steps += delta.missing_steps;
-      vc.duplicate_steps += delta.duplicate_steps;
+      AddSaturating(&vc.missing_steps, delta.missing_steps);
+      AddSaturating(&vc.duplicate_steps, delta.duplicate_steps);
       vc.next_step = next_step;
     }
   }

@@ -98,9 +98,10 @@ struct IngestCounters {
   int64_t sequences_inserted = 0;
   int64_t insert_failures = 0;   // sequences the table refused (closed, or Stop() while blocked)
   int64_t gaps = 0;              // chunks that started after the expected step
-  int64_t missing_steps = 0;     // steps skipped by those gaps
+  int64_t missing_steps = 0;     // steps skipped by those gaps (saturates at INT64_MAX)
   int64_t duplicate_chunks = 0;  // chunks whose steps had all been taken already
-  int64_t duplicate_steps = 0;   // steps dropped as already taken (whole or partial overlaps)
+  int64_t duplicate_steps = 0;   // steps dropped as already taken (whole or partial
+                                 // overlaps; saturates at INT64_MAX)
   int64_t vehicles = 0;          // distinct vehicle ids seen in valid chunks
 
   int64_t rejected(RejectReason r) const { return rejected_by_reason[static_cast<int>(r)]; }
@@ -110,8 +111,8 @@ struct IngestCounters {
 // the vehicle says it published.
 struct VehicleCounters {
   int64_t steps_accepted = 0;   // steps turned into rows
-  int64_t missing_steps = 0;    // steps skipped by gaps
-  int64_t duplicate_steps = 0;  // steps dropped as already taken
+  int64_t missing_steps = 0;    // steps skipped by gaps (saturates at INT64_MAX)
+  int64_t duplicate_steps = 0;  // steps dropped as already taken (saturates at INT64_MAX)
   uint64_t next_step = 0;       // the step number expected next
 };
 

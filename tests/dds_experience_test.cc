@@ -286,6 +286,36 @@ TEST_F(DdsExperienceTest, DropsDuplicatesAndOverlapsAndCountsGaps) {
   }
 }
 
+// Found by fuzz/dds_chunk_fuzz.cc: a vehicle that jumps to a step number near 2^64 made the
+// gap's missing-step count wrap negative, and two such jumps overflowed the int64 counters
+// (undefined behaviour). The counts now saturate at INT64_MAX.
+TEST_F(DdsExperienceTest, GapsToStepNumbersNear2To64SaturateTheCounters) {
+  Start(/*sequence_length=*/4, /*chunk_steps=*/8);
+  constexpr uint64_t kFar = std::numeric_limits<uint64_t>::max() - 1;
+  constexpr int64_t kMax = std::numeric_limits<int64_t>::max();
+  for (const char* id : {"truck-a", "truck-b"}) {
+    for (uint64_t first : {uint64_t{0}, kFar}) {
+      ExperienceChunkRecord c;
+      c.vehicle_id = id;
+      c.first_step = first;
+      c.steps.push_back(MakeStep(1, 0, false));
+      ASSERT_TRUE(writer_->WriteChunk(c).ok());
+    }
+  }
+  Drain();
+  replay::IngestCounters c = ingest_->counters();
+  EXPECT_EQ(c.chunks_received, 4);
+  EXPECT_EQ(c.chunks_accepted, 4);
+  EXPECT_EQ(c.gaps, 2);
+  EXPECT_EQ(c.missing_steps, kMax);
+  EXPECT_EQ(c.steps_accepted, 4);
+  for (const auto& [id, v] : ingest_->vehicle_counters()) {
+    EXPECT_EQ(v.missing_steps, kMax) << id;
+    EXPECT_EQ(v.next_step, kFar + 1) << id;
+  }
+  EXPECT_EQ(ingest_->vehicle_counters().size(), 2u);
+}
+
 TEST_F(DdsExperienceTest, WriterSplitsChunksAtSizeEpisodeAndPolicyVersion) {
   Start(/*sequence_length=*/4, /*chunk_steps=*/4);
   for (int t = 0; t < 10; ++t) ASSERT_TRUE(writer_->Add("a", 0, 1, MakeStep(0, t, false)).ok());
