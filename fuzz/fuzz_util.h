@@ -22,6 +22,12 @@ inline const std::string& ScratchDir() {
     std::filesystem::path d = std::filesystem::path(tmp != nullptr && *tmp ? tmp : "/tmp") /
                               ("rpl_fuzz_" + std::to_string(getpid()));
     std::filesystem::create_directories(d);
+    // Removed at a normal exit (a crash leaves it, beside the input that caused it).
+    static const std::string to_remove = d.string();
+    std::atexit([] {
+      std::error_code ec;
+      std::filesystem::remove_all(to_remove, ec);
+    });
     return d.string();
   }();
   return dir;
