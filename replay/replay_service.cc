@@ -113,6 +113,12 @@ grpc::Status ReplayServiceImpl::DoSample(grpc::ServerContext* context,
     return Invalid(absl::StrCat("batch_size_transitions (", transitions,
                                 ") gives more than 2^20 sequences per batch"));
   }
+  const uint64_t floats = n64 * static_cast<uint64_t>(spec.length) * spec.width;
+  if (floats > kMaxSampleBatchFloats) {
+    return Invalid(absl::StrCat("batch_size_transitions (", transitions, ") asks for ", floats,
+                                " floats per batch (", n64, " sequences of ", spec.length, " x ",
+                                spec.width, "); at most ", kMaxSampleBatchFloats));
+  }
   const int n = static_cast<int>(n64);
   rpl::v1::SampleBatch batch;
   uint32_t sent = 0;

@@ -25,6 +25,10 @@ namespace rpl::replay {
 // The fully qualified service name, as health checks and reflection list it.
 inline constexpr char kReplayServiceName[] = "rpl.v1.ReplayService";
 
+// Most floats one SampleBatch may carry (64 MiB of sequence data): a larger request is
+// INVALID_ARGUMENT, not a batch the server runs out of memory building.
+inline constexpr uint64_t kMaxSampleBatchFloats = uint64_t{16} << 20;
+
 // Fills `out` from the table's info and options and, when `ingest` is not null, its counters.
 void ToProto(const Table& table, const ExperienceIngest* ingest, rpl::v1::ReplayInfo* out);
 

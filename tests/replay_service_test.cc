@@ -221,6 +221,14 @@ TEST_F(ReplayServiceTest, InProcessIngestServerAndClient) {
   bad = (*client)->Next();
   EXPECT_TRUE(absl::IsInvalidArgument(bad.status())) << bad.status();
   EXPECT_NE(bad.status().message().find("batch_size_transitions"), std::string::npos);
+  // Found by fuzz/replay_requests_fuzz.cc (fuzz/corpus/replay_requests/regression_huge_batch):
+  // 2^20 sequences per batch made the server build a batch of hundreds of MiB (the client saw
+  // RESOURCE_EXHAUSTED only after that). Now the request is refused before anything is drawn.
+  ASSERT_TRUE((*client)->StartSampling(kLength << 20, kLength).ok());
+  bad = (*client)->Next();
+  EXPECT_TRUE(absl::IsInvalidArgument(bad.status())) << bad.status();
+  EXPECT_NE(bad.status().message().find("floats per batch"), std::string::npos) << bad.status();
+  EXPECT_NE(bad.status().message().find("at most 16777216"), std::string::npos) << bad.status();
 
   (*server)->Shutdown();
   (*ingest)->Stop();
