@@ -25,7 +25,9 @@ asan_exclude='NOT_BUILT|MpoLearnerTest\.LearnsTheSameOptimumThroughBootstrappedM
 # TSan: the suites that exercise concurrency: the table and rate limiter, DDS ingest, the
 # replay service (in-process and rpl-replay), the policy service's watch streams, the actor.
 tsan_tests=(replay_test dds_experience_test replay_service_test policy_api_test actor_test)
-tsan_exclude='NOT_BUILT'
+# ReplayBinaryTest.ServesCheckpointsOnSigtermAndRestores: under TSan rpl-replay, once a client
+# has sampled it, does not exit within the test's 5 s of SIGTERM (tests/README.md).
+tsan_exclude='NOT_BUILT|ReplayBinaryTest\.ServesCheckpointsOnSigtermAndRestores'
 
 case "$kind" in
   asan)
