@@ -26,8 +26,9 @@ asan_exclude='NOT_BUILT|MpoLearnerTest\.LearnsTheSameOptimumThroughBootstrappedM
 # replay service (in-process and rpl-replay), the policy service's watch streams, the actor.
 tsan_tests=(replay_test dds_experience_test replay_service_test policy_api_test actor_test)
 # ReplayBinaryTest.ServesCheckpointsOnSigtermAndRestores: under TSan rpl-replay, once a client
-# has sampled it, does not exit within the test's 5 s of SIGTERM (tests/README.md).
-tsan_exclude='NOT_BUILT|ReplayBinaryTest\.ServesCheckpointsOnSigtermAndRestores'
+# has sampled it, does not exit within the test's 5 s of SIGTERM; DdsExperienceTest.
+# StopsPromptlyAndTwice: a < 2 s timing bound that TSan's slowdown exceeds (tests/README.md).
+tsan_exclude='NOT_BUILT|ReplayBinaryTest\.ServesCheckpointsOnSigtermAndRestores|DdsExperienceTest\.StopsPromptlyAndTwice'
 
 case "$kind" in
   asan)
