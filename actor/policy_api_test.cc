@@ -234,6 +234,27 @@ TEST_F(PolicyApiTest, WatchEndsWhenTheServerShutsDown) {
   EXPECT_TRUE(absl::IsUnavailable(w.result)) << w.result;
 }
 
+// Found by fuzz/policy_requests_fuzz.cc: a WatchPolicies request refused at its start (no
+// vehicle id) that the client then cancels (here: a deadline of about the refusal's own time)
+// made the server call Finish twice, and gRPC aborted the whole server process. Every such
+// stream must end with one status and the server keep serving.
+TEST_F(PolicyApiTest, CancellingARefusedWatchLeavesTheServerRunning) {
+  for (int i = 0; i < 200; ++i) {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::microseconds(50 * (i % 20)));
+    rpl::v1::WatchPoliciesRequest req;  // no vehicle id: INVALID_ARGUMENT
+    auto reader = stub_->WatchPolicies(&ctx, req);
+    if (i % 2 == 0) ctx.TryCancel();
+    rpl::v1::PolicyVersion v;
+    EXPECT_FALSE(reader->Read(&v));
+    grpc::Status s = reader->Finish();
+    EXPECT_FALSE(s.ok());
+  }
+  ASSERT_TRUE(store_->Publish(SmallPolicy(1)).ok());
+  auto got = client_->FetchLatest();
+  EXPECT_TRUE(got.ok()) << got.status();
+}
+
 TEST_F(PolicyApiTest, ClientCancelEndsAWatch) {
   absl::Status result;
   std::thread t(

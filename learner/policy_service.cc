@@ -202,9 +202,17 @@ class PolicyServiceImpl::WatchReactor : public grpc::ServerWriteReactor<rpl::v1:
   }
 
   // Finish(status), remembering the status for the metrics.
+  // At most once: a stream finished at its start (a bad request) can still see OnCancel, and
+  // a second Finish aborts the process (gRPC asserts).
   void FinishWith(const grpc::Status& status) {
     {
+      std::lock_guard<std::mutex> lock(mu_);
+      finished_ = true;
+    }
+    {
       std::lock_guard<std::mutex> lock(status_mu_);
+      if (finish_called_) return;
+      finish_called_ = true;
       final_status_ = status;
     }
     Finish(status);
@@ -218,7 +226,11 @@ class PolicyServiceImpl::WatchReactor : public grpc::ServerWriteReactor<rpl::v1:
     {
       std::lock_guard<std::mutex> lock(mu_);
       started_ = true;
-      if (auto latest = service_->store_->Latest(); latest != nullptr && latest->version > sent_) {
+      // A cancellation may already have finished the stream (OnCancel can run before Start):
+      // then nothing more may be written or finished.
+      if (finished_) {
+      } else if (auto latest = service_->store_->Latest();
+                 latest != nullptr && latest->version > sent_) {
         PrepareWriteLocked(latest);
         write = true;
       }
@@ -266,6 +278,7 @@ class PolicyServiceImpl::WatchReactor : public grpc::ServerWriteReactor<rpl::v1:
       std::lock_guard<std::mutex> lock(mu_);
       writing_ = false;
       message_.reset();
+      if (finished_) return;  // finished already (OnCancel before this write was started)
       if (!ok || pending_finish_) {
         finished_ = true;
         finish_now = true;
@@ -325,6 +338,7 @@ class PolicyServiceImpl::WatchReactor : public grpc::ServerWriteReactor<rpl::v1:
   bool started_ = false;                          // guarded by mu_
   bool writing_ = false;                          // guarded by mu_
   bool finished_ = false;                         // guarded by mu_
+  bool finish_called_ = false;                    // guarded by status_mu_
   std::unique_ptr<grpc::Status> pending_finish_;  // guarded by mu_
   // The write in flight (shared by every stream: protobuf messages may be serialised from
   // several threads at once); written under mu_ while !writing_.
