@@ -23,6 +23,19 @@ using ::rpl::dds::DdsError;
 
 bool Finite(float v) { return std::isfinite(v); }
 
+// A vehicle may claim any 64-bit step number, so step differences (gaps, overlaps) are clamped
+// to the counters' int64 range, and the counters saturate there, rather than wrapping negative.
+int64_t StepCount(uint64_t n) {
+  return n > static_cast<uint64_t>(std::numeric_limits<int64_t>::max())
+             ? std::numeric_limits<int64_t>::max()
+             : static_cast<int64_t>(n);
+}
+void AddSaturating(int64_t* counter, int64_t n) {
+  *counter = n > std::numeric_limits<int64_t>::max() - *counter
+                 ? std::numeric_limits<int64_t>::max()
+                 : *counter + n;
+}
+
 }  // namespace
 
 const char* RejectReasonName(RejectReason reason) {
@@ -412,8 +425,8 @@ void ExperienceIngest::Accept(VehicleState& v, const LoggedChunk& c, bool recove
   }
   if (c.first_step > v.next_step) {
     delta->gaps += 1;
-    delta->missing_steps += static_cast<int64_t>(c.first_step - v.next_step);
-    vdelta->missing_steps += static_cast<int64_t>(c.first_step - v.next_step);
+    AddSaturating(&delta->missing_steps, StepCount(c.first_step - v.next_step));
+    AddSaturating(&vdelta->missing_steps, StepCount(c.first_step - v.next_step));
     v.adder.Clear();
   }
   if (c.episode != v.episode) {
@@ -490,9 +503,9 @@ void ExperienceIngest::AddCounters(const std::string& id, const IngestCounters& 
     c.sequences_inserted += d.sequences_inserted;
     c.insert_failures += d.insert_failures;
     c.gaps += d.gaps;
-    c.missing_steps += d.missing_steps;
+    AddSaturating(&c.missing_steps, d.missing_steps);
     c.duplicate_chunks += d.duplicate_chunks;
-    c.duplicate_steps += d.duplicate_steps;
+    AddSaturating(&c.duplicate_steps, d.duplicate_steps);
     c.vehicles += d.vehicles;
     c.held_chunks = held;
     c.acks_published += d.acks_published;
@@ -505,8 +518,8 @@ void ExperienceIngest::AddCounters(const std::string& id, const IngestCounters& 
     if (!id.empty()) {
       VehicleCounters& vc = vehicle_counters_[id];
       vc.steps_accepted += vd.steps_accepted;
-      vc.missing_steps += vd.missing_steps;
-      vc.duplicate_steps += vd.duplicate_steps;
+      AddSaturating(&vc.missing_steps, vd.missing_steps);
+      AddSaturating(&vc.duplicate_steps, vd.duplicate_steps);
       auto it = vehicles_.find(id);
       if (it != vehicles_.end()) vc.next_step = it->second.next_step;
     }

@@ -124,9 +124,10 @@ struct IngestCounters {
   int64_t sequences_inserted = 0;
   int64_t insert_failures = 0;   // sequences the table refused (closed, or Stop() while blocked)
   int64_t gaps = 0;              // chunks that started after the expected step
-  int64_t missing_steps = 0;     // steps skipped by those gaps
+  int64_t missing_steps = 0;     // steps skipped by those gaps (saturates at INT64_MAX)
   int64_t duplicate_chunks = 0;  // chunks whose steps had all been taken already
-  int64_t duplicate_steps = 0;   // steps dropped as already taken (whole or partial overlaps)
+  int64_t duplicate_steps = 0;   // steps dropped as already taken (whole or partial
+                                 // overlaps; saturates at INT64_MAX)
   int64_t vehicles = 0;          // distinct vehicle ids seen in valid chunks
   int64_t held_chunks = 0;       // out-of-order chunks held now
   int64_t acks_published = 0;    // ExperienceAck samples written
@@ -148,8 +149,8 @@ struct IngestCounters {
 // the vehicle says it published.
 struct VehicleCounters {
   int64_t steps_accepted = 0;   // steps turned into rows
-  int64_t missing_steps = 0;    // steps skipped by gaps
-  int64_t duplicate_steps = 0;  // steps dropped as already taken
+  int64_t missing_steps = 0;    // steps skipped by gaps (saturates at INT64_MAX)
+  int64_t duplicate_steps = 0;  // steps dropped as already taken (saturates at INT64_MAX)
   uint64_t next_step = 0;       // the step number expected next
 };
 
@@ -201,6 +202,8 @@ class ExperienceIngest {
     LoggedChunk chunk;
     absl::Time since;
   };
+  // fuzz/dds_chunk_fuzz.cc: runs ProcessChunk on an ingest without DDS entities.
+  friend class ExperienceIngestFuzzPeer;
   struct VehicleState {
     explicit VehicleState(int length, int width) : adder(length, width) {}
     uint64_t next_step = 0;

@@ -14,6 +14,7 @@ packages=(
   docker-compose  # tests/deploy_test.cc validates deploy/docker-compose.yml offline
   chromium  # tests/web_dashboard_test.cc drives rpl fleet up's dashboard in headless Chromium
   iproute2  # tests/fault_partition_test.cc: ip netns, veth links (tests/netns_util.h)
+  clang libclang-rt-14-dev  # scripts/fuzz.sh (libFuzzer) and scripts/sanitize.sh (ASan, TSan)
 )
 
 missing=()
