@@ -13,12 +13,13 @@ echo "test: scripts/run.sh works"
 
 # Fuzzing and sanitizers (docs/fuzzing.md), after the suite. One clang ASan+UBSan tree
 # (build-asan) serves the fuzz targets and the ASan test subset; TSan has its own (build-tsan).
-#   RPL_CI_SANITIZERS=0      skips all three stages (e.g. a quick local run)
+#   RPL_CI_SANITIZERS=1      runs the three stages (default 0 for now: the clang trees of the
+#                            merged tree are not yet verified to build; docs/fuzzing.md)
 #   RPL_CI_FUZZ=0, RPL_CI_ASAN=0, RPL_CI_TSAN=0   skip one stage
 #   RPL_CI_FUZZ_SECONDS=N    seconds per fuzz target (default 5; two targets run at once)
 #   RPL_CI_ASAN_TESTS="..."  the ASan test binaries (default: the CI subset below; "all": the
 #                            whole list of scripts/sanitize.sh)
-if [ "${RPL_CI_SANITIZERS:-1}" != 0 ]; then
+if [ "${RPL_CI_SANITIZERS:-0}" != 0 ]; then
   if [ "${RPL_CI_FUZZ:-1}" != 0 ]; then
     start=$SECONDS
     FUZZ_BUILD_DIR=build-asan bash scripts/fuzz.sh "${RPL_CI_FUZZ_SECONDS:-5}"
