@@ -516,6 +516,7 @@ TEST_F(DdsExperienceTest, ResendsUnacknowledgedChunksToARestartedReplay) {
   writer_.reset();
   ingest_->Stop();
   std::filesystem::remove_all(dir);
+}
 
 // Found by fuzz/dds_chunk_fuzz.cc: a vehicle that jumps to a step number near 2^64 made the
 // gap's missing-step count wrap negative, and two such jumps overflowed the int64 counters
