@@ -20,6 +20,7 @@ COPY actor/ actor/
 COPY bench/ bench/
 COPY cli/ cli/
 COPY tests/ tests/
+COPY fuzz/ fuzz/
 RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DRPL_NATIVE=OFF \
       -DRPL_BUILD_TESTS=OFF -DRPL_DATA_DIR=/usr/share/rpl/data \
  && cmake --build build \

@@ -261,6 +261,15 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   ASSERT_TRUE(child.WaitForExactLine("applied policy version 5", absl::Seconds(15)))
       << "stderr: " << ReadFile(dir_ / "stderr.txt");
 
+  // An evaluation drive (every 3rd episode) has been reported before the stop.
+  for (const absl::Time until = absl::Now() + absl::Seconds(15); absl::Now() < until;) {
+    child.ReadAvailable();
+    bool seen = false;
+    for (const std::string& line : child.lines()) seen |= line.find(" eval mpg ") != std::string::npos;
+    if (seen) break;
+    absl::SleepFor(absl::Milliseconds(100));
+  }
+
   // SIGTERM: a clean stop, experience flushed.
   ASSERT_TRUE(child.Signal(SIGTERM));
   child.ReadToEnd(absl::Seconds(15));

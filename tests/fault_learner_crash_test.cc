@@ -50,10 +50,9 @@ constexpr int kVehiclesPerActor = 2;
 constexpr int kVersionsBeforeCrash = 3;
 // How long the learner stays down.
 constexpr absl::Duration kDown = absl::Seconds(6);
-// Restart -> every actor applied a new version, at most. Measured: 10.3 s, two of the actor's
-// watch retries (backoff 100 ms doubling to 5 s; the first retry after the restart fails fast
-// on the channel still in TRANSIENT_FAILURE and only starts the reconnect), with room for a
-// loaded machine.
+// Restart -> every actor applied a new version, at most. Measured: 1.8 s since the actors' watch
+// waits for the channel (wait-for-ready, reconnect backoff 100 ms to 2 s); 10.3 s before, when
+// the first retry after the restart failed fast on the channel still in TRANSIENT_FAILURE.
 constexpr absl::Duration kMaxRecovery = absl::Seconds(15);
 
 constexpr char kLearnerSettings[] =
@@ -80,7 +79,8 @@ class VersionWatcher {
   };
   VersionWatcher(const std::string& address, const TlsConfig& tls) {
     auto client = actor::PolicyClient::Create(
-        {.server_address = address, .vehicle_id = "fault-watcher", .tls = tls});
+        {.server_address = address, .vehicle_id = "fault-watcher", .tls = tls,
+         .watch_wait_for_ready = true});
     if (client.ok()) client_ = *std::move(client);
     thread_ = std::thread([this] { Run(); });
   }
@@ -282,6 +282,12 @@ TEST_F(FaultLearnerCrashTest, VersionsStayMonotonicVehiclesKeepDrivingAndRecover
           << "actor a" << a << " applied version " << applied_[a][i].first << " after "
           << applied_[a][i - 1].first;
     }
+  }
+  // The watching client reconnects as the actors do; give it the time the actors had.
+  for (const absl::Time until = absl::Now() + kMaxRecovery; absl::Now() < until;) {
+    const std::vector<VersionWatcher::Seen> so_far = watcher.seen();
+    if (!so_far.empty() && so_far.back().version > before_crash) break;
+    absl::SleepFor(absl::Milliseconds(100));
   }
   watcher.Stop();
   const std::vector<VersionWatcher::Seen> seen = watcher.seen();
