@@ -371,7 +371,11 @@ absl::Status RunFleet(const FleetOptions& options) {
                                                    options.vehicles_per_actor, ") must be 1..4096"));
   }
   ASSIGN_OR_RETURN(FleetConfig config, LoadFleetConfig(options.config_path));
-  const fs::path out = options.out_dir.empty() ? fs::path(config.out_dir) : fs::path(options.out_dir);
+  // Absolute: the configs written below name files under it, and each process resolves a
+  // relative path against its config file's directory (tls) or its working directory.
+  const fs::path out = fs::absolute(options.out_dir.empty() ? fs::path(config.out_dir)
+                                                            : fs::path(options.out_dir))
+                           .lexically_normal();
   const bool with_prometheus = options.prometheus || config.prometheus;
   ASSIGN_OR_RETURN(std::string replay_bin, FindBinary("rpl-replay", "replay", options.bin_dir));
   ASSIGN_OR_RETURN(std::string learner_bin, FindBinary("rpl-learner", "learner", options.bin_dir));
