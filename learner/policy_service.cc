@@ -419,7 +419,14 @@ std::shared_ptr<const rpl::v1::PolicyVersion> PolicyServiceImpl::MessageFor(
 }
 
 void PolicyServiceImpl::Register(WatchReactor* r) {
-  std::call_once(dispatcher_once_, [this] { dispatcher_ = std::thread([this] { Dispatch(); }); });
+  // The dispatcher starts from the newest version at registration, read here and not on its
+  // own thread: a thread that starts late would take versions published meanwhile as seen and
+  // never wake the stream for them (the stream sends the newest at its start, then relies on
+  // the dispatcher for anything published after).
+  std::call_once(dispatcher_once_, [this] {
+    const uint64_t seen = store_->latest_version();
+    dispatcher_ = std::thread([this, seen] { Dispatch(seen); });
+  });
   std::lock_guard<std::mutex> lock(watch_mu_);
   watchers_.insert(r);
 }
@@ -429,8 +436,7 @@ void PolicyServiceImpl::Unregister(WatchReactor* r) {
   watchers_.erase(r);
 }
 
-void PolicyServiceImpl::Dispatch() {
-  uint64_t seen = store_->latest_version();
+void PolicyServiceImpl::Dispatch(uint64_t seen) {
   while (!stop_dispatcher_.load()) {
     auto newer = store_->WaitForNewer(seen, absl::Now() + watch_poll_period_);
     const bool shutting_down = shutting_down_.load();

@@ -92,7 +92,7 @@ class PolicyServiceImpl : public rpl::v1::PolicyService::WithCallbackMethod_Watc
   // called from the stream's OnDone, before it is deleted.
   void Register(WatchReactor* r);
   void Unregister(WatchReactor* r);
-  void Dispatch();
+  void Dispatch(uint64_t seen);
   // The message of version `p`, weights included, built once and shared by every stream.
   std::shared_ptr<const rpl::v1::PolicyVersion> MessageFor(
       const std::shared_ptr<const PublishedPolicy>& p);
