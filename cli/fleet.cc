@@ -474,6 +474,11 @@ absl::Status RunFleet(const FleetOptions& options) {
   if (!rc["checkpoint"] || !rc["checkpoint"]["path"]) {
     rc["checkpoint"]["path"] = (out / "replay" / "table.ckpt").string();
   }
+  // Durable by default, as the deployments run it (docs/reliability.md): the write-ahead log
+  // and snapshots under OUT/replay/data unless the fleet config's replay section names a dir.
+  if (!rc["durability"] || !rc["durability"]["dir"]) {
+    rc["durability"]["dir"] = (out / "replay" / "data").string();
+  }
   if (auto s = WriteYaml(rc, out / "config" / "replay.yaml", header); !s.ok()) return fail(s);
   replay = std::make_unique<Process>("replay", out / "logs");
   if (auto s = replay->Spawn({replay_bin, "--config", (out / "config" / "replay.yaml").string()});

@@ -119,6 +119,10 @@ TEST_F(FleetUpTest, RunsTheSystemPrintsProgressAndStopsEveryProcessOnSigint) {
   EXPECT_TRUE(fs::exists(dir_ / "out" / "replay" / "table.ckpt"));
   EXPECT_TRUE(fs::exists(dir_ / "out" / "learner" / "checkpoint"));
   EXPECT_TRUE(fs::exists(dir_ / "out" / "logs" / "actor-a1.err"));
+  // The replay ran durable by default: its write-ahead log directory holds what it accepted.
+  std::error_code ec;
+  EXPECT_FALSE(fs::is_empty(dir_ / "out" / "replay" / "data", ec)) << ec.message();
+  EXPECT_FALSE(ec) << ec.message();
 }
 
 TEST_F(FleetUpTest, ABadFleetConfigIsAClearErrorAndStartsNothing) {
