@@ -77,9 +77,17 @@ function(rpl_test name)
     return()
   endif()
   # LABELS: ctest labels of every test case (e.g. `fault`, for `ctest -L fault`).
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
+  # RUNS: service binaries the test starts as processes (rpl-replay, rpl-learner, rpl-actor):
+  # built first, their paths compiled in as RPL_REPLAY, RPL_LEARNER, RPL_ACTOR.
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS;RUNS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main GTest::gmock)
+  foreach(binary ${T_RUNS})
+    string(REPLACE "rpl-" "RPL_" macro "${binary}")
+    string(TOUPPER "${macro}" macro)
+    add_dependencies(${name} ${binary})
+    target_compile_definitions(${name} PRIVATE ${macro}="$<TARGET_FILE:${binary}>")
+  endforeach()
   target_compile_definitions(${name} PRIVATE RPL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     RPL_BINARY_DIR="${PROJECT_BINARY_DIR}")
   # Each build tree has its own temp dir (::testing::TempDir()), so that test runs in two

@@ -121,42 +121,24 @@ endif()
 # Fault injection (label `fault`: `ctest -L fault`). rpl-learner killed with SIGKILL mid-run and
 # restarted on its out_dir and port: versions stay monotonic, vehicles keep driving, recovery.
 rpl_test(fault_learner_crash_test SOURCES fault_learner_crash_test.cc
-  LIBS rpl_metrics rpl_policy_client absl::strings LABELS fault)
-if(TARGET fault_learner_crash_test)
-  add_dependencies(fault_learner_crash_test rpl-replay rpl-learner rpl-actor)
-  target_compile_definitions(fault_learner_crash_test PRIVATE
-    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
-    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+  LIBS rpl_metrics rpl_policy_client absl::strings LABELS fault
+  RUNS rpl-replay rpl-learner rpl-actor)
 
 # Fault injection: one rpl-actor in a network namespace of its own (tests/netns_util.h), cut
 # off for 60 s and healed; per-vehicle accounting of the replay against what it published.
 # Needs root and iproute2 (skips otherwise).
 rpl_test(fault_partition_test SOURCES fault_partition_test.cc
-  LIBS rpl_metrics rpl_tls absl::strings absl::str_format LABELS fault)
-if(TARGET fault_partition_test)
-  add_dependencies(fault_partition_test rpl-replay rpl-learner rpl-actor)
-  target_compile_definitions(fault_partition_test PRIVATE
-    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
-    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+  LIBS rpl_metrics rpl_tls absl::strings absl::str_format LABELS fault
+  RUNS rpl-replay rpl-learner rpl-actor)
 
 # Crash faults as processes: rpl-replay killed with SIGKILL mid-run and restarted on its data
 # directory (no transition lost), rpl-learner killed and restarted (versions never reused).
 rpl_test(crash_recovery_test SOURCES crash_recovery_test.cc
-  LIBS rpl_metrics rpl_tls absl::strings LABELS fault)
-if(TARGET crash_recovery_test)
-  add_dependencies(crash_recovery_test rpl-replay rpl-learner rpl-actor)
-  target_compile_definitions(crash_recovery_test PRIVATE
-    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
-    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+  LIBS rpl_metrics rpl_tls absl::strings LABELS fault
+  RUNS rpl-replay rpl-learner rpl-actor)
 
 # Signed policies and the safety envelope: rpl-actor as a process against an in-test
 # PolicyService streaming signed, tampered, replayed and rolled-back versions (real gRPC and DDS).
 rpl_test(policy_signing_test SOURCES policy_signing_test.cc
-  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner rpl_signing)
-if(TARGET policy_signing_test)
-  add_dependencies(policy_signing_test rpl-actor)
-  target_compile_definitions(policy_signing_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner rpl_signing
+  RUNS rpl-actor)
