@@ -395,12 +395,18 @@ TEST(RplCertsTest, WritesUsableFilesWithPrivateKeys) {
   ASSERT_TRUE(client.ok());
   auto got = (*client)->FetchLatest();
   EXPECT_TRUE(got.ok()) << got.status();
-  // "localhost" is in the server certificate too.
-  auto by_name = actor::PolicyClient::Create(
-      {.server_address = absl::StrCat("localhost:", (*server)->port()),
-       .vehicle_id = "a0",
-       .tls = DevTlsConfig(dir.string(), "actor-a0")});
-  EXPECT_TRUE((*by_name)->CheckForUpdate(0).ok());
+  // The names in the server certificate ("localhost" and --dns) verify when the client names
+  // them (as the target name; the address stays 127.0.0.1 so the test does not depend on how
+  // this machine resolves names), and a name outside it does not.
+  for (const char* name : {"localhost", "learner.example", "other.example"}) {
+    TlsConfig tls = DevTlsConfig(dir.string(), "actor-a0");
+    tls.server_name = name;
+    auto by_name = actor::PolicyClient::Create(
+        {.server_address = (*server)->address(), .vehicle_id = "a0", .tls = tls});
+    ASSERT_TRUE(by_name.ok()) << by_name.status();
+    auto update = (*by_name)->CheckForUpdate(0);
+    EXPECT_EQ(update.ok(), std::string(name) != "other.example") << name << ": " << update.status();
+  }
   // `rpl fetch-policy` over TLS: its own vehicle, and one outside the certificate.
   const TlsConfig a1 = DevTlsConfig(dir.string(), "actor-a1");
   auto fetch = [&](const std::string& vehicle) {
