@@ -13,7 +13,8 @@ option(RPL_NATIVE "Tune for the building machine (-march=native); OFF for portab
 option(RPL_BUILD_TESTS "Build the GoogleTest suites" ON)
 # Sanitizer builds (docs/fuzzing.md; scripts/sanitize.sh, scripts/fuzz.sh): "address" (ASan +
 # UBSan, every UBSan report fatal) or "thread" (TSan); empty (the default) for none. Both build
-# with -O1 -g -fno-omit-frame-pointer. C (the generated DDS types) and C++ alike.
+# with -O1 -gline-tables-only (gcc: -g1) -fno-omit-frame-pointer: file:line in reports, less
+# to compile than -g. C (the generated DDS types) and C++ alike.
 set(RPL_SANITIZE "" CACHE STRING "Sanitizers: empty, address (ASan+UBSan) or thread (TSan)")
 # The libFuzzer targets of fuzz/ (clang only, with RPL_SANITIZE=address): every library is
 # built with coverage instrumentation (-fsanitize=fuzzer-no-link), so the ASan test binaries
@@ -49,7 +50,12 @@ elseif(NOT RPL_SANITIZE STREQUAL "")
   message(FATAL_ERROR "RPL_SANITIZE must be empty, address or thread, not '${RPL_SANITIZE}'")
 endif()
 if(NOT RPL_SANITIZE STREQUAL "")
-  add_compile_options(${rpl_san_flags} -O1 -g -fno-omit-frame-pointer)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    set(rpl_san_debug -gline-tables-only)
+  else()
+    set(rpl_san_debug -g1)
+  endif()
+  add_compile_options(${rpl_san_flags} -O1 ${rpl_san_debug} -fno-omit-frame-pointer)
   add_link_options(${rpl_san_flags})
   # -O1 after the build type's -O3: the last -O wins; assertions stay on (no NDEBUG).
   set(CMAKE_CXX_FLAGS_RELEASE "")
