@@ -102,6 +102,26 @@ void YamlSection::Read(const char* key, std::vector<double>* out) {
   *out = std::move(values);
 }
 
+void YamlSection::Read(const char* key, std::vector<int64_t>* out) {
+  YAML::Node n;
+  if (!Take(key, &n)) return;
+  if (!n.IsSequence()) {
+    Fail(n, PathOf(key), absl::StrCat("expected a list of integers, got ", Describe(n)));
+    return;
+  }
+  std::vector<int64_t> values;
+  for (const auto& item : n) {
+    try {
+      if (!item.IsScalar()) throw YAML::Exception(item.Mark(), "not a scalar");
+      values.push_back(item.as<int64_t>());
+    } catch (const YAML::Exception&) {
+      Fail(item, PathOf(key), absl::StrCat("expected an integer in the list, got ", Describe(item)));
+      return;
+    }
+  }
+  *out = std::move(values);
+}
+
 void YamlSection::Read(const char* key, std::vector<std::string>* out) {
   YAML::Node n;
   if (!Take(key, &n)) return;

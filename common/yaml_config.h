@@ -12,6 +12,7 @@
 #ifndef RPL_COMMON_YAML_CONFIG_H_
 #define RPL_COMMON_YAML_CONFIG_H_
 
+#include <cstdint>
 #include <memory>
 #include <set>
 #include <string>
@@ -41,6 +42,8 @@ class YamlSection {
   void Read(const char* key, bool* out);
   void Read(const char* key, std::string* out);
   void Read(const char* key, std::vector<double>* out);
+  // A list of integers; a fraction or a value outside int64 is an error, not a cast.
+  void Read(const char* key, std::vector<int64_t>* out);
   void Read(const char* key, std::vector<std::string>* out);
 
   // A nested mapping; an absent key gives an empty section.

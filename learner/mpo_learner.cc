@@ -99,7 +99,10 @@ absl::Status MpoConfig::Validate() const {
   };
   if (hidden_sizes.empty()) return absl::InvalidArgumentError("mpo.hidden_sizes is empty");
   for (int64_t h : hidden_sizes) {
-    if (h < 1) return fail("mpo.hidden_sizes entry", h, "must be >= 1");
+    if (h < 1 || h > kMaxHiddenSize) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("mpo.hidden_sizes entry (", h, ") must be in [1, ", kMaxHiddenSize, "]"));
+    }
   }
   if (!(actor_learning_rate > 0)) return fail("mpo.actor_learning_rate", actor_learning_rate, "must be > 0");
   if (!(critic_learning_rate > 0)) return fail("mpo.critic_learning_rate", critic_learning_rate, "must be > 0");

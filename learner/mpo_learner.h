@@ -33,8 +33,11 @@
 
 namespace rpl::learner {
 
+// The widest hidden layer a config may ask for (a typo of 10^6 would allocate terabytes).
+inline constexpr int64_t kMaxHiddenSize = 4096;
+
 struct MpoConfig {
-  std::vector<int64_t> hidden_sizes = {256, 256, 256};  // actor and critic torsos (paper)
+  std::vector<int64_t> hidden_sizes = {256, 256, 256};  // actor and critic torsos (paper), each 1..kMaxHiddenSize
   double actor_learning_rate = 5e-5;                    // Table 1
   double critic_learning_rate = 1e-4;                   // Table 1
   double dual_learning_rate = 1e-2;                     // temperature and KL multipliers

@@ -173,10 +173,7 @@ void ReadControllerConfig(YamlSection controller, policy::ControllerConfig* c) {
 }
 
 void ReadMpoConfig(YamlSection mpo, MpoConfig* c) {
-  std::vector<double> hidden(c->hidden_sizes.begin(), c->hidden_sizes.end());
-  mpo.Read("hidden_sizes", &hidden);
-  c->hidden_sizes.clear();
-  for (double h : hidden) c->hidden_sizes.push_back(static_cast<int64_t>(h));
+  mpo.Read("hidden_sizes", &c->hidden_sizes);
   mpo.Read("actor_learning_rate", &c->actor_learning_rate);
   mpo.Read("critic_learning_rate", &c->critic_learning_rate);
   mpo.Read("dual_learning_rate", &c->dual_learning_rate);

@@ -176,6 +176,19 @@ TEST(TrainTest, ConfigFileIsStrict) {
   EXPECT_EQ(ok->cycles, 3);
   EXPECT_EQ(ok->sim.reward.w_fuel, 2.0);
   EXPECT_EQ(ok->mpo.hidden_sizes, (std::vector<int64_t>{8}));
+  // Layer widths are integers in [1, 4096]: a fraction, a number past int64 (once cast, undefined
+  // behaviour) or a width that would allocate terabytes is an error naming the field.
+  for (const auto& [sizes, message] :
+       std::vector<std::pair<std::string, std::string>>{
+           {"[32, 1.5]", ":1: mpo.hidden_sizes: expected an integer in the list, got"},
+           {"[1e300]", "mpo.hidden_sizes: expected an integer"},
+           {"[32, 1000000]", "mpo.hidden_sizes entry (1000000) must be in [1, 4096]"},
+           {"[0]", "mpo.hidden_sizes entry (0) must be in [1, 4096]"}}) {
+    std::ofstream(p, std::ios::trunc) << "mpo: {hidden_sizes: " << sizes << "}\n";
+    auto bad = LoadTrainConfig(p);
+    ASSERT_FALSE(bad.ok()) << sizes;
+    EXPECT_THAT(std::string(bad.status().message()), HasSubstr(message)) << sizes;
+  }
 }
 
 }  // namespace
