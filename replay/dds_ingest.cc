@@ -688,7 +688,8 @@ absl::Status ExperienceIngest::Recover() {
         return bad(absl::StrCat("vehicle ", id, ": partial sequence of ", floats, " floats"));
       }
       std::vector<float> rows(floats);
-      std::memcpy(rows.data(), b.data() + at, floats * sizeof(float));
+      // floats may be 0 (no partial sequence): rows.data() is then null, which memcpy must not get.
+      if (floats > 0) std::memcpy(rows.data(), b.data() + at, floats * sizeof(float));
       at += floats * sizeof(float);
       v.adder.Restore(std::move(rows));
       c.next_step = v.next_step;
