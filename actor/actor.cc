@@ -8,6 +8,7 @@
 #include <condition_variable>
 #include <cstdio>
 #include <deque>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <mutex>
@@ -22,6 +23,7 @@
 #include "absl/time/time.h"
 #include "actor/experience_writer.h"
 #include "actor/policy_client.h"
+#include "actor/policy_state.h"
 #include "actor/telemetry_writer.h"
 #include "common/metrics.h"
 #include "common/yaml_config.h"
@@ -78,6 +80,9 @@ std::optional<Problem> FirstProblem(const ActorConfig& c) {
       }
     }
     return Problem{"", "safety", msg};
+  }
+  if (c.state_dir.find('\0') != std::string::npos) {
+    return Problem{"", "state_dir", "holds a NUL byte"};
   }
   if (c.metrics_address.rfind(':') == std::string::npos) {
     return Problem{"", "metrics_address",
@@ -203,6 +208,14 @@ struct ActorMetrics {
         actor_version(
             GaugeFamily(r, "rpl_actor_policy_version", "Policy version applied last (0: none)")
                 .Add({})),
+        restored_version(GaugeFamily(r, "rpl_actor_policy_restored_version",
+                                     "Policy version restored from state_dir at start and driven "
+                                     "from the first step (0: none)")
+                             .Add({})),
+        state_write_errors(CounterFamily(r, "rpl_actor_policy_state_write_errors_total",
+                                         "Applied policy versions that could not be recorded "
+                                         "in state_dir")
+                               .Add({})),
         steps_per_second(GaugeFamily(r, "rpl_actor_steps_per_second",
                                      "Vehicle steps per second of wall time, all vehicles")
                              .Add({})),
@@ -239,6 +252,8 @@ struct ActorMetrics {
   prometheus::Gauge& fallback;
   prometheus::Counter& fallbacks;
   prometheus::Gauge& actor_version;
+  prometheus::Gauge& restored_version;
+  prometheus::Counter& state_write_errors;
   prometheus::Gauge& steps_per_second;
   prometheus::Counter* backpressure_waits;
   prometheus::Counter* resent_steps;
@@ -265,6 +280,40 @@ struct VehicleState {
   prometheus::Gauge* accel_rmse = nullptr;
 };
 
+// The checks of a verified version that depend on this actor: its agent kind and its gearbox.
+// The error carries the reason label and starts with "policy version N".
+absl::Status CheckFitsActor(const FetchedPolicy& p, policy::AgentKind agent, int num_gears) {
+  const std::string where = absl::StrCat("policy version ", p.version);
+  if (p.policy.kind != agent) {
+    return WithRejectReason(
+        absl::FailedPreconditionError(absl::StrCat(where, ": a ",
+                                                   policy::AgentKindName(p.policy.kind),
+                                                   " policy, this actor runs ",
+                                                   policy::AgentKindName(agent))),
+        kRejectAgentKind);
+  }
+  if (p.policy.controller.num_gears != num_gears) {
+    return WithRejectReason(
+        absl::FailedPreconditionError(absl::StrCat(where, ": trained for ",
+                                                   p.policy.controller.num_gears,
+                                                   " gears, these trucks have ", num_gears)),
+        kRejectGearbox);
+  }
+  return absl::OkStatus();
+}
+
+// safety.max_policy_age_s: the error (reason expired) when the version is older than that.
+absl::Status CheckAge(const FetchedPolicy& p, double max_policy_age_s) {
+  if (max_policy_age_s <= 0) return absl::OkStatus();
+  const double age_s = (absl::ToUnixMillis(absl::Now()) - p.create_time_unix_ms) / 1000.0;
+  if (age_s <= max_policy_age_s) return absl::OkStatus();
+  return WithRejectReason(
+      absl::FailedPreconditionError(absl::StrCat(
+          "policy version ", p.version, ": created ", absl::StrFormat("%.1f", age_s),
+          " s ago, more than safety.max_policy_age_s ", max_policy_age_s)),
+      kRejectExpired);
+}
+
 // The verified versions the watch thread hands to the stepping thread.
 class PolicyQueue {
  public:
@@ -289,14 +338,26 @@ class PolicyQueue {
 // backoff (100 ms doubling to 5 s) until Stop().
 class PolicyWatcher {
  public:
+  // Where a restarted actor stands (its state_dir's record): the version recorded as applied
+  // and its weights' sha256, and whether the vehicles drive it (false: the record was damaged
+  // or failed verification, so the same version with the same bytes is still to be queued).
+  struct Resume {
+    uint64_t version = 0;
+    std::string weights_sha256;
+    bool driving = false;
+  };
+
   PolicyWatcher(const ActorConfig& config, int num_gears, PolicyQueue* queue,
                 prometheus::Family<prometheus::Counter>* rejects,
-                std::shared_ptr<const PolicyTrust> trust)
+                std::shared_ptr<const PolicyTrust> trust, const Resume& resume)
       : config_(config),
         num_gears_(num_gears),
         queue_(queue),
         rejects_(rejects),
-        trust_(std::move(trust)) {}
+        trust_(std::move(trust)),
+        last_queued_(resume.version),
+        last_queued_sha256_(resume.weights_sha256),
+        want_same_(resume.version != 0 && !resume.driving) {}
 
   absl::Status Start() {
     auto client = PolicyClient::Create({.server_address = config_.policy_address,
@@ -345,25 +406,20 @@ class PolicyWatcher {
     }
     after_ = std::max(after_, p->version);
     const std::string where = absl::StrCat("policy version ", p->version);
-    if (p->policy.kind != config_.agent) {
-      Reject(kRejectAgentKind,
-             absl::StrCat(where, ": a ", policy::AgentKindName(p->policy.kind),
-                          " policy, this actor runs ", policy::AgentKindName(config_.agent)));
+    if (absl::Status s = CheckFitsActor(*p, config_.agent, num_gears_); !s.ok()) {
+      Reject(RejectReasonOf(s), std::string(s.message()));
       return true;
     }
-    if (p->policy.controller.num_gears != num_gears_) {
-      Reject(kRejectGearbox, absl::StrCat(where, ": trained for ", p->policy.controller.num_gears,
-                                          " gears, these trucks have ", num_gears_));
-      return true;
-    }
-    // Versions only go up. The same number again is a reconnect when its bytes are the same.
+    // Versions only go up. The same number again is a reconnect when its bytes are the same
+    // (or, after a restart whose record could not be driven, that very version: taken).
     if (p->version == last_queued_) {
       if (p->weights_sha256 != last_queued_sha256_) {
         Reject(kRejectVersionConflict,
                absl::StrCat(where, ": already applied with sha256 ", last_queued_sha256_,
                             ", now offered with ", p->weights_sha256));
+        return true;
       }
-      return true;
+      if (!want_same_) return true;
     }
     if (p->version < last_queued_) {
       Reject(kRejectOlderVersion,
@@ -371,17 +427,13 @@ class PolicyWatcher {
                           " already accepted (a rollback is published as a newer version)"));
       return true;
     }
-    if (config_.safety.max_policy_age_s > 0) {
-      const double age_s = (absl::ToUnixMillis(absl::Now()) - p->create_time_unix_ms) / 1000.0;
-      if (age_s > config_.safety.max_policy_age_s) {
-        Reject(kRejectExpired, absl::StrCat(where, ": created ", absl::StrFormat("%.1f", age_s),
-                                            " s ago, more than safety.max_policy_age_s ",
-                                            config_.safety.max_policy_age_s));
-        return true;
-      }
+    if (absl::Status s = CheckAge(*p, config_.safety.max_policy_age_s); !s.ok()) {
+      Reject(RejectReasonOf(s), std::string(s.message()));
+      return true;
     }
     last_queued_ = p->version;
     last_queued_sha256_ = p->weights_sha256;
+    want_same_ = false;
     if (p->rollback) {
       std::fprintf(stderr,
                    "rpl-actor: %s: policy version %llu is a signed rollback to the weights of "
@@ -421,9 +473,11 @@ class PolicyWatcher {
   std::mutex mu_;
   std::condition_variable wake_;
   bool stopping_ = false;  // guarded by mu_
-  // Touched by the watch thread only.
+  // Touched by the watch thread only. after_ starts at 0 even for a restarted actor, so that
+  // the learner streams its current version and an older one is seen (and counted) as such.
   uint64_t after_ = 0, last_queued_ = 0;
   std::string last_queued_sha256_;
+  bool want_same_ = false;
   absl::Duration backoff_ = absl::Milliseconds(100);
   std::set<std::string> rejected_;
 };
@@ -500,6 +554,7 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
   root.Read("agent", &agent);
   root.Read("policy_address", &c.policy_address);
   root.Read("metrics_address", &c.metrics_address);
+  root.Read("state_dir", &c.state_dir);
   root.Read("policy_public_keys", &c.policy_public_keys);
   std::string require_signed = "auto";
   root.Read("require_signed", &require_signed);
@@ -548,6 +603,11 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
     return absl::UnavailableError(absl::StrCat(root.Where("actor_id"), ": ", id.status().message()));
   }
   c.actor_id = *std::move(id);
+  if (!c.state_dir.empty() && std::filesystem::path(c.state_dir).is_relative()) {
+    // Relative to the config file's directory, as the tls paths.
+    const std::filesystem::path dir = std::filesystem::path(path).parent_path();
+    if (!dir.empty()) c.state_dir = (dir / c.state_dir).string();
+  }
   if (c.tls.enabled()) {
     // An actor certificate of another actor id would have every policy call refused.
     auto m = LoadTlsMaterial(c.tls.ca_file, c.tls.cert_file, c.tls.key_file);
@@ -593,13 +653,18 @@ std::string ActorConfigSummary(const ActorConfig& c) {
       ", safety residual <= ", c.safety.max_residual_torque_nm, " Nm, torque ",
       c.safety.min_torque_nm, "..", c.safety.max_torque_nm, " Nm, max policy age ",
       c.safety.max_policy_age_s > 0 ? absl::StrCat(c.safety.max_policy_age_s, " s") : "none",
+      ", state dir ", c.state_dir.empty() ? "(none: nothing kept across restarts)" : c.state_dir,
       c.policy_address.empty() ? "" : absl::StrCat(", gRPC ", TlsSummary(c.tls)));
 }
 
 absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
                       const std::function<void(const std::string&)>& print) {
   using namespace fleet_sim;
+  const absl::Time run_start = absl::Now();
   if (absl::Status s = config.Validate(); !s.ok()) return s;
+  if (!config.state_dir.empty()) {
+    if (absl::Status s = PrepareStateDir(config.state_dir); !s.ok()) return s;
+  }
   const int n = config.vehicles;
   const policy::AgentKind kind = config.agent;
 
@@ -673,7 +738,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   for (const char* r :
        {kRejectUnsigned, kRejectUnknownKey, kRejectBadSignature, kRejectSha256, kRejectShape,
         kRejectNonFinite, kRejectMetadata, kRejectMalformed, kRejectAgentKind, kRejectGearbox,
-        kRejectOlderVersion, kRejectVersionConflict, kRejectExpired}) {
+        kRejectOlderVersion, kRejectVersionConflict, kRejectExpired, kRejectStoredState}) {
     metrics.rejects.Add({{"reason", r}});
   }
   prometheus::Counter& clamps_residual = metrics.clamps.Add({{"bound", "residual"}});
@@ -693,10 +758,49 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     trust->keys = *std::move(keys);
     trust->require_signed = config.requires_signed();
   }
+  // The record of the last version applied before a restart: verified as a downloaded
+  // version is, driven from the first step when good.
+  std::optional<FetchedPolicy> restored;
+  PolicyWatcher::Resume resume;
+  if (!config.state_dir.empty()) {
+    const std::string file = PolicyStatePath(config.state_dir);
+    StoredPolicyState stored = LoadPolicyState(config.state_dir);
+    absl::Status problem = stored.problem;
+    std::string reason = kRejectStoredState;
+    if (stored.found && problem.ok()) {
+      absl::StatusOr<FetchedPolicy> p = VerifyPolicyVersion(*stored.message, trust.get());
+      if (p.ok()) problem = CheckFitsActor(*p, config.agent, num_gears);
+      if (p.ok() && problem.ok()) problem = CheckAge(*p, config.safety.max_policy_age_s);
+      if (!p.ok()) problem = p.status();
+      if (problem.ok()) {
+        restored = *std::move(p);
+      } else {
+        reason = RejectReasonOf(problem);
+        problem = absl::Status(problem.code(), absl::StrCat(file, ": ", problem.message()));
+      }
+    }
+    if (!problem.ok()) {
+      metrics.rejects.Add({{"reason", reason}}).Increment();
+      const std::string floor =
+          stored.header_ok ? absl::StrCat(" newer than (or equal to) ", stored.version,
+                                          ", the version recorded as applied")
+                           : " (the recorded version number is unreadable)";
+      std::fprintf(stderr,
+                   "rpl-actor: %s: rejected stored policy state (reason %s): %s; driving the "
+                   "source policy until the learner sends a version%s\n",
+                   config.actor_id.c_str(), reason.c_str(), std::string(problem.message()).c_str(),
+                   floor.c_str());
+    }
+    if (stored.header_ok) {
+      resume = {stored.version, stored.weights_sha256, restored.has_value()};
+    }
+  }
+  metrics.restored_version.Set(restored ? static_cast<double>(restored->version) : 0.0);
   PolicyQueue queue;
   std::unique_ptr<PolicyWatcher> watcher;
   if (!config.policy_address.empty()) {
-    watcher = std::make_unique<PolicyWatcher>(config, num_gears, &queue, &metrics.rejects, trust);
+    watcher = std::make_unique<PolicyWatcher>(config, num_gears, &queue, &metrics.rejects, trust,
+                                              resume);
     if (absl::Status s = watcher->Start(); !s.ok()) return s;
   }
 
@@ -719,6 +823,20 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   int64_t version_create_time_unix_ms = 0;
   policy::ControllerConfig source_controller;  // observation scaling before any policy
   source_controller.num_gears = num_gears;
+  if (restored) {
+    version = restored->version;
+    version_create_time_unix_ms = restored->create_time_unix_ms;
+    agent = std::move(restored->policy);
+    metrics.actor_version.Set(static_cast<double>(version));
+    for (VehicleState& v : vehicles) v.version->Set(static_cast<double>(version));
+    std::fprintf(stderr, "rpl-actor: %s: policy version %llu restored from %s (%s, residual %s)\n",
+                 config.actor_id.c_str(), static_cast<unsigned long long>(version),
+                 PolicyStatePath(config.state_dir).c_str(),
+                 agent->actor.ArchitectureString().c_str(), agent->residual_active ? "on" : "off");
+    PrintLine(print, absl::StrCat("restored policy version ", version, " from ",
+                                  PolicyStatePath(config.state_dir)));
+  }
+  bool first_step = true;
 
   const int os = policy::ObservationSize(kind);
   std::vector<double> src_torque(n), torque(n);
@@ -780,6 +898,15 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
                    agent->actor.ArchitectureString().c_str(),
                    agent->residual_active ? "on" : "off");
       PrintLine(print, absl::StrCat("applied policy version ", version));
+      // Recorded once applied (not when queued), for a restart to resume from.
+      if (!config.state_dir.empty() && p->received != nullptr) {
+        if (absl::Status s = SavePolicyState(config.state_dir, *p->received); !s.ok()) {
+          metrics.state_write_errors.Increment();
+          std::fprintf(stderr, "rpl-actor: %s: cannot record policy version %llu: %s\n",
+                       config.actor_id.c_str(), static_cast<unsigned long long>(version),
+                       std::string(s.message()).c_str());
+        }
+      }
     }
     // A policy that outlived its age limit gives way to the source policy.
     if (agent && config.safety.max_policy_age_s > 0 &&
@@ -862,6 +989,11 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
       log_probs[i] = log_prob;
       torque[i] = cmd.torque_nm;
       gear[i] = cmd.gear_change;
+    }
+    if (first_step) {
+      first_step = false;
+      PrintLine(print, absl::StrCat("first step policy_version ", version, " after_ms ",
+                                    absl::ToInt64Milliseconds(absl::Now() - run_start)));
     }
     fleet.Step(torque.data(), gear.data(), &out);
 

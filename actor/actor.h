@@ -69,6 +69,20 @@ struct ActorConfig {
   // Transport security toward the PolicyService (common/tls.h): tls.cert is this actor's client
   // certificate, spiffe://rpl/<fleet>/actor/<actor_id>. Default: plaintext (with a warning).
   TlsConfig tls = {};
+  // Non-volatile state (actor/policy_state.h): when set, the last policy version applied is
+  // recorded in this directory (created when missing) right after it is applied, atomically
+  // (a kill -9 at any moment leaves the old record or the new one), and read at start: a
+  // record that verifies as a downloaded version would (signature, digest, shape, finiteness,
+  // agent kind, gearbox, safety.max_policy_age_s) is driven from the first step, and the watch
+  // refuses every version older than it (older_version) or the same number with other bytes
+  // (version_conflict). A damaged or failing record is counted in
+  // rpl_actor_policy_rejects_total (stored_state, or the verification's reason), logged with
+  // the file and what is wrong, and the vehicles start on the source policy, still refusing
+  // versions older than the recorded number when that is readable. One directory per actor
+  // (not shared between processes). In a config file a relative path is relative to the
+  // file's directory; rpl-actor --state-dir overrides it. Empty (the default): nothing kept, a
+  // restarted actor starts from the source policy and accepts whatever the learner serves.
+  std::string state_dir;
   // Where the Prometheus endpoint listens, "host:port" (port 0: a free port). Default
   // 127.0.0.1:0.
   std::string metrics_address = "127.0.0.1:0";
@@ -148,11 +162,16 @@ std::string ActorConfigSummary(const ActorConfig& config);
 //     the vehicle's route (its own parameters, no lead noise), simulated once at start-up and
 //     exported as rpl_vehicle_baseline_mpg{vehicle} (an evaluation drive on policy version 0
 //     gives exactly this MPG);
+//   "restored policy version N from FILE" when state_dir holds a good record (before the
+//     first step);
+//   "first step policy_version V after_ms T" once, at the first step: the version it drives
+//     (0: the source alone) and the milliseconds since RunActor was called;
 //   "applied policy version N" each time a version is applied;
 //   "episode VEHICLE N KIND mpg M accel_rmse_mps2 R shifts S policy_version V" per finished
 //     episode (KIND train or eval);
 //   "final VEHICLE steps S experience_steps E episodes N" per vehicle at the end.
-// Errors: InvalidArgument (bad config or route), Unavailable (metrics address or DDS), and
+// Errors: InvalidArgument (bad config or route), Unavailable (metrics address or DDS),
+// FailedPrecondition (state_dir cannot be created or written), and
 // runtime failures of the simulator or the experience writer. An unreachable learner is not an
 // error: the watch thread retries until the actor stops.
 absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,

@@ -19,14 +19,17 @@ namespace rpl::actor {
 namespace {
 
 constexpr char kUsage[] =
-    "usage: rpl-actor --config FILE [--actor-id ID] [--check-config]\n"
+    "usage: rpl-actor --config FILE [--actor-id ID] [--state-dir DIR] [--check-config]\n"
     "  Runs a group of simulated trucks: drives them on the source policy plus the policy the\n"
     "  learner publishes, writes their experience to DDS, serves Prometheus metrics.\n"
     "  See deploy/config/actor.yaml for every setting.\n"
     "  --actor-id ID    overrides the config's actor_id (auto: this host's name)\n"
+    "  --state-dir DIR  overrides the config's state_dir: the last applied policy version is\n"
+    "                   kept there and driven again after a restart\n"
     "  --check-config   loads and validates the config, prints its summary, exits 0 (2: bad)\n";
 
-int Run(const std::string& config_path, const std::string& actor_id, bool check_only) {
+int Run(const std::string& config_path, const std::string& actor_id,
+        const std::string& state_dir, bool check_only) {
   // Block the stop signals in every thread (gRPC's and DDS's inherit this mask); a signal
   // thread waits for them. A shell starts background jobs with SIGINT ignored, and an ignored
   // signal is discarded even while blocked: restore the default.
@@ -48,6 +51,12 @@ int Run(const std::string& config_path, const std::string& actor_id, bool check_
       if (absl::Status s = config->Validate(); !s.ok()) {
         config = absl::InvalidArgumentError(absl::StrCat("--actor-id: ", s.message()));
       }
+    }
+  }
+  if (config.ok() && !state_dir.empty()) {
+    config->state_dir = state_dir;
+    if (absl::Status s = config->Validate(); !s.ok()) {
+      config = absl::InvalidArgumentError(absl::StrCat("--state-dir: ", s.message()));
     }
   }
   if (!config.ok()) {
@@ -87,11 +96,13 @@ int Run(const std::string& config_path, const std::string& actor_id, bool check_
 }  // namespace rpl::actor
 
 int main(int argc, char** argv) {
-  rpl::ServiceMain(argc, argv, "rpl-actor", rpl::actor::kUsage, {"actor-id"},
+  rpl::ServiceMain(argc, argv, "rpl-actor", rpl::actor::kUsage, {"actor-id", "state-dir"},
                    [](const rpl::ServiceArgs& args) {
                      auto id = args.values.find("actor-id");
+                     auto state = args.values.find("state-dir");
                      return rpl::actor::Run(args.config,
                                             id == args.values.end() ? "" : id->second,
+                                            state == args.values.end() ? "" : state->second,
                                             args.check_only);
                    });
 }

@@ -181,6 +181,7 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
   out.rollback_to_version = m.rollback_to_version();
   out.signing_key_id = m.signing_key_id();
   out.signature_verified = verified;
+  out.received = std::make_shared<const rpl::v1::PolicyVersion>(m);
   return out;
 }
 

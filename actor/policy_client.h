@@ -47,6 +47,7 @@ inline constexpr char kRejectGearbox[] = "gearbox";             // trained for o
 inline constexpr char kRejectOlderVersion[] = "older_version";  // not newer than the applied
 inline constexpr char kRejectVersionConflict[] = "version_conflict";  // same number, other bytes
 inline constexpr char kRejectExpired[] = "expired";                   // older than max_policy_age_s
+inline constexpr char kRejectStoredState[] = "stored_state";  // the actor's state file is damaged
 
 // The reason label a verification error carries; kRejectMalformed when it carries none.
 std::string RejectReasonOf(const absl::Status& status);
@@ -94,6 +95,10 @@ struct FetchedPolicy {
   uint64_t rollback_to_version = 0;
   std::string signing_key_id;  // empty when unsigned
   bool signature_verified = false;
+  // The message exactly as received (weights, manifest fields and signature included), e.g. to
+  // keep it on disk and verify it again later (actor/policy_state.h). Never null in a
+  // FetchedPolicy that VerifyPolicyVersion returned.
+  std::shared_ptr<const rpl::v1::PolicyVersion> received;
 };
 
 // Verifies `message` as described above (signatures under `trust`, none when null) and returns

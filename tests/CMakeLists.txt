@@ -142,3 +142,9 @@ rpl_test(crash_recovery_test SOURCES crash_recovery_test.cc
 rpl_test(policy_signing_test SOURCES policy_signing_test.cc
   LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner rpl_signing
   RUNS rpl-actor)
+
+# The actor's non-volatile policy state (state_dir): rpl-actor killed with SIGKILL and restarted
+# against a learner that lost its checkpoint, and damaged state files (real gRPC and DDS).
+rpl_test(actor_state_test SOURCES actor_state_test.cc
+  LIBS rpl_actor rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner rpl_signing
+  RUNS rpl-actor)

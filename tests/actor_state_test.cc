@@ -1,0 +1,430 @@
+// The actor's non-volatile policy state (ActorConfig::state_dir, actor/policy_state.h), end to
+// end: rpl-actor as a real process, killed with SIGKILL and started again on the same state
+// dir, fed over real gRPC (127.0.0.1:0) by the learner's real PolicyServer over signing
+// PolicyStores (a "restarted learner without its checkpoint" is a fresh store of the same key,
+// publishing versions 1, 2, ... again with other weights), and an in-test replay ingest (real
+// Cyclone DDS on loopback, this test's own domain and topic) so that the vehicles drive. The
+// actor's Prometheus endpoint is scraped over HTTP.
+//
+// Measured (printed as "actor-state-result ..." and recorded as test properties): the time
+// from the restart (spawn) to the first step, which is driven on the kept version.
+#include <signal.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "actor/policy_state.h"
+#include "common/metrics.h"
+#include "common/signing.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "learner/policy_service.h"
+#include "learner/policy_store.h"
+#include "replay/dds_ingest.h"
+#include "replay/table.h"
+#include "tests/dds_test_util.h"
+#include "tests/process_util.h"
+
+namespace rpl {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using testing_process::Child;
+
+constexpr int kVehicles = 2;
+constexpr int kLength = 8;
+
+std::string ReadFile(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+policy::AgentPolicy SmallPolicy(uint64_t seed) {
+  policy::AgentPolicy p;
+  p.kind = policy::AgentKind::kRpl;
+  p.actor = *policy::Mlp::Create({6, 16, 16, policy::kHeadSize}, {.seed = seed});
+  p.residual_active = true;
+  return p;
+}
+
+// A learner's policy API: a signing store and the real PolicyServer over it.
+struct Learner {
+  std::unique_ptr<learner::PolicyStore> store;
+  std::unique_ptr<learner::PolicyServer> server;
+  void Stop() {
+    if (server) server->Shutdown();
+    server.reset();
+  }
+  ~Learner() { Stop(); }
+};
+
+class ActorStateTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_actor_state_dds"));
+  }
+  static void TearDownTestSuite() {
+    fs::remove(*config_path_);
+    delete config_path_;
+    config_path_ = nullptr;
+  }
+
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    domain_id_ = testing_dds::DomainIdForCurrentTest("actor_state.");
+    topic_ = "rpl_actor_state_test_" + std::to_string(getpid());
+    std::string name = info->name();
+    for (char& c : name) {
+      if (c == '/') c = '_';
+    }
+    dir_ = fs::path(::testing::TempDir()) /
+           ("rpl_actor_state_" + std::to_string(getpid()) + "_" + name);
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    auto key = WriteNewKeyPair((dir_ / "keys").string());
+    ASSERT_TRUE(key.ok()) << key.status();
+    key_ = std::make_shared<const SigningKey>(*std::move(key));
+
+    replay::TableOptions topt;
+    topt.max_size = 100000;
+    topt.spec = {kLength, 6 + 5};
+    table_ = *replay::Table::Create(topt);
+    replay::IngestOptions io;
+    io.domain_id = domain_id_;
+    io.topic = topic_;
+    io.obs_size = 6;
+    io.sequence_length = kLength;
+    auto ingest = replay::ExperienceIngest::Create(io, table_.get());
+    ASSERT_TRUE(ingest.ok()) << ingest.status();
+    ingest_ = *std::move(ingest);
+  }
+  void TearDown() override {
+    if (child_->Running()) {
+      child_->Signal(SIGTERM);
+      child_->Wait(absl::Seconds(10));
+    }
+    learner_.Stop();
+    if (ingest_) ingest_->Stop();
+    fs::remove_all(dir_);
+  }
+
+  // A fresh signing store (as a learner that lost its checkpoint) publishing one version per
+  // seed, served on 127.0.0.1:0. Replaces the previous learner.
+  void StartLearner(const std::vector<uint64_t>& seeds) {
+    learner_.Stop();
+    auto store = learner::PolicyStore::Open({.signing_key = key_});
+    ASSERT_TRUE(store.ok()) << store.status();
+    learner_.store = *std::move(store);
+    for (uint64_t seed : seeds) Publish(seed);
+    auto server = learner::PolicyServer::Start(learner_.store.get(), {});
+    ASSERT_TRUE(server.ok()) << server.status();
+    learner_.server = *std::move(server);
+  }
+  // Publishes the next version of the current learner.
+  void Publish(uint64_t seed) {
+    auto p = learner_.store->Publish(SmallPolicy(seed));
+    ASSERT_TRUE(p.ok()) << p.status();
+  }
+  // The message the current learner sends for `version`.
+  rpl::v1::PolicyVersion Message(uint64_t version) {
+    auto p = learner_.store->Get(version);
+    EXPECT_TRUE(p.ok()) << p.status();
+    rpl::v1::PolicyVersion m;
+    if (p.ok()) learner::ToProto(**p, true, &m);
+    return m;
+  }
+
+  fs::path StateDir() const { return dir_ / "state"; }
+
+  // Starts rpl-actor (2 vehicles, 20 x real time) against the current learner, with
+  // `state_dir` when not empty; returns false when it did not print its metrics address.
+  bool StartActor(const std::string& state_dir) {
+    const fs::path route = dir_ / "route.csv";
+    if (!fs::exists(route)) {
+      std::ofstream out(route);
+      out << "time_s,speed_mps\n";
+      int t = 0;
+      for (int i = 0; i < 2; ++i) out << t++ << ",0\n";
+      for (int i = 1; i <= 10; ++i) out << t++ << "," << i << "\n";
+      for (int i = 0; i < 40; ++i) out << t++ << ",10\n";
+      for (int i = 9; i >= 0; --i) out << t++ << "," << i << "\n";
+    }
+    const fs::path config = dir_ / "actor.yaml";
+    std::ofstream(config) << "actor_id: st0\nvehicles: " << kVehicles << "\nagent: rpl\n"
+                          << "policy_address: 127.0.0.1:" << learner_.server->port() << "\n"
+                          << "policy_public_keys: ['"
+                          << (dir_ / "keys" / kPublicKeyFileName).string()
+                          << "']\nmetrics_address: 127.0.0.1:0\n"
+                          << "dds:\n  domain_id: " << domain_id_ << "\n  topic: " << topic_
+                          << "\n  telemetry_topic: " << topic_ << "_telemetry\n"
+                          << "chunk_steps: 10\nroutes: ['" << route.string() << "']\n"
+                          << "realtime_factor: 20\nseed: 5\n"
+                          << (state_dir.empty() ? "" : "state_dir: " + state_dir + "\n");
+    child_ = std::make_unique<Child>();  // a fresh pipe: nothing left of an earlier run
+    ++starts_;
+    stderr_ = dir_ / absl::StrCat("stderr_", starts_, ".txt");
+    spawned_ = absl::Now();
+    if (!child_->Spawn({RPL_ACTOR, "--config", config.string()}, stderr_.string())) return false;
+    const std::string line = child_->WaitForPrefix("metrics on ", absl::Seconds(20));
+    EXPECT_FALSE(line.empty()) << Stderr();
+    metrics_ = line.size() > 11 ? line.substr(11) : "";
+    return !metrics_.empty();
+  }
+
+  // Waits for "first step policy_version V after_ms T": V, and the time since the spawn (or
+  // -1 when the line did not come).
+  int64_t FirstStepVersion(absl::Duration* since_spawn = nullptr) {
+    const std::string line = child_->WaitForPrefix("first step policy_version ", absl::Seconds(20));
+    if (since_spawn != nullptr) *since_spawn = absl::Now() - spawned_;
+    uint64_t v = 0;
+    const std::string rest = line.size() > 26 ? line.substr(26) : "";
+    if (!absl::SimpleAtoi(rest.substr(0, rest.find(' ')), &v)) return -1;
+    return static_cast<int64_t>(v);
+  }
+
+  std::vector<MetricSample> Scrape() {
+    auto body = HttpGet(metrics_, "/metrics");
+    EXPECT_TRUE(body.ok()) << body.status();
+    return body.ok() ? ParseMetrics(*body) : std::vector<MetricSample>{};
+  }
+  double Metric(const std::string& name, const std::map<std::string, std::string>& labels = {}) {
+    return FindMetric(Scrape(), name, labels).value_or(-1);
+  }
+  double Rejects(const std::string& reason) {
+    return Metric("rpl_actor_policy_rejects_total", {{"reason", reason}});
+  }
+  bool WaitForRejects(const std::string& reason, double n) {
+    const absl::Time deadline = absl::Now() + absl::Seconds(10);
+    while (Rejects(reason) < n && absl::Now() < deadline) absl::SleepFor(absl::Milliseconds(50));
+    return Rejects(reason) >= n;
+  }
+  // Whether the actor printed "applied policy version N", already or within 10 s.
+  bool WaitForApplied(uint64_t version) {
+    for (const std::string& l : child_->lines()) {
+      if (l == "applied policy version " + std::to_string(version)) return true;
+    }
+    return child_->WaitForExactLine("applied policy version " + std::to_string(version),
+                                   absl::Seconds(10));
+  }
+  // Waits until the state file records `version` intact.
+  bool WaitForRecorded(uint64_t version) {
+    const absl::Time deadline = absl::Now() + absl::Seconds(10);
+    while (absl::Now() < deadline) {
+      actor::StoredPolicyState s = actor::LoadPolicyState(StateDir().string());
+      if (s.message && s.version == version) return true;
+      absl::SleepFor(absl::Milliseconds(20));
+    }
+    return false;
+  }
+  // Every vehicle's version gauge equals `version`, and the vehicles keep driving.
+  void ExpectDrivingOn(uint64_t version) {
+    const double steps = Metric("rpl_vehicle_steps_total", {{"vehicle", "st0-v0"}});
+    absl::SleepFor(absl::Milliseconds(300));
+    EXPECT_GT(Metric("rpl_vehicle_steps_total", {{"vehicle", "st0-v0"}}), steps);
+    EXPECT_EQ(Metric("rpl_actor_policy_version"), static_cast<double>(version));
+    for (int i = 0; i < kVehicles; ++i) {
+      const std::string v = "st0-v" + std::to_string(i);
+      EXPECT_EQ(Metric("rpl_vehicle_policy_version", {{"vehicle", v}}),
+                static_cast<double>(version))
+          << v;
+    }
+  }
+  void KillActor() {
+    ASSERT_TRUE(child_->Signal(SIGKILL));
+    child_->Wait(absl::Seconds(10));
+  }
+  void StopActorCleanly() {
+    ASSERT_TRUE(child_->Signal(SIGTERM));
+    child_->ReadToEnd(absl::Seconds(15));
+    EXPECT_EQ(child_->Wait(absl::Seconds(10)), 0) << Stderr();
+  }
+  std::string Stderr() { return ReadFile(stderr_); }
+
+  static std::string* config_path_;
+  int domain_id_ = 0;
+  std::string topic_;
+  fs::path dir_;
+  std::shared_ptr<const SigningKey> key_;
+  std::unique_ptr<replay::Table> table_;
+  std::unique_ptr<replay::ExperienceIngest> ingest_;
+  Learner learner_;
+  std::unique_ptr<Child> child_ = std::make_unique<Child>();
+  int starts_ = 0;
+  fs::path stderr_;
+  absl::Time spawned_;
+  std::string metrics_;
+};
+std::string* ActorStateTest::config_path_ = nullptr;
+
+// (a) An actor applies version 3, is killed with SIGKILL and started again on the same state
+// dir against a learner that lost its checkpoint (a fresh store of the same key offering
+// versions 1 and 2 with other weights): it drives version 3 from its first step, refuses the
+// older versions and the other version 3, and applies version 4.
+TEST_F(ActorStateTest, KeepsTheAppliedVersionAcrossKill9AndRefusesOlderOnes) {
+  StartLearner({1, 2, 3});
+  if (HasFatalFailure()) return;
+  ASSERT_TRUE(StartActor(StateDir().string()));
+  ASSERT_TRUE(WaitForApplied(3)) << Stderr();
+  ASSERT_TRUE(WaitForRecorded(3)) << Stderr();
+  const std::string recorded_sha = Message(3).weights_sha256();
+  KillActor();
+  if (HasFatalFailure()) return;
+
+  StartLearner({11, 12});
+  if (HasFatalFailure()) return;
+  ASSERT_TRUE(StartActor(StateDir().string()));
+  absl::Duration to_first_step;
+  EXPECT_EQ(FirstStepVersion(&to_first_step), 3) << Stderr();
+  EXPECT_THAT(child_->lines(), ::testing::Contains("restored policy version 3 from " +
+                                                   actor::PolicyStatePath(StateDir().string())));
+  EXPECT_EQ(Metric("rpl_actor_policy_restored_version"), 3.0);
+  ASSERT_TRUE(WaitForRejects("older_version", 1)) << Stderr();
+  ExpectDrivingOn(3);
+  EXPECT_EQ(Metric("rpl_actor_policy_versions_applied_total"), 0.0);
+  EXPECT_THAT(Stderr(), HasSubstr("rejected policy (reason older_version): policy version 2 is "
+                                  "older than version 3"));
+
+  // The learner's own version 3 has other weights: a conflict, not applied. Version 4 is.
+  Publish(13);
+  ASSERT_TRUE(WaitForRejects("version_conflict", 1)) << Stderr();
+  ExpectDrivingOn(3);
+  Publish(14);
+  ASSERT_TRUE(WaitForApplied(4)) << Stderr();
+  ASSERT_TRUE(WaitForRecorded(4)) << Stderr();
+  EXPECT_NE(actor::LoadPolicyState(StateDir().string()).weights_sha256, recorded_sha);
+  ExpectDrivingOn(4);
+  EXPECT_EQ(Metric("rpl_actor_policy_rejects_total", {{"reason", "stored_state"}}), 0.0);
+  EXPECT_EQ(Metric("rpl_actor_policy_state_write_errors_total"), 0.0);
+  StopActorCleanly();
+
+  const double ms = absl::ToDoubleMilliseconds(to_first_step);
+  std::printf("actor-state-result restart_to_first_step_ms %.0f on_version 3\n", ms);
+  RecordProperty("restart_to_first_step_ms", absl::StrCat(static_cast<int64_t>(ms)));
+}
+
+// How a test damages the state file.
+enum class Damage { kTruncated, kFlippedMessageByte, kFlippedHeaderByte, kBadSignature };
+
+struct DamageCase {
+  const char* name;
+  Damage damage;
+  const char* reason;         // the counted rejection
+  const char* log;            // in the log line, after the file name
+  bool version_readable;      // the recorded number still refuses older versions
+};
+
+class ActorStateDamageTest : public ActorStateTest,
+                             public ::testing::WithParamInterface<DamageCase> {};
+
+// (b) A damaged state file (version 3 recorded): the actor starts on the source policy, counts
+// one rejection, names the file and what is wrong, does not crash; it keeps refusing versions
+// older than 3 when the header still says 3, and takes the learner's version 2 otherwise.
+TEST_P(ActorStateDamageTest, FallsBackToTheSourcePolicyAndCountsTheRejection) {
+  const DamageCase& c = GetParam();
+  // The record of version 3 as the actor writes it, from a learner of the same key.
+  StartLearner({1, 2, 3});
+  if (HasFatalFailure()) return;
+  rpl::v1::PolicyVersion v3 = Message(3);
+  if (c.damage == Damage::kBadSignature) {
+    // The manifest altered after signing: a replayed record with another residual flag.
+    v3.set_residual_active(false);
+  }
+  ASSERT_TRUE(actor::PrepareStateDir(StateDir().string()).ok());
+  ASSERT_TRUE(actor::SavePolicyState(StateDir().string(), v3).ok());
+  const std::string file = actor::PolicyStatePath(StateDir().string());
+  std::string bytes = ReadFile(file);
+  const size_t header = bytes.find("header_sha256 ");
+  ASSERT_NE(header, std::string::npos);
+  switch (c.damage) {
+    case Damage::kTruncated:
+      bytes.resize(bytes.size() - 100);
+      break;
+    case Damage::kFlippedMessageByte:
+      bytes[bytes.size() - 200] ^= 0x10;
+      break;
+    case Damage::kFlippedHeaderByte:
+      bytes[header - 3] ^= 0x01;  // a digit of message_sha256
+      break;
+    case Damage::kBadSignature:
+      break;
+  }
+  std::ofstream(file, std::ios::binary | std::ios::trunc) << bytes;
+
+  // A learner without versions yet: the first step is the source policy's.
+  StartLearner({});
+  if (HasFatalFailure()) return;
+  ASSERT_TRUE(StartActor(StateDir().string()));
+  EXPECT_EQ(FirstStepVersion(), 0) << Stderr();
+  ASSERT_TRUE(WaitForRejects(c.reason, 1)) << Stderr();
+  Publish(11);
+  Publish(12);
+  EXPECT_EQ(Rejects(c.reason), 1.0);
+  EXPECT_EQ(Metric("rpl_actor_policy_restored_version"), 0.0);
+  const std::string log = Stderr();
+  EXPECT_THAT(log, HasSubstr(absl::StrCat("rejected stored policy state (reason ", c.reason,
+                                          "): ", file, ": ", c.log)));
+  if (c.version_readable) {
+    ASSERT_TRUE(WaitForRejects("older_version", 1)) << Stderr();
+    EXPECT_THAT(log, HasSubstr("until the learner sends a version newer than (or equal to) 3"));
+    ExpectDrivingOn(0);
+  } else {
+    EXPECT_THAT(log, HasSubstr("the recorded version number is unreadable"));
+    ASSERT_TRUE(WaitForApplied(2)) << Stderr();
+    ExpectDrivingOn(2);
+  }
+  StopActorCleanly();
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Damages, ActorStateDamageTest,
+    ::testing::Values(
+        DamageCase{"Truncated", Damage::kTruncated, "stored_state", "truncated: the header says",
+                   true},
+        DamageCase{"FlippedMessageByte", Damage::kFlippedMessageByte, "stored_state",
+                   "the stored message of policy version 3 is damaged", true},
+        DamageCase{"FlippedHeaderByte", Damage::kFlippedHeaderByte, "stored_state",
+                   "the header is damaged", false},
+        DamageCase{"BadSignature", Damage::kBadSignature, "bad_signature",
+                   "policy version 3: the signature does not verify", true}),
+    [](const ::testing::TestParamInfo<DamageCase>& info) { return info.param.name; });
+
+// (c) No state dir: today's behaviour. A restarted actor starts on the source policy and takes
+// whatever the learner serves, an older version included; nothing is written.
+TEST_F(ActorStateTest, WithoutAStateDirARestartStartsFromTheSourcePolicy) {
+  StartLearner({1, 2, 3});
+  if (HasFatalFailure()) return;
+  ASSERT_TRUE(StartActor(""));
+  ASSERT_TRUE(WaitForApplied(3)) << Stderr();
+  KillActor();
+  if (HasFatalFailure()) return;
+  StartLearner({});
+  if (HasFatalFailure()) return;
+  ASSERT_TRUE(StartActor(""));
+  EXPECT_EQ(FirstStepVersion(), 0) << Stderr();
+  Publish(11);
+  Publish(12);
+  ASSERT_TRUE(WaitForApplied(2)) << Stderr();
+  ExpectDrivingOn(2);
+  EXPECT_EQ(Rejects("older_version"), 0.0);
+  EXPECT_THAT(Stderr(), HasSubstr("state dir (none: nothing kept across restarts)"));
+  for (const fs::directory_entry& e : fs::recursive_directory_iterator(dir_)) {
+    EXPECT_NE(e.path().filename(), actor::kPolicyStateFileName) << e.path();
+  }
+  StopActorCleanly();
+}
+
+}  // namespace
+}  // namespace rpl
