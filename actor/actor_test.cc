@@ -38,6 +38,7 @@ vehicles: 3
 agent: rl
 policy_address: 127.0.0.1:5555
 metrics_address: 127.0.0.1:0
+state_dir: state/a
 dds:
   domain_id: 7
   topic: exp_t
@@ -125,6 +126,8 @@ TEST_F(ActorConfigTest, LoadsEveryKey) {
   EXPECT_DOUBLE_EQ(c->sim.vehicle.mass_kg, 12000.0);
   EXPECT_EQ(c->sim.fleet.mass_kg, (std::vector<double>{10000.0, 14000.0}));
   EXPECT_EQ(c->vehicle_id(2), "fleet-b-v2");
+  // Relative to the config file's directory.
+  EXPECT_EQ(c->state_dir, (dir_ / "state/a").string());
 }
 
 TEST_F(ActorConfigTest, DefaultsAreValidAndAnEmptyFileLoads) {
@@ -290,6 +293,23 @@ TEST_F(ActorConfigTest, BinaryChecksConfigAndTakesAnActorIdOverride) {
   EXPECT_THAT(out, HasSubstr("--actor-id: actor_id: 'bad id'"));
   EXPECT_EQ(RunBinary({"--config", Write("vehicles: 0\n"), "--check-config"}, &out), 2);
   EXPECT_THAT(out, HasSubstr("vehicles"));
+  ASSERT_EQ(Write("actor_id: a0\nvehicles: 2\n"), cfg);
+  EXPECT_EQ(RunBinary({"--config", cfg, "--check-config"}, &out), 0) << out;
+  EXPECT_THAT(out, HasSubstr("state dir (none: nothing kept across restarts)"));
+  EXPECT_EQ(RunBinary({"--config", cfg, "--state-dir", "/var/lib/rpl/a0", "--check-config"}, &out),
+            0)
+      << out;
+  EXPECT_THAT(out, HasSubstr("state dir /var/lib/rpl/a0"));
+}
+
+TEST_F(ActorConfigTest, AStateDirThatCannotBeADirectoryIsAnErrorNamingIt) {
+  const fs::path file = dir_ / "not_a_dir";
+  std::ofstream(file) << "x";
+  ActorConfig c;
+  c.state_dir = file.string();
+  absl::Status s = RunActor(c, nullptr);
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition) << s;
+  EXPECT_THAT(s.message(), HasSubstr("state_dir " + file.string() + ": exists and is not a directory"));
 }
 
 // RunActor in-process against a replay ingest on a per-test DDS domain (loopback).

@@ -556,6 +556,12 @@ absl::Status RunFleet(const FleetOptions& options) {
     ac["agent"] = config.agent;
     ac["tls"] = tls_node("actor-" + id);
     ac["dds"]["domain_id"] = config.domain_id;
+    // Each actor keeps the last policy version it applied (actor.h state_dir) in its own
+    // directory: OUT/actors/<id>, or <actor.state_dir>/<id> when the fleet config names one.
+    const YAML::Node base = config.actor["state_dir"];
+    ac["state_dir"] =
+        (fs::absolute(base && base.IsScalar() ? fs::path(base.Scalar()) : out / "actors") / id)
+            .string();
     if (!public_key_path.empty() && !ac["policy_public_keys"]) {
       ac["policy_public_keys"].push_back(public_key_path);
     }

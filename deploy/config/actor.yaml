@@ -17,6 +17,25 @@ agent: rpl
 # The learner's PolicyService, host:port (`rpl train --serve`). Watched for new versions,
 # reconnecting with backoff while it is down. Empty: drive the source policy only.
 policy_address: 127.0.0.1:50051
+# Non-volatile state (actor/policy_state.h): the directory (created when missing; relative to
+# this file's directory) where the last policy version applied is recorded, right after it is
+# applied, as the file applied_policy.state (the version's number and sha256, and the message
+# as received, signature included), replaced atomically (temporary file, fsync, rename, fsync
+# of the directory: a kill -9 or a power cut leaves the old record or the new one). At start
+# the record is verified exactly as a downloaded version (signature under policy_public_keys,
+# sha256, shape, finiteness, agent kind, gearbox, safety.max_policy_age_s) and, if good, driven
+# from the first step ("restored policy version N from FILE", rpl_actor_policy_restored_version);
+# the learner's versions older than it are refused (older_version), the same number with other
+# bytes too (version_conflict), so neither a learner restarted without its checkpoint nor a
+# replayed old signed version moves the vehicles back. A damaged record or one that fails
+# verification is counted in rpl_actor_policy_rejects_total (stored_state, or the check's
+# reason, e.g. bad_signature), logged with the file and what is wrong, and the vehicles start
+# on the source policy; while the record's header is intact its version number still bounds
+# what is accepted. One directory per actor process (with `actor_id: auto` replicas: one
+# volume each). To start over (e.g. a new learner numbering from 1), remove the file. Empty: no
+# state, a restarted actor starts on the source policy and accepts what the learner serves.
+# `rpl-actor --state-dir DIR` overrides it; `rpl fleet up` sets OUT/actors/<actor id>.
+state_dir: ""
 # The Prometheus endpoint (http://HOST:PORT/metrics), host:port; port 0 picks a free port.
 # The bound address is printed on stdout as "metrics on 127.0.0.1:PORT".
 metrics_address: 127.0.0.1:0

@@ -47,6 +47,9 @@ actor:
   eval_every_episodes: 2     # every other drive: the policy's mode on the noise-free route
   realtime_factor: 0         # as fast as the CPU allows; 1 = real time
   seed: 1
+  # Each actor keeps the last policy version it applied in STATE_DIR/<actor id> (default
+  # OUT/actors/<actor id>) and drives it again after a restart (actor.yaml, state_dir).
+  # state_dir: runs/fleet/actors
 
 prometheus:
   enabled: false             # or pass --prometheus
