@@ -55,7 +55,8 @@ struct ActorConfig {
   // rpl (residual) or rl (from scratch); must match the published policies (a version of the
   // other kind is rejected). Default rpl.
   policy::AgentKind agent = policy::AgentKind::kRpl;
-  // The learner's PolicyService, "host:port"; empty: drive the source policy only. Default empty.
+  // The learner's PolicyService, "host:port"; empty: drive the source policy only (or the
+  // version recorded in state_dir, when it holds a good one). Default empty.
   std::string policy_address;
   // Public keys (PEM files; `rpl keygen` writes policy_signing_key.pub.pem) whose signatures
   // this actor trusts on published versions (docs/security.md). Empty (the default):

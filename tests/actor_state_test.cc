@@ -192,6 +192,10 @@ class ActorStateTest : public ::testing::Test {
     uint64_t v = 0;
     const std::string rest = line.size() > 26 ? line.substr(26) : "";
     if (!absl::SimpleAtoi(rest.substr(0, rest.find(' ')), &v)) return -1;
+    const size_t ms = rest.find(" after_ms ");
+    if (ms == std::string::npos || !absl::SimpleAtoi(rest.substr(ms + 10), &first_step_after_ms_)) {
+      return -1;
+    }
     return static_cast<int64_t>(v);
   }
 
@@ -265,6 +269,7 @@ class ActorStateTest : public ::testing::Test {
   int starts_ = 0;
   fs::path stderr_;
   absl::Time spawned_;
+  int64_t first_step_after_ms_ = -1;  // the actor's own count: since RunActor began
   std::string metrics_;
 };
 std::string* ActorStateTest::config_path_ = nullptr;
@@ -288,6 +293,7 @@ TEST_F(ActorStateTest, KeepsTheAppliedVersionAcrossKill9AndRefusesOlderOnes) {
   ASSERT_TRUE(StartActor(StateDir().string()));
   absl::Duration to_first_step;
   EXPECT_EQ(FirstStepVersion(&to_first_step), 3) << Stderr();
+  const int64_t run_actor_ms = first_step_after_ms_;
   EXPECT_THAT(child_->lines(), ::testing::Contains("restored policy version 3 from " +
                                                    actor::PolicyStatePath(StateDir().string())));
   EXPECT_EQ(Metric("rpl_actor_policy_restored_version"), 3.0);
@@ -311,8 +317,11 @@ TEST_F(ActorStateTest, KeepsTheAppliedVersionAcrossKill9AndRefusesOlderOnes) {
   StopActorCleanly();
 
   const double ms = absl::ToDoubleMilliseconds(to_first_step);
-  std::printf("actor-state-result restart_to_first_step_ms %.0f on_version 3\n", ms);
+  std::printf("actor-state-result restart_to_first_step_ms %.0f run_actor_to_first_step_ms %lld "
+              "on_version 3\n",
+              ms, static_cast<long long>(run_actor_ms));
   RecordProperty("restart_to_first_step_ms", absl::StrCat(static_cast<int64_t>(ms)));
+  RecordProperty("run_actor_to_first_step_ms", absl::StrCat(run_actor_ms));
 }
 
 // How a test damages the state file.

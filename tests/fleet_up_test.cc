@@ -109,6 +109,14 @@ TEST_F(FleetUpTest, RunsTheSystemPrintsProgressAndStopsEveryProcessOnSigint) {
   }
   EXPECT_NE(ReadFile((dir_ / "out" / "config" / "actor-a0.yaml").string()).find("actor-a0.crt"),
             std::string::npos);
+  // Each actor records the version it applied in its own state dir, OUT/actors/<id>.
+  for (const char* id : {"a0", "a1"}) {
+    EXPECT_NE(ReadFile((dir_ / "out" / "config" / absl::StrCat("actor-", id, ".yaml")).string())
+                  .find("state_dir: " + (dir_ / "out" / "actors" / id).string()),
+              std::string::npos)
+        << id;
+    EXPECT_TRUE(fs::exists(dir_ / "out" / "actors" / id / "applied_policy.state")) << id;
+  }
 
   fleet.Signal(SIGINT);
   EXPECT_EQ(fleet.Wait(absl::Seconds(120)), 0) << ReadFile((dir_ / "fleet.err").string());
