@@ -50,7 +50,8 @@ absl::Status SyncDirectory(const std::string& dir) {
   const int rc = ::fsync(fd);
   const int err = errno;
   ::close(fd);
-  if (rc != 0) return absl::InternalError(absl::StrCat(dir, ": fsync failed: ", std::strerror(err)));
+  if (rc != 0)
+    return absl::InternalError(absl::StrCat(dir, ": fsync failed: ", std::strerror(err)));
   return absl::OkStatus();
 }
 
@@ -91,13 +92,12 @@ absl::Status SavePolicyState(const std::string& state_dir, const rpl::v1::Policy
   }
   std::string body;
   if (!message.SerializeToString(&body)) {
-    return absl::InternalError(absl::StrCat(path, ": cannot serialize policy version ",
-                                            message.version()));
+    return absl::InternalError(
+        absl::StrCat(path, ": cannot serialize policy version ", message.version()));
   }
-  const std::string header =
-      absl::StrCat(kMagic, "\nversion ", message.version(), "\nweights_sha256 ",
-                   message.weights_sha256(), "\nmessage_bytes ", body.size(),
-                   "\nmessage_sha256 ", Sha256Hex(body), "\n");
+  const std::string header = absl::StrCat(
+      kMagic, "\nversion ", message.version(), "\nweights_sha256 ", message.weights_sha256(),
+      "\nmessage_bytes ", body.size(), "\nmessage_sha256 ", Sha256Hex(body), "\n");
   const std::string file = absl::StrCat(header, "header_sha256 ", Sha256Hex(header), "\n", body);
   if (absl::Status s = WriteFileAtomically(path, file); !s.ok()) return s;
   return SyncDirectory(state_dir);
@@ -135,16 +135,16 @@ StoredPolicyState LoadPolicyState(const std::string& state_dir) {
     at = nl + 1;
   }
   if (lines[0] != kMagic) {
-    return damaged(absl::StrCat("not a policy state file (first line '", lines[0],
-                                "', expected '", kMagic, "')"));
+    return damaged(absl::StrCat("not a policy state file (first line '", lines[0], "', expected '",
+                                kMagic, "')"));
   }
   const std::optional<std::string> header_sha = Field(lines[5], "header_sha256");
   size_t header_end = 0;  // the five lines the digest covers, their '\n' included
   for (int i = 0; i < kHeaderLines - 1; ++i) header_end += lines[i].size() + 1;
-  if (!header_sha ||
-      Sha256Hex(absl::string_view(bytes).substr(0, header_end)) != *header_sha) {
-    return damaged("the header is damaged (its header_sha256 does not match): the applied "
-                   "version number is unknown");
+  if (!header_sha || Sha256Hex(absl::string_view(bytes).substr(0, header_end)) != *header_sha) {
+    return damaged(
+        "the header is damaged (its header_sha256 does not match): the applied "
+        "version number is unknown");
   }
   const std::optional<std::string> version = Field(lines[1], "version");
   const std::optional<std::string> weights_sha = Field(lines[2], "weights_sha256");

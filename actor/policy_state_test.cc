@@ -140,8 +140,8 @@ TEST_F(PolicyStateTest, ADamagedHeaderTellsNothing) {
   EXPECT_EQ(s.version, 0u);
   EXPECT_THAT(s.problem.message(), HasSubstr("the header is damaged"));
 
-  for (const std::string& junk : {std::string(), std::string("hello\n"),
-                                  std::string(100000, '\n'), std::string(100000, 'z')}) {
+  for (const std::string& junk : {std::string(), std::string("hello\n"), std::string(100000, '\n'),
+                                  std::string(100000, 'z')}) {
     WriteFile(file, junk);
     s = LoadPolicyState(dir());
     EXPECT_TRUE(s.found);

@@ -221,7 +221,7 @@ class ActorStateTest : public ::testing::Test {
       if (l == "applied policy version " + std::to_string(version)) return true;
     }
     return child_->WaitForExactLine("applied policy version " + std::to_string(version),
-                                   absl::Seconds(10));
+                                    absl::Seconds(10));
   }
   // Waits until the state file records `version` intact.
   bool WaitForRecorded(uint64_t version) {
@@ -317,9 +317,10 @@ TEST_F(ActorStateTest, KeepsTheAppliedVersionAcrossKill9AndRefusesOlderOnes) {
   StopActorCleanly();
 
   const double ms = absl::ToDoubleMilliseconds(to_first_step);
-  std::printf("actor-state-result restart_to_first_step_ms %.0f run_actor_to_first_step_ms %lld "
-              "on_version 3\n",
-              ms, static_cast<long long>(run_actor_ms));
+  std::printf(
+      "actor-state-result restart_to_first_step_ms %.0f run_actor_to_first_step_ms %lld "
+      "on_version 3\n",
+      ms, static_cast<long long>(run_actor_ms));
   RecordProperty("restart_to_first_step_ms", absl::StrCat(static_cast<int64_t>(ms)));
   RecordProperty("run_actor_to_first_step_ms", absl::StrCat(run_actor_ms));
 }
@@ -330,9 +331,9 @@ enum class Damage { kTruncated, kFlippedMessageByte, kFlippedHeaderByte, kBadSig
 struct DamageCase {
   const char* name;
   Damage damage;
-  const char* reason;         // the counted rejection
-  const char* log;            // in the log line, after the file name
-  bool version_readable;      // the recorded number still refuses older versions
+  const char* reason;     // the counted rejection
+  const char* log;        // in the log line, after the file name
+  bool version_readable;  // the recorded number still refuses older versions
 };
 
 class ActorStateDamageTest : public ActorStateTest,
@@ -399,15 +400,14 @@ TEST_P(ActorStateDamageTest, FallsBackToTheSourcePolicyAndCountsTheRejection) {
 
 INSTANTIATE_TEST_SUITE_P(
     Damages, ActorStateDamageTest,
-    ::testing::Values(
-        DamageCase{"Truncated", Damage::kTruncated, "stored_state", "truncated: the header says",
-                   true},
-        DamageCase{"FlippedMessageByte", Damage::kFlippedMessageByte, "stored_state",
-                   "the stored message of policy version 3 is damaged", true},
-        DamageCase{"FlippedHeaderByte", Damage::kFlippedHeaderByte, "stored_state",
-                   "the header is damaged", false},
-        DamageCase{"BadSignature", Damage::kBadSignature, "bad_signature",
-                   "policy version 3: the signature does not verify", true}),
+    ::testing::Values(DamageCase{"Truncated", Damage::kTruncated, "stored_state",
+                                 "truncated: the header says", true},
+                      DamageCase{"FlippedMessageByte", Damage::kFlippedMessageByte, "stored_state",
+                                 "the stored message of policy version 3 is damaged", true},
+                      DamageCase{"FlippedHeaderByte", Damage::kFlippedHeaderByte, "stored_state",
+                                 "the header is damaged", false},
+                      DamageCase{"BadSignature", Damage::kBadSignature, "bad_signature",
+                                 "policy version 3: the signature does not verify", true}),
     [](const ::testing::TestParamInfo<DamageCase>& info) { return info.param.name; });
 
 // (c) No state dir: today's behaviour. A restarted actor starts on the source policy and takes
