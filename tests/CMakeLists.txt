@@ -147,4 +147,5 @@ rpl_test(policy_signing_test SOURCES policy_signing_test.cc
 # against a learner that lost its checkpoint, and damaged state files (real gRPC and DDS).
 rpl_test(actor_state_test SOURCES actor_state_test.cc
   LIBS rpl_actor rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner rpl_signing
+  CycloneDDS::ddsc
   RUNS rpl-actor)

@@ -26,6 +26,9 @@
 #include "actor/policy_state.h"
 #include "common/metrics.h"
 #include "common/signing.h"
+#include "dds/dds.h"
+#include "experience.h"
+#include "experience_topic.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "learner/policy_service.h"
@@ -59,6 +62,48 @@ policy::AgentPolicy SmallPolicy(uint64_t seed) {
   p.residual_active = true;
   return p;
 }
+
+// A second reader of the experience topic (beside the in-test replay ingest): the
+// policy_version of every chunk it takes, by vehicle.
+class ChunkVersionReader {
+ public:
+  bool Open(int domain_id, const std::string& topic) {
+    dds_qos_t* qos = nullptr;
+    if (!dds::OpenExperienceTopic(domain_id, topic, DDS_SECS(10), &participant_, &topic_, &qos)
+             .ok()) {
+      return false;
+    }
+    reader_ = dds_create_reader(participant_, topic_, qos, nullptr);
+    dds_delete_qos(qos);
+    return reader_ > 0;
+  }
+  ~ChunkVersionReader() {
+    if (participant_ > 0) dds_delete(participant_);
+  }
+  // Every chunk received since the last call: (vehicle, policy_version).
+  std::vector<std::pair<std::string, uint64_t>> Take() {
+    std::vector<std::pair<std::string, uint64_t>> out;
+    constexpr int kMax = 64;
+    void* samples[kMax];
+    dds_sample_info_t infos[kMax];
+    while (true) {
+      samples[0] = nullptr;  // the reader's loan
+      const dds_return_t n = dds_take(reader_, samples, infos, kMax, kMax);
+      if (n <= 0) break;
+      for (int i = 0; i < n; ++i) {
+        if (!infos[i].valid_data) continue;
+        const auto* c = static_cast<const rpl_ExperienceChunk*>(samples[i]);
+        out.emplace_back(c->vehicle_id, c->policy_version);
+      }
+      dds_return_loan(reader_, samples, n);
+      if (n < kMax) break;
+    }
+    return out;
+  }
+
+ private:
+  dds_entity_t participant_ = 0, topic_ = 0, reader_ = 0;
+};
 
 // A learner's policy API: a signing store and the real PolicyServer over it.
 struct Learner {
@@ -285,8 +330,13 @@ TEST_F(ActorStateTest, KeepsTheAppliedVersionAcrossKill9AndRefusesOlderOnes) {
   ASSERT_TRUE(WaitForApplied(3)) << Stderr();
   ASSERT_TRUE(WaitForRecorded(3)) << Stderr();
   const std::string recorded_sha = Message(3).weights_sha256();
+  // Reads the experience the restarted actor writes (the topic is VOLATILE: it sees what is
+  // written once it has matched the new writer).
+  ChunkVersionReader chunks;
+  ASSERT_TRUE(chunks.Open(domain_id_, topic_));
   KillActor();
   if (HasFatalFailure()) return;
+  chunks.Take();  // the first run's
 
   StartLearner({11, 12});
   if (HasFatalFailure()) return;
@@ -300,6 +350,10 @@ TEST_F(ActorStateTest, KeepsTheAppliedVersionAcrossKill9AndRefusesOlderOnes) {
   ASSERT_TRUE(WaitForRejects("older_version", 1)) << Stderr();
   ExpectDrivingOn(3);
   EXPECT_EQ(Metric("rpl_actor_policy_versions_applied_total"), 0.0);
+  // Every chunk of experience the restarted vehicles wrote was driven by version 3.
+  const auto restarted = chunks.Take();
+  EXPECT_FALSE(restarted.empty());
+  for (const auto& [vehicle, v] : restarted) EXPECT_EQ(v, 3u) << vehicle;
   EXPECT_THAT(Stderr(), HasSubstr("rejected policy (reason older_version): policy version 2 is "
                                   "older than version 3"));
 
