@@ -25,7 +25,9 @@
 // command passes the safety envelope (actor/safety_envelope.h) before it reaches the truck, and
 // a policy that outlives max_policy_age_s is dropped for the source policy. The residual gate
 // is the published policy's residual_active. The residual of every vehicle comes from one
-// batched forward pass per step (policy::ActionDistributions).
+// batched forward pass per step (policy::ActionDistributions). With state_dir the last applied
+// version is kept on disk and, verified again, driven from the first step after a restart
+// (actor/policy_state.h).
 #ifndef RPL_ACTOR_ACTOR_H_
 #define RPL_ACTOR_ACTOR_H_
 
