@@ -181,6 +181,19 @@ TEST_F(PolicyStateTest, AWriterKilledMidWayLeavesTheOldState) {
   }
 }
 
+TEST_F(PolicyStateTest, ADirectoryInPlaceOfTheFileIsAProblemNotACrash) {
+  ASSERT_TRUE(PrepareStateDir(dir()).ok());
+  fs::create_directories(PolicyStatePath(dir()));
+  StoredPolicyState s = LoadPolicyState(dir());
+  EXPECT_TRUE(s.found);
+  EXPECT_FALSE(s.header_ok);
+  EXPECT_EQ(s.problem.code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(s.problem.message(), HasSubstr(PolicyStatePath(dir())));
+  absl::Status w = SavePolicyState(dir(), Message(1, "one"));
+  EXPECT_FALSE(w.ok());
+  EXPECT_THAT(w.message(), HasSubstr(PolicyStatePath(dir())));
+}
+
 TEST_F(PolicyStateTest, RefusesToRecordAnEmptyVersion) {
   ASSERT_TRUE(PrepareStateDir(dir()).ok());
   EXPECT_EQ(SavePolicyState(dir(), Message(0, "x")).code(), absl::StatusCode::kInvalidArgument);
