@@ -390,6 +390,8 @@ struct DamageCase {
   bool version_readable;  // the recorded number still refuses older versions
 };
 
+void PrintTo(const DamageCase& c, std::ostream* os) { *os << c.name; }
+
 class ActorStateDamageTest : public ActorStateTest,
                              public ::testing::WithParamInterface<DamageCase> {};
 
