@@ -12,12 +12,15 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <utility>
+#include <vector>
 
 #include "cli/fleet.h"
 #include "cli/report.h"
 #include "cli/health.h"
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "actor/policy_client.h"
 #include "bench/fleet_bench.h"
@@ -29,6 +32,7 @@
 #include "common/atomic_file.h"
 #include "common/signing.h"
 #include "common/dev_certs.h"
+#include "common/tls.h"
 #include "fleet_sim/config.h"
 #include "fleet_sim/cycle.h"
 #include "fleet_sim/eval.h"
@@ -128,6 +132,85 @@ int RunPolicyList(const std::string& store_dir, const std::string& key_path, boo
   }
   if (as_json) std::cout << all.dump() << std::endl;
   return (*store)->load_errors().empty() ? 0 : 1;
+}
+
+// The transport security and signing of a command that serves policies (`rpl serve-policy`,
+// `rpl train --serve`): the settings rpl-learner takes from its config (tls, fleet,
+// signing_key_path), as flags. Without any, plaintext and unsigned, as rpl-learner without a
+// tls section and a signing_key_path.
+struct ServeSecurityFlags {
+  TlsConfig tls;
+  std::string fleet;
+  std::string signing_key;
+};
+
+void AddServeSecurityOptions(CLI::App* cmd, ServeSecurityFlags* f) {
+  cmd->add_option("--tls-ca", f->tls.ca_file,
+                  "Mutual TLS: the fleet CA certificate (PEM); clients must present a "
+                  "certificate it signed (with --tls-cert, --tls-key, --fleet)");
+  cmd->add_option("--tls-cert", f->tls.cert_file,
+                  "Mutual TLS: the server certificate (PEM, e.g. server.crt of `rpl certs`)");
+  cmd->add_option("--tls-key", f->tls.key_file, "Mutual TLS: its private key (PEM)");
+  cmd->add_option("--fleet", f->fleet,
+                  "With TLS: the fleet whose certificates may download (spiffe://rpl/<fleet>/...; "
+                  "an actor certificate only for its own vehicles)");
+  cmd->add_option("--signing-key", f->signing_key,
+                  "Sign every published version with this Ed25519 private key "
+                  "(policy_signing_key.pem of `rpl keygen`, mode 0600)");
+}
+
+// Checks the flags and loads what they name before anything is served or published: every TLS
+// file (errors name the file), the signing key. InvalidArgument naming the flag otherwise.
+// Returns the signing key, null without --signing-key.
+absl::StatusOr<std::shared_ptr<const SigningKey>> LoadServeSecurity(const ServeSecurityFlags& f) {
+  const TlsConfig& tls = f.tls;
+  const bool any_tls = !tls.ca_file.empty() || !tls.cert_file.empty() || !tls.key_file.empty();
+  if (any_tls) {
+    const std::pair<const char*, const std::string*> parts[] = {
+        {"--tls-ca", &tls.ca_file}, {"--tls-cert", &tls.cert_file}, {"--tls-key", &tls.key_file}};
+    for (const auto& [flag, value] : parts) {
+      if (value->empty()) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            flag, " is missing: mutual TLS needs --tls-ca, --tls-cert and --tls-key together"));
+      }
+    }
+    if (f.fleet.empty()) {
+      return absl::InvalidArgumentError(
+          "--fleet is required with --tls-ca (the fleet whose vehicle certificates may "
+          "download, as rpl-learner's fleet)");
+    }
+  } else if (!f.fleet.empty()) {
+    return absl::InvalidArgumentError(
+        "--fleet needs --tls-ca, --tls-cert and --tls-key (the fleet is read from the client "
+        "certificates)");
+  }
+  if (!f.fleet.empty()) {
+    if (!ParseIdentityUri(IdentityUri({f.fleet, "learner", "learner"})).ok()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--fleet '", f.fleet, "' has to be 1..64 bytes of letters, digits, _ . -"));
+    }
+  }
+  if (absl::Status s = CheckTlsFiles(tls); !s.ok()) {
+    // Missing, unreadable or garbage PEM files are bad input (exit 2), named in the message.
+    return absl::InvalidArgumentError(absl::StrCat("TLS: ", s.message()));
+  }
+  if (f.signing_key.empty()) return std::shared_ptr<const SigningKey>();
+  auto key = SigningKey::Load(f.signing_key);
+  if (!key.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("--signing-key: ", key.status().message()));
+  }
+  return std::make_shared<const SigningKey>(*std::move(key));
+}
+
+// "mutual TLS (fleet F, ca FILE, cert FILE)" or "plaintext"; and the signing.
+std::string ServeSecuritySummary(const ServeSecurityFlags& f, const SigningKey* key) {
+  return absl::StrCat(
+      f.tls.enabled() ? absl::StrCat("mutual TLS (fleet ", f.fleet, ", ca ", f.tls.ca_file,
+                                     ", cert ", f.tls.cert_file, ")")
+                      : "plaintext (no --tls-ca/--tls-cert/--tls-key)",
+      ", ",
+      key != nullptr ? absl::StrCat("versions signed with key ", key->key_id())
+                     : "versions unsigned (no --signing-key)");
 }
 
 absl::StatusOr<fleet_sim::SimConfig> LoadConfig(const std::string& path) {
@@ -230,7 +313,7 @@ class TrainSignals {
 
 int RunTrain(const std::string& agent_name, const std::string& config_path,
              const std::string& out_dir, bool resume, int cycles, int publish_every,
-             const std::string& serve, bool as_json) {
+             const std::string& serve, const ServeSecurityFlags& security, bool as_json) {
   learner::TrainConfig config;
   if (!config_path.empty()) {
     auto loaded = learner::LoadTrainConfig(config_path);
@@ -249,6 +332,18 @@ int RunTrain(const std::string& agent_name, const std::string& config_path,
         "--serve needs publishing: set publish_every_updates in the config or --publish-every"));
   }
   if (absl::Status v = config.Validate(); !v.ok()) return Fail(v);
+  if (serve.empty() && (!security.tls.ca_file.empty() || !security.tls.cert_file.empty() ||
+                        !security.tls.key_file.empty() || !security.fleet.empty())) {
+    return Fail(absl::InvalidArgumentError(
+        "--tls-ca, --tls-cert, --tls-key and --fleet secure the policy service: give --serve"));
+  }
+  if (!security.signing_key.empty() && config.publish_every_updates <= 0) {
+    return Fail(absl::InvalidArgumentError(
+        "--signing-key signs published versions: set publish_every_updates in the config or "
+        "--publish-every"));
+  }
+  auto signing_key = LoadServeSecurity(security);
+  if (!signing_key.ok()) return Fail(signing_key.status());
   std::fprintf(stderr, "rpl train: agent %s, %d cycles on %s, output %s\n",
                policy::AgentKindName(config.agent), config.cycles, config.train_cycle.c_str(),
                out_dir.c_str());
@@ -257,13 +352,15 @@ int RunTrain(const std::string& agent_name, const std::string& config_path,
   std::unique_ptr<learner::PolicyStore> store;
   std::unique_ptr<learner::PolicyServer> server;
   if (config.publish_every_updates > 0) {
-    auto opened = learner::PolicyStore::Open({.directory = learner::PolicyVersionsDir(out_dir)});
+    auto opened = learner::PolicyStore::Open(
+        {.directory = learner::PolicyVersionsDir(out_dir), .signing_key = *signing_key});
     if (!opened.ok()) return Fail(opened.status());
     store = std::move(*opened);
     hooks.store = store.get();
   }
   if (!serve.empty()) {
-    auto started = learner::PolicyServer::Start(store.get(), {.listen_address = serve});
+    auto started = learner::PolicyServer::Start(
+        store.get(), {.listen_address = serve, .tls = security.tls, .fleet = security.fleet});
     if (!started.ok()) return Fail(started.status());
     server = std::move(*started);
     if (as_json) {
@@ -271,9 +368,10 @@ int RunTrain(const std::string& agent_name, const std::string& config_path,
     } else {
       std::cout << "policy service listening on " << server->address() << std::endl;
     }
-    std::fprintf(stderr, "rpl train: serving versions from %s (latest now %llu)\n",
+    std::fprintf(stderr, "rpl train: serving versions from %s (latest now %llu), %s\n",
                  learner::PolicyVersionsDir(out_dir).c_str(),
-                 static_cast<unsigned long long>(store->latest_version()));
+                 static_cast<unsigned long long>(store->latest_version()),
+                 ServeSecuritySummary(security, signing_key->get()).c_str());
   }
   auto stop_serving = [&] {
     if (server) server->Shutdown();
@@ -473,7 +571,8 @@ int RunInspect(const std::string& what, const std::string& config_path, bool as_
 
 // Publishes a policy file and serves it until SIGINT or SIGTERM.
 int RunServePolicy(const std::string& policy_path, const std::string& listen,
-                   const std::string& store_dir, bool as_json) {
+                   const std::string& store_dir, const ServeSecurityFlags& security,
+                   bool as_json) {
   // Block the stop signals in every thread (gRPC's inherit this mask) and wait for them here.
   sigset_t stop;
   sigemptyset(&stop);
@@ -488,11 +587,16 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
   if (!in) return Fail(absl::NotFoundError("--policy " + path + ": cannot open"));
   std::ostringstream bytes;
   bytes << in.rdbuf();
-  auto store = learner::PolicyStore::Open({.directory = store_dir});
+  // The TLS files and the signing key are checked before anything is published (a store
+  // directory gets no version from a command that then fails).
+  auto signing_key = LoadServeSecurity(security);
+  if (!signing_key.ok()) return Fail(signing_key.status());
+  auto store = learner::PolicyStore::Open({.directory = store_dir, .signing_key = *signing_key});
   if (!store.ok()) return Fail(store.status());
   auto published = (*store)->PublishBytes(bytes.str(), path);
   if (!published.ok()) return Fail(published.status());
-  auto server = learner::PolicyServer::Start(store->get(), {.listen_address = listen});
+  auto server = learner::PolicyServer::Start(
+      store->get(), {.listen_address = listen, .tls = security.tls, .fleet = security.fleet});
   if (!server.ok()) return Fail(server.status());
   const auto& p = **published;
   if (as_json) {
@@ -500,7 +604,10 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
               {"version", p.version},
               {"agent", policy::AgentKindName(p.kind)},
               {"layer_sizes", p.layer_sizes},
-              {"sha256", p.weights_sha256}};
+              {"sha256", p.weights_sha256},
+              {"tls", security.tls.enabled()},
+              {"fleet", security.fleet},
+              {"signing_key_id", p.signing_key_id}};
     std::cout << j.dump() << std::endl;
   } else {
     std::cout << "rpl serve-policy: listening on " << (*server)->address() << std::endl;
@@ -508,6 +615,8 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
                  static_cast<unsigned long long>(p.version), policy::AgentKindName(p.kind),
                  absl::StrJoin(p.layer_sizes, "x").c_str(), p.weights_sha256.c_str(), path.c_str());
   }
+  std::fprintf(stderr, "rpl serve-policy: %s\n",
+               ServeSecuritySummary(security, signing_key->get()).c_str());
   int sig = 0;
   sigwait(&stop, &sig);
   std::fprintf(stderr, "rpl serve-policy: %s, shutting down\n",
@@ -519,14 +628,54 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
 
 // Downloads the latest (or a given) version and writes it as a policy file.
 int RunFetchPolicy(const std::string& server, const std::string& vehicle, const std::string& out,
-                   uint64_t version, double timeout_s, const TlsConfig& tls, bool as_json) {
+                   uint64_t version, double timeout_s, const TlsConfig& tls,
+                   const std::vector<std::string>& public_keys, bool as_json) {
+  const bool any_tls = !tls.ca_file.empty() || !tls.cert_file.empty() || !tls.key_file.empty();
+  if (any_tls) {
+    const std::pair<const char*, const std::string*> parts[] = {
+        {"--tls-ca", &tls.ca_file}, {"--tls-cert", &tls.cert_file}, {"--tls-key", &tls.key_file}};
+    for (const auto& [flag, value] : parts) {
+      if (value->empty()) {
+        return Fail(absl::InvalidArgumentError(absl::StrCat(
+            flag, " is missing: over TLS the policy API requires a client certificate of the "
+                  "fleet CA (--tls-ca, --tls-cert and --tls-key together)")));
+      }
+    }
+  }
+  std::shared_ptr<actor::PolicyTrust> trust;
+  if (!public_keys.empty()) {
+    auto keys = TrustedKeys::Load(public_keys);
+    if (!keys.ok()) {
+      return Fail(absl::InvalidArgumentError(
+          absl::StrCat("--public-key: ", keys.status().message())));
+    }
+    trust = std::make_shared<actor::PolicyTrust>();
+    trust->keys = *std::move(keys);
+    trust->require_signed = true;
+  }
   auto client = actor::PolicyClient::Create({.server_address = server,
                                              .vehicle_id = vehicle,
                                              .rpc_timeout = absl::Seconds(timeout_s),
+                                             .trust = trust,
                                              .tls = tls});
-  if (!client.ok()) return Fail(client.status());
+  if (!client.ok()) {
+    if (absl::IsNotFound(client.status()) || absl::IsPermissionDenied(client.status())) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("TLS: ", client.status().message())));
+    }
+    return Fail(client.status());
+  }
   auto got = version > 0 ? (*client)->Fetch(version) : (*client)->FetchLatest();
-  if (!got.ok()) return Fail(got.status());
+  if (!got.ok()) {
+    if (absl::IsUnavailable(got.status()) && !any_tls) {
+      // A TLS server refuses a plaintext client in the handshake: say what to try.
+      return Fail(absl::Status(
+          got.status().code(),
+          absl::StrCat(got.status().message(),
+                       " (if the server runs mutual TLS, give --tls-ca, --tls-cert and --tls-key "
+                       "with a client certificate of its fleet)")));
+    }
+    return Fail(got.status());
+  }
   if (absl::Status s = WriteFileAtomically(out, got->weights); !s.ok()) return Fail(s);
   if (as_json) {
     json j = {{"version", got->version},
@@ -535,6 +684,8 @@ int RunFetchPolicy(const std::string& server, const std::string& vehicle, const 
               {"residual_active", got->policy.residual_active},
               {"sha256", got->weights_sha256},
               {"bytes", got->weights.size()},
+              {"signing_key_id", got->signing_key_id},
+              {"signature_verified", got->signature_verified},
               {"out", out}};
     std::cout << j.dump() << "\n";
   } else {
@@ -543,6 +694,12 @@ int RunFetchPolicy(const std::string& server, const std::string& vehicle, const 
                 policy::AgentKindName(got->policy.kind),
                 absl::StrJoin(got->policy.actor.layer_sizes(), "x").c_str(),
                 got->weights_sha256.c_str(), server.c_str(), out.c_str());
+    if (got->signature_verified) {
+      std::printf("  signature verified (key %s)\n", got->signing_key_id.c_str());
+    } else if (!got->signing_key_id.empty()) {
+      std::printf("  signed by key %s, not verified (no --public-key)\n",
+                  got->signing_key_id.c_str());
+    }
   }
   return 0;
 }
@@ -601,6 +758,8 @@ int main(int argc, char** argv) {
   train->add_option("--serve", train_serve,
                     "Serve the published versions over gRPC on host:port while training "
                     "(port 0 picks one; the address is printed)");
+  ServeSecurityFlags train_security;
+  AddServeSecurityOptions(train, &train_security);
 
   // rpl bench
   CLI::App* bench = app.add_subcommand("bench", "Benchmarks");
@@ -801,6 +960,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   serve->add_option("--store-dir", store_dir,
                     "Persist versions here and continue their numbering (default: memory only)");
+  ServeSecurityFlags serve_security;
+  AddServeSecurityOptions(serve, &serve_security);
   serve->add_flag("--json", as_json, "Print the bound address as JSON");
 
   // rpl fetch-policy
@@ -820,6 +981,10 @@ int main(int argc, char** argv) {
   fetch->add_option("--tls-cert", fetch_tls.cert_file,
                     "Over TLS: a client certificate of the fleet covering --vehicle (PEM)");
   fetch->add_option("--tls-key", fetch_tls.key_file, "Over TLS: its key (PEM)");
+  std::vector<std::string> fetch_public_keys;
+  fetch->add_option("--public-key", fetch_public_keys,
+                    "Require a signature that verifies under this public key "
+                    "(policy_signing_key.pub.pem of `rpl keygen`; repeatable)");
   fetch->add_flag("--json", as_json, "Print JSON");
 
   // rpl report
@@ -971,7 +1136,7 @@ int main(int argc, char** argv) {
   if (eval->parsed()) return RunEval(eval_config, policy, eval_options, as_json);
   if (train->parsed()) {
     return RunTrain(agent_name, train_config, out_dir, resume, train_cycles, publish_every,
-                    train_serve, as_json);
+                    train_serve, train_security, as_json);
   }
   if (bench_sim->parsed()) return RunBenchSim(bench_config, min_time_s, as_json);
   if (bench_learner->parsed()) {
@@ -994,7 +1159,7 @@ int main(int argc, char** argv) {
     return PrintFigures(bench::RunPolicyApiBench(policy_options), as_json);
   }
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
-  if (serve->parsed()) return RunServePolicy(serve_policy, listen, store_dir, as_json);
+  if (serve->parsed()) return RunServePolicy(serve_policy, listen, store_dir, serve_security, as_json);
   if (report->parsed()) {
     absl::Status s = cli::RunReport(report_options);
     if (!s.ok()) {
@@ -1055,7 +1220,7 @@ int main(int argc, char** argv) {
   }
   if (fetch->parsed()) {
     return RunFetchPolicy(fetch_server, vehicle, fetch_out, fetch_version, fetch_timeout_s,
-                          fetch_tls, as_json);
+                          fetch_tls, fetch_public_keys, as_json);
   }
   return 2;
 }

@@ -111,7 +111,7 @@ endif()
 # certificate), PEM file errors, and `rpl certs`.
 rpl_test(tls_test SOURCES tls_test.cc
   LIBS rpl_policy_client rpl_policy_service rpl_replay_service rpl_replay_client rpl_metrics
-  rpl_tls absl::strings)
+  rpl_tls absl::strings nlohmann_json::nlohmann_json)
 if(TARGET tls_test)
   add_dependencies(tls_test rpl rpl-actor)
   target_compile_definitions(tls_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>"

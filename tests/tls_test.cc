@@ -2,11 +2,13 @@
 // from the dev-mode generator (common/dev_certs.h): mutual TLS to the PolicyService and the
 // ReplayService, refusals of plaintext clients, of certificates of another CA, of another
 // fleet and of vehicles outside a certificate's identity (PERMISSION_DENIED, counted in the
-// policy API's metrics), the errors for missing and garbage PEM files, and `rpl certs` as a
-// user runs it.
+// policy API's metrics), the errors for missing and garbage PEM files, `rpl certs` as a user
+// runs it, and `rpl serve-policy` / `rpl train --serve` over mutual TLS with signed versions
+// (`rpl fetch-policy` verifying them).
 #include <sys/stat.h>
 #include <sys/wait.h>
 
+#include <array>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -17,17 +19,20 @@
 #include "actor/policy_client.h"
 #include "common/dev_certs.h"
 #include "common/metrics.h"
+#include "common/signing.h"
 #include "common/tls.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "learner/policy_service.h"
 #include "learner/policy_store.h"
+#include "nlohmann/json.hpp"
 #include "policy/mlp.h"
 #include "policy/weights.h"
 #include "prometheus/text_serializer.h"
 #include "replay/replay_client.h"
 #include "replay/replay_service.h"
 #include "replay/table.h"
+#include "tests/process_util.h"
 
 namespace rpl {
 namespace {
@@ -427,6 +432,265 @@ TEST(RplCertsTest, WritesUsableFilesWithPrivateKeys) {
                                      " --fleet 'bad fleet' 2>/dev/null")
                             .c_str()),
             0);
+}
+
+
+// `rpl ARGS` through the shell: exit code and stdout + stderr.
+struct CliResult {
+  int code = -1;
+  std::string out;
+};
+CliResult RunRpl(const std::string& args) {
+  FILE* p = popen(absl::StrCat(RPL_CLI, " ", args, " 2>&1").c_str(), "r");
+  CliResult r;
+  if (p == nullptr) return r;
+  std::array<char, 4096> buf;
+  for (size_t n; (n = fread(buf.data(), 1, buf.size(), p)) > 0;) r.out.append(buf.data(), n);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+// The TLS flags of a file pair in a `rpl certs` directory.
+std::string TlsFlags(const std::string& dir, const std::string& name) {
+  const TlsConfig c = DevTlsConfig(dir, name);
+  return absl::StrCat(" --tls-ca ", c.ca_file, " --tls-cert ", c.cert_file, " --tls-key ",
+                      c.key_file);
+}
+
+// `rpl certs` for fleets alpha (CA, server, actor a0) and beta (its own CA), a certificate of
+// alpha's CA with a beta identity, `rpl keygen` twice, and a policy file.
+class ServePolicyTlsTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::path(::testing::TempDir()) / absl::StrCat("serve_tls_", info->name(), "_", getpid());
+    fs::remove_all(dir_);
+    for (const char* fleet : {"alpha", "beta"}) {
+      const CliResult c = RunRpl(absl::StrCat("certs --out ", (dir_ / fleet).string(),
+                                              " --fleet ", fleet, " --actors 1"));
+      ASSERT_EQ(c.code, 0) << c.out;
+    }
+    ASSERT_TRUE(IssueClientCert(alpha(), "beta-a0", {"beta", "actor", "a0"}).ok());
+    for (const char* keys : {"keys", "other_keys"}) {
+      const CliResult k = RunRpl(absl::StrCat("keygen --json --out ", (dir_ / keys).string()));
+      ASSERT_EQ(k.code, 0) << k.out;
+      if (std::string(keys) == "keys") key_id_ = nlohmann::json::parse(k.out)["key_id"];
+    }
+    // A policy file, as a store writes one.
+    auto store = learner::PolicyStore::Open({.directory = (dir_ / "src").string()});
+    ASSERT_TRUE(store.ok()) << store.status();
+    ASSERT_TRUE((*store)->Publish(SmallPolicy()).ok());
+    (*store)->Close();
+    for (const auto& e : fs::directory_iterator(dir_ / "src")) {
+      if (e.path().extension() == ".rplw") policy_ = e.path().string();
+    }
+    ASSERT_FALSE(policy_.empty());
+  }
+  void TearDown() override {
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
+
+  std::string alpha() const { return (dir_ / "alpha").string(); }
+  std::string beta() const { return (dir_ / "beta").string(); }
+  std::string private_key() const { return (dir_ / "keys" / kPrivateKeyFileName).string(); }
+  std::string public_key(const char* keys = "keys") const {
+    return (dir_ / keys / kPublicKeyFileName).string();
+  }
+  // serve-policy's flags over mutual TLS for fleet alpha, signing with keys/.
+  std::string SecureFlags() const {
+    return absl::StrCat(TlsFlags(alpha(), "server"), " --fleet alpha --signing-key ",
+                        private_key());
+  }
+  std::string Fetch(const std::string& address, const std::string& vehicle) const {
+    return absl::StrCat("fetch-policy --timeout 3 --server ", address, " --vehicle ", vehicle,
+                        " --out ", (dir_ / "fetched.rplw").string());
+  }
+
+  fs::path dir_;
+  std::string key_id_;
+  std::string policy_;
+};
+
+TEST_F(ServePolicyTlsTest, ServesSignedVersionsOverMutualTlsToItsFleetOnly) {
+  testing_process::Child server;
+  std::vector<std::string> args = {RPL_CLI, "serve-policy", "--policy", policy_, "--listen",
+                                   "127.0.0.1:0", "--json", "--fleet", "alpha", "--signing-key",
+                                   private_key()};
+  const TlsConfig server_tls = DevTlsConfig(alpha(), "server");
+  for (const auto& [flag, file] : {std::pair<std::string, std::string>{"--tls-ca", server_tls.ca_file},
+                                   {"--tls-cert", server_tls.cert_file},
+                                   {"--tls-key", server_tls.key_file}}) {
+    args.push_back(flag);
+    args.push_back(file);
+  }
+  ASSERT_TRUE(server.Spawn(args, (dir_ / "serve.err").string()));
+  const std::string line = server.WaitForPrefix("{", absl::Seconds(30));
+  ASSERT_FALSE(line.empty()) << testing_process::ReadFile((dir_ / "serve.err").string());
+  const auto started = nlohmann::json::parse(line);
+  const std::string address = started["address"];
+  EXPECT_EQ(started["tls"], true);
+  EXPECT_EQ(started["fleet"], "alpha");
+  EXPECT_EQ(started["signing_key_id"], key_id_);
+
+  // Actor a0's certificate, for one of its vehicles: the version, its signature verified
+  // under the public key of `rpl keygen`.
+  CliResult r = RunRpl(Fetch(address, "a0-v0") + TlsFlags(alpha(), "actor-a0") +
+                       " --json --public-key " + public_key());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto got = nlohmann::json::parse(r.out);
+  EXPECT_EQ(got["version"], 1);
+  EXPECT_EQ(got["sha256"], started["sha256"]);
+  EXPECT_EQ(got["signing_key_id"], key_id_);
+  EXPECT_EQ(got["signature_verified"], true);
+  EXPECT_TRUE(fs::exists(dir_ / "fetched.rplw"));
+  // Another key's public half does not verify it.
+  r = RunRpl(Fetch(address, "a0-v0") + TlsFlags(alpha(), "actor-a0") + " --public-key " +
+             public_key("other_keys"));
+  EXPECT_NE(r.code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr(key_id_));
+
+  // No client certificate: plaintext is refused in the handshake, with a hint; half the TLS
+  // flags are a usage error.
+  r = RunRpl(Fetch(address, "a0-v0"));
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("give --tls-ca, --tls-cert and --tls-key"));
+  r = RunRpl(Fetch(address, "a0-v0") + " --tls-ca " + server_tls.ca_file);
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("--tls-cert is missing"));
+  // Another fleet's identity (signed by this CA): refused by the fleet scoping, naming both.
+  r = RunRpl(Fetch(address, "a0-v0") + TlsFlags(alpha(), "beta-a0"));
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("fleet 'beta'"));
+  EXPECT_THAT(r.out, HasSubstr("serves fleet 'alpha'"));
+  // Another fleet's CA: its certificate does not pass the handshake.
+  TlsConfig other = DevTlsConfig(beta(), "actor-a0");
+  r = RunRpl(absl::StrCat(Fetch(address, "a0-v0"), " --tls-ca ", server_tls.ca_file,
+                          " --tls-cert ", other.cert_file, " --tls-key ", other.key_file));
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("GetLatestPolicy"));
+  // Its own certificate, another actor's vehicle.
+  r = RunRpl(Fetch(address, "a1-v0") + TlsFlags(alpha(), "actor-a0"));
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("is not covered by the client certificate"));
+  // The health probe of the deployments, with the operator certificate.
+  r = RunRpl("health --grpc " + address + TlsFlags(alpha(), "operator"));
+  EXPECT_EQ(r.code, 0) << r.out;
+
+  server.Signal(SIGTERM);
+  EXPECT_EQ(server.Wait(absl::Seconds(20)), 0);
+}
+
+TEST_F(ServePolicyTlsTest, BadFlagsAndPemFilesAreErrorsNamingThem) {
+  const std::string serve =
+      absl::StrCat("serve-policy --policy ", policy_, " --listen 127.0.0.1:0 --store-dir ",
+                   (dir_ / "store").string());
+  fs::create_directories(dir_ / "store");
+  const TlsConfig tls = DevTlsConfig(alpha(), "server");
+  const std::string missing = (dir_ / "nope.crt").string();
+  const fs::path garbage = dir_ / "garbage.pem";
+  std::ofstream(garbage) << "this is not PEM\n";
+  fs::permissions(garbage, fs::perms::owner_read | fs::perms::owner_write);
+  struct Case {
+    std::string flags;
+    std::vector<std::string> says;
+  };
+  const std::vector<Case> cases = {
+      {absl::StrCat(" --tls-ca ", tls.ca_file, " --tls-cert ", missing, " --tls-key ",
+                    tls.key_file, " --fleet alpha"),
+       {missing, "no such file"}},
+      {absl::StrCat(" --tls-ca ", tls.ca_file, " --tls-cert ", tls.cert_file, " --tls-key ",
+                    garbage.string(), " --fleet alpha"),
+       {garbage.string(), "not a PEM private key"}},
+      {absl::StrCat(" --tls-ca ", garbage.string(), " --tls-cert ", tls.cert_file, " --tls-key ",
+                    tls.key_file, " --fleet alpha"),
+       {garbage.string(), "not a PEM certificate"}},
+      {TlsFlags(alpha(), "server"), {"--fleet is required with --tls-ca"}},
+      {" --tls-ca " + tls.ca_file + " --fleet alpha", {"--tls-cert is missing"}},
+      {" --fleet alpha", {"--fleet needs --tls-ca"}},
+      {TlsFlags(alpha(), "server") + " --fleet 'a b'", {"--fleet 'a b'"}},
+      {" --signing-key " + garbage.string(), {"--signing-key", garbage.string()}},
+      {" --signing-key " + missing, {"--signing-key", missing}},
+      // A public key is no signing key.
+      {" --signing-key " + public_key(), {"--signing-key", public_key()}},
+  };
+  for (const Case& c : cases) {
+    const CliResult r = RunRpl(serve + c.flags);
+    EXPECT_EQ(r.code, 2) << c.flags << "\n" << r.out;
+    for (const std::string& s : c.says) EXPECT_THAT(r.out, HasSubstr(s)) << c.flags;
+  }
+  // Nothing was published into the store by a command that failed.
+  EXPECT_TRUE(fs::is_empty(dir_ / "store"));
+  // The same checks guard `rpl train --serve`.
+  const CliResult t = RunRpl(absl::StrCat("train --cycles 1 --publish-every 1 --out ",
+                                          (dir_ / "run").string(), " --serve 127.0.0.1:0",
+                                          cases[0].flags));
+  EXPECT_EQ(t.code, 2) << t.out;
+  EXPECT_THAT(t.out, HasSubstr(missing));
+  const CliResult no_serve = RunRpl(absl::StrCat("train --cycles 1 --out ", (dir_ / "run").string(),
+                                                 TlsFlags(alpha(), "server"), " --fleet alpha"));
+  EXPECT_EQ(no_serve.code, 2) << no_serve.out;
+  EXPECT_THAT(no_serve.out, HasSubstr("give --serve"));
+  EXPECT_FALSE(fs::exists(dir_ / "run" / "policy_versions"));
+}
+
+TEST_F(ServePolicyTlsTest, TrainServeServesSignedVersionsOverMutualTls) {
+  // A training config small enough for a test (as tests/cli_test.cc's).
+  const fs::path config = dir_ / "tiny.yaml";
+  std::ofstream(config)
+      << "agent: rpl\ntrain_cycle: artemis_urban\neval_cycle: artemis_urban\ncycles: 30\n"
+         "learn_every_steps: 250\nbatch_transitions: 60\nmin_replay_sequences: 10\n"
+         "checkpoint_every: 1\nfinal_eval_runs: 1\nfinal_eval_cycles: [artemis_urban]\n"
+         "critic_loss_threshold: 1.0e9\nseed: 5\nmpo:\n  hidden_sizes: [16]\n  num_samples: 4\n";
+  const TlsConfig server_tls = DevTlsConfig(alpha(), "server");
+  testing_process::Child train;
+  ASSERT_TRUE(train.Spawn({RPL_CLI, "train", "--config", config.string(), "--out",
+                           (dir_ / "run").string(), "--publish-every", "1", "--serve",
+                           "127.0.0.1:0", "--tls-ca", server_tls.ca_file, "--tls-cert",
+                           server_tls.cert_file, "--tls-key", server_tls.key_file, "--fleet",
+                           "alpha", "--signing-key", private_key()},
+                          (dir_ / "train.err").string()));
+  const std::string address = train.WaitForLine("policy service listening on ", absl::Seconds(30));
+  ASSERT_FALSE(address.empty()) << testing_process::ReadFile((dir_ / "train.err").string());
+
+  auto trust = std::make_shared<actor::PolicyTrust>();
+  auto key = VerifyingKey::Load(public_key());
+  ASSERT_TRUE(key.ok()) << key.status();
+  trust->keys.Add(*key);
+  trust->require_signed = true;
+  auto client = actor::PolicyClient::Create({.server_address = address,
+                                             .vehicle_id = "a0-v1",
+                                             .rpc_timeout = absl::Seconds(3),
+                                             .trust = trust,
+                                             .tls = DevTlsConfig(alpha(), "actor-a0")});
+  ASSERT_TRUE(client.ok()) << client.status();
+  // The first version appears once the first cycle has published.
+  absl::StatusOr<actor::FetchedPolicy> got = absl::NotFoundError("nothing yet");
+  for (const absl::Time give_up = absl::Now() + absl::Seconds(60);
+       !got.ok() && absl::Now() < give_up && train.Running();) {
+    got = (*client)->FetchLatest();
+    if (!got.ok()) absl::SleepFor(absl::Milliseconds(50));
+    train.ReadAvailable();
+  }
+  ASSERT_TRUE(got.ok()) << got.status() << "\n"
+                        << testing_process::ReadFile((dir_ / "train.err").string());
+  EXPECT_GE(got->version, 1u);
+  EXPECT_TRUE(got->signature_verified);
+  EXPECT_EQ(got->signing_key_id, key_id_);
+  // Plaintext is refused.
+  CliResult r = RunRpl(Fetch(address, "a0-v0"));
+  EXPECT_EQ(r.code, 1) << r.out;
+
+  train.Signal(SIGTERM);
+  train.ReadToEnd(absl::Seconds(60));
+  EXPECT_EQ(train.Wait(absl::Seconds(60)), 0)
+      << testing_process::ReadFile((dir_ / "train.err").string());
+  // The versions on disk are signed by the key: `rpl policy list --key` verifies them.
+  r = RunRpl(absl::StrCat("policy list --store ", (dir_ / "run" / "policy_versions").string(),
+                          " --key ", private_key()));
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("key " + key_id_));
+  EXPECT_THAT(r.out, ::testing::Not(HasSubstr("unsigned")));
 }
 
 }  // namespace
