@@ -47,7 +47,7 @@ COPY data/ /usr/share/rpl/data/
 # The compose / Kubernetes configs as defaults; docker-compose.yml and the ConfigMaps mount
 # their own over them.
 COPY deploy/compose/replay.yaml deploy/compose/learner.yaml deploy/compose/actor.yaml \
-     deploy/compose/cyclonedds.xml /etc/rpl/
+     deploy/compose/cyclonedds.xml deploy/compose/pki.sh /etc/rpl/
 ENV RPL_DATA_DIR=/usr/share/rpl/data \
     CYCLONEDDS_URI=file:///etc/rpl/cyclonedds.xml
 # A non-root user owning the state directories (the volumes of the replay checkpoint and the

@@ -4,14 +4,21 @@
 // a service mounts or the Dockerfile copies exists, every service config loads with its binary
 // (--check-config), the ports of the compose file, the Prometheus config, the Kubernetes
 // manifests and the service configs are the same, the Cyclone DDS config creates a participant,
-// and `rpl health` (the health checks' probe) tells a serving replay service from a dead port.
+// `rpl health` (the health checks' probe) tells a serving replay service from a dead port, and
+// the deployments run mutual TLS with signed versions: compose/pki.sh, run here as the compose
+// file's rpl-pki service runs it, writes every TLS and key file each service's config and
+// health check names (into the volume that service mounts), and those files serve: a replay
+// service and a policy server over mutual TLS, each actor fetching its own vehicles' signed
+// policy and nobody else's.
 #include <fcntl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <regex>
 #include <set>
@@ -46,9 +53,19 @@ const std::map<std::string, std::string>& Binaries() {
   return *m;
 }
 
-// The service configs: compose service -> its config file in deploy/compose/.
+// The service configs: Kubernetes workload (and binary) -> its config file in deploy/compose/.
 const std::map<std::string, std::string> kServiceConfigs = {
     {"rpl-replay", "replay.yaml"}, {"rpl-learner", "learner.yaml"}, {"rpl-actor", "actor.yaml"}};
+
+// The actor services of the compose file: rpl-actor-0, rpl-actor-1, ...
+bool IsActorService(const std::string& name) {
+  return name.rfind("rpl-actor-", 0) == 0 && name.size() > 10 &&
+         name.find_first_not_of("0123456789", 10) == std::string::npos;
+}
+// The binary a compose service runs: rpl-actor for rpl-actor-N, else the service's name.
+std::string BinaryOf(const std::string& service) {
+  return IsActorService(service) ? "rpl-actor" : service;
+}
 
 struct Result {
   int code = -1;
@@ -98,7 +115,8 @@ std::string FindInPath(const std::string& name) {
 YAML::Node Merged(const YAML::Node& service) {
   YAML::Node out(YAML::NodeType::Map);
   if (const YAML::Node base = service["<<"]; base && base.IsMap()) {
-    for (const auto& kv : base) out[kv.first.as<std::string>()] = kv.second;
+    // An anchor may merge another (x-rpl-actor merges x-rpl-service).
+    for (const auto& kv : Merged(base)) out[kv.first.as<std::string>()] = kv.second;
   }
   for (const auto& kv : service) {
     if (kv.first.as<std::string>() != "<<") out[kv.first.as<std::string>()] = kv.second;
@@ -109,6 +127,17 @@ YAML::Node Merged(const YAML::Node& service) {
 YAML::Node ComposeServices() {
   const YAML::Node compose = YAML::LoadFile((kDeploy / "docker-compose.yml").string());
   return compose["services"];
+}
+
+// The compose services that run a service binary -> their config file in deploy/compose/.
+std::map<std::string, std::string> ComposeServiceConfigs() {
+  std::map<std::string, std::string> out = {{"rpl-replay", "replay.yaml"},
+                                            {"rpl-learner", "learner.yaml"}};
+  for (const auto& kv : ComposeServices()) {
+    const std::string name = kv.first.as<std::string>();
+    if (IsActorService(name)) out[name] = "actor.yaml";
+  }
+  return out;
 }
 
 std::vector<std::string> Strings(const YAML::Node& seq) {
@@ -141,6 +170,163 @@ std::string FlagValue(const std::vector<std::string>& args, const std::string& f
   return "";
 }
 
+// A "volume:/target[:ro]" entry of a compose service.
+struct Mount {
+  std::string source;  // a named volume, or a path starting with . or /
+  std::string target;
+  bool read_only = false;
+};
+std::vector<Mount> Mounts(const YAML::Node& service) {
+  std::vector<Mount> out;
+  for (const std::string& v : Strings(Merged(service)["volumes"])) {
+    Mount m;
+    const size_t colon = v.find(':');
+    m.source = v.substr(0, colon);
+    const std::string rest = colon == std::string::npos ? "" : v.substr(colon + 1);
+    m.target = rest.substr(0, rest.find(':'));
+    m.read_only = rest.size() > m.target.size() && rest.substr(m.target.size()) == ":ro";
+    out.push_back(m);
+  }
+  return out;
+}
+
+// The compose fleet's PKI made on this machine: compose/pki.sh run with the arguments and
+// environment of the compose file's init service (the one running /etc/rpl/pki.sh), into a
+// temporary directory, and where each of its named volumes lies here.
+struct LocalPki {
+  fs::path root;
+  std::string service;                       // the init service
+  std::map<std::string, fs::path> volumes;   // named volume -> its directory here
+  std::map<std::string, std::string> env;    // the init service's environment
+  std::string fleet;
+  std::vector<std::string> actor_ids;
+  Result run;                                // pki.sh's exit code and output
+
+  // `container_path` as service `name` sees it, on this machine: under one of its mounts of a
+  // volume of the PKI (`*read_only` says whether that mount is read-only), else "".
+  std::string Local(const std::string& name, const std::string& container_path,
+                    bool* read_only = nullptr) const {
+    for (const Mount& m : Mounts(ComposeServices()[name])) {
+      if (!volumes.count(m.source)) continue;
+      if (container_path.rfind(m.target + "/", 0) != 0) continue;
+      if (read_only != nullptr) *read_only = m.read_only;
+      return (volumes.at(m.source) / container_path.substr(m.target.size() + 1)).string();
+    }
+    return "";
+  }
+};
+
+// `fresh` false: over what an earlier call of this test left (a restart of the fleet).
+LocalPki MakeLocalPki(bool fresh = true) {
+  LocalPki pki;
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  pki.root = fs::path(::testing::TempDir()) /
+             ("deploy_pki_" + std::string(info->name()) + "_" + std::to_string(getpid()));
+  if (fresh) fs::remove_all(pki.root);
+  std::vector<std::string> command;
+  for (const auto& kv : ComposeServices()) {
+    const std::vector<std::string> c = Strings(Merged(kv.second)["command"]);
+    if (c.size() == 4 && c[0] == "sh" && c[1] == "/etc/rpl/pki.sh") {
+      pki.service = kv.first.as<std::string>();
+      command = c;
+    }
+  }
+  if (pki.service.empty()) {
+    ADD_FAILURE() << "no compose service runs /etc/rpl/pki.sh";
+    return pki;
+  }
+  const YAML::Node s = ComposeServices()[pki.service];
+  for (const auto& kv : s["environment"]) {
+    pki.env[kv.first.as<std::string>()] = kv.second.as<std::string>();
+  }
+  pki.fleet = pki.env["RPL_FLEET"];
+  std::stringstream ids(pki.env["RPL_ACTOR_IDS"]);
+  for (std::string id; std::getline(ids, id, ',');) pki.actor_ids.push_back(id);
+  const std::string pki_dir = command[2], out_dir = command[3];
+  std::string script;
+  for (const Mount& m : Mounts(s)) {
+    if (m.target == "/etc/rpl/pki.sh") script = (kDeploy / m.source).lexically_normal().string();
+    if (m.source[0] == '.' || m.source[0] == '/') continue;
+    if (m.target == pki_dir) {
+      pki.volumes[m.source] = pki.root / "pki";
+    } else if (m.target.rfind(out_dir + "/", 0) == 0) {
+      pki.volumes[m.source] = pki.root / "out" / m.target.substr(out_dir.size() + 1);
+    } else {
+      ADD_FAILURE() << pki.service << " mounts " << m.source << " outside " << pki_dir << " and "
+                    << out_dir;
+    }
+  }
+  EXPECT_FALSE(script.empty()) << pki.service << " does not mount compose/pki.sh";
+  std::vector<std::string> args = {"env", std::string("RPL=") + RPL_CLI,
+                                    "RPL_UID=" + std::to_string(getuid())};
+  for (const auto& [k, v] : pki.env) args.push_back(k + "=" + v);
+  for (const std::string& a : {std::string("sh"), script, (pki.root / "pki").string(),
+                               (pki.root / "out").string()}) {
+    args.push_back(a);
+  }
+  pki.run = RunCommand(args);
+  return pki;
+}
+
+// The file paths a service config names that the PKI has to provide: its tls section, the
+// learner's signing key and the actors' trusted public keys (dotted key -> container path).
+std::map<std::string, std::string> PkiPathsOf(const YAML::Node& config) {
+  std::map<std::string, std::string> out;
+  for (const char* k : {"ca", "cert", "key", "client_cert", "client_key"}) {
+    if (config["tls"] && config["tls"][k]) out[std::string("tls.") + k] = config["tls"][k].as<std::string>();
+  }
+  if (config["signing_key_path"]) out["signing_key_path"] = config["signing_key_path"].as<std::string>();
+  if (config["policy_public_keys"]) {
+    const std::vector<std::string> keys = Strings(config["policy_public_keys"]);
+    for (size_t i = 0; i < keys.size(); ++i) {
+      out["policy_public_keys[" + std::to_string(i) + "]"] = keys[i];
+    }
+  }
+  return out;
+}
+
+// `text` (a service config as deploy/compose/ or the ConfigMap holds it) as it runs in a
+// container, on this machine: every PKI path replaced by `local(path)` (where that file is
+// here; "" for none), and actor_id auto by `hostname` (what auto resolves to in the container)
+// when set. Written to `out`; returns its path ("" after a test failure).
+std::string RewriteConfig(const std::string& text,
+                          const std::function<std::string(const std::string&)>& local,
+                          const std::string& hostname, const fs::path& out) {
+  YAML::Node config = YAML::Load(text);
+  for (const auto& [key, path] : PkiPathsOf(config)) {
+    const std::string here = local(path);
+    if (here.empty()) {
+      ADD_FAILURE() << out.stem() << ": " << key << " " << path << " is on none of its volumes";
+      return "";
+    }
+    if (key.rfind("tls.", 0) == 0) {
+      config["tls"][key.substr(4)] = here;
+    } else if (key == "signing_key_path") {
+      config[key] = here;
+    } else {
+      config["policy_public_keys"][std::stoi(key.substr(19))] = here;
+    }
+  }
+  if (!hostname.empty()) {
+    EXPECT_EQ(config["actor_id"].as<std::string>(), "auto");
+    config["actor_id"] = hostname;
+  }
+  fs::create_directories(out.parent_path());
+  YAML::Emitter e;
+  e << config;
+  std::ofstream(out) << e.c_str() << "\n";
+  return out.string();
+}
+
+// RewriteConfig for compose service `name`, its files where pki's volumes are.
+std::string LocalConfig(const LocalPki& pki, const std::string& name, const std::string& text) {
+  const std::string hostname =
+      IsActorService(name) ? Merged(ComposeServices()[name])["hostname"].as<std::string>() : "";
+  return RewriteConfig(
+      text, [&](const std::string& p) { return pki.Local(name, p); }, hostname,
+      pki.root / "configs" / (name + ".yaml"));
+}
+
 TEST(DeployComposeTest, DockerComposeValidatesTheFile) {
   const std::string dc = FindInPath("docker-compose");
   if (dc.empty()) {
@@ -151,14 +337,34 @@ TEST(DeployComposeTest, DockerComposeValidatesTheFile) {
   ASSERT_EQ(r.code, 0) << r.output;
   // docker-compose's normalised form: the services and the scaled actors' settings survive.
   const YAML::Node normalised = YAML::Load(r.output);
-  for (const char* s : {"rpl-replay", "rpl-learner", "rpl-actor", "prometheus", "grafana"}) {
+  for (const char* s : {"rpl-pki", "rpl-replay", "rpl-learner", "rpl-actor-0", "rpl-actor-1",
+                        "rpl-actor-2", "prometheus", "grafana"}) {
     EXPECT_TRUE(normalised["services"][s]) << s;
   }
-  // A scalable service publishes no fixed host port and sets no container_name.
-  EXPECT_FALSE(normalised["services"]["rpl-actor"]["ports"]);
-  EXPECT_FALSE(normalised["services"]["rpl-actor"]["container_name"]);
-  EXPECT_EQ(normalised["services"]["rpl-actor"]["image"].as<std::string>(),
-            normalised["services"]["rpl-replay"]["image"].as<std::string>());
+  // The actors publish no fixed host port, set no container_name, and each has its own host
+  // name (its actor id) and the shared alias Prometheus resolves.
+  std::set<std::string> hostnames;
+  for (const char* a : {"rpl-actor-0", "rpl-actor-1", "rpl-actor-2"}) {
+    const YAML::Node actor = normalised["services"][a];
+    EXPECT_FALSE(actor["ports"]) << a;
+    EXPECT_FALSE(actor["container_name"]) << a;
+    EXPECT_EQ(actor["image"].as<std::string>(),
+              normalised["services"]["rpl-replay"]["image"].as<std::string>());
+    EXPECT_EQ(actor["hostname"].as<std::string>(), a);
+    EXPECT_EQ(Strings(actor["networks"]["rpl"]["aliases"]), std::vector<std::string>{"rpl-actor"});
+    hostnames.insert(actor["hostname"].as<std::string>());
+    EXPECT_EQ(actor["depends_on"]["rpl-pki"]["condition"].as<std::string>(),
+              "service_completed_successfully")
+        << a;
+  }
+  EXPECT_EQ(hostnames.size(), 3u);
+  // The init service runs once, before the services that read its files.
+  EXPECT_EQ(normalised["services"]["rpl-pki"]["restart"].as<std::string>(), "no");
+  for (const char* s : {"rpl-replay", "rpl-learner"}) {
+    EXPECT_EQ(normalised["services"][s]["depends_on"]["rpl-pki"]["condition"].as<std::string>(),
+              "service_completed_successfully")
+        << s;
+  }
   const Result scaled =
       RunCommand({dc, "-f", (kDeploy / "docker-compose.yml").string(), "config", "--services"});
   EXPECT_EQ(scaled.code, 0) << scaled.output;
@@ -166,7 +372,7 @@ TEST(DeployComposeTest, DockerComposeValidatesTheFile) {
 
 TEST(DeployComposeTest, EveryCommandIsABuiltBinaryWithItsConfig) {
   const YAML::Node services = ComposeServices();
-  for (const auto& [name, file] : kServiceConfigs) {
+  for (const auto& [name, file] : ComposeServiceConfigs()) {
     SCOPED_TRACE(name);
     const YAML::Node s = Merged(services[name]);
     ASSERT_TRUE(s.IsMap());
@@ -176,7 +382,7 @@ TEST(DeployComposeTest, EveryCommandIsABuiltBinaryWithItsConfig) {
               fs::canonical(kSource));
     const std::vector<std::string> command = Strings(s["command"]);
     ASSERT_GE(command.size(), 3u);
-    EXPECT_EQ(command[0], name);
+    EXPECT_EQ(command[0], BinaryOf(name));
     ASSERT_TRUE(Binaries().count(command[0])) << command[0];
     EXPECT_TRUE(fs::exists(Binaries().at(command[0]))) << Binaries().at(command[0]);
     EXPECT_EQ(FlagValue(command, "--config"), "/etc/rpl/" + file);
@@ -190,7 +396,7 @@ TEST(DeployComposeTest, EveryCommandIsABuiltBinaryWithItsConfig) {
               "file:///etc/rpl/cyclonedds.xml");
     EXPECT_TRUE(s["restart"]) << "no restart policy";
   }
-  for (const char* other : {"prometheus", "grafana"}) {
+  for (const char* other : {"rpl-pki", "prometheus", "grafana"}) {
     EXPECT_TRUE(services[other]["restart"]) << other;
   }
 }
@@ -227,8 +433,8 @@ TEST(DeployComposeTest, EveryMountedFileExistsAndConfigsGoWhereTheCommandsReadTh
       }
       EXPECT_TRUE(fs::exists(p)) << p;
     }
-    if (kServiceConfigs.count(name)) {
-      const std::string file = kServiceConfigs.at(name);
+    if (ComposeServiceConfigs().count(name)) {
+      const std::string file = ComposeServiceConfigs().at(name);
       EXPECT_EQ(mounts["/etc/rpl/" + file], "./compose/" + file) << name;
       EXPECT_EQ(mounts["/etc/rpl/cyclonedds.xml"], "./compose/cyclonedds.xml") << name;
     }
@@ -257,12 +463,25 @@ TEST(DeployComposeTest, EveryMountedFileExistsAndConfigsGoWhereTheCommandsReadTh
 }
 
 TEST(DeployComposeTest, EveryServiceConfigLoadsWithItsBinary) {
-  for (const auto& [name, file] : kServiceConfigs) {
-    const Result r = RunCommand(
-        {Binaries().at(name), "--config", (kDeploy / "compose" / file).string(), "--check-config"});
+  // With the files of the PKI where the service's volumes put them (--check-config loads and
+  // checks every TLS file and trusted key, and an actor's certificate against its id).
+  const LocalPki pki = MakeLocalPki();
+  ASSERT_EQ(pki.run.code, 0) << pki.run.output;
+  for (const auto& [name, file] : ComposeServiceConfigs()) {
+    const std::string config =
+        LocalConfig(pki, name, ReadFile((kDeploy / "compose" / file).string()));
+    ASSERT_FALSE(config.empty()) << name;
+    const Result r = RunCommand({Binaries().at(BinaryOf(name)), "--config", config, "--check-config"});
     EXPECT_EQ(r.code, 0) << name << ": " << r.output;
     EXPECT_THAT(r.output, HasSubstr("config ok")) << name;
+    EXPECT_THAT(r.output, HasSubstr("TLS (ca ")) << name;
+    if (IsActorService(name)) {
+      // actor_id auto is the container's host name, whose certificate the actor has.
+      EXPECT_THAT(r.output, HasSubstr("actor " + name + ":"));
+      EXPECT_THAT(r.output, HasSubstr("trusted keys 1 (signed only)"));
+    }
   }
+  fs::remove_all(pki.root);
   // --check-config rejects what the binary would reject at start, with exit code 2.
   const fs::path bad =
       fs::path(::testing::TempDir()) / ("deploy_bad_" + std::to_string(getpid()) + ".yaml");
@@ -273,10 +492,6 @@ TEST(DeployComposeTest, EveryServiceConfigLoadsWithItsBinary) {
     EXPECT_THAT(r.output, HasSubstr("unknown key")) << name;
   }
   fs::remove(bad);
-  // actor_id auto became this host's name, not the word "auto".
-  const Result actor = RunCommand(
-      {RPL_ACTOR, "--config", (kDeploy / "compose/actor.yaml").string(), "--check-config"});
-  EXPECT_THAT(actor.output, ::testing::Not(HasSubstr("actor auto:")));
 }
 
 TEST(DeployComposeTest, PortsAgreeAcrossComposeConfigsAndPrometheus) {
@@ -318,9 +533,11 @@ TEST(DeployComposeTest, PortsAgreeAcrossComposeConfigsAndPrometheus) {
       {"rpl-replay", {replay_port, metrics_port.at("rpl-replay")}},
       {"rpl-learner", {policy_port, metrics_port.at("rpl-learner")}},
       {"rpl-actor", {metrics_port.at("rpl-actor")}}};
-  for (const auto& [name, ports] : serves) {
-    SCOPED_TRACE(name);
-    const YAML::Node s = Merged(services[name]);
+  for (const auto& [service, file] : ComposeServiceConfigs()) {
+    const std::string name = BinaryOf(service);
+    const std::vector<int>& ports = serves.at(name);
+    SCOPED_TRACE(service);
+    const YAML::Node s = Merged(services[service]);
     std::set<int> exposed;
     for (const std::string& e : Strings(s["expose"])) exposed.insert(std::stoi(e));
     EXPECT_EQ(exposed, std::set<int>(ports.begin(), ports.end()));
@@ -337,9 +554,8 @@ TEST(DeployComposeTest, PortsAgreeAcrossComposeConfigsAndPrometheus) {
     }
     EXPECT_EQ(PortOf(metrics), metrics_port.at(name));
   }
-  EXPECT_FALSE(Merged(services["rpl-actor"])["ports"]) << "replicas would clash on a host port";
-
-  // Prometheus scrapes every service on its metrics port; the actors by DNS service discovery.
+  // Prometheus scrapes every service on its metrics port; the actors by DNS service discovery
+  // of their shared alias.
   const YAML::Node prom = YAML::LoadFile((kDeploy / "prometheus/prometheus.yml").string());
   std::map<std::string, YAML::Node> jobs;
   for (const auto& j : prom["scrape_configs"]) {
@@ -589,7 +805,7 @@ TEST(DeployK8sTest, ManifestsParseWithKnownKindsAndTheKustomizationListsThem) {
     }
   }
   EXPECT_EQ(files, listed);
-  EXPECT_TRUE(kinds.count("StatefulSet") && kinds.count("Deployment") && kinds.count("Service"));
+  EXPECT_TRUE(kinds.count("StatefulSet") && kinds.count("Service"));
 }
 
 TEST(DeployK8sTest, ConfigMapHoldsTheComposeConfigsAndTheyLoad) {
@@ -607,12 +823,107 @@ TEST(DeployK8sTest, ConfigMapHoldsTheComposeConfigsAndTheyLoad) {
         << f << " differs from deploy/compose/" << f;
     std::ofstream(dir / f) << text;
   }
-  for (const auto& [name, file] : kServiceConfigs) {
-    const Result r =
-        RunCommand({Binaries().at(name), "--config", (dir / file).string(), "--check-config"});
-    EXPECT_EQ(r.code, 0) << name << ": " << r.output;
-  }
   fs::remove_all(dir);
+  // As the pods run them: the Secrets of kustomization.yaml's secretGenerator made from
+  // compose/pki.sh's files, the init containers that copy from them run here (paths mapped),
+  // each container's mounts mapped: every config loads with its binary.
+  const LocalPki pki = MakeLocalPki();
+  ASSERT_EQ(pki.run.code, 0) << pki.run.output;
+  YAML::Node kustomization;
+  for (const auto& [file, d] : K8sDocuments()) {
+    if (d["kind"].as<std::string>() == "Kustomization") kustomization = d;
+  }
+  std::map<std::string, fs::path> secrets;  // Secret name -> its files here
+  for (const auto& g : kustomization["secretGenerator"]) {
+    const std::string name = g["name"].as<std::string>();
+    secrets[name] = pki.root / "secrets" / name;
+    fs::create_directories(secrets[name]);
+    for (const std::string& f : Strings(g["files"])) {
+      ASSERT_EQ(f.rfind("pki/", 0), 0u) << f << ": not under deploy/k8s/pki/";
+      const fs::path made = pki.root / "pki" / f.substr(4);
+      ASSERT_TRUE(fs::exists(made)) << name << ": compose/pki.sh makes no " << f;
+      fs::copy_file(made, secrets[name] / made.filename());
+    }
+  }
+  for (const auto& [file, d] : K8sDocuments()) {
+    const std::string kind = d["kind"].as<std::string>();
+    if (kind != "StatefulSet" && kind != "Deployment") continue;
+    const std::string workload = d["metadata"]["name"].as<std::string>();
+    SCOPED_TRACE(workload);
+    ASSERT_TRUE(kServiceConfigs.count(workload));
+    const YAML::Node pod = d["spec"]["template"]["spec"];
+    const std::string pod_name = workload + "-0";
+    // Pod volumes here: Secrets from the generator, emptyDirs fresh.
+    std::map<std::string, fs::path> volumes;
+    for (const auto& v : pod["volumes"]) {
+      const std::string name = v["name"].as<std::string>();
+      if (v["secret"]) {
+        const std::string secret = v["secret"]["secretName"].as<std::string>();
+        ASSERT_TRUE(secrets.count(secret)) << "Secret " << secret << " is not generated";
+        volumes[name] = secrets[secret];
+      } else if (v["emptyDir"]) {
+        volumes[name] = pki.root / "pods" / pod_name / name;
+        fs::create_directories(volumes[name]);
+      }
+    }
+    // mountPath -> directory here, longest first (so that no path is replaced by a prefix).
+    auto mounts_of = [&](const YAML::Node& c) {
+      std::vector<std::pair<std::string, fs::path>> out;
+      for (const auto& m : c["volumeMounts"]) {
+        const std::string v = m["name"].as<std::string>();
+        if (volumes.count(v)) out.emplace_back(m["mountPath"].as<std::string>(), volumes[v]);
+      }
+      std::sort(out.begin(), out.end(),
+                [](const auto& a, const auto& b) { return a.first.size() > b.first.size(); });
+      return out;
+    };
+    for (const auto& init : pod["initContainers"]) {
+      std::vector<std::string> c = Strings(init["command"]);
+      if (c.size() != 3 || c[0] != "sh" || c[2].find("until ") != std::string::npos) continue;
+      std::string script = c[2];
+      for (const auto& [path, here] : mounts_of(init)) {
+        script = std::regex_replace(script, std::regex(path), here.string());
+      }
+      script = std::regex_replace(script, std::regex("\\$\\(hostname\\)"), pod_name);
+      const Result r = RunCommand({"sh", "-c", script});
+      ASSERT_EQ(r.code, 0) << init["name"] << ": " << script << "\n" << r.output;
+    }
+    const auto mounts = mounts_of(pod["containers"][0]);
+    const std::string config = RewriteConfig(
+        cm["data"][kServiceConfigs.at(workload)].as<std::string>(),
+        [&](const std::string& p) -> std::string {
+          for (const auto& [path, here] : mounts) {
+            if (p.rfind(path + "/", 0) == 0) return (here / p.substr(path.size() + 1)).string();
+          }
+          return "";
+        },
+        workload == "rpl-actor" ? pod_name : "", pki.root / "configs" / (workload + ".yaml"));
+    ASSERT_FALSE(config.empty());
+    const Result r =
+        RunCommand({Binaries().at(workload), "--config", config, "--check-config"});
+    EXPECT_EQ(r.code, 0) << r.output;
+    EXPECT_THAT(r.output, HasSubstr("TLS (ca "));
+    // The learner's signing key in memory with mode 0600 (the learner refuses a looser one).
+    if (workload == "rpl-learner") {
+      const std::string key = YAML::LoadFile(config)["signing_key_path"].as<std::string>();
+      ASSERT_TRUE(fs::exists(key)) << key;
+      EXPECT_EQ(fs::status(key).permissions() & fs::perms::all,
+                fs::perms::owner_read | fs::perms::owner_write);
+    }
+    // An actor pod holds its own pair only, not the other actors' or the signing key.
+    if (workload == "rpl-actor") {
+      for (const auto& [path, here] : mounts) {
+        for (const auto& e : fs::directory_iterator(here)) {
+          const std::string f = e.path().filename().string();
+          if (here == secrets["rpl-tls-actors"]) continue;
+          EXPECT_TRUE(f == "ca.crt" || f == "actor.crt" || f == "actor.key" ||
+                      f == "policy_signing_key.pub.pem" || path == "/etc/rpl")
+              << path << "/" << f;
+        }
+      }
+    }
+  }
+  fs::remove_all(pki.root);
 }
 
 TEST(DeployK8sTest, WorkloadsRunBuiltBinariesOnTheConfigsPorts) {
@@ -647,7 +958,16 @@ TEST(DeployK8sTest, WorkloadsRunBuiltBinariesOnTheConfigsPorts) {
     EXPECT_EQ(ports["metrics"], 9464);
     if (grpc.count(name)) {
       const int port = grpc.at(name);
-      EXPECT_EQ(c["readinessProbe"]["grpc"]["port"].as<int>(), port);
+      // The kubelet's gRPC probe cannot present a client certificate: `rpl health` over
+      // mutual TLS with the operator certificate of the Secret the pod mounts.
+      const std::vector<std::string> probe = Strings(c["readinessProbe"]["exec"]["command"]);
+      ASSERT_GE(probe.size(), 3u);
+      EXPECT_EQ(probe[0], "rpl");
+      EXPECT_EQ(probe[1], "health");
+      EXPECT_EQ(PortOf(FlagValue(probe, "--grpc")), port);
+      EXPECT_EQ(FlagValue(probe, "--tls-cert"), "/var/lib/rpl/tls/operator.crt");
+      EXPECT_EQ(FlagValue(probe, "--tls-key"), "/var/lib/rpl/tls/operator.key");
+      EXPECT_EQ(FlagValue(probe, "--tls-ca"), "/var/lib/rpl/tls/ca.crt");
       // The in-cluster Service of the same name as in compose, on the same port.
       ASSERT_TRUE(services.count(name));
       bool found = false;
@@ -720,6 +1040,173 @@ TEST(DeployHealthTest, RplHealthTellsAServingReplayServiceFromADeadPort) {
   EXPECT_EQ(r.code, 2) << r.output;
   fs::remove_all(dir);
   fs::remove(dds);
+}
+
+
+TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
+  const LocalPki pki = MakeLocalPki();
+  ASSERT_EQ(pki.run.code, 0) << pki.run.output;
+  // Run again (a restarted compose fleet): the CA and the key are kept.
+  const std::string ca_pem = ReadFile((pki.root / "pki/ca.crt").string());
+  const Result again = MakeLocalPki(/*fresh=*/false).run;
+  ASSERT_EQ(again.code, 0) << again.output;
+  EXPECT_THAT(again.output, HasSubstr("keeping the CA"));
+  EXPECT_THAT(again.output, HasSubstr("keeping the policy signing key"));
+  EXPECT_EQ(ReadFile((pki.root / "pki/ca.crt").string()), ca_pem);
+  EXPECT_FALSE(pki.fleet.empty());
+  ASSERT_FALSE(pki.actor_ids.empty());
+
+  const YAML::Node services = ComposeServices();
+  const std::map<std::string, std::string> configs = ComposeServiceConfigs();
+  std::set<std::string> actor_hosts;
+  for (const auto& [name, file] : configs) {
+    SCOPED_TRACE(name);
+    const YAML::Node config = ServiceConfig(file);
+    // TLS on, deliberately: ca, cert and key; never insecure.
+    ASSERT_TRUE(config["tls"]) << file << " has no tls section";
+    EXPECT_FALSE(config["tls"]["insecure"]);
+    for (const char* k : {"ca", "cert", "key"}) EXPECT_TRUE(config["tls"][k]) << k;
+    // Every file it names is on a read-only mount of a volume the init service writes, and is
+    // there once the init service ran.
+    for (const auto& [key, path] : PkiPathsOf(config)) {
+      bool read_only = false;
+      const std::string local = pki.Local(name, path, &read_only);
+      ASSERT_FALSE(local.empty()) << key << " " << path << " is on no volume of " << pki.service;
+      EXPECT_TRUE(read_only) << key << " " << path;
+      EXPECT_TRUE(fs::exists(local)) << key << " " << path << ": " << pki.service
+                                     << " does not write it";
+    }
+    // The health check's TLS files too.
+    const std::vector<std::string> health = Strings(Merged(services[name])["healthcheck"]["test"]);
+    if (!FlagValue(health, "--grpc").empty()) {
+      for (const char* flag : {"--tls-ca", "--tls-cert", "--tls-key"}) {
+        const std::string local = pki.Local(name, FlagValue(health, flag));
+        EXPECT_TRUE(!local.empty() && fs::exists(local)) << flag << " " << FlagValue(health, flag);
+      }
+    }
+    if (IsActorService(name)) {
+      const std::string host = Merged(services[name])["hostname"].as<std::string>();
+      actor_hosts.insert(host);
+      EXPECT_NE(std::find(pki.actor_ids.begin(), pki.actor_ids.end(), host), pki.actor_ids.end())
+          << "no certificate is issued for actor " << host;
+      EXPECT_FALSE(config["policy_public_keys"].IsNull());
+    }
+  }
+  EXPECT_EQ(actor_hosts, std::set<std::string>(pki.actor_ids.begin(), pki.actor_ids.end()));
+  EXPECT_EQ(ServiceConfig("learner.yaml")["fleet"].as<std::string>(), pki.fleet);
+  // The CA key is on the init service's volume only; the signing key on the learner's only; an
+  // actor sees its own pair and no other key.
+  for (const auto& kv : services) {
+    const std::string name = kv.first.as<std::string>();
+    for (const Mount& m : Mounts(kv.second)) {
+      if (!pki.volumes.count(m.source) || name == pki.service) continue;
+      const fs::path dir = pki.volumes.at(m.source);
+      EXPECT_FALSE(fs::exists(dir / "ca.key")) << name << " mounts the CA key (" << m.source << ")";
+      if (name != "rpl-learner") {
+        EXPECT_FALSE(fs::exists(dir / "policy_signing_key.pem")) << name << " mounts the signing key";
+      }
+      if (IsActorService(name)) {
+        for (const auto& e : fs::directory_iterator(dir)) {
+          const std::string f = e.path().filename().string();
+          EXPECT_TRUE(f == "ca.crt" || f == "actor.crt" || f == "actor.key" ||
+                      f == "policy_signing_key.pub.pem")
+              << name << " sees " << f;
+        }
+      }
+    }
+  }
+
+  // The files serve. rpl-replay with its config (addresses, DDS and state moved to this test):
+  // healthy over mutual TLS to its health check's certificate and to the learner's client pair,
+  // refused in plaintext.
+  const std::string dds = testing_dds::UseLoopbackDdsConfig("rpl_deploy_tls_dds");
+  const std::string replay_config_path =
+      LocalConfig(pki, "rpl-replay", ReadFile((kDeploy / "compose/replay.yaml").string()));
+  ASSERT_FALSE(replay_config_path.empty());
+  YAML::Node replay_config = YAML::LoadFile(replay_config_path);
+  replay_config["listen_address"] = "127.0.0.1:0";
+  replay_config["metrics_address"] = "127.0.0.1:0";
+  replay_config["dds"]["domain_id"] = testing_dds::DomainIdForCurrentTest("tls");
+  replay_config["dds"]["topic"] = "deploy_tls";
+  replay_config["durability"]["dir"] = (pki.root / "replay/data").string();
+  replay_config["checkpoint"]["path"] = (pki.root / "replay/table.ckpt").string();
+  {
+    YAML::Emitter e;
+    e << replay_config;
+    std::ofstream(replay_config_path) << e.c_str() << "\n";
+  }
+  Child replay;
+  ASSERT_TRUE(replay.Spawn({RPL_REPLAY, "--config", replay_config_path},
+                           (pki.root / "replay.err").string()));
+  const std::string replay_address = replay.WaitForLine("listening on ", absl::Seconds(30));
+  ASSERT_FALSE(replay_address.empty()) << ReadFile((pki.root / "replay.err").string());
+  const std::vector<std::string> health =
+      Strings(Merged(services["rpl-replay"])["healthcheck"]["test"]);
+  const YAML::Node learner_config = ServiceConfig("learner.yaml");
+  const std::string learner_cert =
+      pki.Local("rpl-learner", learner_config["tls"]["client_cert"].as<std::string>());
+  const std::string learner_key =
+      pki.Local("rpl-learner", learner_config["tls"]["client_key"].as<std::string>());
+  const std::string ca = pki.Local("rpl-replay", FlagValue(health, "--tls-ca"));
+  Result r = RunCommand({RPL_CLI, "health", "--grpc", replay_address, "--tls-ca", ca, "--tls-cert",
+                         pki.Local("rpl-replay", FlagValue(health, "--tls-cert")), "--tls-key",
+                         pki.Local("rpl-replay", FlagValue(health, "--tls-key"))});
+  EXPECT_EQ(r.code, 0) << r.output;
+  r = RunCommand({RPL_CLI, "health", "--grpc", replay_address, "--tls-ca", ca, "--tls-cert",
+                  learner_cert, "--tls-key", learner_key});
+  EXPECT_EQ(r.code, 0) << r.output;
+  r = RunCommand({RPL_CLI, "health", "--grpc", replay_address, "--timeout", "2"});
+  EXPECT_EQ(r.code, 1) << r.output;
+  replay.Signal(SIGTERM);
+  EXPECT_EQ(replay.Wait(absl::Seconds(30)), 0);
+
+  // The learner's PolicyService: its server pair, fleet and signing key (as rpl serve-policy
+  // takes them); each actor fetches its own vehicles' version with its pair, verified with its
+  // trusted key, and is refused another actor's vehicles.
+  auto learner_file = [&](const std::string& path) { return pki.Local("rpl-learner", path); };
+  Child policy;
+  ASSERT_TRUE(policy.Spawn(
+      {RPL_CLI, "serve-policy", "--policy",
+       (kSource / "docs/results/runs/rpl_small/policy.rplw").string(), "--listen", "127.0.0.1:0",
+       "--tls-ca", learner_file(learner_config["tls"]["ca"].as<std::string>()), "--tls-cert",
+       learner_file(learner_config["tls"]["cert"].as<std::string>()), "--tls-key",
+       learner_file(learner_config["tls"]["key"].as<std::string>()), "--fleet",
+       learner_config["fleet"].as<std::string>(), "--signing-key",
+       learner_file(learner_config["signing_key_path"].as<std::string>())},
+      (pki.root / "policy.err").string()));
+  const std::string policy_address =
+      policy.WaitForLine("rpl serve-policy: listening on ", absl::Seconds(30));
+  ASSERT_FALSE(policy_address.empty()) << ReadFile((pki.root / "policy.err").string());
+  const YAML::Node actor_config = ServiceConfig("actor.yaml");
+  for (const auto& [name, file] : configs) {
+    if (!IsActorService(name)) continue;
+    SCOPED_TRACE(name);
+    auto actor_file = [&](const char* key) {
+      return pki.Local(name, actor_config["tls"][key].as<std::string>());
+    };
+    const std::vector<std::string> fetch = {
+        RPL_CLI,     "fetch-policy", "--server",   policy_address,      "--out",
+        (pki.root / (name + ".rplw")).string(),     "--tls-ca",          actor_file("ca"),
+        "--tls-cert", actor_file("cert"),           "--tls-key",         actor_file("key"),
+        "--public-key", pki.Local(name, Strings(actor_config["policy_public_keys"])[0]),
+        "--timeout",  "3",            "--vehicle"};
+    const std::string host = Merged(services[name])["hostname"].as<std::string>();
+    std::vector<std::string> own = fetch;
+    own.push_back(host + "-v0");
+    r = RunCommand(own);
+    EXPECT_EQ(r.code, 0) << r.output;
+    EXPECT_THAT(r.output, HasSubstr("signature verified"));
+    std::vector<std::string> other = fetch;
+    other.push_back(host == pki.actor_ids[0] ? pki.actor_ids.back() + "-v0"
+                                             : pki.actor_ids[0] + "-v0");
+    r = RunCommand(other);
+    EXPECT_EQ(r.code, 1) << r.output;
+    EXPECT_THAT(r.output, HasSubstr("is not covered by the client certificate"));
+  }
+  policy.Signal(SIGTERM);
+  EXPECT_EQ(policy.Wait(absl::Seconds(30)), 0);
+  fs::remove(dds);
+  fs::remove_all(pki.root);
 }
 
 }  // namespace

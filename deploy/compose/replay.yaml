@@ -6,6 +6,14 @@
 listen_address: 0.0.0.0:50051
 metrics_address: 0.0.0.0:9464
 
+# Mutual TLS: the server certificate, and only clients of the fleet CA (the learner). The
+# files are the init service's (compose/pki.sh; in Kubernetes the Secret rpl-tls-servers),
+# mounted read-only at /var/lib/rpl/tls.
+tls:
+  ca: /var/lib/rpl/tls/ca.crt
+  cert: /var/lib/rpl/tls/server.crt
+  key: /var/lib/rpl/tls/server.key
+
 dds:
   domain_id: 0               # the actors' domain; CYCLONEDDS_URI (cyclonedds.xml) is the transport
   topic: rpl_experience

@@ -23,6 +23,14 @@ data:
     listen_address: 0.0.0.0:50051
     metrics_address: 0.0.0.0:9464
 
+    # Mutual TLS: the server certificate, and only clients of the fleet CA (the learner). The
+    # files are the init service's (compose/pki.sh; in Kubernetes the Secret rpl-tls-servers),
+    # mounted read-only at /var/lib/rpl/tls.
+    tls:
+      ca: /var/lib/rpl/tls/ca.crt
+      cert: /var/lib/rpl/tls/server.crt
+      key: /var/lib/rpl/tls/server.key
+
     dds:
       domain_id: 0               # the actors' domain; CYCLONEDDS_URI (cyclonedds.xml) is the transport
       topic: rpl_experience
@@ -64,6 +72,21 @@ data:
     # On the rpl-learner-data volume: checkpoint/ (restored on restart) and policy_versions/.
     out_dir: /var/lib/rpl/learner
 
+    # Mutual TLS on both links: the PolicyService presents the server certificate and serves only
+    # certificates of fleet `rpl` (each actor's for its own vehicles); the replay client presents
+    # the learner's certificate. The files are the init service's (compose/pki.sh; in Kubernetes
+    # the Secret rpl-tls-servers), mounted read-only at /var/lib/rpl/tls.
+    fleet: rpl
+    tls:
+      ca: /var/lib/rpl/tls/ca.crt
+      cert: /var/lib/rpl/tls/server.crt
+      key: /var/lib/rpl/tls/server.key
+      client_cert: /var/lib/rpl/tls/learner.crt
+      client_key: /var/lib/rpl/tls/learner.key
+    # Every published version is signed with this key (`rpl keygen`; mounted into the learner
+    # only; in Kubernetes copied from the Secret rpl-signing-key with mode 0600).
+    signing_key_path: /var/lib/rpl/signing/policy_signing_key.pem
+
     batch_transitions: 1024
     sequence_length: 16          # the replay service's sequence_length
     publish_every_updates: 50
@@ -84,8 +107,9 @@ data:
     # rpl-actor in the compose fleet (deploy/docker-compose.yml, `--scale rpl-actor=N`) and the
     # Kubernetes Deployment (deploy/k8s/): every key as in deploy/config/actor.yaml.
 
-    # auto: this container's (pod's) host name, so that every replica is its own vehicle group
-    # (vehicles "<host>-v0" ...). Names longer than 40 bytes are shortened with a hash.
+    # auto: this container's (pod's) host name, rpl-actor-0, rpl-actor-1, ... (the compose
+    # services' hostname, the Kubernetes StatefulSet's pod names), so that every replica is its own
+    # vehicle group (vehicles "<host>-v0" ...) with the certificate of that id.
     actor_id: auto
     vehicles: 4
     agent: rpl
@@ -93,6 +117,17 @@ data:
     policy_address: rpl-learner:50052
     # Fixed port inside the container: Prometheus metrics 9464.
     metrics_address: 0.0.0.0:9464
+
+    # Mutual TLS to the learner with this actor's own certificate (spiffe://rpl/rpl/actor/<id>;
+    # the learner serves it its own vehicles only), and signed versions only: the learner's public
+    # key (require_signed defaults to true with a key). The init service (compose/pki.sh) gives
+    # each actor its own directory, mounted read-only at /var/lib/rpl/tls; in Kubernetes an init
+    # container copies the pod's pair from the Secret rpl-tls-actors.
+    tls:
+      ca: /var/lib/rpl/tls/ca.crt
+      cert: /var/lib/rpl/tls/actor.crt
+      key: /var/lib/rpl/tls/actor.key
+    policy_public_keys: [/var/lib/rpl/tls/policy_signing_key.pub.pem]
 
     dds:
       domain_id: 0               # the replay service's domain

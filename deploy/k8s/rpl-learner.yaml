@@ -24,7 +24,9 @@ spec:
       targetPort: metrics
       protocol: TCP
 ---
-# The vehicles' endpoint: the PolicyService (gRPC, plaintext) behind a load balancer.
+# The vehicles' endpoint: the PolicyService (gRPC, mutual TLS) behind a load balancer. The
+# server certificate has to name the address vehicles dial (`rpl certs --dns/--ip`, or
+# RPL_DNS / RPL_IPS of compose/pki.sh).
 apiVersion: v1
 kind: Service
 metadata:
@@ -93,6 +95,19 @@ spec:
         runAsUser: 10001
         runAsGroup: 10001
         fsGroup: 10001
+      initContainers:
+        # A Secret volume's files are group-readable under fsGroup, which the learner refuses
+        # for a private key: copy the signing key into memory with mode 0600.
+        - name: signing-key
+          image: rpl-powertrain:latest
+          imagePullPolicy: IfNotPresent
+          command: ["sh", "-c", "cp /var/run/rpl/signing-key/policy_signing_key.pem /var/lib/rpl/signing/ && chmod 600 /var/lib/rpl/signing/policy_signing_key.pem"]
+          volumeMounts:
+            - name: signing-key-secret
+              mountPath: /var/run/rpl/signing-key
+              readOnly: true
+            - name: signing-key
+              mountPath: /var/lib/rpl/signing
       containers:
         - name: rpl-learner
           image: rpl-powertrain:latest
@@ -108,10 +123,15 @@ spec:
             - name: metrics
               containerPort: 9464
               protocol: TCP
+          # The kubelet's own gRPC probe cannot present a client certificate: `rpl health` over
+          # mutual TLS with the operator certificate.
           readinessProbe:
-            grpc:
-              port: 50052
+            exec:
+              command: ["rpl", "health", "--grpc", "127.0.0.1:50052", "--tls-ca",
+                        "/var/lib/rpl/tls/ca.crt", "--tls-cert", "/var/lib/rpl/tls/operator.crt",
+                        "--tls-key", "/var/lib/rpl/tls/operator.key"]
             periodSeconds: 10
+            timeoutSeconds: 5
           livenessProbe:
             httpGet:
               path: /metrics
@@ -129,10 +149,28 @@ spec:
               readOnly: true
             - name: data
               mountPath: /var/lib/rpl/learner
+            - name: tls
+              mountPath: /var/lib/rpl/tls
+              readOnly: true
+            - name: signing-key
+              mountPath: /var/lib/rpl/signing
+              readOnly: true
       volumes:
         - name: config
           configMap:
             name: rpl-config
+        # ca.crt, server.*, learner.*, operator.* (kustomization.yaml's secretGenerator).
+        - name: tls
+          secret:
+            secretName: rpl-tls-servers
+            defaultMode: 0440
+        - name: signing-key-secret
+          secret:
+            secretName: rpl-signing-key
+            defaultMode: 0440
+        - name: signing-key
+          emptyDir:
+            medium: Memory
   volumeClaimTemplates:
     - metadata:
         name: data

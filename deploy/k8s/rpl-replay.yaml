@@ -95,10 +95,15 @@ spec:
             - name: metrics
               containerPort: 9464
               protocol: TCP
+          # The kubelet's own gRPC probe cannot present a client certificate: `rpl health` over
+          # mutual TLS with the operator certificate.
           readinessProbe:
-            grpc:
-              port: 50051
+            exec:
+              command: ["rpl", "health", "--grpc", "127.0.0.1:50051", "--tls-ca",
+                        "/var/lib/rpl/tls/ca.crt", "--tls-cert", "/var/lib/rpl/tls/operator.crt",
+                        "--tls-key", "/var/lib/rpl/tls/operator.key"]
             periodSeconds: 10
+            timeoutSeconds: 5
           livenessProbe:
             httpGet:
               path: /metrics
@@ -116,10 +121,18 @@ spec:
               readOnly: true
             - name: data
               mountPath: /var/lib/rpl/replay
+            - name: tls
+              mountPath: /var/lib/rpl/tls
+              readOnly: true
       volumes:
         - name: config
           configMap:
             name: rpl-config
+        # ca.crt, server.*, learner.*, operator.* (kustomization.yaml's secretGenerator).
+        - name: tls
+          secret:
+            secretName: rpl-tls-servers
+            defaultMode: 0440
   volumeClaimTemplates:
     - metadata:
         name: data
