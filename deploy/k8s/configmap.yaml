@@ -104,8 +104,8 @@ data:
 
     sim: {}
   actor.yaml: |
-    # rpl-actor in the compose fleet (deploy/docker-compose.yml, `--scale rpl-actor=N`) and the
-    # Kubernetes Deployment (deploy/k8s/): every key as in deploy/config/actor.yaml.
+    # rpl-actor in the compose fleet (deploy/docker-compose.yml, services rpl-actor-0, -1, -2) and
+    # the Kubernetes StatefulSet (deploy/k8s/): every key as in deploy/config/actor.yaml.
 
     # auto: this container's (pod's) host name, rpl-actor-0, rpl-actor-1, ... (the compose
     # services' hostname, the Kubernetes StatefulSet's pod names), so that every replica is its own

@@ -14,9 +14,9 @@ scrape_configs:
     static_configs:
       - targets: ['rpl-learner:9464']
 
-  # The scaled actors: Docker's embedded DNS answers the service name with one A record per
-  # replica (`--scale rpl-actor=N`), re-read every refresh_interval, so replicas that come and
-  # go are scraped without a change here. (Under Swarm the name is tasks.rpl-actor.)
+  # The actors: every actor service (rpl-actor-0, -1, ...) carries the network alias rpl-actor,
+  # which Docker's embedded DNS answers with one A record per container, re-read every
+  # refresh_interval, so actors that come and go are scraped without a change here.
   - job_name: rpl-actor
     dns_sd_configs:
       - names: ['rpl-actor']
