@@ -202,12 +202,14 @@ absl::StatusOr<std::shared_ptr<const SigningKey>> LoadServeSecurity(const ServeS
   return std::make_shared<const SigningKey>(*std::move(key));
 }
 
-// "mutual TLS (fleet F, ca FILE, cert FILE)" or "plaintext"; and the signing.
+// "mutual TLS (fleet F, ca FILE, cert FILE)" or a plaintext warning (rpl-learner warns the
+// same without a tls section); and the signing.
 std::string ServeSecuritySummary(const ServeSecurityFlags& f, const SigningKey* key) {
   return absl::StrCat(
       f.tls.enabled() ? absl::StrCat("mutual TLS (fleet ", f.fleet, ", ca ", f.tls.ca_file,
                                      ", cert ", f.tls.cert_file, ")")
-                      : "plaintext (no --tls-ca/--tls-cert/--tls-key)",
+                      : "warning: gRPC plaintext (no --tls-ca/--tls-cert/--tls-key), as rpl-learner "
+                        "without a tls section",
       ", ",
       key != nullptr ? absl::StrCat("versions signed with key ", key->key_id())
                      : "versions unsigned (no --signing-key)");
