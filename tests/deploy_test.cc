@@ -7,9 +7,9 @@
 // `rpl health` (the health checks' probe) tells a serving replay service from a dead port, and
 // the deployments run mutual TLS with signed versions: compose/pki.sh, run here as the compose
 // file's rpl-pki service runs it, writes every TLS and key file each service's config and
-// health check names (into the volume that service mounts), and those files serve: a replay
-// service and a policy server over mutual TLS, each actor fetching its own vehicles' signed
-// policy and nobody else's.
+// health check names (into the volume that service mounts), and those files serve: rpl-replay,
+// rpl-learner and an rpl-actor with the compose configs over mutual TLS, each actor fetching
+// its own vehicles' signed policy and nobody else's.
 #include <fcntl.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -1157,26 +1157,31 @@ TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
   EXPECT_EQ(r.code, 0) << r.output;
   r = RunCommand({RPL_CLI, "health", "--grpc", replay_address, "--timeout", "2"});
   EXPECT_EQ(r.code, 1) << r.output;
-  replay.Signal(SIGTERM);
-  EXPECT_EQ(replay.Wait(absl::Seconds(30)), 0);
 
-  // The learner's PolicyService: its server pair, fleet and signing key (as rpl serve-policy
-  // takes them); each actor fetches its own vehicles' version with its pair, verified with its
-  // trusted key, and is refused another actor's vehicles.
-  auto learner_file = [&](const std::string& path) { return pki.Local("rpl-learner", path); };
-  Child policy;
-  ASSERT_TRUE(policy.Spawn(
-      {RPL_CLI, "serve-policy", "--policy",
-       (kSource / "docs/results/runs/rpl_small/policy.rplw").string(), "--listen", "127.0.0.1:0",
-       "--tls-ca", learner_file(learner_config["tls"]["ca"].as<std::string>()), "--tls-cert",
-       learner_file(learner_config["tls"]["cert"].as<std::string>()), "--tls-key",
-       learner_file(learner_config["tls"]["key"].as<std::string>()), "--fleet",
-       learner_config["fleet"].as<std::string>(), "--signing-key",
-       learner_file(learner_config["signing_key_path"].as<std::string>())},
-      (pki.root / "policy.err").string()));
-  const std::string policy_address =
-      policy.WaitForLine("rpl serve-policy: listening on ", absl::Seconds(30));
-  ASSERT_FALSE(policy_address.empty()) << ReadFile((pki.root / "policy.err").string());
+  // rpl-learner with its config (addresses and out_dir moved to this test): it samples the
+  // replay service over mutual TLS with its client pair and serves version 1, signed with its
+  // key, on its PolicyService. Each actor's files fetch its own vehicles' version, verified
+  // with the actor's trusted key, and are refused another actor's vehicles.
+  const std::string learner_config_path =
+      LocalConfig(pki, "rpl-learner", ReadFile((kDeploy / "compose/learner.yaml").string()));
+  ASSERT_FALSE(learner_config_path.empty());
+  {
+    YAML::Node c = YAML::LoadFile(learner_config_path);
+    c["replay_address"] = replay_address;
+    c["listen_address"] = "127.0.0.1:0";
+    c["metrics_address"] = "127.0.0.1:0";
+    c["out_dir"] = (pki.root / "learner").string();
+    YAML::Emitter e;
+    e << c;
+    std::ofstream(learner_config_path) << e.c_str() << "\n";
+  }
+  Child learner;
+  ASSERT_TRUE(learner.Spawn({RPL_LEARNER, "--config", learner_config_path},
+                            (pki.root / "learner.err").string()));
+  const std::string policy_address = learner.WaitForLine("listening on ", absl::Seconds(60));
+  ASSERT_FALSE(policy_address.empty()) << ReadFile((pki.root / "learner.err").string());
+  EXPECT_THAT(ReadFile((pki.root / "learner.err").string()),
+              HasSubstr("signing published versions with key"));
   const YAML::Node actor_config = ServiceConfig("actor.yaml");
   for (const auto& [name, file] : configs) {
     if (!IsActorService(name)) continue;
@@ -1203,8 +1208,36 @@ TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
     EXPECT_EQ(r.code, 1) << r.output;
     EXPECT_THAT(r.output, HasSubstr("is not covered by the client certificate"));
   }
-  policy.Signal(SIGTERM);
-  EXPECT_EQ(policy.Wait(absl::Seconds(30)), 0);
+
+  // One rpl-actor with its config (the first actor service's files; addresses and DDS moved
+  // to this test): it applies the learner's signed version over mutual TLS.
+  const std::string first_actor = pki.actor_ids[0];
+  const std::string actor_config_path =
+      LocalConfig(pki, first_actor, ReadFile((kDeploy / "compose/actor.yaml").string()));
+  ASSERT_FALSE(actor_config_path.empty());
+  {
+    YAML::Node c = YAML::LoadFile(actor_config_path);
+    c["policy_address"] = policy_address;
+    c["metrics_address"] = "127.0.0.1:0";
+    c["vehicles"] = 1;
+    c["dds"]["domain_id"] = replay_config["dds"]["domain_id"];
+    c["dds"]["topic"] = "deploy_tls";
+    c["dds"]["telemetry_topic"] = "deploy_tls_telemetry";
+    YAML::Emitter e;
+    e << c;
+    std::ofstream(actor_config_path) << e.c_str() << "\n";
+  }
+  Child actor;
+  ASSERT_TRUE(actor.Spawn({RPL_ACTOR, "--config", actor_config_path},
+                          (pki.root / "actor.err").string()));
+  EXPECT_TRUE(actor.WaitForExactLine("applied policy version 1", absl::Seconds(60)))
+      << ReadFile((pki.root / "actor.err").string());
+  actor.Signal(SIGTERM);
+  EXPECT_EQ(actor.Wait(absl::Seconds(60)), 0) << ReadFile((pki.root / "actor.err").string());
+  learner.Signal(SIGTERM);
+  EXPECT_EQ(learner.Wait(absl::Seconds(60)), 0) << ReadFile((pki.root / "learner.err").string());
+  replay.Signal(SIGTERM);
+  EXPECT_EQ(replay.Wait(absl::Seconds(30)), 0) << ReadFile((pki.root / "replay.err").string());
   fs::remove(dds);
   fs::remove_all(pki.root);
 }
