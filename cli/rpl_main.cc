@@ -22,6 +22,7 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "absl/strings/string_view.h"
 #include "actor/policy_client.h"
 #include "bench/fleet_bench.h"
 #include "bench/learner_bench.h"
@@ -134,6 +135,22 @@ int RunPolicyList(const std::string& store_dir, const std::string& key_path, boo
   return (*store)->load_errors().empty() ? 0 : 1;
 }
 
+bool AnyTlsFlag(const TlsConfig& tls) {
+  return !tls.ca_file.empty() || !tls.cert_file.empty() || !tls.key_file.empty();
+}
+
+// --tls-ca, --tls-cert and --tls-key go together: InvalidArgument naming the first one missing
+// when some are given, followed by `why`.
+absl::Status CheckTlsFlagsTogether(const TlsConfig& tls, absl::string_view why) {
+  if (!AnyTlsFlag(tls)) return absl::OkStatus();
+  const std::pair<const char*, const std::string*> parts[] = {
+      {"--tls-ca", &tls.ca_file}, {"--tls-cert", &tls.cert_file}, {"--tls-key", &tls.key_file}};
+  for (const auto& [flag, value] : parts) {
+    if (value->empty()) return absl::InvalidArgumentError(absl::StrCat(flag, " is missing: ", why));
+  }
+  return absl::OkStatus();
+}
+
 // The transport security and signing of a command that serves policies (`rpl serve-policy`,
 // `rpl train --serve`): the settings rpl-learner takes from its config (tls, fleet,
 // signing_key_path), as flags. Without any, plaintext and unsigned, as rpl-learner without a
@@ -164,16 +181,12 @@ void AddServeSecurityOptions(CLI::App* cmd, ServeSecurityFlags* f) {
 // Returns the signing key, null without --signing-key.
 absl::StatusOr<std::shared_ptr<const SigningKey>> LoadServeSecurity(const ServeSecurityFlags& f) {
   const TlsConfig& tls = f.tls;
-  const bool any_tls = !tls.ca_file.empty() || !tls.cert_file.empty() || !tls.key_file.empty();
-  if (any_tls) {
-    const std::pair<const char*, const std::string*> parts[] = {
-        {"--tls-ca", &tls.ca_file}, {"--tls-cert", &tls.cert_file}, {"--tls-key", &tls.key_file}};
-    for (const auto& [flag, value] : parts) {
-      if (value->empty()) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            flag, " is missing: mutual TLS needs --tls-ca, --tls-cert and --tls-key together"));
-      }
-    }
+  if (absl::Status s = CheckTlsFlagsTogether(
+          tls, "mutual TLS needs --tls-ca, --tls-cert and --tls-key together");
+      !s.ok()) {
+    return s;
+  }
+  if (AnyTlsFlag(tls)) {
     if (f.fleet.empty()) {
       return absl::InvalidArgumentError(
           "--fleet is required with --tls-ca (the fleet whose vehicle certificates may "
@@ -334,8 +347,7 @@ int RunTrain(const std::string& agent_name, const std::string& config_path,
         "--serve needs publishing: set publish_every_updates in the config or --publish-every"));
   }
   if (absl::Status v = config.Validate(); !v.ok()) return Fail(v);
-  if (serve.empty() && (!security.tls.ca_file.empty() || !security.tls.cert_file.empty() ||
-                        !security.tls.key_file.empty() || !security.fleet.empty())) {
+  if (serve.empty() && (AnyTlsFlag(security.tls) || !security.fleet.empty())) {
     return Fail(absl::InvalidArgumentError(
         "--tls-ca, --tls-cert, --tls-key and --fleet secure the policy service: give --serve"));
   }
@@ -632,17 +644,12 @@ int RunServePolicy(const std::string& policy_path, const std::string& listen,
 int RunFetchPolicy(const std::string& server, const std::string& vehicle, const std::string& out,
                    uint64_t version, double timeout_s, const TlsConfig& tls,
                    const std::vector<std::string>& public_keys, bool as_json) {
-  const bool any_tls = !tls.ca_file.empty() || !tls.cert_file.empty() || !tls.key_file.empty();
-  if (any_tls) {
-    const std::pair<const char*, const std::string*> parts[] = {
-        {"--tls-ca", &tls.ca_file}, {"--tls-cert", &tls.cert_file}, {"--tls-key", &tls.key_file}};
-    for (const auto& [flag, value] : parts) {
-      if (value->empty()) {
-        return Fail(absl::InvalidArgumentError(absl::StrCat(
-            flag, " is missing: over TLS the policy API requires a client certificate of the "
-                  "fleet CA (--tls-ca, --tls-cert and --tls-key together)")));
-      }
-    }
+  const bool any_tls = AnyTlsFlag(tls);
+  if (absl::Status s = CheckTlsFlagsTogether(
+          tls, "over TLS the policy API requires a client certificate of the fleet CA "
+               "(--tls-ca, --tls-cert and --tls-key together)");
+      !s.ok()) {
+    return Fail(s);
   }
   std::shared_ptr<actor::PolicyTrust> trust;
   if (!public_keys.empty()) {
