@@ -15,9 +15,6 @@
 #include <utility>
 #include <vector>
 
-#include "cli/fleet.h"
-#include "cli/report.h"
-#include "cli/health.h"
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
@@ -29,10 +26,13 @@
 #include "bench/policy_api_bench.h"
 #include "bench/replay_bench.h"
 #include "bench/sim_bench.h"
+#include "cli/fleet.h"
+#include "cli/health.h"
+#include "cli/report.h"
 #include "common/allocator.h"
 #include "common/atomic_file.h"
-#include "common/signing.h"
 #include "common/dev_certs.h"
+#include "common/signing.h"
 #include "common/tls.h"
 #include "fleet_sim/config.h"
 #include "fleet_sim/cycle.h"
@@ -199,8 +199,8 @@ absl::StatusOr<std::shared_ptr<const SigningKey>> LoadServeSecurity(const ServeS
   }
   if (!f.fleet.empty()) {
     if (!ParseIdentityUri(IdentityUri({f.fleet, "learner", "learner"})).ok()) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "--fleet '", f.fleet, "' has to be 1..64 bytes of letters, digits, _ . -"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--fleet '", f.fleet, "' has to be 1..64 bytes of letters, digits, _ . -"));
     }
   }
   if (absl::Status s = CheckTlsFiles(tls); !s.ok()) {
@@ -219,10 +219,11 @@ absl::StatusOr<std::shared_ptr<const SigningKey>> LoadServeSecurity(const ServeS
 // same without a tls section); and the signing.
 std::string ServeSecuritySummary(const ServeSecurityFlags& f, const SigningKey* key) {
   return absl::StrCat(
-      f.tls.enabled() ? absl::StrCat("mutual TLS (fleet ", f.fleet, ", ca ", f.tls.ca_file,
-                                     ", cert ", f.tls.cert_file, ")")
-                      : "warning: gRPC plaintext (no --tls-ca/--tls-cert/--tls-key), as rpl-learner "
-                        "without a tls section",
+      f.tls.enabled()
+          ? absl::StrCat("mutual TLS (fleet ", f.fleet, ", ca ", f.tls.ca_file, ", cert ",
+                         f.tls.cert_file, ")")
+          : "warning: gRPC plaintext (no --tls-ca/--tls-cert/--tls-key), as rpl-learner "
+            "without a tls section",
       ", ",
       key != nullptr ? absl::StrCat("versions signed with key ", key->key_id())
                      : "versions unsigned (no --signing-key)");
@@ -585,8 +586,7 @@ int RunInspect(const std::string& what, const std::string& config_path, bool as_
 
 // Publishes a policy file and serves it until SIGINT or SIGTERM.
 int RunServePolicy(const std::string& policy_path, const std::string& listen,
-                   const std::string& store_dir, const ServeSecurityFlags& security,
-                   bool as_json) {
+                   const std::string& store_dir, const ServeSecurityFlags& security, bool as_json) {
   // Block the stop signals in every thread (gRPC's inherit this mask) and wait for them here.
   sigset_t stop;
   sigemptyset(&stop);
@@ -646,8 +646,9 @@ int RunFetchPolicy(const std::string& server, const std::string& vehicle, const 
                    const std::vector<std::string>& public_keys, bool as_json) {
   const bool any_tls = AnyTlsFlag(tls);
   if (absl::Status s = CheckTlsFlagsTogether(
-          tls, "over TLS the policy API requires a client certificate of the fleet CA "
-               "(--tls-ca, --tls-cert and --tls-key together)");
+          tls,
+          "over TLS the policy API requires a client certificate of the fleet CA "
+          "(--tls-ca, --tls-cert and --tls-key together)");
       !s.ok()) {
     return Fail(s);
   }
@@ -655,8 +656,8 @@ int RunFetchPolicy(const std::string& server, const std::string& vehicle, const 
   if (!public_keys.empty()) {
     auto keys = TrustedKeys::Load(public_keys);
     if (!keys.ok()) {
-      return Fail(absl::InvalidArgumentError(
-          absl::StrCat("--public-key: ", keys.status().message())));
+      return Fail(
+          absl::InvalidArgumentError(absl::StrCat("--public-key: ", keys.status().message())));
     }
     trust = std::make_shared<actor::PolicyTrust>();
     trust->keys = *std::move(keys);
@@ -1168,7 +1169,8 @@ int main(int argc, char** argv) {
     return PrintFigures(bench::RunPolicyApiBench(policy_options), as_json);
   }
   if (inspect->parsed()) return RunInspect(what, inspect_config, as_json);
-  if (serve->parsed()) return RunServePolicy(serve_policy, listen, store_dir, serve_security, as_json);
+  if (serve->parsed())
+    return RunServePolicy(serve_policy, listen, store_dir, serve_security, as_json);
   if (report->parsed()) {
     absl::Status s = cli::RunReport(report_options);
     if (!s.ok()) {

@@ -195,12 +195,12 @@ std::vector<Mount> Mounts(const YAML::Node& service) {
 // temporary directory, and where each of its named volumes lies here.
 struct LocalPki {
   fs::path root;
-  std::string service;                       // the init service
-  std::map<std::string, fs::path> volumes;   // named volume -> its directory here
-  std::map<std::string, std::string> env;    // the init service's environment
+  std::string service;                      // the init service
+  std::map<std::string, fs::path> volumes;  // named volume -> its directory here
+  std::map<std::string, std::string> env;   // the init service's environment
   std::string fleet;
   std::vector<std::string> actor_ids;
-  Result run;                                // pki.sh's exit code and output
+  Result run;  // pki.sh's exit code and output
 
   // `container_path` as service `name` sees it, on this machine: under one of its mounts of a
   // volume of the PKI (`*read_only` says whether that mount is read-only), else "".
@@ -258,10 +258,10 @@ LocalPki MakeLocalPki(bool fresh = true) {
   }
   EXPECT_FALSE(script.empty()) << pki.service << " does not mount compose/pki.sh";
   std::vector<std::string> args = {"env", std::string("RPL=") + RPL_CLI,
-                                    "RPL_UID=" + std::to_string(getuid())};
+                                   "RPL_UID=" + std::to_string(getuid())};
   for (const auto& [k, v] : pki.env) args.push_back(k + "=" + v);
-  for (const std::string& a : {std::string("sh"), script, (pki.root / "pki").string(),
-                               (pki.root / "out").string()}) {
+  for (const std::string& a :
+       {std::string("sh"), script, (pki.root / "pki").string(), (pki.root / "out").string()}) {
     args.push_back(a);
   }
   pki.run = RunCommand(args);
@@ -273,9 +273,11 @@ LocalPki MakeLocalPki(bool fresh = true) {
 std::map<std::string, std::string> PkiPathsOf(const YAML::Node& config) {
   std::map<std::string, std::string> out;
   for (const char* k : {"ca", "cert", "key", "client_cert", "client_key"}) {
-    if (config["tls"] && config["tls"][k]) out[std::string("tls.") + k] = config["tls"][k].as<std::string>();
+    if (config["tls"] && config["tls"][k])
+      out[std::string("tls.") + k] = config["tls"][k].as<std::string>();
   }
-  if (config["signing_key_path"]) out["signing_key_path"] = config["signing_key_path"].as<std::string>();
+  if (config["signing_key_path"])
+    out["signing_key_path"] = config["signing_key_path"].as<std::string>();
   if (config["policy_public_keys"]) {
     const std::vector<std::string> keys = Strings(config["policy_public_keys"]);
     for (size_t i = 0; i < keys.size(); ++i) {
@@ -471,7 +473,8 @@ TEST(DeployComposeTest, EveryServiceConfigLoadsWithItsBinary) {
     const std::string config =
         LocalConfig(pki, name, ReadFile((kDeploy / "compose" / file).string()));
     ASSERT_FALSE(config.empty()) << name;
-    const Result r = RunCommand({Binaries().at(BinaryOf(name)), "--config", config, "--check-config"});
+    const Result r =
+        RunCommand({Binaries().at(BinaryOf(name)), "--config", config, "--check-config"});
     EXPECT_EQ(r.code, 0) << name << ": " << r.output;
     EXPECT_THAT(r.output, HasSubstr("config ok")) << name;
     EXPECT_THAT(r.output, HasSubstr("TLS (ca ")) << name;
@@ -899,8 +902,7 @@ TEST(DeployK8sTest, ConfigMapHoldsTheComposeConfigsAndTheyLoad) {
         },
         workload == "rpl-actor" ? pod_name : "", pki.root / "configs" / (workload + ".yaml"));
     ASSERT_FALSE(config.empty());
-    const Result r =
-        RunCommand({Binaries().at(workload), "--config", config, "--check-config"});
+    const Result r = RunCommand({Binaries().at(workload), "--config", config, "--check-config"});
     EXPECT_EQ(r.code, 0) << r.output;
     EXPECT_THAT(r.output, HasSubstr("TLS (ca "));
     // The learner's signing key in memory with mode 0600 (the learner refuses a looser one).
@@ -1042,7 +1044,6 @@ TEST(DeployHealthTest, RplHealthTellsAServingReplayServiceFromADeadPort) {
   fs::remove(dds);
 }
 
-
 TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
   const LocalPki pki = MakeLocalPki();
   ASSERT_EQ(pki.run.code, 0) << pki.run.output;
@@ -1073,8 +1074,8 @@ TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
       const std::string local = pki.Local(name, path, &read_only);
       ASSERT_FALSE(local.empty()) << key << " " << path << " is on no volume of " << pki.service;
       EXPECT_TRUE(read_only) << key << " " << path;
-      EXPECT_TRUE(fs::exists(local)) << key << " " << path << ": " << pki.service
-                                     << " does not write it";
+      EXPECT_TRUE(fs::exists(local))
+          << key << " " << path << ": " << pki.service << " does not write it";
     }
     // The health check's TLS files too.
     const std::vector<std::string> health = Strings(Merged(services[name])["healthcheck"]["test"]);
@@ -1103,7 +1104,8 @@ TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
       const fs::path dir = pki.volumes.at(m.source);
       EXPECT_FALSE(fs::exists(dir / "ca.key")) << name << " mounts the CA key (" << m.source << ")";
       if (name != "rpl-learner") {
-        EXPECT_FALSE(fs::exists(dir / "policy_signing_key.pem")) << name << " mounts the signing key";
+        EXPECT_FALSE(fs::exists(dir / "policy_signing_key.pem"))
+            << name << " mounts the signing key";
       }
       if (IsActorService(name)) {
         for (const auto& e : fs::directory_iterator(dir)) {
@@ -1190,11 +1192,15 @@ TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
       return pki.Local(name, actor_config["tls"][key].as<std::string>());
     };
     const std::vector<std::string> fetch = {
-        RPL_CLI,     "fetch-policy", "--server",   policy_address,      "--out",
-        (pki.root / (name + ".rplw")).string(),     "--tls-ca",          actor_file("ca"),
-        "--tls-cert", actor_file("cert"),           "--tls-key",         actor_file("key"),
+        RPL_CLI,        "fetch-policy",
+        "--server",     policy_address,
+        "--out",        (pki.root / (name + ".rplw")).string(),
+        "--tls-ca",     actor_file("ca"),
+        "--tls-cert",   actor_file("cert"),
+        "--tls-key",    actor_file("key"),
         "--public-key", pki.Local(name, Strings(actor_config["policy_public_keys"])[0]),
-        "--timeout",  "3",            "--vehicle"};
+        "--timeout",    "3",
+        "--vehicle"};
     const std::string host = Merged(services[name])["hostname"].as<std::string>();
     std::vector<std::string> own = fetch;
     own.push_back(host + "-v0");
@@ -1228,8 +1234,8 @@ TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
     std::ofstream(actor_config_path) << e.c_str() << "\n";
   }
   Child actor;
-  ASSERT_TRUE(actor.Spawn({RPL_ACTOR, "--config", actor_config_path},
-                          (pki.root / "actor.err").string()));
+  ASSERT_TRUE(
+      actor.Spawn({RPL_ACTOR, "--config", actor_config_path}, (pki.root / "actor.err").string()));
   EXPECT_TRUE(actor.WaitForExactLine("applied policy version 1", absl::Seconds(60)))
       << ReadFile((pki.root / "actor.err").string());
   actor.Signal(SIGTERM);

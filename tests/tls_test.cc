@@ -5,6 +5,8 @@
 // policy API's metrics), the errors for missing and garbage PEM files, `rpl certs` as a user
 // runs it, and `rpl serve-policy` / `rpl train --serve` over mutual TLS with signed versions
 // (`rpl fetch-policy` verifying them).
+#include "common/tls.h"
+
 #include <sys/stat.h>
 #include <sys/wait.h>
 
@@ -20,7 +22,6 @@
 #include "common/dev_certs.h"
 #include "common/metrics.h"
 #include "common/signing.h"
-#include "common/tls.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "learner/policy_service.h"
@@ -434,7 +435,6 @@ TEST(RplCertsTest, WritesUsableFilesWithPrivateKeys) {
             0);
 }
 
-
 // `rpl ARGS` through the shell: exit code and stdout + stderr.
 struct CliResult {
   int code = -1;
@@ -467,8 +467,8 @@ class ServePolicyTlsTest : public ::testing::Test {
     dir_ = fs::path(::testing::TempDir()) / absl::StrCat("serve_tls_", info->name(), "_", getpid());
     fs::remove_all(dir_);
     for (const char* fleet : {"alpha", "beta"}) {
-      const CliResult c = RunRpl(absl::StrCat("certs --out ", (dir_ / fleet).string(),
-                                              " --fleet ", fleet, " --actors 1"));
+      const CliResult c = RunRpl(
+          absl::StrCat("certs --out ", (dir_ / fleet).string(), " --fleet ", fleet, " --actors 1"));
       ASSERT_EQ(c.code, 0) << c.out;
     }
     ASSERT_TRUE(IssueClientCert(alpha(), "beta-a0", {"beta", "actor", "a0"}).ok());
@@ -514,13 +514,14 @@ class ServePolicyTlsTest : public ::testing::Test {
 
 TEST_F(ServePolicyTlsTest, ServesSignedVersionsOverMutualTlsToItsFleetOnly) {
   testing_process::Child server;
-  std::vector<std::string> args = {RPL_CLI, "serve-policy", "--policy", policy_, "--listen",
-                                   "127.0.0.1:0", "--json", "--fleet", "alpha", "--signing-key",
-                                   private_key()};
+  std::vector<std::string> args = {RPL_CLI,    "serve-policy",  "--policy",   policy_,
+                                   "--listen", "127.0.0.1:0",   "--json",     "--fleet",
+                                   "alpha",    "--signing-key", private_key()};
   const TlsConfig server_tls = DevTlsConfig(alpha(), "server");
-  for (const auto& [flag, file] : {std::pair<std::string, std::string>{"--tls-ca", server_tls.ca_file},
-                                   {"--tls-cert", server_tls.cert_file},
-                                   {"--tls-key", server_tls.key_file}}) {
+  for (const auto& [flag, file] :
+       {std::pair<std::string, std::string>{"--tls-ca", server_tls.ca_file},
+        {"--tls-cert", server_tls.cert_file},
+        {"--tls-key", server_tls.key_file}}) {
     args.push_back(flag);
     args.push_back(file);
   }
@@ -565,8 +566,8 @@ TEST_F(ServePolicyTlsTest, ServesSignedVersionsOverMutualTlsToItsFleetOnly) {
   EXPECT_THAT(r.out, HasSubstr("serves fleet 'alpha'"));
   // Another fleet's CA: its certificate does not pass the handshake.
   TlsConfig other = DevTlsConfig(beta(), "actor-a0");
-  r = RunRpl(absl::StrCat(Fetch(address, "a0-v0"), " --tls-ca ", server_tls.ca_file,
-                          " --tls-cert ", other.cert_file, " --tls-key ", other.key_file));
+  r = RunRpl(absl::StrCat(Fetch(address, "a0-v0"), " --tls-ca ", server_tls.ca_file, " --tls-cert ",
+                          other.cert_file, " --tls-key ", other.key_file));
   EXPECT_EQ(r.code, 1) << r.out;
   EXPECT_THAT(r.out, HasSubstr("GetLatestPolicy"));
   // Its own certificate, another actor's vehicle.
@@ -596,8 +597,8 @@ TEST_F(ServePolicyTlsTest, BadFlagsAndPemFilesAreErrorsNamingThem) {
     std::vector<std::string> says;
   };
   const std::vector<Case> cases = {
-      {absl::StrCat(" --tls-ca ", tls.ca_file, " --tls-cert ", missing, " --tls-key ",
-                    tls.key_file, " --fleet alpha"),
+      {absl::StrCat(" --tls-ca ", tls.ca_file, " --tls-cert ", missing, " --tls-key ", tls.key_file,
+                    " --fleet alpha"),
        {missing, "no such file"}},
       {absl::StrCat(" --tls-ca ", tls.ca_file, " --tls-cert ", tls.cert_file, " --tls-key ",
                     garbage.string(), " --fleet alpha"),
@@ -622,9 +623,9 @@ TEST_F(ServePolicyTlsTest, BadFlagsAndPemFilesAreErrorsNamingThem) {
   // Nothing was published into the store by a command that failed.
   EXPECT_TRUE(fs::is_empty(dir_ / "store"));
   // The same checks guard `rpl train --serve`.
-  const CliResult t = RunRpl(absl::StrCat("train --cycles 1 --publish-every 1 --out ",
-                                          (dir_ / "run").string(), " --serve 127.0.0.1:0",
-                                          cases[0].flags));
+  const CliResult t =
+      RunRpl(absl::StrCat("train --cycles 1 --publish-every 1 --out ", (dir_ / "run").string(),
+                          " --serve 127.0.0.1:0", cases[0].flags));
   EXPECT_EQ(t.code, 2) << t.out;
   EXPECT_THAT(t.out, HasSubstr(missing));
   const CliResult no_serve = RunRpl(absl::StrCat("train --cycles 1 --out ", (dir_ / "run").string(),
@@ -644,11 +645,16 @@ TEST_F(ServePolicyTlsTest, TrainServeServesSignedVersionsOverMutualTls) {
          "critic_loss_threshold: 1.0e9\nseed: 5\nmpo:\n  hidden_sizes: [16]\n  num_samples: 4\n";
   const TlsConfig server_tls = DevTlsConfig(alpha(), "server");
   testing_process::Child train;
-  ASSERT_TRUE(train.Spawn({RPL_CLI, "train", "--config", config.string(), "--out",
-                           (dir_ / "run").string(), "--publish-every", "1", "--serve",
-                           "127.0.0.1:0", "--tls-ca", server_tls.ca_file, "--tls-cert",
-                           server_tls.cert_file, "--tls-key", server_tls.key_file, "--fleet",
-                           "alpha", "--signing-key", private_key()},
+  ASSERT_TRUE(train.Spawn({RPL_CLI,           "train",
+                           "--config",        config.string(),
+                           "--out",           (dir_ / "run").string(),
+                           "--publish-every", "1",
+                           "--serve",         "127.0.0.1:0",
+                           "--tls-ca",        server_tls.ca_file,
+                           "--tls-cert",      server_tls.cert_file,
+                           "--tls-key",       server_tls.key_file,
+                           "--fleet",         "alpha",
+                           "--signing-key",   private_key()},
                           (dir_ / "train.err").string()));
   const std::string address = train.WaitForLine("policy service listening on ", absl::Seconds(30));
   ASSERT_FALSE(address.empty()) << testing_process::ReadFile((dir_ / "train.err").string());
