@@ -1150,12 +1150,12 @@ TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
   const std::string learner_key =
       pki.Local("rpl-learner", learner_config["tls"]["client_key"].as<std::string>());
   const std::string ca = pki.Local("rpl-replay", FlagValue(health, "--tls-ca"));
-  Result r = RunCommand({RPL_CLI, "health", "--grpc", replay_address, "--tls-ca", ca, "--tls-cert",
-                         pki.Local("rpl-replay", FlagValue(health, "--tls-cert")), "--tls-key",
-                         pki.Local("rpl-replay", FlagValue(health, "--tls-key"))});
+  Result r = RunCommand({RPL_CLI, "health", "--timeout", "10", "--grpc", replay_address, "--tls-ca",
+                         ca, "--tls-cert", pki.Local("rpl-replay", FlagValue(health, "--tls-cert")),
+                         "--tls-key", pki.Local("rpl-replay", FlagValue(health, "--tls-key"))});
   EXPECT_EQ(r.code, 0) << r.output;
-  r = RunCommand({RPL_CLI, "health", "--grpc", replay_address, "--tls-ca", ca, "--tls-cert",
-                  learner_cert, "--tls-key", learner_key});
+  r = RunCommand({RPL_CLI, "health", "--timeout", "10", "--grpc", replay_address, "--tls-ca", ca,
+                  "--tls-cert", learner_cert, "--tls-key", learner_key});
   EXPECT_EQ(r.code, 0) << r.output;
   r = RunCommand({RPL_CLI, "health", "--grpc", replay_address, "--timeout", "2"});
   EXPECT_EQ(r.code, 1) << r.output;
@@ -1199,7 +1199,7 @@ TEST(DeployTlsTest, ComposeServicesRunMutualTlsWithTheFilesOfTheInitService) {
         "--tls-cert",   actor_file("cert"),
         "--tls-key",    actor_file("key"),
         "--public-key", pki.Local(name, Strings(actor_config["policy_public_keys"])[0]),
-        "--timeout",    "3",
+        "--timeout",    "10",
         "--vehicle"};
     const std::string host = Merged(services[name])["hostname"].as<std::string>();
     std::vector<std::string> own = fetch;

@@ -503,7 +503,8 @@ class ServePolicyTlsTest : public ::testing::Test {
                         private_key());
   }
   std::string Fetch(const std::string& address, const std::string& vehicle) const {
-    return absl::StrCat("fetch-policy --timeout 3 --server ", address, " --vehicle ", vehicle,
+    // Seconds per call: generous, as a TLS handshake on a loaded machine can take seconds.
+    return absl::StrCat("fetch-policy --timeout 10 --server ", address, " --vehicle ", vehicle,
                         " --out ", (dir_ / "fetched.rplw").string());
   }
 
@@ -575,7 +576,7 @@ TEST_F(ServePolicyTlsTest, ServesSignedVersionsOverMutualTlsToItsFleetOnly) {
   EXPECT_EQ(r.code, 1) << r.out;
   EXPECT_THAT(r.out, HasSubstr("is not covered by the client certificate"));
   // The health probe of the deployments, with the operator certificate.
-  r = RunRpl("health --grpc " + address + TlsFlags(alpha(), "operator"));
+  r = RunRpl("health --timeout 10 --grpc " + address + TlsFlags(alpha(), "operator"));
   EXPECT_EQ(r.code, 0) << r.out;
 
   server.Signal(SIGTERM);
@@ -666,7 +667,7 @@ TEST_F(ServePolicyTlsTest, TrainServeServesSignedVersionsOverMutualTls) {
   trust->require_signed = true;
   auto client = actor::PolicyClient::Create({.server_address = address,
                                              .vehicle_id = "a0-v1",
-                                             .rpc_timeout = absl::Seconds(3),
+                                             .rpc_timeout = absl::Seconds(10),
                                              .trust = trust,
                                              .tls = DevTlsConfig(alpha(), "actor-a0")});
   ASSERT_TRUE(client.ok()) << client.status();
