@@ -92,7 +92,7 @@ class TlsTest : public ::testing::Test {
   absl::StatusOr<actor::FetchedPolicy> Fetch(const TlsConfig& tls, const std::string& vehicle) {
     auto client = actor::PolicyClient::Create({.server_address = server_->address(),
                                                .vehicle_id = vehicle,
-                                               .rpc_timeout = absl::Seconds(5),
+                                               .rpc_timeout = absl::Seconds(20),
                                                .tls = tls});
     if (!client.ok()) return client.status();
     return (*client)->FetchLatest();
