@@ -1,8 +1,9 @@
-# rpl-actor in the compose fleet (deploy/docker-compose.yml, `--scale rpl-actor=N`) and the
-# Kubernetes Deployment (deploy/k8s/): every key as in deploy/config/actor.yaml.
+# rpl-actor in the compose fleet (deploy/docker-compose.yml, services rpl-actor-0, -1, -2) and
+# the Kubernetes StatefulSet (deploy/k8s/): every key as in deploy/config/actor.yaml.
 
-# auto: this container's (pod's) host name, so that every replica is its own vehicle group
-# (vehicles "<host>-v0" ...). Names longer than 40 bytes are shortened with a hash.
+# auto: this container's (pod's) host name, rpl-actor-0, rpl-actor-1, ... (the compose
+# services' hostname, the Kubernetes StatefulSet's pod names), so that every replica is its own
+# vehicle group (vehicles "<host>-v0" ...) with the certificate of that id.
 actor_id: auto
 vehicles: 4
 agent: rpl
@@ -10,6 +11,17 @@ agent: rpl
 policy_address: rpl-learner:50052
 # Fixed port inside the container: Prometheus metrics 9464.
 metrics_address: 0.0.0.0:9464
+
+# Mutual TLS to the learner with this actor's own certificate (spiffe://rpl/rpl/actor/<id>;
+# the learner serves it its own vehicles only), and signed versions only: the learner's public
+# key (require_signed defaults to true with a key). The init service (compose/pki.sh) gives
+# each actor its own directory, mounted read-only at /var/lib/rpl/tls; in Kubernetes an init
+# container copies the pod's pair from the Secret rpl-tls-actors.
+tls:
+  ca: /var/lib/rpl/tls/ca.crt
+  cert: /var/lib/rpl/tls/actor.crt
+  key: /var/lib/rpl/tls/actor.key
+policy_public_keys: [/var/lib/rpl/tls/policy_signing_key.pub.pem]
 
 dds:
   domain_id: 0               # the replay service's domain

@@ -11,6 +11,21 @@ metrics_address: 0.0.0.0:9464
 # On the rpl-learner-data volume: checkpoint/ (restored on restart) and policy_versions/.
 out_dir: /var/lib/rpl/learner
 
+# Mutual TLS on both links: the PolicyService presents the server certificate and serves only
+# certificates of fleet `rpl` (each actor's for its own vehicles); the replay client presents
+# the learner's certificate. The files are the init service's (compose/pki.sh; in Kubernetes
+# the Secret rpl-tls-servers), mounted read-only at /var/lib/rpl/tls.
+fleet: rpl
+tls:
+  ca: /var/lib/rpl/tls/ca.crt
+  cert: /var/lib/rpl/tls/server.crt
+  key: /var/lib/rpl/tls/server.key
+  client_cert: /var/lib/rpl/tls/learner.crt
+  client_key: /var/lib/rpl/tls/learner.key
+# Every published version is signed with this key (`rpl keygen`; mounted into the learner
+# only; in Kubernetes copied from the Secret rpl-signing-key with mode 0600).
+signing_key_path: /var/lib/rpl/signing/policy_signing_key.pem
+
 batch_transitions: 1024
 sequence_length: 16          # the replay service's sequence_length
 publish_every_updates: 50
