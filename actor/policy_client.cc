@@ -189,9 +189,11 @@ absl::StatusOr<std::unique_ptr<PolicyClient>> PolicyClient::Create(
     const PolicyClientOptions& options) {
   if (absl::Status s = options.Validate(); !s.ok()) return s;
   // Reconnect promptly to a server that comes back (gRPC's default backoff grows to 120 s).
+  // GRPC_ARG_MIN_RECONNECT_BACKOFF_MS is not a backoff but the least time one connection attempt
+  // (TCP, TLS handshake, the server's HTTP/2 SETTINGS) may take: at 100 ms a loaded machine or
+  // a slow handshake failed attempts that would have succeeded. It keeps gRPC's 20 s.
   grpc::ChannelArguments args;
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
-  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 2000);
   absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
       MakeChannel(options.server_address, options.tls, args);
