@@ -83,14 +83,18 @@ function(rpl_test name)
     return()
   endif()
   # LABELS: ctest labels of every test case (e.g. `fault`, for `ctest -L fault`).
-  # RUNS: service binaries the test starts as processes (rpl-replay, rpl-learner, rpl-actor):
-  # built first, their paths compiled in as RPL_REPLAY, RPL_LEARNER, RPL_ACTOR.
+  # RUNS: binaries the test starts as processes (rpl, rpl-replay, rpl-learner, rpl-actor): built
+  # first, their paths compiled in as RPL_CLI, RPL_REPLAY, RPL_LEARNER, RPL_ACTOR.
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS;RUNS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main GTest::gmock)
   foreach(binary ${T_RUNS})
-    string(REPLACE "rpl-" "RPL_" macro "${binary}")
-    string(TOUPPER "${macro}" macro)
+    if(binary STREQUAL "rpl")
+      set(macro RPL_CLI)
+    else()
+      string(REPLACE "rpl-" "RPL_" macro "${binary}")
+      string(TOUPPER "${macro}" macro)
+    endif()
     add_dependencies(${name} ${binary})
     target_compile_definitions(${name} PRIVATE ${macro}="$<TARGET_FILE:${binary}>")
   endforeach()

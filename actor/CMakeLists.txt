@@ -25,11 +25,7 @@ target_link_libraries(rpl-actor PRIVATE rpl_actor)
 
 # Config strictness (the library and rpl-actor's exit codes) and RunActor in-process against a
 # replay ingest; the process tests against a PolicyServer are tests/actor_process_test.cc.
-rpl_test(actor_test SOURCES actor_test.cc LIBS rpl_actor rpl_replay_dds)
-if(TARGET actor_test)
-  add_dependencies(actor_test rpl-actor)
-  target_compile_definitions(actor_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+rpl_test(actor_test SOURCES actor_test.cc LIBS rpl_actor rpl_replay_dds RUNS rpl-actor)
 
 rpl_test(safety_envelope_test SOURCES safety_envelope_test.cc LIBS rpl_actor)
 

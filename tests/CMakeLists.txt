@@ -1,10 +1,7 @@
 # Tests that span components live here; unit tests sit beside their code.
+# rpl_learner: the test writes a policy file for serve-policy.
 rpl_test(cli_test SOURCES cli_test.cc LIBS rpl_common rpl_learner rpl_policy_client rpl_policy_store
-  nlohmann_json::nlohmann_json)  # rpl_learner: writes a policy file for serve-policy
-if(TARGET cli_test)
-  add_dependencies(cli_test rpl)
-  target_compile_definitions(cli_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
-endif()
+  nlohmann_json::nlohmann_json RUNS rpl)
 
 # The experience stream over real Cyclone DDS on loopback (writer -> ingest -> table).
 rpl_test(dds_experience_test SOURCES dds_experience_test.cc LIBS rpl_actor_dds rpl_replay_dds)
@@ -15,108 +12,70 @@ rpl_test(train_publish_test SOURCES train_publish_test.cc
 
 # The replay service: ingest + gRPC server + client in-process, and rpl-replay as a process.
 rpl_test(replay_service_test SOURCES replay_service_test.cc
-  LIBS rpl_actor_dds rpl_replay_service rpl_replay_client)
-if(TARGET replay_service_test)
-  add_dependencies(replay_service_test rpl-replay)
-  target_compile_definitions(replay_service_test PRIVATE RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
-endif()
+  LIBS rpl_actor_dds rpl_replay_service rpl_replay_client
+  RUNS rpl-replay)
 
 # rpl-replay's metrics scraped by a real Prometheus server (Debian's prometheus package).
 rpl_test(replay_metrics_test SOURCES replay_metrics_test.cc
-  LIBS rpl_actor_dds rpl_metrics rpl_replay_client nlohmann_json::nlohmann_json)
-if(TARGET replay_metrics_test)
-  add_dependencies(replay_metrics_test rpl-replay)
-  target_compile_definitions(replay_metrics_test PRIVATE RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
-endif()
+  LIBS rpl_actor_dds rpl_metrics rpl_replay_client nlohmann_json::nlohmann_json
+  RUNS rpl-replay)
 
 # rpl-learner against rpl-replay, both as processes (DDS experience in, verified policies out).
 rpl_test(learner_service_test SOURCES learner_service_test.cc
-  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics rpl_policy_store)
-if(TARGET learner_service_test)
-  add_dependencies(learner_service_test rpl-learner rpl-replay)
-  target_compile_definitions(learner_service_test PRIVATE
-    RPL_LEARNER="$<TARGET_FILE:rpl-learner>" RPL_REPLAY="$<TARGET_FILE:rpl-replay>")
-endif()
+  LIBS rpl_actor_dds rpl_policy_client rpl_replay_client rpl_metrics rpl_policy_store
+  RUNS rpl-learner rpl-replay)
 
 # rpl-actor as a process: an in-test PolicyServer and replay ingest, real gRPC and DDS.
 rpl_test(actor_process_test SOURCES actor_process_test.cc
-  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner)
-if(TARGET actor_process_test)
-  add_dependencies(actor_process_test rpl-actor)
-  target_compile_definitions(actor_process_test PRIVATE RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+  LIBS rpl_policy_service rpl_replay_dds rpl_dds_types rpl_metrics rpl_learner
+  RUNS rpl-actor)
 
 # The distributed system as processes: rpl-replay, rpl-learner, two rpl-actor processes of four
 # vehicles, a real Prometheus server (versions, per-vehicle accounting, per-vehicle MPG).
 rpl_test(fleet_integration_test SOURCES fleet_integration_test.cc
-  LIBS rpl_metrics rpl_tls nlohmann_json::nlohmann_json absl::strings)
-if(TARGET fleet_integration_test)
-  add_dependencies(fleet_integration_test rpl-replay rpl-learner rpl-actor)
-  target_compile_definitions(fleet_integration_test PRIVATE
-    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
-    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+  LIBS rpl_metrics rpl_tls nlohmann_json::nlohmann_json absl::strings
+  RUNS rpl-replay rpl-learner rpl-actor)
 
 # rpl fleet up as a user runs it (progress, Ctrl-C stops every process, config errors).
 rpl_test(fleet_up_test SOURCES fleet_up_test.cc
-  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings)
-if(TARGET fleet_up_test)
-  add_dependencies(fleet_up_test rpl rpl-replay rpl-learner rpl-actor)
-  target_compile_definitions(fleet_up_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
-endif()
+  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings
+  RUNS rpl rpl-replay rpl-learner rpl-actor)
 
 # `rpl bench replay`, `rpl bench policy-api` and `rpl bench fleet` at tiny sizes (fields and
 # sanity, not speed).
-rpl_test(bench_cli_test SOURCES bench_cli_test.cc LIBS nlohmann_json::nlohmann_json)
-if(TARGET bench_cli_test)
-  add_dependencies(bench_cli_test rpl rpl-replay rpl-actor)
-  target_compile_definitions(bench_cli_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
-endif()
+rpl_test(bench_cli_test SOURCES bench_cli_test.cc LIBS nlohmann_json::nlohmann_json
+  RUNS rpl rpl-replay rpl-actor)
 
 # dashboards/rpl-fleet.json: every PromQL query of the Grafana dashboard returns series from a
 # real Prometheus scraping a short local fleet (rpl-replay, rpl-learner, two rpl-actor).
 rpl_test(dashboard_test SOURCES dashboard_test.cc
-  LIBS rpl_policy_client rpl_metrics nlohmann_json::nlohmann_json absl::strings)
+  LIBS rpl_policy_client rpl_metrics nlohmann_json::nlohmann_json absl::strings
+  RUNS rpl-replay rpl-learner rpl-actor)
 if(TARGET dashboard_test)
-  add_dependencies(dashboard_test rpl-replay rpl-learner rpl-actor)
   target_compile_definitions(dashboard_test PRIVATE
-    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
-    RPL_ACTOR="$<TARGET_FILE:rpl-actor>"
     RPL_DASHBOARD="${PROJECT_SOURCE_DIR}/dashboards/rpl-fleet.json")
 endif()
 
 # deploy/: the compose file (validated by docker-compose), the Dockerfile, Prometheus, Grafana
 # and the Kubernetes manifests against the built binaries and the configs; `rpl health`.
 rpl_test(deploy_test SOURCES deploy_test.cc
-  LIBS rpl_common yaml-cpp CycloneDDS::ddsc absl::time)
-if(TARGET deploy_test)
-  add_dependencies(deploy_test rpl rpl-replay rpl-learner rpl-actor)
-  target_compile_definitions(deploy_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>"
-    RPL_REPLAY="$<TARGET_FILE:rpl-replay>" RPL_LEARNER="$<TARGET_FILE:rpl-learner>"
-    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+  LIBS rpl_common yaml-cpp CycloneDDS::ddsc absl::time
+  RUNS rpl rpl-replay rpl-learner rpl-actor)
 
 # rpl fleet up's web dashboard in headless Chromium (playwright-core, installed by the test into
 # BUILD/web_test with npm when missing): the figures shown against the actors' /metrics, and a
 # screenshot. Needs /usr/bin/chromium and node (scripts/setup.sh).
 rpl_test(web_dashboard_test SOURCES web_dashboard_test.cc
-  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings)
-if(TARGET web_dashboard_test)
-  add_dependencies(web_dashboard_test rpl rpl-replay rpl-learner rpl-actor)
-  target_compile_definitions(web_dashboard_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>")
-endif()
+  LIBS rpl_metrics nlohmann_json::nlohmann_json absl::strings
+  RUNS rpl rpl-replay rpl-learner rpl-actor)
 
 # Transport security: mutual TLS to the PolicyService and the ReplayService with dev-mode
 # certificates, refusals (plaintext, another CA, another fleet, a vehicle outside the
 # certificate), PEM file errors, and `rpl certs`.
 rpl_test(tls_test SOURCES tls_test.cc
   LIBS rpl_policy_client rpl_policy_service rpl_replay_service rpl_replay_client rpl_metrics
-  rpl_tls absl::strings nlohmann_json::nlohmann_json)
-if(TARGET tls_test)
-  add_dependencies(tls_test rpl rpl-actor)
-  target_compile_definitions(tls_test PRIVATE RPL_CLI="$<TARGET_FILE:rpl>"
-    RPL_ACTOR="$<TARGET_FILE:rpl-actor>")
-endif()
+  rpl_tls absl::strings nlohmann_json::nlohmann_json
+  RUNS rpl rpl-actor)
 
 # Fault injection (label `fault`: `ctest -L fault`). rpl-learner killed with SIGKILL mid-run and
 # restarted on its out_dir and port: versions stay monotonic, vehicles keep driving, recovery.
