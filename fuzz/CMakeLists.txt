@@ -28,6 +28,7 @@ rpl_fuzz_target(engine_map LIBS rpl_fleet_sim)
 rpl_fuzz_target(gearbox LIBS rpl_fleet_sim)
 rpl_fuzz_target(table_checkpoint LIBS rpl_replay)
 rpl_fuzz_target(learner_checkpoint LIBS rpl_learner)
+rpl_fuzz_target(policy_state LIBS rpl_actor)
 
 # `cmake --build B --target rpl_fuzz`: every target above.
 get_property(rpl_fuzz_all GLOBAL PROPERTY RPL_FUZZ_TARGETS)
@@ -35,4 +36,5 @@ add_custom_target(rpl_fuzz DEPENDS ${rpl_fuzz_all})
 
 # rpl_fuzz_seeds OUT_DIR: the binary targets' seed inputs (fuzz/corpus/ is its output).
 add_executable(rpl_fuzz_seeds make_seeds.cc)
-target_link_libraries(rpl_fuzz_seeds PRIVATE rpl_learner rpl_policy rpl_replay rpl_proto rpl_sha256)
+target_link_libraries(rpl_fuzz_seeds PRIVATE rpl_actor rpl_learner rpl_policy rpl_replay rpl_proto
+  rpl_sha256)

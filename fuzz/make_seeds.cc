@@ -3,11 +3,13 @@
 // rerun it when a format changes). The text targets' seeds are copies of data/ and
 // deploy/config/ files.
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
 #include <string>
 
+#include "actor/policy_state.h"
 #include "common/sha256.h"
 #include "learner/mpo_learner.h"
 #include "policy/agent_policy.h"
@@ -72,6 +74,18 @@ int main(int argc, char** argv) {
     // First byte: 0 keeps the advertised digest, 1 replaces it with the true one.
     Write("policy_version", name + "_as_sent", std::string(1, '\0') + m.SerializeAsString());
     Write("policy_version", name + "_digest_fixed", std::string(1, '\1') + m.SerializeAsString());
+    // policy_state: the actor's state file as SavePolicyState writes it (mode 0), and the same
+    // message under a header the target writes itself (mode 1: 8 bytes of version first).
+    const std::string state_dir = out_dir + "/.state_" + name;
+    if (rpl::actor::PrepareStateDir(state_dir).ok() &&
+        rpl::actor::SavePolicyState(state_dir, m).ok()) {
+      Write("policy_state", name + "_saved",
+            std::string(1, '\0') + Read(rpl::actor::PolicyStatePath(state_dir)));
+      fs::remove_all(state_dir);
+    }
+    std::string versioned(8, '\0');
+    std::memcpy(versioned.data(), &version, 8);
+    Write("policy_state", name + "_message", std::string(1, '\1') + versioned + m.SerializeAsString());
   }
   // A learner checkpoint's networks file holds four networks.
   {
