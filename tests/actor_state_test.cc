@@ -35,6 +35,7 @@
 #include "learner/policy_store.h"
 #include "replay/dds_ingest.h"
 #include "replay/table.h"
+#include "tests/actor_process_util.h"
 #include "tests/dds_test_util.h"
 #include "tests/process_util.h"
 
@@ -116,7 +117,7 @@ struct Learner {
   ~Learner() { Stop(); }
 };
 
-class ActorStateTest : public ::testing::Test {
+class ActorStateTest : public ::testing::Test, protected testing_actor::ActorMetricsReader {
  protected:
   static void SetUpTestSuite() {
     config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_actor_state_dds"));
@@ -143,18 +144,10 @@ class ActorStateTest : public ::testing::Test {
     ASSERT_TRUE(key.ok()) << key.status();
     key_ = std::make_shared<const SigningKey>(*std::move(key));
 
-    replay::TableOptions topt;
-    topt.max_size = 100000;
-    topt.spec = {kLength, 6 + 5};
-    table_ = *replay::Table::Create(topt);
-    replay::IngestOptions io;
-    io.domain_id = domain_id_;
-    io.topic = topic_;
-    io.obs_size = 6;
-    io.sequence_length = kLength;
-    auto ingest = replay::ExperienceIngest::Create(io, table_.get());
-    ASSERT_TRUE(ingest.ok()) << ingest.status();
-    ingest_ = *std::move(ingest);
+    auto replay = testing_actor::StartTestReplay(domain_id_, topic_, 6, kLength);
+    ASSERT_TRUE(replay.ok()) << replay.status();
+    table_ = std::move(replay->table);
+    ingest_ = std::move(replay->ingest);
   }
   void TearDown() override {
     if (child_->Running()) {
@@ -244,22 +237,6 @@ class ActorStateTest : public ::testing::Test {
     return static_cast<int64_t>(v);
   }
 
-  std::vector<MetricSample> Scrape() {
-    auto body = HttpGet(metrics_, "/metrics");
-    EXPECT_TRUE(body.ok()) << body.status();
-    return body.ok() ? ParseMetrics(*body) : std::vector<MetricSample>{};
-  }
-  double Metric(const std::string& name, const std::map<std::string, std::string>& labels = {}) {
-    return FindMetric(Scrape(), name, labels).value_or(-1);
-  }
-  double Rejects(const std::string& reason) {
-    return Metric("rpl_actor_policy_rejects_total", {{"reason", reason}});
-  }
-  bool WaitForRejects(const std::string& reason, double n) {
-    const absl::Time deadline = absl::Now() + absl::Seconds(10);
-    while (Rejects(reason) < n && absl::Now() < deadline) absl::SleepFor(absl::Milliseconds(50));
-    return Rejects(reason) >= n;
-  }
   // Whether the actor printed "applied policy version N", already or within 10 s.
   bool WaitForApplied(uint64_t version) {
     for (const std::string& l : child_->lines()) {
@@ -315,7 +292,6 @@ class ActorStateTest : public ::testing::Test {
   fs::path stderr_;
   absl::Time spawned_;
   int64_t first_step_after_ms_ = -1;  // the actor's own count: since RunActor began
-  std::string metrics_;
 };
 std::string* ActorStateTest::config_path_ = nullptr;
 

@@ -34,6 +34,7 @@
 #include "replay/dds_ingest.h"
 #include "replay/table.h"
 #include "rpl/v1/policy.grpc.pb.h"
+#include "tests/actor_process_util.h"
 #include "tests/dds_test_util.h"
 #include "tests/process_util.h"
 
@@ -146,7 +147,7 @@ class ScriptedPolicyService final : public rpl::v1::PolicyService::Service {
   bool stopping_ = false;
 };
 
-class PolicySigningTest : public ::testing::Test {
+class PolicySigningTest : public ::testing::Test, protected testing_actor::ActorMetricsReader {
  protected:
   static void SetUpTestSuite() {
     config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_signing_dds"));
@@ -172,18 +173,10 @@ class PolicySigningTest : public ::testing::Test {
     ASSERT_TRUE(store.ok()) << store.status();
     store_ = *std::move(store);
 
-    replay::TableOptions topt;
-    topt.max_size = 100000;
-    topt.spec = {kLength, 6 + 5};
-    table_ = *replay::Table::Create(topt);
-    replay::IngestOptions io;
-    io.domain_id = domain_id_;
-    io.topic = topic_;
-    io.obs_size = 6;
-    io.sequence_length = kLength;
-    auto ingest = replay::ExperienceIngest::Create(io, table_.get());
-    ASSERT_TRUE(ingest.ok()) << ingest.status();
-    ingest_ = *std::move(ingest);
+    auto replay = testing_actor::StartTestReplay(domain_id_, topic_, 6, kLength);
+    ASSERT_TRUE(replay.ok()) << replay.status();
+    table_ = std::move(replay->table);
+    ingest_ = std::move(replay->ingest);
 
     grpc::ServerBuilder builder;
     builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port_);
@@ -241,23 +234,6 @@ class PolicySigningTest : public ::testing::Test {
     return line.size() > 11 ? line.substr(11) : "";
   }
 
-  std::vector<MetricSample> Scrape() {
-    auto body = HttpGet(metrics_, "/metrics");
-    EXPECT_TRUE(body.ok()) << body.status();
-    return body.ok() ? ParseMetrics(*body) : std::vector<MetricSample>{};
-  }
-  double Metric(const std::string& name, const std::map<std::string, std::string>& labels = {}) {
-    return FindMetric(Scrape(), name, labels).value_or(-1);
-  }
-  double Rejects(const std::string& reason) {
-    return Metric("rpl_actor_policy_rejects_total", {{"reason", reason}});
-  }
-  // Waits until the reason's reject count reaches `n`.
-  bool WaitForRejects(const std::string& reason, double n) {
-    const absl::Time deadline = absl::Now() + absl::Seconds(10);
-    while (Rejects(reason) < n && absl::Now() < deadline) absl::SleepFor(absl::Milliseconds(50));
-    return Rejects(reason) >= n;
-  }
   bool WaitForApplied(uint64_t version) {
     return child_.WaitForExactLine("applied policy version " + std::to_string(version),
                                    absl::Seconds(10));
@@ -289,7 +265,6 @@ class PolicySigningTest : public ::testing::Test {
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
   Child child_;
-  std::string metrics_;
 };
 std::string* PolicySigningTest::config_path_ = nullptr;
 
