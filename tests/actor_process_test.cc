@@ -33,6 +33,7 @@
 #include "replay/dds_ingest.h"
 #include "replay/table.h"
 #include "telemetry_topic.h"
+#include "tests/actor_process_util.h"
 #include "tests/dds_test_util.h"
 #include "tests/process_util.h"
 
@@ -64,40 +65,15 @@ learner::AgentPolicy SmallPolicy(uint64_t seed, policy::AgentKind kind = policy:
   return p;
 }
 
-class ActorProcessTest : public ::testing::Test {
+class ActorProcessTest : public testing_dds::DdsFilesTest {
  protected:
-  static void SetUpTestSuite() {
-    config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_actor_dds"));
-  }
-  static void TearDownTestSuite() {
-    fs::remove(*config_path_);
-    delete config_path_;
-    config_path_ = nullptr;
-  }
-
   void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    domain_id_ = testing_dds::DomainIdForCurrentTest("actor_process.");
-    topic_ = "rpl_actor_test_" + std::to_string(getpid());
-    dir_ = fs::path(::testing::TempDir()) /
-           ("rpl_actor_" + std::to_string(getpid()) + "_" + info->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    SetUpDdsFiles("actor_process");
 
-    replay::TableOptions topt;
-    topt.max_size = 100000;
-    topt.spec = {kLength, 6 + 5};
-    auto table = replay::Table::Create(topt);
-    ASSERT_TRUE(table.ok()) << table.status();
-    table_ = *std::move(table);
-    replay::IngestOptions io;
-    io.domain_id = domain_id_;
-    io.topic = topic_;
-    io.obs_size = 6;
-    io.sequence_length = kLength;
-    auto ingest = replay::ExperienceIngest::Create(io, table_.get());
-    ASSERT_TRUE(ingest.ok()) << ingest.status();
-    ingest_ = *std::move(ingest);
+    auto replay = testing_actor::StartTestReplay(domain_id_, topic_, 6, kLength);
+    ASSERT_TRUE(replay.ok()) << replay.status();
+    table_ = std::move(replay->table);
+    ingest_ = std::move(replay->ingest);
   }
   void TearDown() override {
     if (ingest_) ingest_->Stop();
@@ -171,14 +147,9 @@ class ActorProcessTest : public ::testing::Test {
     return ingest_->counters().steps_accepted >= steps;
   }
 
-  static std::string* config_path_;
-  int domain_id_ = 0;
-  std::string topic_;
-  fs::path dir_;
   std::unique_ptr<replay::Table> table_;
   std::unique_ptr<replay::ExperienceIngest> ingest_;
 };
-std::string* ActorProcessTest::config_path_ = nullptr;
 
 TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAccountsEveryStep) {
   auto store = learner::PolicyStore::Open({});

@@ -1,6 +1,6 @@
 // Helpers shared by the tests that run rpl-actor as a process against an in-test policy
-// service and replay ingest (policy_signing_test, actor_state_test): the replay side that
-// takes the actor's experience over DDS, and reading the actor's /metrics.
+// service and replay ingest (actor_process_test, policy_signing_test, actor_state_test): the
+// replay side that takes the actor's experience over DDS, and reading the actor's /metrics.
 #ifndef RPL_TESTS_ACTOR_PROCESS_UTIL_H_
 #define RPL_TESTS_ACTOR_PROCESS_UTIL_H_
 

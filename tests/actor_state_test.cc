@@ -117,29 +117,10 @@ struct Learner {
   ~Learner() { Stop(); }
 };
 
-class ActorStateTest : public ::testing::Test, protected testing_actor::ActorMetricsReader {
+class ActorStateTest : public testing_dds::DdsFilesTest, protected testing_actor::ActorMetricsReader {
  protected:
-  static void SetUpTestSuite() {
-    config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_actor_state_dds"));
-  }
-  static void TearDownTestSuite() {
-    fs::remove(*config_path_);
-    delete config_path_;
-    config_path_ = nullptr;
-  }
-
   void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    domain_id_ = testing_dds::DomainIdForCurrentTest("actor_state.");
-    topic_ = "rpl_actor_state_test_" + std::to_string(getpid());
-    std::string name = info->name();
-    for (char& c : name) {
-      if (c == '/') c = '_';
-    }
-    dir_ = fs::path(::testing::TempDir()) /
-           ("rpl_actor_state_" + std::to_string(getpid()) + "_" + name);
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    SetUpDdsFiles("actor_state");
     auto key = WriteNewKeyPair((dir_ / "keys").string());
     ASSERT_TRUE(key.ok()) << key.status();
     key_ = std::make_shared<const SigningKey>(*std::move(key));
@@ -279,10 +260,6 @@ class ActorStateTest : public ::testing::Test, protected testing_actor::ActorMet
   }
   std::string Stderr() { return ReadFile(stderr_); }
 
-  static std::string* config_path_;
-  int domain_id_ = 0;
-  std::string topic_;
-  fs::path dir_;
   std::shared_ptr<const SigningKey> key_;
   std::unique_ptr<replay::Table> table_;
   std::unique_ptr<replay::ExperienceIngest> ingest_;
@@ -293,7 +270,6 @@ class ActorStateTest : public ::testing::Test, protected testing_actor::ActorMet
   absl::Time spawned_;
   int64_t first_step_after_ms_ = -1;  // the actor's own count: since RunActor began
 };
-std::string* ActorStateTest::config_path_ = nullptr;
 
 // (a) An actor applies version 3, is killed with SIGKILL and started again on the same state
 // dir against a learner that lost its checkpoint (a fresh store of the same key offering

@@ -51,6 +51,38 @@ inline int DomainIdForCurrentTest(const std::string& salt) {
   return 1 + static_cast<int>(h % 229);  // no lock directory, or all held: the hash alone
 }
 
+// A fixture base for tests over real DDS that write files: for the test suite, a loopback DDS
+// config (UseLoopbackDdsConfig, removed after the suite); for each test, SetUpDdsFiles(kind)
+// takes a domain id of its own (DomainIdForCurrentTest), a topic rpl_KIND_test_PID and an empty
+// directory TempDir()/rpl_KIND_PID_TESTNAME ('/' of parameterized names made '_').
+class DdsFilesTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { config_path_ = new std::string(UseLoopbackDdsConfig("rpl_dds")); }
+  static void TearDownTestSuite() {
+    std::filesystem::remove(*config_path_);
+    delete config_path_;
+    config_path_ = nullptr;
+  }
+
+  void SetUpDdsFiles(const std::string& kind) {
+    domain_id_ = DomainIdForCurrentTest(kind + ".");
+    const std::string pid = std::to_string(getpid());
+    topic_ = "rpl_" + kind + "_test_" + pid;
+    std::string name = ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    for (char& c : name) {
+      if (c == '/') c = '_';
+    }
+    dir_ = std::filesystem::path(::testing::TempDir()) / ("rpl_" + kind + "_" + pid + "_" + name);
+    std::filesystem::remove_all(dir_);
+    std::filesystem::create_directories(dir_);
+  }
+
+  inline static std::string* config_path_ = nullptr;
+  int domain_id_ = 0;
+  std::string topic_;
+  std::filesystem::path dir_;
+};
+
 }  // namespace rpl::testing_dds
 
 #endif  // RPL_TESTS_DDS_TEST_UTIL_H_

@@ -147,25 +147,10 @@ class ScriptedPolicyService final : public rpl::v1::PolicyService::Service {
   bool stopping_ = false;
 };
 
-class PolicySigningTest : public ::testing::Test, protected testing_actor::ActorMetricsReader {
+class PolicySigningTest : public testing_dds::DdsFilesTest, protected testing_actor::ActorMetricsReader {
  protected:
-  static void SetUpTestSuite() {
-    config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_signing_dds"));
-  }
-  static void TearDownTestSuite() {
-    fs::remove(*config_path_);
-    delete config_path_;
-    config_path_ = nullptr;
-  }
-
   void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    domain_id_ = testing_dds::DomainIdForCurrentTest("policy_signing.");
-    topic_ = "rpl_signing_test_" + std::to_string(getpid());
-    dir_ = fs::path(::testing::TempDir()) /
-           ("rpl_signing_" + std::to_string(getpid()) + "_" + info->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    SetUpDdsFiles("policy_signing");
     auto key = WriteNewKeyPair((dir_ / "keys").string());
     ASSERT_TRUE(key.ok()) << key.status();
     key_ = std::make_shared<const SigningKey>(*std::move(key));
@@ -253,10 +238,6 @@ class PolicySigningTest : public ::testing::Test, protected testing_actor::Actor
   }
   std::string Stderr() { return ReadFile(dir_ / "stderr.txt"); }
 
-  static std::string* config_path_;
-  int domain_id_ = 0;
-  std::string topic_;
-  fs::path dir_;
   std::shared_ptr<const SigningKey> key_;
   std::unique_ptr<learner::PolicyStore> store_;
   std::unique_ptr<replay::Table> table_;
@@ -266,7 +247,6 @@ class PolicySigningTest : public ::testing::Test, protected testing_actor::Actor
   int port_ = 0;
   Child child_;
 };
-std::string* PolicySigningTest::config_path_ = nullptr;
 
 TEST_F(PolicySigningTest, RejectsEachBadVersionByReasonAndKeepsTheLastGoodOne) {
   metrics_ = StartActor("");

@@ -75,25 +75,10 @@ std::vector<float> ExpectedRow(const ExperienceStepRecord& s) {
 
 std::string VehicleId(int v) { return "truck-" + std::to_string(v); }
 
-class ReplayServiceTest : public ::testing::Test {
+class ReplayServiceTest : public testing_dds::DdsFilesTest {
  protected:
-  static void SetUpTestSuite() {
-    config_path_ = new std::string(testing_dds::UseLoopbackDdsConfig("rpl_replay_dds"));
-  }
-  static void TearDownTestSuite() {
-    fs::remove(*config_path_);
-    delete config_path_;
-    config_path_ = nullptr;
-  }
-
   void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    domain_id_ = testing_dds::DomainIdForCurrentTest("replay_service.");
-    topic_ = "rpl_replay_test_" + std::to_string(getpid());
-    dir_ = fs::path(::testing::TempDir()) /
-           ("rpl_replay_" + std::to_string(getpid()) + "_" + info->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    SetUpDdsFiles("replay_service");
   }
   void TearDown() override { fs::remove_all(dir_); }
 
@@ -142,14 +127,9 @@ class ReplayServiceTest : public ::testing::Test {
     }
   }
 
-  static std::string* config_path_;
-  int domain_id_ = 0;
-  std::string topic_;
-  fs::path dir_;
   std::map<std::string, std::vector<std::vector<float>>> rows_;
   int64_t chunks_written_ = 0;
 };
-std::string* ReplayServiceTest::config_path_ = nullptr;
 
 TEST_F(ReplayServiceTest, InProcessIngestServerAndClient) {
   replay::TableOptions topt;
