@@ -46,24 +46,9 @@ using ::testing::HasSubstr;
 constexpr int kVehicles = 4;
 constexpr int kLength = 8;
 
+using testing_actor::ReadFile;
+using testing_actor::SmallPolicy;
 using testing_process::Child;
-
-std::string ReadFile(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-// A residual policy with hidden layers [16, 16] (or an RL one: the other agent kind).
-learner::AgentPolicy SmallPolicy(uint64_t seed, policy::AgentKind kind = policy::AgentKind::kRpl) {
-  learner::AgentPolicy p;
-  p.kind = kind;
-  p.actor = *policy::Mlp::Create({policy::ObservationSize(kind), 16, 16, policy::kHeadSize},
-                                 {.seed = seed});
-  p.residual_active = true;
-  return p;
-}
 
 class ActorProcessTest : public testing_dds::DdsFilesTest {
  protected:
@@ -84,15 +69,7 @@ class ActorProcessTest : public testing_dds::DdsFilesTest {
   // braking, 2 s standing.
   std::string WriteRoute(int cruise_s) {
     const fs::path p = dir_ / "short_route.csv";
-    std::ofstream out(p);
-    out << "time_s,speed_mps\n";
-    int t = 0;
-    auto add = [&](double v) { out << t++ << "," << v << "\n"; };
-    for (int i = 0; i < 2; ++i) add(0);
-    for (int i = 1; i <= 10; ++i) add(i);
-    for (int i = 0; i < cruise_s; ++i) add(10);
-    for (int i = 9; i >= 0; --i) add(i);
-    for (int i = 0; i < 2; ++i) add(0);
+    testing_actor::WriteShortRoute(p, cruise_s, 2);
     return p.string();
   }
 

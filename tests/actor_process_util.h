@@ -1,11 +1,16 @@
 // Helpers shared by the tests that run rpl-actor as a process against an in-test policy
 // service and replay ingest (actor_process_test, policy_signing_test, actor_state_test): the
-// replay side that takes the actor's experience over DDS, and reading the actor's /metrics.
+// policies and the route they drive, the replay side that takes the actor's experience over
+// DDS, and reading the actor's /metrics and files.
 #ifndef RPL_TESTS_ACTOR_PROCESS_UTIL_H_
 #define RPL_TESTS_ACTOR_PROCESS_UTIL_H_
 
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
 #include <map>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <utility>
 #include <vector>
@@ -15,10 +20,45 @@
 #include "absl/time/time.h"
 #include "common/metrics.h"
 #include "gtest/gtest.h"
+#include "policy/agent_policy.h"
+#include "policy/mlp.h"
 #include "replay/dds_ingest.h"
 #include "replay/table.h"
 
 namespace rpl::testing_actor {
+
+// The whole file, "" when it cannot be read.
+inline std::string ReadFile(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// A policy with hidden layers [16, 16] (residual by default, or an RL one), residual active.
+inline policy::AgentPolicy SmallPolicy(uint64_t seed,
+                                       policy::AgentKind kind = policy::AgentKind::kRpl) {
+  policy::AgentPolicy p;
+  p.kind = kind;
+  p.actor = *policy::Mlp::Create({policy::ObservationSize(kind), 16, 16, policy::kHeadSize},
+                                 {.seed = seed});
+  p.residual_active = true;
+  return p;
+}
+
+// A short route at `path`: 2 s standing, 10 s accelerating to 10 m/s, `cruise_s` at 10 m/s,
+// 10 s braking to a stop, `end_standing_s` standing.
+inline void WriteShortRoute(const std::filesystem::path& path, int cruise_s, int end_standing_s) {
+  std::ofstream out(path);
+  out << "time_s,speed_mps\n";
+  int t = 0;
+  auto add = [&](int v) { out << t++ << "," << v << "\n"; };
+  for (int i = 0; i < 2; ++i) add(0);
+  for (int i = 1; i <= 10; ++i) add(i);
+  for (int i = 0; i < cruise_s; ++i) add(10);
+  for (int i = 9; i >= 0; --i) add(i);
+  for (int i = 0; i < end_standing_s; ++i) add(0);
+}
 
 // A replay table (room for 100,000 sequences of `sequence_length` steps of obs_size + 5
 // floats) and a DDS ingest into it on (domain_id, topic).

@@ -44,25 +44,12 @@ namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
+using testing_actor::ReadFile;
+using testing_actor::SmallPolicy;
 using testing_process::Child;
 
 constexpr int kVehicles = 2;
 constexpr int kLength = 8;
-
-std::string ReadFile(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-policy::AgentPolicy SmallPolicy(uint64_t seed) {
-  policy::AgentPolicy p;
-  p.kind = policy::AgentKind::kRpl;
-  p.actor = *policy::Mlp::Create({6, 16, 16, policy::kHeadSize}, {.seed = seed});
-  p.residual_active = true;
-  return p;
-}
 
 // A second reader of the experience topic (beside the in-test replay ingest): the
 // policy_version of every chunk it takes, by vehicle.
@@ -173,13 +160,7 @@ class ActorStateTest : public testing_dds::DdsFilesTest, protected testing_actor
   bool StartActor(const std::string& state_dir) {
     const fs::path route = dir_ / "route.csv";
     if (!fs::exists(route)) {
-      std::ofstream out(route);
-      out << "time_s,speed_mps\n";
-      int t = 0;
-      for (int i = 0; i < 2; ++i) out << t++ << ",0\n";
-      for (int i = 1; i <= 10; ++i) out << t++ << "," << i << "\n";
-      for (int i = 0; i < 40; ++i) out << t++ << ",10\n";
-      for (int i = 9; i >= 0; --i) out << t++ << "," << i << "\n";
+      testing_actor::WriteShortRoute(route, 40, 0);
     }
     const fs::path config = dir_ / "actor.yaml";
     std::ofstream(config) << "actor_id: st0\nvehicles: " << kVehicles << "\nagent: rpl\n"

@@ -43,25 +43,12 @@ namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
+using testing_actor::ReadFile;
+using testing_actor::SmallPolicy;
 using testing_process::Child;
 
 constexpr int kVehicles = 2;
 constexpr int kLength = 8;
-
-std::string ReadFile(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-learner::AgentPolicy SmallPolicy(uint64_t seed) {
-  learner::AgentPolicy p;
-  p.kind = policy::AgentKind::kRpl;
-  p.actor = *policy::Mlp::Create({6, 16, 16, policy::kHeadSize}, {.seed = seed});
-  p.residual_active = true;
-  return p;
-}
 
 // The manifest of a message, as the vehicle rebuilds it.
 PolicyManifest ManifestOf(const rpl::v1::PolicyVersion& m) {
@@ -193,15 +180,7 @@ class PolicySigningTest : public testing_dds::DdsFilesTest, protected testing_ac
   // Starts rpl-actor (2 vehicles, 50 x real time); returns its metrics address.
   std::string StartActor(const std::string& extra) {
     const fs::path route = dir_ / "route.csv";
-    {
-      std::ofstream out(route);
-      out << "time_s,speed_mps\n";
-      int t = 0;
-      for (int i = 0; i < 2; ++i) out << t++ << ",0\n";
-      for (int i = 1; i <= 10; ++i) out << t++ << "," << i << "\n";
-      for (int i = 0; i < 40; ++i) out << t++ << ",10\n";
-      for (int i = 9; i >= 0; --i) out << t++ << "," << i << "\n";
-    }
+    testing_actor::WriteShortRoute(route, 40, 0);
     const fs::path config = dir_ / "actor.yaml";
     std::ofstream(config) << "actor_id: s0\nvehicles: " << kVehicles << "\nagent: rpl\n"
                           << "policy_address: 127.0.0.1:" << port_ << "\n"
