@@ -239,20 +239,16 @@ int RunEval(const std::string& config_path, const std::string& policy,
   auto config = LoadConfig(config_path);
   if (!config.ok()) return Fail(config.status());
   absl::StatusOr<fleet_sim::EvalResult> r;
-  if (policy == "baseline" || policy == "shift-schedule" || policy == "gear-oracle") {
-    options.policy = policy == "baseline"         ? fleet_sim::BuiltinPolicy::kBaseline
-                     : policy == "shift-schedule" ? fleet_sim::BuiltinPolicy::kShiftSchedule
-                                                  : fleet_sim::BuiltinPolicy::kGearOracle;
+  if (fleet_sim::ParseBuiltinPolicy(policy, &options.policy)) {
     r = fleet_sim::RunEvaluation(*config, options);
   } else {
     // A policy file, or a training output directory holding policy.rplw.
     std::string path = policy;
     if (std::filesystem::is_directory(path)) path += "/policy.rplw";
     if (!std::filesystem::exists(path)) {
-      return Fail(absl::InvalidArgumentError(
-          "--policy " + policy +
-          ": not 'baseline', 'shift-schedule', 'gear-oracle', a policy file or a training "
-            "directory"));
+      return Fail(absl::InvalidArgumentError("--policy " + policy + ": not a built-in policy (" +
+                                             fleet_sim::BuiltinPolicyNames() +
+                                             "), a policy file or a training directory"));
     }
     auto agent = learner::LoadAgentPolicy(path);
     if (!agent.ok()) return Fail(agent.status());
@@ -272,8 +268,18 @@ int RunEval(const std::string& config_path, const std::string& policy,
               {"fuel_kg_mean", r->fuel_kg_mean},
               {"collisions", r->collisions},
               {"min_gap_m", r->min_gap_m},
+              {"mean_reward", r->mean_reward},
+              {"corridor_violation_s", r->corridor_violation_s},
+              {"max_headway_s", r->max_headway_s},
+              {"interruption_s_mean", r->interruption_s},
+              {"arbitrations_mean", r->arbitrations},
               {"noise", options.noise},
               {"seed", options.seed}};
+    json terms = json::object();
+    for (int q = 0; q < fleet_sim::kNumAllTerms; ++q) {
+      terms[fleet_sim::AnyRewardTermName(q)] = r->term_means[q];
+    }
+    j["reward_term_means"] = terms;
     std::cout << j.dump() << "\n";
   } else {
     std::printf("cycle %s, policy %s, %d run(s)%s\n", r->cycle.c_str(), r->policy.c_str(), r->runs,
@@ -286,6 +292,11 @@ int RunEval(const std::string& config_path, const std::string& policy,
                 r->cycle_distance_km);
     std::printf("  fuel           %.3f kg\n", r->fuel_kg_mean);
     std::printf("  collisions     %d (smallest gap %.2f m)\n", r->collisions, r->min_gap_m);
+    std::printf("  corridor       %.1f s outside per run (largest headway %.1f s)\n",
+                r->corridor_violation_s, r->max_headway_s);
+    std::printf("  interruption   %.1f s per run, %.1f arbitrations per run\n", r->interruption_s,
+                r->arbitrations);
+    std::printf("  mean reward    %.5f\n", r->mean_reward);
   }
   return 0;
 }
@@ -727,8 +738,10 @@ int main(int argc, char** argv) {
   std::string eval_config, policy = "baseline";
   fleet_sim::EvalOptions eval_options;
   eval->add_option("--config", eval_config, "Simulator config (YAML)");
-  eval->add_option("--policy", policy,
-                   "baseline | shift-schedule | gear-oracle | a policy file | a training directory")
+  eval->add_option(
+          "--policy", policy,
+          "a built-in policy (baseline, shift-schedule, gear-oracle, glide, gap-coast, calm-shift, "
+          "lag, glide-wide, over-shift, no-brake) | a policy file | a training directory")
       ->capture_default_str();
   eval->add_option("--cycle", eval_options.cycle, "Cycle name, CSV path, or NAME+NAME")
       ->capture_default_str();

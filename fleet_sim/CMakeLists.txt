@@ -21,4 +21,6 @@ rpl_test(fleet_sim_test
     gear_oracle_test.cc
     gearbox_test.cc
     physics_test.cc
+    amt_test.cc
+    headroom_test.cc
   LIBS rpl_fleet_sim)

@@ -1,6 +1,7 @@
 #include "fleet_sim/config.h"
 
 #include <cmath>
+#include <initializer_list>
 
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
@@ -26,6 +27,17 @@ class Checker {
       Fail(field, v.empty() ? 0.0 : v[0],
            absl::StrCat("must be a list [min, max] with ", lo, " <= min <= max <= ", hi));
     }
+  }
+  void OneOf(const char* field, const std::string& v, std::initializer_list<const char*> names) {
+    for (const char* n : names) {
+      if (v == n) return;
+    }
+    std::string list;
+    for (const char* n : names) absl::StrAppend(&list, list.empty() ? "" : ", ", n);
+    FailText(field, absl::StrCat("'", v, "' must be one of ", list));
+  }
+  void FailText(const char* field, const std::string& what) {
+    if (error_.empty()) error_ = absl::StrCat(field, " ", what);
   }
   void Fail(const char* field, double v, const std::string& what) {
     if (error_.empty()) error_ = absl::StrCat(field, " (", v, ") ", what);
@@ -77,6 +89,58 @@ absl::Status SimConfig::Validate() const {
   c.NonNegative("lead.noise_amplitude_mps", lead.noise_amplitude_mps);
   c.Positive("lead.noise_window_s", lead.noise_window_s);
   c.NonNegative("source_policy.shift_cost_g_per_s", source_policy.shift_cost_g_per_s);
+  c.OneOf("observation", observation, {"paper", "eco_assist"});
+  c.OneOf("transmission.shift_model", transmission.shift_model, {"amt", "ideal"});
+  c.Range("transmission.traction_interruption_s", transmission.traction_interruption_s, 0.0, 2.0);
+  c.Range("transmission.min_time_between_shifts_s", transmission.min_time_between_shifts_s, 0.0,
+          30.0);
+  c.Range("transmission.downshift_after_upshift_s", transmission.downshift_after_upshift_s, 0.0,
+          60.0);
+  c.Range("transmission.upshift_after_downshift_s", transmission.upshift_after_downshift_s, 0.0,
+          60.0);
+  c.Range("engine.torque_buildup_slow_s", engine.torque_buildup_slow_s, 0.0, 5.0);
+  c.Range("engine.torque_buildup_fast_s", engine.torque_buildup_fast_s, 0.0, 5.0);
+  c.Positive("engine.torque_buildup_slow_rpm", engine.torque_buildup_slow_rpm);
+  if (!(engine.torque_buildup_fast_rpm > engine.torque_buildup_slow_rpm)) {
+    c.Fail("engine.torque_buildup_fast_rpm", engine.torque_buildup_fast_rpm,
+           "must be > engine.torque_buildup_slow_rpm");
+  }
+  c.OneOf("source_policy.gear", source_policy.gear, {"fuel_optimal", "tcu"});
+  c.OneOf("source_policy.model", source_policy.model, {"nominal", "true"});
+  c.Range("source_policy.observer_time_constant_s", source_policy.observer_time_constant_s, 0.0,
+          60.0);
+  c.Positive("source_policy.tcu_upshift_rpm_low", source_policy.tcu_upshift_rpm_low);
+  if (!(source_policy.tcu_upshift_rpm_high >= source_policy.tcu_upshift_rpm_low)) {
+    c.Fail("source_policy.tcu_upshift_rpm_high", source_policy.tcu_upshift_rpm_high,
+           "must be >= source_policy.tcu_upshift_rpm_low");
+  }
+  if (!(source_policy.tcu_downshift_rpm_high >= source_policy.tcu_downshift_rpm_low)) {
+    c.Fail("source_policy.tcu_downshift_rpm_high", source_policy.tcu_downshift_rpm_high,
+           "must be >= source_policy.tcu_downshift_rpm_low");
+  }
+  if (!(source_policy.tcu_downshift_rpm_low < source_policy.tcu_upshift_rpm_low)) {
+    c.Fail("source_policy.tcu_downshift_rpm_low", source_policy.tcu_downshift_rpm_low,
+           "must be < source_policy.tcu_upshift_rpm_low");
+  }
+  c.Range("source_policy.tcu_upshift_reserve", source_policy.tcu_upshift_reserve, 0.0, 0.9);
+  c.Range("safety.brake_threshold_mps2", safety.brake_threshold_mps2, -10.0, 0.0);
+  c.NonNegative("safety.ttc_limit_s", safety.ttc_limit_s);
+  c.NonNegative("safety.min_headway_s", safety.min_headway_s);
+  if (!(safety.max_headway_s > safety.min_headway_s)) {
+    c.Fail("safety.max_headway_s", safety.max_headway_s, "must be > safety.min_headway_s");
+  }
+  c.NonNegative("safety.gap_floor_m", safety.gap_floor_m);
+  if (!(safety.gap_cap_m > safety.gap_floor_m)) {
+    c.Fail("safety.gap_cap_m", safety.gap_cap_m, "must be > safety.gap_floor_m");
+  }
+  c.OneOf("reward.tracking", reward.tracking, {"linear", "hinge"});
+  c.NonNegative("reward.accel_deadband_mps2", reward.accel_deadband_mps2);
+  c.NonNegative("reward.w_accel_outside", reward.w_accel_outside);
+  c.NonNegative("reward.w_corridor", reward.w_corridor);
+  c.NonNegative("reward.w_collision", reward.w_collision);
+  for (const std::string& g : fleet.grade_profiles) {
+    if (g.empty()) c.FailText("fleet.grade_profiles", "an empty name");
+  }
   c.NonNegative("reward.w_accel", reward.w_accel);
   c.NonNegative("reward.w_torque", reward.w_torque);
   c.NonNegative("reward.w_fuel", reward.w_fuel);
@@ -89,10 +153,35 @@ absl::Status SimConfig::Validate() const {
   return c.status();
 }
 
+SimConfig PaperSimConfig() {
+  SimConfig c;
+  c.observation = "paper";
+  c.engine.torque_buildup_slow_s = 0.0;
+  c.engine.torque_buildup_fast_s = 0.0;
+  c.transmission.shift_model = "ideal";
+  c.source_policy.gear = "fuel_optimal";
+  c.source_policy.model = "true";
+  c.safety.arbitration = false;
+  c.reward.tracking = "linear";
+  c.reward.w_accel = 4.0;
+  c.reward.w_torque = 0.05;
+  c.reward.w_fuel = 0.5;
+  c.reward.w_gear = 0.03;
+  c.reward.w_power_reserve = 0.005;
+  c.reward.w_corridor = 0.0;
+  c.reward.w_collision = 0.0;
+  c.fleet.mass_kg.clear();
+  c.fleet.rolling_resistance.clear();
+  c.fleet.drag_coefficient.clear();
+  c.fleet.grade_profiles.clear();
+  return c;
+}
+
 void ReadSimConfig(YamlSection s, SimConfig* c) {
   s.Read("dt_s", &c->dt_s);
   s.Read("grade_profile", &c->grade_profile);
   s.Read("max_tail_s", &c->max_tail_s);
+  s.Read("observation", &c->observation);
 
   YamlSection v = s.Section("vehicle");
   v.Read("mass_kg", &c->vehicle.mass_kg);
@@ -119,11 +208,20 @@ void ReadSimConfig(YamlSection s, SimConfig* c) {
   e.Read("fmep_c1_kpa_per_mps", &c->engine.fmep_c1_kpa_per_mps);
   e.Read("fmep_c2_kpa_per_mps2", &c->engine.fmep_c2_kpa_per_mps2);
   e.Read("fuel_density_g_per_l", &c->engine.fuel_density_g_per_l);
+  e.Read("torque_buildup_slow_s", &c->engine.torque_buildup_slow_s);
+  e.Read("torque_buildup_fast_s", &c->engine.torque_buildup_fast_s);
+  e.Read("torque_buildup_slow_rpm", &c->engine.torque_buildup_slow_rpm);
+  e.Read("torque_buildup_fast_rpm", &c->engine.torque_buildup_fast_rpm);
 
   YamlSection t = s.Section("transmission");
   t.Read("gearbox", &c->transmission.gearbox);
   t.Read("final_drive_ratio", &c->transmission.final_drive_ratio);
   t.Read("driveline_efficiency", &c->transmission.driveline_efficiency);
+  t.Read("shift_model", &c->transmission.shift_model);
+  t.Read("traction_interruption_s", &c->transmission.traction_interruption_s);
+  t.Read("min_time_between_shifts_s", &c->transmission.min_time_between_shifts_s);
+  t.Read("downshift_after_upshift_s", &c->transmission.downshift_after_upshift_s);
+  t.Read("upshift_after_downshift_s", &c->transmission.upshift_after_downshift_s);
 
   YamlSection d = s.Section("driver");
   d.Read("time_headway_s", &c->driver.time_headway_s);
@@ -138,9 +236,31 @@ void ReadSimConfig(YamlSection s, SimConfig* c) {
   l.Read("noise_window_s", &c->lead.noise_window_s);
 
   YamlSection p = s.Section("source_policy");
+  p.Read("gear", &c->source_policy.gear);
+  p.Read("model", &c->source_policy.model);
+  p.Read("observer_time_constant_s", &c->source_policy.observer_time_constant_s);
   p.Read("shift_cost_g_per_s", &c->source_policy.shift_cost_g_per_s);
+  p.Read("tcu_upshift_rpm_low", &c->source_policy.tcu_upshift_rpm_low);
+  p.Read("tcu_upshift_rpm_high", &c->source_policy.tcu_upshift_rpm_high);
+  p.Read("tcu_downshift_rpm_low", &c->source_policy.tcu_downshift_rpm_low);
+  p.Read("tcu_downshift_rpm_high", &c->source_policy.tcu_downshift_rpm_high);
+  p.Read("tcu_upshift_reserve", &c->source_policy.tcu_upshift_reserve);
+
+  YamlSection sf = s.Section("safety");
+  sf.Read("arbitration", &c->safety.arbitration);
+  sf.Read("brake_threshold_mps2", &c->safety.brake_threshold_mps2);
+  sf.Read("ttc_limit_s", &c->safety.ttc_limit_s);
+  sf.Read("min_headway_s", &c->safety.min_headway_s);
+  sf.Read("max_headway_s", &c->safety.max_headway_s);
+  sf.Read("gap_floor_m", &c->safety.gap_floor_m);
+  sf.Read("gap_cap_m", &c->safety.gap_cap_m);
 
   YamlSection r = s.Section("reward");
+  r.Read("tracking", &c->reward.tracking);
+  r.Read("accel_deadband_mps2", &c->reward.accel_deadband_mps2);
+  r.Read("w_accel_outside", &c->reward.w_accel_outside);
+  r.Read("w_corridor", &c->reward.w_corridor);
+  r.Read("w_collision", &c->reward.w_collision);
   r.Read("w_accel", &c->reward.w_accel);
   r.Read("w_torque", &c->reward.w_torque);
   r.Read("w_fuel", &c->reward.w_fuel);
@@ -152,6 +272,7 @@ void ReadSimConfig(YamlSection s, SimConfig* c) {
   f.Read("mass_kg", &c->fleet.mass_kg);
   f.Read("rolling_resistance", &c->fleet.rolling_resistance);
   f.Read("drag_coefficient", &c->fleet.drag_coefficient);
+  f.Read("grade_profiles", &c->fleet.grade_profiles);
 }
 
 absl::StatusOr<SimConfig> LoadSimConfig(const std::string& path) {

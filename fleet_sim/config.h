@@ -50,6 +50,13 @@ struct EngineConfig {
   double fmep_c2_kpa_per_mps2 = 0.4;
   // Fuel density of the map's source (ADVISOR FC_CI205cat3126_emis.m).
   double fuel_density_g_per_l = 839.0;
+  // Torque build-up (turbocharger lag), a first-order lag of the full-load torque behind the
+  // torque the engine gave one step before: time constant slow_s at or below slow_rpm falling
+  // linearly to fast_s at or above fast_rpm (VECTO's generic engine data). 0 s: no lag.
+  double torque_buildup_slow_s = 0.6;
+  double torque_buildup_fast_s = 0.25;
+  double torque_buildup_slow_rpm = 1600.0;
+  double torque_buildup_fast_rpm = 2000.0;
 };
 
 struct TransmissionConfig {
@@ -58,6 +65,15 @@ struct TransmissionConfig {
   // Final-drive ratio; 0 means "take it from transmission/final_drive.csv for this gearbox".
   double final_drive_ratio = 0.0;
   double driveline_efficiency = 0.90;
+  // Shift dynamics: "amt" (an automated manual transmission: traction interruption while the
+  // clutch is open, TCU timers) or "ideal" (the paper's instantaneous shifts).
+  std::string shift_model = "amt";
+  // Clutch open, no engine torque at the wheels (VECTO's AMT default, 1 s).
+  double traction_interruption_s = 1.0;
+  // TCU timers, from the start of one shift to the start of the next (VECTO's defaults).
+  double min_time_between_shifts_s = 2.0;
+  double downshift_after_upshift_s = 6.0;
+  double upshift_after_downshift_s = 6.0;
 };
 
 struct DriverConfig {
@@ -80,16 +96,59 @@ struct LeadConfig {
 };
 
 struct SourcePolicyConfig {
+  // Gear choice: "fuel_optimal" (the paper's J = fuel rate + q_c*|u_g| over {-1, 0, +1}) or
+  // "tcu" (a load-dependent shift schedule calibrated on the nominal truck).
+  std::string gear = "fuel_optimal";
+  // Torque: "nominal" inverts eq. (6) with the nominal truck on a flat road and closes the loop
+  // on the measured acceleration (a disturbance observer); "true" is the paper's ideal
+  // inversion with the truck's own parameters and the grade.
+  std::string model = "nominal";
+  // Time constant of the disturbance observer's low-pass filter (model: nominal).
+  double observer_time_constant_s = 0.6;
   // q_c of J = fuel rate + q_c*|u_g|, in g/s per gear change.
   double shift_cost_g_per_s = 0.2;
+  // The tcu schedule: shift engine speeds at zero and at full pedal (linear between), and the
+  // torque reserve an upshift must leave in the new gear.
+  double tcu_upshift_rpm_low = 1150.0;
+  double tcu_upshift_rpm_high = 1900.0;
+  double tcu_downshift_rpm_low = 850.0;
+  double tcu_downshift_rpm_high = 1300.0;
+  double tcu_upshift_reserve = 0.1;
+};
+
+// The plant's arbitration between the driver and any policy, and the headway corridor a
+// policy must keep the truck in (counted, and priced in the reward).
+struct SafetyConfig {
+  // When the driver brakes harder than this, or time-to-collision falls below ttc_limit_s, the
+  // source's torque is an upper bound on the request: a policy may add braking, never remove it.
+  bool arbitration = true;
+  double brake_threshold_mps2 = -1.0;
+  double ttc_limit_s = 4.0;
+  // Headway corridor: gap >= max(gap_floor_m, min_headway_s * v) and
+  // gap <= max(gap_cap_m, max_headway_s * v).
+  double min_headway_s = 1.0;
+  double max_headway_s = 6.0;
+  double gap_floor_m = 1.0;
+  double gap_cap_m = 40.0;
 };
 
 struct RewardConfig {
-  // Weights of eq. (2). Each term is normalised to [0, 1] before weighting.
-  // Chosen so that what the reward prefers is what saves fuel in this model (fleet_sim/README.md).
-  double w_accel = 4.0;
+  // Tracking term: "linear" is eq. (2)'s w_accel*|e|/dA_max; "hinge" adds
+  // w_accel_outside*((|e| - accel_deadband_mps2)/dA_max)^2 above the dead band: cheap inside
+  // the tracking budget, steep outside it. The defaults rank the headroom probes as
+  // fleet_sim/README.md, "The reward's operating point", describes (RewardOrderTest).
+  std::string tracking = "hinge";
+  double accel_deadband_mps2 = 0.2;
+  double w_accel_outside = 0.6;
+  // Per step outside the headway corridor, and once for a collision (which ends the run).
+  double w_corridor = 1.0;
+  double w_collision = 100.0;
+  // Weights of eq. (2). Each term is normalised to [0, 1] before weighting. The paper's
+  // setting (PaperSimConfig, deploy/config/sim_paper.yaml) keeps this project's first choice,
+  // 4 / 0.05 / 0.5 / 0.03 / 0.005 with linear tracking.
+  double w_accel = 0.05;
   double w_torque = 0.05;
-  double w_fuel = 0.5;
+  double w_fuel = 1.0;
   double w_gear = 0.03;
   double w_power_reserve = 0.005;
   // Delta A_max of eq. (2).
@@ -99,15 +158,25 @@ struct RewardConfig {
 // Ranges for the per-vehicle parameters of a batched fleet; each vehicle draws uniformly
 // within [min, max]. Equal bounds (the default) keep the Table 1 value.
 struct FleetVariationConfig {
-  std::vector<double> mass_kg;             // [min, max]; empty = vehicle.mass_kg
-  std::vector<double> rolling_resistance;  // [min, max]; empty = vehicle.rolling_resistance
-  std::vector<double> drag_coefficient;    // [min, max]; empty = vehicle.drag_coefficient
+  // The defaults are a fleet the source does not know: 7-15 t total mass (an empty to a
+  // loaded medium-duty truck), C_r and C_d within +-15 % of Table 1.
+  std::vector<double> mass_kg = {7000.0, 15000.0};  // [min, max]; empty = vehicle.mass_kg
+  std::vector<double> rolling_resistance = {0.01275, 0.01725};  // empty = vehicle's
+  std::vector<double> drag_coefficient = {0.68, 0.92};          // empty = vehicle's
+  // Route grade profiles (unless grade_profile is set); vehicle i drives profile
+  // (i / number of cycles) % size. A bare name is data/road/NAME.csv (rolling, hilly), "flat"
+  // needs no file; anything else is a path. Empty: a flat road.
+  std::vector<std::string> grade_profiles = {"flat", "rolling", "hilly"};
 };
 
 struct SimConfig {
   double dt_s = 0.2;  // Table 1.
-  // Optional road grade profile (columns position_m,grade_pct); empty = flat road.
+  // A road grade profile (columns position_m,grade_pct) every vehicle drives; when empty, the
+  // vehicles drive fleet.grade_profiles.
   std::string grade_profile;
+  // The agents' state: "paper" is s = [V_e, A_e, A_des, n_g]; "eco_assist" adds the radar's
+  // gap, closing speed and time headway.
+  std::string observation = "eco_assist";
   // Seconds a run may go on after the lead's trace ends, for the truck to come to rest.
   double max_tail_s = 120.0;
   VehicleConfig vehicle;
@@ -116,12 +185,18 @@ struct SimConfig {
   DriverConfig driver;
   LeadConfig lead;
   SourcePolicyConfig source_policy;
+  SafetyConfig safety;
   RewardConfig reward;
   FleetVariationConfig fleet;
 
   // OK, or InvalidArgument naming the first field out of range and its value.
   absl::Status Validate() const;
 };
+
+// The paper's setting, as deploy/config/sim_paper.yaml writes it: ideal shifts, no torque lag,
+// the ideal inversion, the paper's observation, one Table 1 truck on a flat road, eq. (2)'s
+// linear reward, no arbitration.
+SimConfig PaperSimConfig();
 
 // Reads the SimConfig fields found under `section` (other fields keep their defaults).
 void ReadSimConfig(YamlSection section, SimConfig* config);

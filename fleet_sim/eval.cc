@@ -21,6 +21,16 @@ void MeanStd(const std::vector<double>& x, double* mean, double* std) {
   *std = x.size() > 1 ? std::sqrt(ss / (x.size() - 1)) : 0.0;
 }
 
+namespace {
+
+constexpr BuiltinPolicy kAllBuiltins[] = {BuiltinPolicy::kBaseline,   BuiltinPolicy::kShiftSchedule,
+                                          BuiltinPolicy::kGearOracle, BuiltinPolicy::kGlide,
+                                          BuiltinPolicy::kGapCoast,   BuiltinPolicy::kCalmShift,
+                                          BuiltinPolicy::kLag,        BuiltinPolicy::kGlideWide,
+                                          BuiltinPolicy::kOverShift,  BuiltinPolicy::kNoBrake};
+
+}  // namespace
+
 const char* BuiltinPolicyName(BuiltinPolicy policy) {
   switch (policy) {
     case BuiltinPolicy::kBaseline:
@@ -29,9 +39,101 @@ const char* BuiltinPolicyName(BuiltinPolicy policy) {
       return "shift-schedule";
     case BuiltinPolicy::kGearOracle:
       return "gear-oracle";
+    case BuiltinPolicy::kGlide:
+      return "glide";
+    case BuiltinPolicy::kGapCoast:
+      return "gap-coast";
+    case BuiltinPolicy::kCalmShift:
+      return "calm-shift";
+    case BuiltinPolicy::kLag:
+      return "lag";
+    case BuiltinPolicy::kGlideWide:
+      return "glide-wide";
+    case BuiltinPolicy::kOverShift:
+      return "over-shift";
+    case BuiltinPolicy::kNoBrake:
+      return "no-brake";
   }
   return "?";
 }
+
+bool ParseBuiltinPolicy(const std::string& name, BuiltinPolicy* policy) {
+  for (BuiltinPolicy p : kAllBuiltins) {
+    if (name == BuiltinPolicyName(p)) {
+      *policy = p;
+      return true;
+    }
+  }
+  return false;
+}
+
+std::string BuiltinPolicyNames() {
+  std::string names;
+  for (BuiltinPolicy p : kAllBuiltins)
+    absl::StrAppend(&names, names.empty() ? "" : ", ", BuiltinPolicyName(p));
+  return names;
+}
+
+namespace {
+
+// The probes' actions for truck i from the source's action (torque, gear change).
+void ProbeAction(BuiltinPolicy policy, const Fleet& fleet, int i, double* torque,
+                 int* gear_change) {
+  const World& w = fleet.world();
+  const double a_des = fleet.desired_accel_mps2(i);
+  auto no_traction = [&] { *torque = std::min(*torque, 0.0); };
+  switch (policy) {
+    case BuiltinPolicy::kGlide:
+      if (a_des > -0.2 && a_des < 0.1) no_traction();
+      break;
+    case BuiltinPolicy::kGlideWide:
+      if (a_des > -0.6 && a_des < 0.4) no_traction();
+      break;
+    case BuiltinPolicy::kGapCoast:
+      if (fleet.closing_speed_mps(i) > 0.0 && fleet.gap_m(i) < 2.0 * fleet.desired_gap_m(i)) {
+        no_traction();
+      }
+      break;
+    case BuiltinPolicy::kLag:
+      if (*torque > 0.0) *torque *= 0.6;
+      break;
+    case BuiltinPolicy::kNoBrake:
+      *torque = std::max(*torque, 0.0);
+      break;
+    case BuiltinPolicy::kCalmShift:
+    case BuiltinPolicy::kOverShift: {
+      if (fleet.shifting(i)) break;
+      const double q = w.config().source_policy.shift_cost_g_per_s *
+                       (policy == BuiltinPolicy::kCalmShift ? 5.0 : 0.0);
+      // The fuel-optimal choice with this shift cost, on the source's own torque per gear.
+      double best = 1e300;
+      int best_u = 0;
+      const double v = fleet.speed_mps(i);
+      const int gear = fleet.gear(i);
+      for (int u : {0, -1, 1}) {
+        const int g = gear + u;
+        if (!w.GearFeasible(g, v) || (u != 0 && !fleet.ShiftAllowed(i, u))) continue;
+        const double t = fleet.SourceTorque(i, g);
+        const PowertrainPoint pt = ApplyTorque(w, g, v, t);
+        if (t > 0.0 && pt.wheel_torque_nm < t * (1.0 - 1e-9)) continue;
+        const double cost = pt.fuel_rate_g_per_s + q * (u != 0);
+        if (cost < best) {
+          best = cost;
+          best_u = u;
+        }
+      }
+      if (best < 1e300) {
+        *gear_change = best_u;
+        *torque = fleet.SourceTorque(i, gear + best_u);
+      }
+      break;
+    }
+    default:
+      break;
+  }
+}
+
+}  // namespace
 
 namespace {
 
@@ -70,6 +172,19 @@ std::vector<GearPlan> PlanOracleGears(std::shared_ptr<const World> world,
 
 }  // namespace
 
+void BuiltinActions(BuiltinPolicy policy, const Fleet& fleet, const EvalOptions& options,
+                    double* torque_nm, int* gear_change) {
+  if (policy == BuiltinPolicy::kShiftSchedule) {
+    fleet.ScheduleActions(options.upshift_rpm, options.downshift_rpm, torque_nm, gear_change);
+    return;
+  }
+  fleet.SourceActions(torque_nm, gear_change);
+  if (policy == BuiltinPolicy::kBaseline || policy == BuiltinPolicy::kGearOracle) return;
+  for (int i = 0; i < fleet.size(); ++i) {
+    if (!fleet.finished(i)) ProbeAction(policy, fleet, i, &torque_nm[i], &gear_change[i]);
+  }
+}
+
 absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOptions& options) {
   if (options.runs < 1) {
     return absl::InvalidArgumentError(absl::StrCat("runs (", options.runs, ") must be >= 1"));
@@ -100,20 +215,17 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
   std::vector<EpisodeMetrics> per_run(n);
   size_t step = 0;
   while (!fleet.all_finished()) {
-    if (options.policy == BuiltinPolicy::kBaseline) {
-      fleet.SourceActions(torque.data(), gear_change.data());
-    } else if (options.policy == BuiltinPolicy::kGearOracle) {
+    if (options.policy == BuiltinPolicy::kGearOracle) {
       for (int i = 0; i < n; ++i) {
         const auto& plan = plans[i].gear_change;
-        const int u = step < plan.size() ? plan[step] : 0;
+        int u = step < plan.size() ? plan[step] : 0;
+        if (fleet.shifting(i) || (u != 0 && !fleet.ShiftAllowed(i, u))) u = 0;
         const int g = SaturateGear(*world, fleet.gear(i), u, fleet.speed_mps(i));
         gear_change[i] = g - fleet.gear(i);
-        torque[i] = InverseDynamicsTorqueNm(*world, fleet.params(i), g, fleet.speed_mps(i),
-                                            fleet.desired_accel_mps2(i), fleet.RoadLoad(i));
+        torque[i] = fleet.SourceTorque(i, g);
       }
     } else {
-      fleet.ScheduleActions(options.upshift_rpm, options.downshift_rpm, torque.data(),
-                            gear_change.data());
+      BuiltinActions(options.policy, fleet, options, torque.data(), gear_change.data());
     }
     const double a_des0 = fleet.desired_accel_mps2(0);
     const bool tracing = trace.is_open() && !fleet.finished(0);
@@ -138,7 +250,16 @@ EvalResult Summarize(std::string cycle, std::string policy, double cycle_distanc
   result.per_run = std::move(runs);
   std::vector<double> mpg, rmse, shifts, time, dist, fuel;
   result.min_gap_m = 1e300;
+  double reward_sum = 0.0;
+  int64_t steps = 0;
   for (const EpisodeMetrics& m : result.per_run) {
+    reward_sum += m.total_reward;
+    steps += m.steps;
+    for (int q = 0; q < kNumAllTerms; ++q) result.term_means[q] += m.term_sum[q];
+    result.corridor_violation_s += m.corridor_violation_s;
+    result.max_headway_s = std::max(result.max_headway_s, m.max_headway_s);
+    result.interruption_s += m.interruption_s;
+    result.arbitrations += m.arbitrations;
     mpg.push_back(m.mpg);
     rmse.push_back(m.accel_rmse_mps2);
     shifts.push_back(m.shifts);
@@ -147,6 +268,16 @@ EvalResult Summarize(std::string cycle, std::string policy, double cycle_distanc
     fuel.push_back(m.fuel_g / 1000.0);
     result.collisions += m.collided;
     result.min_gap_m = std::min(result.min_gap_m, m.min_gap_m);
+  }
+  if (steps > 0) {
+    result.mean_reward = reward_sum / steps;
+    for (double& t : result.term_means) t /= steps;
+  }
+  if (!result.per_run.empty()) {
+    const double runs = static_cast<double>(result.per_run.size());
+    result.corridor_violation_s /= runs;
+    result.interruption_s /= runs;
+    result.arbitrations /= runs;
   }
   double unused;
   MeanStd(mpg, &result.mpg_mean, &result.mpg_std);

@@ -3,6 +3,7 @@
 #ifndef RPL_FLEET_SIM_EVAL_H_
 #define RPL_FLEET_SIM_EVAL_H_
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -17,6 +18,15 @@ enum class BuiltinPolicy {
   kBaseline,       // the fuel-optimal source policy (torque inversion + fuel-optimal gear)
   kShiftSchedule,  // torque inversion + fixed engine-speed shift schedule
   kGearOracle,     // torque inversion + the offline fuel-optimal gear plan (gear_oracle.h)
+  // Headroom probes: rules on top of the source (docs/headroom.md). Each goes through the same
+  // plant (shift dynamics, TCU, arbitration) as every policy.
+  kGlide,      // no traction while -0.2 < A_des < 0.1 m/s^2
+  kGapCoast,   // no traction while closing on the lead inside twice the desired gap
+  kCalmShift,  // the source's fuel-optimal gear with five times its shift cost (fewer shifts)
+  kLag,        // 60 % of the source's traction: saves fuel by letting the gap grow
+  kGlideWide,  // no traction while -0.6 < A_des < 0.4 m/s^2: saves fuel outside the budget
+  kOverShift,  // the fuel-optimal gear without a shift cost: saves fuel by shifting more
+  kNoBrake,    // never brakes: saves fuel by colliding (unless the arbitration stops it)
 };
 
 struct EvalOptions {
@@ -39,15 +49,30 @@ struct EvalResult {
          distance_km_mean = 0, fuel_kg_mean = 0;
   int collisions = 0;            // runs in which the gap reached 0
   double min_gap_m = 0;          // smallest gap over all runs
+  double mean_reward = 0;        // per step, over all runs' steps
+  std::array<double, kNumAllTerms> term_means{};  // each reward term's mean per step
+  double corridor_violation_s = 0;                // mean per run
+  double max_headway_s = 0;                       // largest over all runs
+  double interruption_s = 0;                      // mean per run
+  double arbitrations = 0;                        // mean per run
   double cycle_distance_km = 0;  // the lead's trace, without noise
   std::vector<EpisodeMetrics> per_run;
 };
 
 // Loads the world for `options.cycle` and runs the evaluation. Errors: an unknown or
 // malformed cycle, engine or gearbox file (naming it), runs < 1, an unwritable trace file.
-const char* BuiltinPolicyName(BuiltinPolicy policy);  // baseline, shift-schedule, gear-oracle
+const char* BuiltinPolicyName(BuiltinPolicy policy);  // baseline, shift-schedule, gear-oracle, ...
+// The built-in policy of a name, false when there is none.
+bool ParseBuiltinPolicy(const std::string& name, BuiltinPolicy* policy);
+// Every built-in policy's name, comma separated.
+std::string BuiltinPolicyNames();
 
 absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOptions& options);
+
+// One step's actions of a built-in policy other than the gear oracle (which plans offline)
+// for every truck of `fleet`: the source's, the schedule's or a probe's.
+void BuiltinActions(BuiltinPolicy policy, const Fleet& fleet, const EvalOptions& options,
+                    double* torque_nm, int* gear_change);
 
 // The Table 2 row of finished runs: means, MPG's standard deviation, collisions, least gap.
 EvalResult Summarize(std::string cycle, std::string policy, double cycle_distance_km,

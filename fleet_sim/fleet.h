@@ -29,6 +29,7 @@ namespace rpl::fleet_sim {
 
 struct VehicleSpec {
   int cycle = 0;       // index into World::cycles()
+  int road = 0;        // index into the World's grade profiles
   uint64_t seed = 0;   // lead-vehicle noise seed
   bool noise = false;  // add the lead-vehicle speed noise
   double mass_kg = 9070.0;
@@ -36,8 +37,9 @@ struct VehicleSpec {
   double drag_coefficient = 0.8;
 };
 
-// N specs: vehicle i drives cycle i % num_cycles with noise seed seed + i, its parameters
-// drawn uniformly from the config's fleet ranges (the vehicle's values when a range is unset).
+// N specs: vehicle i drives cycle i % num_cycles on grade profile (i / num_cycles) % profiles
+// with noise seed seed + i, its parameters drawn uniformly from the config's fleet ranges (the
+// vehicle's values when a range is unset).
 std::vector<VehicleSpec> MakeFleetSpecs(const SimConfig& config, int n, int num_cycles,
                                         uint64_t seed, bool noise);
 
@@ -53,6 +55,11 @@ enum RewardTerm : int {
 const char* RewardTermName(int term);
 
 // Per-run results (one Table 2 sample).
+// Reward terms that are not in eq. (2) (not in the experience records' five terms): a step
+// outside the headway corridor, and a collision.
+enum ExtraRewardTerm : int { kCorridorTerm = kNumRewardTerms, kCollisionTerm, kNumAllTerms };
+const char* AnyRewardTermName(int term);  // RewardTermName, then "corridor", "collision"
+
 struct EpisodeMetrics {
   double mpg = 0.0;
   double accel_rmse_mps2 = 0.0;  // A_des_t against A_e,t+1
@@ -61,9 +68,14 @@ struct EpisodeMetrics {
   double distance_m = 0.0;
   double fuel_g = 0.0;
   double min_gap_m = 0.0;
-  bool collided = false;
+  bool collided = false;  // the gap reached 0: the run ended there, failed
   double total_reward = 0.0;
   int steps = 0;
+  double interruption_s = 0.0;        // time with the clutch open for a shift
+  int arbitrations = 0;               // steps where the driver's braking overrode the request
+  double corridor_violation_s = 0.0;  // time outside the headway corridor
+  double max_headway_s = 0.0;         // largest gap / speed while moving (above 1 m/s)
+  std::array<double, kNumAllTerms> term_sum{};  // each reward term summed over the steps
 };
 
 // Miles per US gallon from metres and grams of diesel.
@@ -75,6 +87,8 @@ struct StepOutputs {
       fuel_rate_g_per_s, reward;
   std::vector<int> applied_gear_change;
   std::array<std::vector<double>, kNumRewardTerms> terms;
+  std::vector<uint8_t> corridor;     // the step ended outside the headway corridor
+  std::vector<uint8_t> interrupted;  // the clutch was open for a shift during the step
   std::vector<uint8_t> done;  // the run of this truck ended with this step
   void Resize(int n);
 };
@@ -96,6 +110,20 @@ class Fleet {
   int gear(int i) const { return gear_[i]; }
   double gap_m(int i) const { return lead_pos_[i] - pos_[i]; }
   double lead_speed_mps(int i) const { return lead_speed_[i]; }
+  // Radar: closing speed (ego minus lead, > 0 when closing) and time headway (gap / speed,
+  // capped at kMaxHeadwayS; the cap at rest).
+  double closing_speed_mps(int i) const { return speed_[i] - lead_speed_[i]; }
+  double time_headway_s(int i) const;
+  static constexpr double kMaxHeadwayS = 10.0;
+  // The driver's desired gap (IDM's s*), m.
+  double desired_gap_m(int i) const;
+  // A shift is under way (the clutch is open); the TCU would start a shift up (+1) or down
+  // (-1) now.
+  bool shifting(int i) const { return shift_left_[i] > 0; }
+  bool ShiftAllowed(int i, int direction) const;
+  // The source's torque for A_des in `gear` at the current state, with the model it inverts
+  // (source_policy.model) and its disturbance estimate.
+  double SourceTorque(int i, int gear) const;
   double position_m(int i) const { return pos_[i]; }
   bool finished(int i) const { return finished_[i] != 0; }
   bool all_finished() const;
@@ -103,7 +131,7 @@ class Fleet {
   // Road load at the current state of truck i, N.
   double RoadLoad(int i) const;
 
-  // Actions of the fuel-optimal source policy for every truck.
+  // Actions of the source policy (source_policy.gear, source_policy.model) for every truck.
   void SourceActions(double* torque_nm, int* gear_change) const;
   // Actions of the fixed engine-speed schedule.
   void ScheduleActions(double upshift_rpm, double downshift_rpm, double* torque_nm,
@@ -128,13 +156,19 @@ class Fleet {
  private:
   double LeadSpeed(int i, double t_s);
   double DriverAccel(int i) const;
-  void FinishRun(int i);
+  void FinishRun(int i, bool collided);
+  // The parameters and road load the source inverts with.
+  const VehicleParams& SourceParams(int i) const;
+  double SourceRoadLoad(int i) const;
 
   std::shared_ptr<const World> world_;
   std::vector<VehicleSpec> specs_;
   bool auto_reset_;
   double dt_;
   double idm_inv_two_sqrt_ab_, inv_v0_, inv_noise_window_;
+  bool amt_, nominal_source_, tcu_source_, hinge_;
+  int interruption_steps_, min_between_steps_, down_after_up_steps_, up_after_down_steps_;
+  double observer_gain_;
 
   // Per-truck state (structure of arrays).
   std::vector<VehicleParams> params_;
@@ -147,9 +181,17 @@ class Fleet {
   std::vector<uint64_t> rng_;
   std::vector<uint64_t> seed_;
   std::vector<uint8_t> finished_;
+  // AMT: steps left in the interruption, steps since the last shift started, its direction,
+  // the engine speed it started from; the engine torque of the step before (torque build-up).
+  std::vector<int> shift_left_, since_shift_, last_dir_;
+  std::vector<double> shift_from_rpm_, prev_engine_torque_;
+  // The source's disturbance observer, N (model: nominal).
+  std::vector<double> disturbance_n_;
   // Per-run accumulators.
   std::vector<double> fuel_g_, sq_err_, reward_sum_, min_gap_;
-  std::vector<int> shifts_;
+  std::vector<int> shifts_, interrupt_steps_, arbitrations_, corridor_steps_;
+  std::vector<double> max_headway_;
+  std::vector<std::array<double, kNumAllTerms>> term_sum_;
   std::vector<double> start_pos_;
   std::vector<std::pair<int, EpisodeMetrics>> done_runs_;
 };

@@ -23,7 +23,7 @@ std::vector<EpisodeMetrics> RunToEnd(Fleet& fleet) {
 }
 
 TEST(FleetTest, BatchedTrucksMatchTrucksSteppedAlone) {
-  SimConfig c;
+  SimConfig c = PaperSimConfig();
   c.fleet.mass_kg = {8000, 13000};
   c.fleet.rolling_resistance = {0.006, 0.012};
   auto w = MakeWorld("artemis_urban+hudds", c);
@@ -41,7 +41,7 @@ TEST(FleetTest, BatchedTrucksMatchTrucksSteppedAlone) {
 }
 
 TEST(FleetTest, VehicleParametersAreDrawnWithinTheConfiguredRanges) {
-  SimConfig c;
+  SimConfig c = PaperSimConfig();
   c.fleet.mass_kg = {8000, 13000};
   c.fleet.drag_coefficient = {0.6, 0.7};
   std::vector<VehicleSpec> specs = MakeFleetSpecs(c, 64, 3, 5, true);
@@ -62,7 +62,7 @@ TEST(FleetTest, VehicleParametersAreDrawnWithinTheConfiguredRanges) {
 }
 
 TEST(FleetTest, HeavierTrucksBurnMoreFuel) {
-  SimConfig c;
+  SimConfig c = PaperSimConfig();
   auto w = MakeWorld("hudds", c);
   VehicleSpec light, heavy;
   heavy.mass_kg = 14000;
@@ -85,7 +85,7 @@ TEST(FleetTest, SameSeedSameRunOtherSeedOtherRun) {
 }
 
 TEST(FleetTest, LeadNoiseIsOneOffsetPerWindowWithinTheAmplitude) {
-  SimConfig c;
+  SimConfig c = PaperSimConfig();
   auto w = MakeWorld("hwfet", c);
   VehicleSpec s;
   s.noise = true;
@@ -137,7 +137,7 @@ TEST(FleetTest, NoNoiseMeansTheLeadDrivesTheCycleExactly) {
 }
 
 TEST(FleetTest, RewardIsTheWeightedSumOfNormalisedTerms) {
-  SimConfig c;
+  SimConfig c = PaperSimConfig();
   auto w = MakeWorld("ftp75", c);
   Fleet fleet(w, MakeFleetSpecs(c, 4, 1, 1, true), false);
   std::vector<double> torque(4);

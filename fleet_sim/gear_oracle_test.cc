@@ -74,9 +74,9 @@ TEST(GearOracleTest, OracleOnFtpHuddsTracksExactlyAndBurnsLessThanTheBaseline) {
   EvalOptions o;
   o.runs = 2;
   o.noise = true;
-  auto base = RunEvaluation(SimConfig(), o);
+  auto base = RunEvaluation(PaperSimConfig(), o);
   o.policy = BuiltinPolicy::kGearOracle;
-  auto oracle = RunEvaluation(SimConfig(), o);
+  auto oracle = RunEvaluation(PaperSimConfig(), o);
   ASSERT_TRUE(base.ok() && oracle.ok());
   EXPECT_EQ(oracle->policy, "gear-oracle");
   EXPECT_EQ(oracle->collisions, 0);

@@ -45,7 +45,7 @@ TEST(PhysicsTest, CoastDownDecelerationEqualsAnalyticRoadLoad) {
 
 TEST(PhysicsTest, CoastDownOnAGradeAddsWeightTimesSine) {
   TempDir dir;
-  SimConfig c;
+  SimConfig c = PaperSimConfig();
   c.grade_profile = dir.Write("grade.csv", "position_m,grade_pct\n0,2\n10000,2\n");
   auto w = MakeWorld("ftp75", c);
   StepOutputs out;
@@ -191,9 +191,9 @@ TEST(PhysicsTest, FuelOptimalGearsBeatAFixedShiftSchedule) {
   EvalOptions o;
   o.runs = 5;
   o.noise = true;
-  auto optimal = RunEvaluation(SimConfig(), o);
+  auto optimal = RunEvaluation(PaperSimConfig(), o);
   o.policy = BuiltinPolicy::kShiftSchedule;
-  auto schedule = RunEvaluation(SimConfig(), o);
+  auto schedule = RunEvaluation(PaperSimConfig(), o);
   ASSERT_TRUE(optimal.ok() && schedule.ok());
   EXPECT_GT(optimal->mpg_mean, schedule->mpg_mean * 1.01)
       << optimal->mpg_mean << " vs " << schedule->mpg_mean;

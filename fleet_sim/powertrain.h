@@ -63,7 +63,10 @@ struct PowertrainPoint {
 // torque first to engine braking down to the motoring torque (clutch engaged), the rest to the
 // service brakes up to their limit. Below idle in first gear the clutch slips: the engine
 // runs at idle and drives, but cannot brake.
-inline PowertrainPoint ApplyTorque(const World& w, int gear, double v_mps, double request_nm) {
+// `engine_torque_cap_nm` is a further limit on the engine's positive torque (the torque
+// build-up lag); max_engine_torque_nm stays the static full load.
+inline PowertrainPoint ApplyTorque(const World& w, int gear, double v_mps, double request_nm,
+                                   double engine_torque_cap_nm = 1e300) {
   const EngineModel& e = w.engine();
   PowertrainPoint pt;
   const double rpm = v_mps * w.rpm_per_mps(gear);
@@ -72,7 +75,8 @@ inline PowertrainPoint ApplyTorque(const World& w, int gear, double v_mps, doubl
   const EngineModel::SpeedIndex s = e.Index(pt.engine_rpm);
   pt.max_engine_torque_nm = e.MaxTorqueAt(s);
   if (request_nm >= 0.0) {
-    pt.engine_torque_nm = std::min(request_nm * w.inv_drive_factor(gear), pt.max_engine_torque_nm);
+    pt.engine_torque_nm = std::min(request_nm * w.inv_drive_factor(gear),
+                                   std::min(pt.max_engine_torque_nm, engine_torque_cap_nm));
     pt.wheel_torque_nm = pt.engine_torque_nm * w.drive_factor(gear);
   } else {
     double engine_wheel = 0.0;
@@ -84,6 +88,32 @@ inline PowertrainPoint ApplyTorque(const World& w, int gear, double v_mps, doubl
         std::max(request_nm - engine_wheel, -w.config().vehicle.max_brake_torque_nm);
     pt.wheel_torque_nm = engine_wheel + pt.brake_torque_nm;
   }
+  pt.fuel_rate_g_per_s = e.FuelRateAt(s, pt.engine_torque_nm);
+  return pt;
+}
+
+// The powertrain during an AMT shift: the clutch is open, so the engine gives no torque at the
+// wheels and the service brakes take any negative request (up to their limit). The engine
+// moves from `from_rpm` to the new gear's speed over the interruption (`progress` of it done
+// at the end of this step, in (0, 1]); on a downshift it is revved up to match (the torque
+// that accelerates its inertia over the interruption, fuelled from the map), otherwise it
+// runs at its zero-torque point.
+inline PowertrainPoint InterruptedPowertrain(const World& w, int new_gear, double v_mps,
+                                             double request_nm, double from_rpm, double progress) {
+  const EngineModel& e = w.engine();
+  PowertrainPoint pt;
+  const double to_rpm = std::clamp(v_mps * w.rpm_per_mps(new_gear), e.idle_rpm(), e.governed_rpm());
+  pt.engine_rpm = from_rpm + progress * (to_rpm - from_rpm);
+  const EngineModel::SpeedIndex s = e.Index(pt.engine_rpm);
+  pt.max_engine_torque_nm = e.MaxTorqueAt(s);
+  const double interruption_s = w.config().transmission.traction_interruption_s;
+  if (to_rpm > from_rpm && interruption_s > 0.0) {
+    pt.engine_torque_nm = std::min(w.config().vehicle.engine_inertia_kg_m2 * (to_rpm - from_rpm) *
+                                       (M_PI / 30.0) / interruption_s,
+                                   pt.max_engine_torque_nm);
+  }
+  pt.brake_torque_nm = std::max(std::min(request_nm, 0.0), -w.config().vehicle.max_brake_torque_nm);
+  pt.wheel_torque_nm = pt.brake_torque_nm;
   pt.fuel_rate_g_per_s = e.FuelRateAt(s, pt.engine_torque_nm);
   return pt;
 }

@@ -13,7 +13,7 @@
 namespace rpl::fleet_sim {
 
 inline std::shared_ptr<const World> MakeWorld(const std::string& cycle = "ftp75+hudds",
-                                              const SimConfig& config = SimConfig()) {
+                                              const SimConfig& config = PaperSimConfig()) {
   auto c = ResolveCycle(cycle, config.vehicle.max_road_speed_kmh / 3.6);
   EXPECT_TRUE(c.ok()) << c.status();
   auto w = World::Create(config, {*c});

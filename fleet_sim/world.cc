@@ -1,5 +1,6 @@
 #include "fleet_sim/world.h"
 
+#include <cmath>
 #include <numbers>
 
 #include "absl/strings/str_cat.h"
@@ -16,8 +17,21 @@ absl::StatusOr<std::shared_ptr<const World>> World::Create(const SimConfig& conf
   w->config_ = config;
   ASSIGN_OR_RETURN(w->engine_, EngineModel::Load(config.engine));
   ASSIGN_OR_RETURN(w->gearbox_, LoadGearbox(config.transmission));
-  if (!config.grade_profile.empty()) {
-    ASSIGN_OR_RETURN(w->road_, RoadGrade::Load(ResolveDataPath(config.grade_profile)));
+  // One grade_profile, when set, is every vehicle's road; otherwise the fleet's profiles.
+  std::vector<std::string> roads = config.fleet.grade_profiles;
+  if (!config.grade_profile.empty()) roads = {config.grade_profile};
+  if (roads.empty()) roads = {"flat"};
+  for (const std::string& name : roads) {
+    w->road_names_.push_back(name);
+    if (name == "flat") {
+      w->roads_.emplace_back();
+      continue;
+    }
+    // A bare name is a profile in data/road/; anything else a path (or data-relative path).
+    const bool bare = name.find('/') == std::string::npos && name.find('.') == std::string::npos;
+    ASSIGN_OR_RETURN(RoadGrade road,
+                     RoadGrade::Load(ResolveDataPath(bare ? "road/" + name + ".csv" : name)));
+    w->roads_.push_back(std::move(road));
   }
   w->cycles_ = std::move(cycles);
 
@@ -46,6 +60,21 @@ absl::StatusOr<std::shared_ptr<const World>> World::Create(const SimConfig& conf
   w->wheel_mass_kg_ = config.vehicle.wheel_inertia_kg_m2 / (r * r);
   w->max_wheel_torque_nm_ =
       w->engine_.PeakTorqueNm() * w->gearbox_.OverallRatio(1) * w->gearbox_.efficiency;
+
+  // The torque build-up gain over engine speed: tau falls linearly between the two speeds.
+  {
+    const EngineConfig& ec = config.engine;
+    constexpr int kPoints = 33;
+    w->buildup_rpm0_ = ec.torque_buildup_slow_rpm;
+    const double step = (ec.torque_buildup_fast_rpm - ec.torque_buildup_slow_rpm) / (kPoints - 1);
+    w->buildup_inv_step_ = 1.0 / step;
+    for (int k = 0; k < kPoints; ++k) {
+      double f = static_cast<double>(k) / (kPoints - 1);
+      double tau =
+          ec.torque_buildup_slow_s + f * (ec.torque_buildup_fast_s - ec.torque_buildup_slow_s);
+      w->buildup_gain_.push_back(tau > 0.0 ? 1.0 - std::exp(-config.dt_s / tau) : 1.0);
+    }
+  }
 
   // P_r,max over speed, up to the speed where the top gear reaches the governed speed.
   const EngineModel& e = w->engine_;

@@ -5,6 +5,7 @@
 #define RPL_FLEET_SIM_WORLD_H_
 
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -27,7 +28,11 @@ class World {
   const SimConfig& config() const { return config_; }
   const EngineModel& engine() const { return engine_; }
   const Gearbox& gearbox() const { return gearbox_; }
-  const RoadGrade& road() const { return road_; }
+  // The route grade profiles: fleet.grade_profiles in order, or the one grade_profile (flat
+  // when empty). Vehicle specs name one by index.
+  const RoadGrade& road(int k = 0) const { return roads_[k]; }
+  int num_roads() const { return static_cast<int>(roads_.size()); }
+  const std::string& road_name(int k) const { return road_names_[k]; }
   const std::vector<DriveCycle>& cycles() const { return cycles_; }
   int num_gears() const { return gearbox_.num_gears(); }
 
@@ -49,6 +54,15 @@ class World {
   double max_wheel_torque_nm() const { return max_wheel_torque_nm_; }
   // v0 of the driver model and the truck's governed road speed, m/s.
   double max_road_speed_mps() const { return config_.vehicle.max_road_speed_kmh / 3.6; }
+  // 1 - exp(-dt/tau(rpm)) of the torque build-up lag (EngineConfig), 1 without a lag.
+  double TorqueBuildupGain(double rpm) const {
+    double x = (rpm - buildup_rpm0_) * buildup_inv_step_;
+    if (x <= 0.0) return buildup_gain_.front();
+    size_t i = static_cast<size_t>(x);
+    if (i + 1 >= buildup_gain_.size()) return buildup_gain_.back();
+    double f = x - i;
+    return buildup_gain_[i] + f * (buildup_gain_[i + 1] - buildup_gain_[i]);
+  }
 
   // Gear g can run at speed v: engine speed at or below the governed speed and at or above
   // idle, except in first gear, where the clutch slips below idle.
@@ -74,7 +88,8 @@ class World {
   SimConfig config_;
   EngineModel engine_;
   Gearbox gearbox_;
-  RoadGrade road_;
+  std::vector<RoadGrade> roads_;
+  std::vector<std::string> road_names_;
   std::vector<DriveCycle> cycles_;
   std::vector<double> rpm_per_mps_;  // index 1..N (0 unused)
   std::vector<double> engine_mass_;  // index 1..N
@@ -83,6 +98,8 @@ class World {
   double wheel_mass_kg_ = 0.0;
   double max_wheel_torque_nm_ = 0.0;
   std::vector<double> max_power_;
+  std::vector<double> buildup_gain_;
+  double buildup_rpm0_ = 0.0, buildup_inv_step_ = 1.0;
 };
 
 }  // namespace rpl::fleet_sim

@@ -22,8 +22,10 @@
 namespace rpl::learner {
 namespace {
 
+// docs/results.md's runs were made on the paper's plant (deploy/config/sim_paper.yaml).
 TrainConfig ResultsSettings() {
   TrainConfig c;
+  c.sim = fleet_sim::PaperSimConfig();
   c.agent = policy::AgentKind::kRpl;
   c.cycles = 20;
   c.batch_transitions = 1024;

@@ -75,7 +75,8 @@ TEST(CliTest, EvalTakesACycleCsvPathAndWritesATrace) {
     std::ofstream f(cycle);
     f << "time_s,speed_mps\n";
     for (int t = 0; t <= 120; ++t)
-      f << t << "," << (t < 100 ? std::min(t * 0.3, 15.0) : 0.0) << "\n";
+      f << t << "," << (t < 100 ? std::min(t * 0.3, 15.0) : std::max(0.0, 15.0 - (t - 100)))
+        << "\n";
   }
   std::string trace = TempPath("trace.csv");
   Result r = Rpl("eval --cycle " + cycle + " --runs 1 --trace " + trace + " --json");

@@ -111,8 +111,10 @@ async function main() {
     summary.fleet_mpg = fleetMpg;
     summary.learner_version = shownLearner;
 
-    // The learning curve is drawn once an evaluation drive is in the history.
-    await page.waitForSelector("#curve-line", { timeout: 90000 });
+    // The learning curve is drawn once an evaluation drive is in the history ("attached": a
+    // level curve, every evaluation at the same MPG, is a horizontal path, which Playwright
+    // counts as hidden for its empty bounding box).
+    await page.waitForSelector("#curve-line", { state: "attached", timeout: 90000 });
     summary.curve_points = Number(await page.getAttribute("#curve-line", "data-points"));
     const gains = await page.$$eval('#vehicles td[data-field="gain_pct"]',
                                     tds => tds.map(t => t.textContent));
