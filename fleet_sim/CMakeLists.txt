@@ -6,6 +6,7 @@ add_library(rpl_fleet_sim
   fleet.cc
   gear_oracle.cc
   gearbox.cc
+  preview_dp.cc
   road.cc
   trace.cc
   world.cc
@@ -21,4 +22,5 @@ rpl_test(fleet_sim_test
     gear_oracle_test.cc
     gearbox_test.cc
     physics_test.cc
+    preview_dp_test.cc
   LIBS rpl_fleet_sim)
