@@ -19,7 +19,7 @@ namespace {
 constexpr float kInf = std::numeric_limits<float>::infinity();
 // A wheel-torque request beyond every limit, N*m: ApplyTorque saturates it.
 constexpr double kHugeTorqueNm = 1e12;
-// The policy stores the speed change of a stage in an int16_t.
+// The decisions store the speed change of a stage in an int16_t.
 constexpr int kMaxSpeedSteps = 32767;
 // Speeds on the grid at most (the cost tables hold n^2 transitions).
 constexpr int kMaxSpeeds = 2048;
@@ -231,7 +231,8 @@ struct Layer {
 // (previous speed - this speed, in speed steps) that reached it.
 struct StagePolicy {
   std::vector<int64_t> flo;
-  std::vector<int64_t> offset;  // into the decision store; -1 for an unreachable row
+  std::vector<int64_t> offset;  // into `change`; -1 for an unreachable row
+  std::vector<int16_t> change;
 };
 
 absl::Status InvalidField(const std::string& field, const std::string& what) {
@@ -406,7 +407,6 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
     finish_layer(&cur, &res.states);
   }
   std::vector<StagePolicy> policy;
-  std::vector<int16_t> store;
   if (opt.reconstruct) policy.resize(full_stages + 1);
   std::vector<int32_t> arg;
   std::vector<int> half_ids;  // table id per half column of the stage's midpoints
@@ -430,10 +430,10 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
       }
       RETURN_IF_ERROR(refresh_candidates());
     }
-    arg.assign(next.nc, -1);
+    if (opt.reconstruct && arg.size() < next.v.size()) arg.resize(next.v.size());
     for (int j = 0; j < n && next.nc > 0; ++j) {
       float* best = &next.v[static_cast<size_t>(j) * next.nc];
-      int32_t* ag = arg.data();
+      int32_t* ag = opt.reconstruct ? &arg[static_cast<size_t>(j) * next.nc] : nullptr;
       for (int i = cand_lo[j]; i <= cand_hi[j]; ++i) {
         if (cur.flo[i] > cur.fhi[i]) continue;
         const int s = i + j;
@@ -443,7 +443,12 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
         const float* prow = &cur.v[static_cast<size_t>(i) * cur.nc];
         const int64_t off = next.lo - s - cur.lo;  // previous column of target column t
         res.transitions += kb - ka + 1;
+        // The hot loop; the decisions are tracked only when they are kept.
         auto relax = [&](int64_t ta, int64_t tb, float c) {
+          if (!opt.reconstruct) {
+            for (int64_t t = ta; t <= tb; ++t) best[t] = std::min(best[t], c + prow[t + off]);
+            return;
+          }
           for (int64_t t = ta; t <= tb; ++t) {
             const float cand = c + prow[t + off];
             const float b = best[t];
@@ -467,35 +472,34 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
           k = k2 + 1;
         }
       }
-      if (opt.reconstruct) {
-        // Only reachable columns keep a decision.
-        int a = 0, b = next.nc - 1;
-        while (a <= b && best[a] == kInf) ++a;
-        while (b >= a && best[b] == kInf) --b;
-        StagePolicy& sp = policy[st];
-        if (sp.flo.empty()) {
-          sp.flo.assign(n, 0);
-          sp.offset.assign(n, -1);
-        }
-        if (a <= b) {
-          sp.flo[j] = next.lo + a;
-          sp.offset[j] = static_cast<int64_t>(store.size());
-          store.resize(store.size() + (b - a + 1));
-          int16_t* dst = &store[sp.offset[j]];
-          for (int c = a; c <= b; ++c) dst[c - a] = static_cast<int16_t>(ag[c] - j);
-        }
-      }
     }
     finish_layer(&next, &res.states);
+    if (opt.reconstruct) {
+      // Only reachable columns keep a decision.
+      StagePolicy& sp = policy[st];
+      sp.flo = next.flo;
+      sp.offset.assign(n, -1);
+      int64_t total = 0;
+      for (int j = 0; j < n; ++j) {
+        if (next.flo[j] > next.fhi[j]) continue;
+        sp.offset[j] = total;
+        total += next.fhi[j] - next.flo[j] + 1;
+      }
+      sp.change.resize(total);
+      for (int j = 0; j < n; ++j) {
+        if (sp.offset[j] < 0) continue;
+        const int32_t* ag = &arg[static_cast<size_t>(j) * next.nc + (next.flo[j] - next.lo)];
+        int16_t* dst = &sp.change[sp.offset[j]];
+        const int64_t len = next.fhi[j] - next.flo[j] + 1;
+        for (int64_t c = 0; c < len; ++c) dst[c] = static_cast<int16_t>(ag[c] - j);
+      }
+    }
     std::swap(cur, next);
   }
 
   // The end: at rest inside the corridor at step K, directly or through a final shorter stage.
-  double x_lo_end, x_hi_end;
-  {
-    x_lo_end = in.lead_pos_m[steps] - in.gap_hi_m[steps] - grid.dx;
-    x_hi_end = in.lead_pos_m[steps] - in.gap_lo_m[steps] + grid.dx;
-  }
+  const double x_lo_end = in.lead_pos_m[steps] - in.gap_hi_m[steps] - grid.dx;
+  const double x_hi_end = in.lead_pos_m[steps] - in.gap_lo_m[steps] + grid.dx;
   double best_mpg = -1.0, best_fuel = 0.0, best_x = 0.0;
   int best_i = -1;
   int64_t best_col = 0;
@@ -548,7 +552,7 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
     for (int64_t st = full_stages; st >= 1; --st) {
       speed_idx[st] = j;
       const StagePolicy& sp = policy[st];
-      const int i = j + store[sp.offset[j] + (col - sp.flo[j])];
+      const int i = j + sp.change[sp.offset[j] + (col - sp.flo[j])];
       col -= i + j;
       j = i;
     }
