@@ -19,9 +19,8 @@ namespace {
 constexpr float kInf = std::numeric_limits<float>::infinity();
 // A wheel-torque request beyond every limit, N*m: ApplyTorque saturates it.
 constexpr double kHugeTorqueNm = 1e12;
-// The decisions store the speed change of a stage in an int16_t.
-constexpr int kMaxSpeedSteps = 32767;
-// Speeds on the grid at most (the cost tables hold n^2 transitions).
+// Speeds on the grid at most: the cost tables hold n^2 transitions, and the decisions store a
+// stage's speed change in an int16_t.
 constexpr int kMaxSpeeds = 2048;
 
 // The lower convex envelope of the least fuel rate over acceleration at one speed and road
@@ -111,11 +110,11 @@ struct CostTable {
 
 // The lattice's constants shared by the solve's pieces.
 struct Grid {
-  int n = 0;            // speeds 0 .. n-1 (multiples of dv)
-  double dv = 0;        // speed step, m/s
-  double stage_s = 0;   // full stage length, s
-  double last_s = 0;    // final partial stage length, s (0: none)
-  double dx = 0;        // position step, m
+  int n = 0;           // speeds 0 .. n-1 (multiples of dv)
+  double dv = 0;       // speed step, m/s
+  double stage_s = 0;  // full stage length, s
+  double last_s = 0;   // final partial stage length, s (0: none)
+  double dx = 0;       // position step, m
   double idle_g_per_s = 0;
 };
 
@@ -223,7 +222,7 @@ class CostTables {
 struct Layer {
   int64_t lo = 0;
   int nc = 0;
-  std::vector<float> v;         // n x nc, kInf where unreachable
+  std::vector<float> v;           // n x nc, kInf where unreachable
   std::vector<int64_t> flo, fhi;  // per row, the reachable columns' range (flo > fhi: none)
 };
 
@@ -249,7 +248,8 @@ absl::Status PreviewDpOptions::Validate() const {
     return InvalidField("speed_step_mps", absl::StrCat("(", speed_step_mps, ") must be > 0"));
   }
   if (!(std::isfinite(grade_sin_step) && grade_sin_step > 0.0 && grade_sin_step < 0.1)) {
-    return InvalidField("grade_sin_step", absl::StrCat("(", grade_sin_step, ") must be in (0, 0.1)"));
+    return InvalidField("grade_sin_step",
+                        absl::StrCat("(", grade_sin_step, ") must be in (0, 0.1)"));
   }
   if (!(std::isfinite(max_speed_mps) && max_speed_mps >= 0.0)) {
     return InvalidField("max_speed_mps", absl::StrCat("(", max_speed_mps, ") must be >= 0"));
@@ -278,8 +278,8 @@ absl::Status PreviewDpInput::Validate() const {
                         absl::StrCat("(", params.aero_n_per_mps2, ") must be >= 0"));
   }
   if (lead_pos_m.size() < 2) {
-    return InvalidField("lead_pos_m", absl::StrCat("has ", lead_pos_m.size(),
-                                                   " samples; a run needs at least 2"));
+    return InvalidField(
+        "lead_pos_m", absl::StrCat("has ", lead_pos_m.size(), " samples; a run needs at least 2"));
   }
   if (gap_lo_m.size() != lead_pos_m.size()) {
     return InvalidField("gap_lo_m", absl::StrCat("has ", gap_lo_m.size(),
@@ -300,15 +300,15 @@ absl::Status PreviewDpInput::Validate() const {
       return InvalidField(absl::StrCat("gap_hi_m[", k, "]"), "is not finite");
     }
     if (gap_lo_m[k] > gap_hi_m[k]) {
-      return InvalidField(absl::StrCat("gap_lo_m[", k, "]"),
-                          absl::StrCat("(", gap_lo_m[k], ") exceeds gap_hi_m[", k, "] (",
-                                       gap_hi_m[k], ")"));
+      return InvalidField(
+          absl::StrCat("gap_lo_m[", k, "]"),
+          absl::StrCat("(", gap_lo_m[k], ") exceeds gap_hi_m[", k, "] (", gap_hi_m[k], ")"));
     }
   }
   if (lead_pos_m[0] < gap_lo_m[0] || lead_pos_m[0] > gap_hi_m[0]) {
-    return InvalidField("gap_lo_m[0]", absl::StrCat("/ gap_hi_m[0] [", gap_lo_m[0], ", ",
-                                                    gap_hi_m[0], "] exclude the start gap ",
-                                                    lead_pos_m[0], " m"));
+    return InvalidField("gap_lo_m[0]",
+                        absl::StrCat("/ gap_hi_m[0] [", gap_lo_m[0], ", ", gap_hi_m[0],
+                                     "] exclude the start gap ", lead_pos_m[0], " m"));
   }
   return absl::OkStatus();
 }
@@ -321,9 +321,9 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
   const World& w = *in.world;
   const int m = static_cast<int>(std::lround(opt.stage_s / in.dt_s));
   if (m < 1 || std::abs(m * in.dt_s - opt.stage_s) > 1e-6 * opt.stage_s) {
-    return InvalidField("stage_s", absl::StrCat("(", opt.stage_s,
-                                                ") must be a whole multiple of dt_s (", in.dt_s,
-                                                ")"));
+    return InvalidField(
+        "stage_s",
+        absl::StrCat("(", opt.stage_s, ") must be a whole multiple of dt_s (", in.dt_s, ")"));
   }
   const int64_t steps = static_cast<int64_t>(in.lead_pos_m.size()) - 1;  // K
   const int64_t full_stages = steps / m;
@@ -348,19 +348,13 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
   // Candidate predecessors per target speed, the union over the tables built so far.
   std::vector<int> cand_lo(n), cand_hi(n);
   int tables_seen = 0;
-  auto refresh_candidates = [&]() -> absl::Status {
+  auto refresh_candidates = [&]() {
     for (; tables_seen < tables.size(); ++tables_seen) {
       const CostTable& t = tables.table(tables_seen);
       for (int j = 0; j < n; ++j) {
         int lo = tables_seen == 0 ? n : cand_lo[j], hi = tables_seen == 0 ? -1 : cand_hi[j];
         for (int i = 0; i < n; ++i) {
           if (t.stage[static_cast<size_t>(i) * n + j] == kInf) continue;
-          if (std::abs(i - j) > kMaxSpeedSteps) {
-            return InvalidField("speed_step_mps",
-                                absl::StrCat("(", opt.speed_step_mps, ") is too fine for stage_s (",
-                                             opt.stage_s, "): a stage may change speed by more ",
-                                             "than ", kMaxSpeedSteps, " steps"));
-          }
           lo = std::min(lo, i);
           hi = std::max(hi, i);
         }
@@ -368,7 +362,6 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
         cand_hi[j] = hi;
       }
     }
-    return absl::OkStatus();
   };
 
   // The corridor at plant step k as lattice columns, widened to the lattice points just
@@ -412,7 +405,7 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
   std::vector<int> half_ids;  // table id per half column of the stage's midpoints
 
   tables.IdAt(0.0);
-  RETURN_IF_ERROR(refresh_candidates());
+  refresh_candidates();
   const bool flat = in.road->flat();
 
   for (int64_t st = 1; st <= full_stages; ++st) {
@@ -428,7 +421,7 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
       for (size_t h = 0; h < half_ids.size(); ++h) {
         half_ids[h] = tables.IdAt(0.5 * grid.dx * (h0 + static_cast<int64_t>(h)));
       }
-      RETURN_IF_ERROR(refresh_candidates());
+      refresh_candidates();
     }
     if (opt.reconstruct && arg.size() < next.v.size()) arg.resize(next.v.size());
     for (int j = 0; j < n && next.nc > 0; ++j) {
@@ -573,8 +566,7 @@ absl::StatusOr<PreviewDpResult> SolvePreviewDp(const PreviewDpInput& in,
       x += 0.5 * (v0 + v1) * len * in.dt_s;
     }
   }
-  res.seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return res;
 }
 

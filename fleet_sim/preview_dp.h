@@ -57,7 +57,8 @@ struct PreviewDpOptions {
   // Speed cap, m/s; 0 means the World's governed road speed (max_road_speed_mps()).
   double max_speed_mps = 0.0;
   // Keep the DP's decisions to return the optimal trajectory (speed_mps, position_m). Costs
-  // two bytes per reachable lattice state (about 100 MB for a 3,000 s run); false for the value only.
+  // two bytes per reachable lattice state (about 100 MB for a 3,000 s run); false for the value
+  // only.
   bool reconstruct = true;
 
   // OK, or InvalidArgument naming the first field out of range and its value.

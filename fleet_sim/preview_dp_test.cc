@@ -315,9 +315,8 @@ TEST(PreviewDpTest, DISABLED_PrintFigures) {
         "%s: baseline %.3f MPG (%.1f m, %.1f g); bound %.3f MPG (%.1f m, %.1f g, %.2f s, "
         "%lld states); finer grid %.3f MPG (%.2f s), rel diff %.4f %%\n",
         cycle, r.baseline.mpg, r.baseline.distance_m, r.baseline.fuel_g, r.bound.mpg,
-        r.bound.distance_m, r.bound.fuel_g, r.bound.seconds,
-        static_cast<long long>(r.bound.states), e->mpg_fine, e->seconds_fine,
-        100.0 * e->rel_diff);
+        r.bound.distance_m, r.bound.fuel_g, r.bound.seconds, static_cast<long long>(r.bound.states),
+        e->mpg_fine, e->seconds_fine, 100.0 * e->rel_diff);
   }
 }
 
