@@ -1,6 +1,7 @@
 add_library(rpl_fleet_sim
   config.cc
   cycle.cc
+  delaunay.cc
   engine.cc
   eval.cc
   fleet.cc
@@ -8,6 +9,7 @@ add_library(rpl_fleet_sim
   gearbox.cc
   road.cc
   trace.cc
+  vecto_engine.cc
   world.cc
 )
 target_link_libraries(rpl_fleet_sim PUBLIC rpl_common)

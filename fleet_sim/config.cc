@@ -1,8 +1,10 @@
 #include "fleet_sim/config.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
 #include "common/status_macros.h"
 
 namespace rpl::fleet_sim {
@@ -29,6 +31,10 @@ class Checker {
   }
   void Fail(const char* field, double v, const std::string& what) {
     if (error_.empty()) error_ = absl::StrCat(field, " (", v, ") ", what);
+  }
+  void OneOf(const char* field, const std::string& v, const std::vector<std::string>& allowed) {
+    if (std::find(allowed.begin(), allowed.end(), v) != allowed.end() || !error_.empty()) return;
+    error_ = absl::StrCat(field, " (", v, ") must be one of ", absl::StrJoin(allowed, ", "));
   }
   absl::Status status() const {
     return error_.empty() ? absl::OkStatus() : absl::InvalidArgumentError(error_);
@@ -66,6 +72,9 @@ absl::Status SimConfig::Validate() const {
   c.NonNegative("engine.fmep_c1_kpa_per_mps", engine.fmep_c1_kpa_per_mps);
   c.NonNegative("engine.fmep_c2_kpa_per_mps2", engine.fmep_c2_kpa_per_mps2);
   c.Positive("engine.fuel_density_g_per_l", engine.fuel_density_g_per_l);
+  c.OneOf("engine.format", engine.format, {"grid", "vecto"});
+  c.Range("engine.vecto_grid_rpm_step", engine.vecto_grid_rpm_step, 0.1, 500.0);
+  c.Range("engine.vecto_grid_torque_step_nm", engine.vecto_grid_torque_step_nm, 0.1, 500.0);
   c.NonNegative("transmission.final_drive_ratio", transmission.final_drive_ratio);
   c.Range("transmission.driveline_efficiency", transmission.driveline_efficiency, 0.5, 1.0);
   c.Positive("driver.time_headway_s", driver.time_headway_s);
@@ -108,6 +117,7 @@ void ReadSimConfig(YamlSection s, SimConfig* c) {
   v.Read("max_road_speed_kmh", &c->vehicle.max_road_speed_kmh);
 
   YamlSection e = s.Section("engine");
+  e.Read("format", &c->engine.format);
   e.Read("fuel_map", &c->engine.fuel_map);
   e.Read("full_load", &c->engine.full_load);
   e.Read("displacement_l", &c->engine.displacement_l);
@@ -119,6 +129,8 @@ void ReadSimConfig(YamlSection s, SimConfig* c) {
   e.Read("fmep_c1_kpa_per_mps", &c->engine.fmep_c1_kpa_per_mps);
   e.Read("fmep_c2_kpa_per_mps2", &c->engine.fmep_c2_kpa_per_mps2);
   e.Read("fuel_density_g_per_l", &c->engine.fuel_density_g_per_l);
+  e.Read("vecto_grid_rpm_step", &c->engine.vecto_grid_rpm_step);
+  e.Read("vecto_grid_torque_step_nm", &c->engine.vecto_grid_torque_step_nm);
 
   YamlSection t = s.Section("transmission");
   t.Read("gearbox", &c->transmission.gearbox);

@@ -35,6 +35,12 @@ struct VehicleConfig {
 };
 
 struct EngineConfig {
+  // How fuel_map and full_load are written: "grid" (the project's CSVs: rpm,torque_nm,
+  // fuel_g_per_s on a full rectangular grid, and rpm,max_torque_nm[,...]; repaired as
+  // fleet_sim/engine.h describes) or "vecto" (VECTO's .vmap scattered points in g/h and .vfld
+  // full-load and motoring curve, used as they are; fleet_sim/vecto_engine.h). Under "vecto"
+  // displacement_l, stroke_m, clean_region_min_torque_nm and the fmep_* settings are unused.
+  std::string format = "grid";
   std::string fuel_map = "engine/cat3126e_fuel_map.csv";
   std::string full_load = "engine/cat3126e_full_load.csv";
   double displacement_l = 7.2;
@@ -48,8 +54,12 @@ struct EngineConfig {
   double fmep_c0_kpa = 60.0;
   double fmep_c1_kpa_per_mps = 12.0;
   double fmep_c2_kpa_per_mps2 = 0.4;
-  // Fuel density of the map's source (ADVISOR FC_CI205cat3126_emis.m).
+  // Fuel density of the map's source (ADVISOR FC_CI205cat3126_emis.m). VECTO's reference
+  // diesel ("Diesel CI", VectoCore/Resources/Declaration/FuelTypes.csv) is 836 g/l.
   double fuel_density_g_per_l = 839.0;
+  // Steps of the uniform grid a VECTO map is resampled onto (format "vecto" only).
+  double vecto_grid_rpm_step = 10.0;
+  double vecto_grid_torque_step_nm = 5.0;
 };
 
 struct TransmissionConfig {

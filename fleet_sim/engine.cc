@@ -9,6 +9,7 @@
 #include "common/csv.h"
 #include "common/data_dir.h"
 #include "common/status_macros.h"
+#include "fleet_sim/vecto_engine.h"
 
 namespace rpl::fleet_sim {
 namespace {
@@ -76,6 +77,7 @@ void MakeStrictlyIncreasing(std::vector<double>& v) {
 }  // namespace
 
 absl::StatusOr<EngineModel> EngineModel::Load(const EngineConfig& config) {
+  if (config.format == "vecto") return LoadVectoEngine(config);
   std::string map_path = ResolveDataPath(config.fuel_map);
   ASSIGN_OR_RETURN(CsvTable map, ReadNumericCsv(map_path, {"rpm", "torque_nm", "fuel_g_per_s"}));
   std::string fl_path = ResolveDataPath(config.full_load);

@@ -13,6 +13,12 @@
 //     crosses zero) to the first clean map point. The grid is extended below 0 N*m for it.
 //  4. A Willans-line least-squares fit of the clean region is kept as a diagnostic (its slope
 //     gives the marginal indicated efficiency reported in the README).
+//
+// A map in VECTO's format (engine.format: vecto; .vmap scattered points and a .vfld full-load
+// and motoring curve) is not repaired: VECTO maps are certified measurements that cover the
+// motoring region. It is triangulated (fleet_sim/delaunay.h), interpolated as VECTO does it and
+// resampled onto the same kind of uniform grid (fleet_sim/vecto_engine.h, BuildVecto()); the
+// motoring and full-load torques come from the .vfld.
 // An EngineModel is immutable after construction and safe to share between threads.
 #ifndef RPL_FLEET_SIM_ENGINE_H_
 #define RPL_FLEET_SIM_ENGINE_H_
@@ -23,11 +29,15 @@
 
 #include "absl/status/statusor.h"
 #include "fleet_sim/config.h"
+#include "fleet_sim/delaunay.h"
 
 namespace rpl::fleet_sim {
 
 // What the repair changed, for the README and for tests.
 struct EngineRepairReport {
+  // False for a VECTO map, which is used as it is; the fields below that describe changes
+  // are then 0, the others describe the resampled map.
+  bool repaired = true;
   int speeds = 0;
   int dip_cells_changed = 0;  // clean-region cells raised/lowered by the monotone pass
   double max_dip_change_g_per_s = 0.0;
@@ -43,11 +53,44 @@ struct EngineRepairReport {
   double willans_efficiency_max = 0.0;
 };
 
+// How a VECTO map was resampled onto the uniform grid, for the README and for tests. The
+// errors compare the grid's bilinear look-up (FuelRateGPerS) with the triangulation's value,
+// between the motoring and the full-load torque.
+struct VectoMapReport {
+  int map_points = 0;
+  int triangles = 0;
+  int hull_points = 0;
+  bool covers_convex_hull = false;
+  int full_load_points = 0;
+  double grid_rpm_step = 0.0;
+  double grid_torque_step_nm = 0.0;
+  int grid_nodes = 0;
+  // Grid nodes above the full-load or below the motoring torque (each speed's column
+  // continued linearly there), and nodes between the two outside the map's convex hull
+  // (VECTO's extrapolation, DelaunayMap::Extrapolate).
+  int grid_nodes_outside_envelope = 0;
+  int envelope_nodes_extrapolated = 0;
+  // At the .vmap's own points inside the envelope (where the triangulation is the data).
+  int error_points = 0;
+  double max_error_at_map_points_g_per_s = 0.0;
+  double max_rel_error_at_map_points = 0.0;  // relative to the point's fuel rate, if > 0
+  // At 10000 points drawn uniformly (fixed seed) over speed, then torque in
+  // (motoring, full load].
+  int random_points = 0;
+  double max_error_random_g_per_s = 0.0;
+  double rms_error_random_g_per_s = 0.0;
+  // PT1 time constants of the .vfld (0 and 0 if it has none), s. Not used by the simulator.
+  double pt1_min_s = 0.0;
+  double pt1_max_s = 0.0;
+};
+
 class EngineModel {
  public:
   // Reads the fuel map (columns rpm,torque_nm,fuel_g_per_s; a full rectangular grid) and the
   // full-load curve (columns rpm,max_torque_nm[,...]) named in `config`, resolved against the
   // data directory, and repairs the map as described above. Errors name the file and line.
+  // With engine.format: vecto the files are a VECTO .vmap and .vfld instead
+  // (fleet_sim/vecto_engine.h); errors name the file and line there too.
   static absl::StatusOr<EngineModel> Load(const EngineConfig& config);
 
   // An empty model; only Load() and Build() make usable ones.
@@ -61,6 +104,22 @@ class EngineModel {
                                            const std::vector<double>& fuel_g_per_s,
                                            const std::vector<double>& full_load_rpm,
                                            const std::vector<double>& full_load_nm);
+
+  // Builds from a VECTO map: `fuel_g_per_h` triangulated over (x = rpm, y = torque_nm), and
+  // the .vfld's full-load and motoring torques over full_load_rpm (ascending, >= 2 points).
+  // The map is resampled onto a uniform grid of config.vecto_grid_rpm_step over the .vfld's
+  // speeds and config.vecto_grid_torque_step_nm from the lowest motoring torque to the
+  // highest full-load torque (0 N*m on a grid row). Nodes between the motoring and the
+  // full-load torque take the map's interpolation, or VECTO's extrapolation
+  // (DelaunayMap::Extrapolate) outside its convex hull; nodes beyond those torques, which no
+  // look-up returns but the cells crossing the curves blend in, continue each speed's column
+  // linearly. Defined in vecto_engine.cc.
+  static absl::StatusOr<EngineModel> BuildVecto(const EngineConfig& config,
+                                                const DelaunayMap& fuel_g_per_h,
+                                                const std::vector<double>& full_load_rpm,
+                                                const std::vector<double>& full_load_nm,
+                                                const std::vector<double>& motoring_nm,
+                                                const std::vector<double>& pt1_s = {});
 
   double idle_rpm() const { return idle_rpm_; }
   double governed_rpm() const { return governed_rpm_; }
@@ -110,6 +169,9 @@ class EngineModel {
   // Largest full-load torque over speed, N*m.
   double PeakTorqueNm() const { return peak_torque_nm_; }
   const EngineRepairReport& repair_report() const { return report_; }
+  // Whether the model came from a VECTO map; vecto_report() is all zero otherwise.
+  bool from_vecto() const { return !report_.repaired; }
+  const VectoMapReport& vecto_report() const { return vecto_report_; }
 
   // The repaired grid, for inspection and tests.
   int num_speeds() const { return nr_; }
@@ -128,6 +190,7 @@ class EngineModel {
   std::vector<double> motoring_torque_;  // nr_
   double idle_fuel_g_per_s_ = 0, max_fuel_g_per_s_ = 0, peak_torque_nm_ = 0;
   EngineRepairReport report_;
+  VectoMapReport vecto_report_;
 };
 
 }  // namespace rpl::fleet_sim
