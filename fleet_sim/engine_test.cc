@@ -1,6 +1,8 @@
 #include "fleet_sim/engine.h"
 
 #include <cmath>
+#include <fstream>
+#include <iterator>
 #include <numbers>
 #include <random>
 
@@ -483,6 +485,60 @@ TEST(VectoEngineTest, FullLoadErrorsNameTheFileAndTheLine) {
   // A curve ending below the configured governed speed.
   EXPECT_THAT(error("n,Mfull,Mdrag\n560,1000,-100\n1800,1000,-300\n"),
               HasSubstr("engine.governed_rpm (2100)"));
+}
+
+TEST(VectoEngineTest, ShippedConfigDrivesTheCycles) {
+  auto c = LoadSimConfig(std::string(RPL_SOURCE_DIR) + "/deploy/config/sim_vecto_engine.yaml");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->engine.format, "vecto");
+  EXPECT_EQ(c->engine.idle_rpm, 560);
+  EXPECT_EQ(c->engine.governed_rpm, 2100);
+  EXPECT_EQ(c->engine.fuel_density_g_per_l, 836);
+  // Only the engine differs from the defaults.
+  EXPECT_EQ(c->vehicle.mass_kg, SimConfig().vehicle.mass_kg);
+  EXPECT_EQ(c->transmission.gearbox, "eaton_fuller_rtlo12610b");
+  auto world = MakeWorld("ftp75+hudds", *c);
+  ASSERT_NE(world, nullptr);
+  EXPECT_TRUE(world->engine().from_vecto());
+  EXPECT_DOUBLE_EQ(world->engine().PeakTorqueNm(), 2300);
+}
+
+TEST(VectoEngineTest, DamagedMapsGiveErrorsOrFiniteModels) {
+  std::ifstream in(ResolveDataPath(VectoConfig().fuel_map), std::ios::binary);
+  const std::string original((std::istreambuf_iterator<char>(in)), {});
+  ASSERT_GT(original.size(), 1000u);
+  TempDir dir;
+  EngineConfig c = VectoConfig();
+  std::mt19937_64 rng(5);
+  const std::string alphabet = "0123456789.,-+#e\n x";
+  for (int k = 0; k < 60; ++k) {
+    std::string text = original;
+    for (int edits = 1 + k % 4; edits > 0; --edits) {
+      const size_t at = rng() % text.size();
+      switch (rng() % 3) {
+        case 0:
+          text[at] = alphabet[rng() % alphabet.size()];
+          break;
+        case 1:
+          text.erase(at, 1 + rng() % 40);
+          break;
+        default:
+          text.insert(at, text.substr(rng() % text.size(), 1 + rng() % 40));
+          break;
+      }
+    }
+    c.fuel_map = dir.Write("damaged.vmap", text);
+    auto e = EngineModel::Load(c);
+    if (!e.ok()) {
+      EXPECT_THAT(std::string(e.status().message()), HasSubstr(c.fuel_map)) << k;
+      continue;
+    }
+    for (double rpm = 500; rpm <= 2200; rpm += 100) {
+      for (double t = -400; t <= 2400; t += 200) {
+        ASSERT_TRUE(std::isfinite(e->FuelRateGPerS(rpm, t))) << k << " " << rpm << " " << t;
+      }
+    }
+  }
 }
 
 TEST(VectoEngineTest, UnknownFormatIsRejectedByTheConfig) {

@@ -16,6 +16,7 @@ vehicle:
   max_brake_torque_nm: 45000
   max_road_speed_kmh: 105
 engine:
+  format: grid              # grid (these CSVs, repaired) | vecto (.vmap/.vfld; sim_vecto_engine.yaml)
   fuel_map: engine/cat3126e_fuel_map.csv
   full_load: engine/cat3126e_full_load.csv
   displacement_l: 7.2
@@ -27,6 +28,8 @@ engine:
   fmep_c1_kpa_per_mps: 12
   fmep_c2_kpa_per_mps2: 0.4
   fuel_density_g_per_l: 839
+  vecto_grid_rpm_step: 10   # format vecto only: the grid a VECTO map is resampled onto
+  vecto_grid_torque_step_nm: 5
 transmission:
   gearbox: eaton_fuller_rtlo12610b
   final_drive_ratio: 0      # 0 = from transmission/final_drive.csv
