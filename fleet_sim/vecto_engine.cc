@@ -211,7 +211,7 @@ absl::StatusOr<std::vector<VectoFuelMapPoint>> ReadVectoFuelMap(const std::strin
 
 absl::StatusOr<std::vector<VectoFullLoadPoint>> ReadVectoFullLoad(const std::string& path) {
   const std::string expected =
-      "engine speed [rpm], full load torque [Nm], motoring torque [Nm], PT1 [s]";
+      "engine speed [rpm], full load torque [Nm], motoring torque [Nm][, PT1 [s]]";
   ASSIGN_OR_RETURN(VectoCsv csv, ReadVectoCsv(path, expected));
   ASSIGN_OR_RETURN(int c_rpm, FindColumn(csv, {"engine speed", "n"}, expected));
   ASSIGN_OR_RETURN(int c_fl, FindColumn(csv, {"full load torque", "mfull"}, expected));
