@@ -44,10 +44,6 @@ class Checker {
   void Fail(const char* field, double v, const std::string& what) {
     if (error_.empty()) error_ = absl::StrCat(field, " (", v, ") ", what);
   }
-  void OneOf(const char* field, const std::string& v, const std::vector<std::string>& allowed) {
-    if (std::find(allowed.begin(), allowed.end(), v) != allowed.end() || !error_.empty()) return;
-    error_ = absl::StrCat(field, " (", v, ") must be one of ", absl::StrJoin(allowed, ", "));
-  }
   absl::Status status() const {
     return error_.empty() ? absl::OkStatus() : absl::InvalidArgumentError(error_);
   }

@@ -545,7 +545,7 @@ TEST(VectoEngineTest, UnknownFormatIsRejectedByTheConfig) {
   SimConfig c;
   c.engine.format = "vmap";
   EXPECT_THAT(std::string(c.Validate().message()),
-              HasSubstr("engine.format (vmap) must be one of grid, vecto"));
+              HasSubstr("engine.format 'vmap' must be one of grid, vecto"));
 }
 
 }  // namespace
