@@ -280,6 +280,13 @@ int RunEval(const std::string& config_path, const std::string& policy,
       terms[fleet_sim::AnyRewardTermName(q)] = r->term_means[q];
     }
     j["reward_term_means"] = terms;
+    if (options.dp_grid_error) {
+      j["dp_grid"] = {{"mpg_run0", r->dp_mpg_run0},
+                      {"mpg_run0_half_steps", r->dp_mpg_run0_fine},
+                      {"rel_diff", r->dp_mpg_run0_fine > 0
+                                       ? (r->dp_mpg_run0_fine - r->dp_mpg_run0) / r->dp_mpg_run0_fine
+                                       : 0.0}};
+    }
     std::cout << j.dump() << "\n";
   } else {
     std::printf("cycle %s, policy %s, %d run(s)%s\n", r->cycle.c_str(), r->policy.c_str(), r->runs,
@@ -782,6 +789,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   eval->add_option("--oracle-shift-cost", eval_options.oracle_shift_cost_g,
                    "gear-oracle: grams of fuel one shift is worth (default: the source's q_c * dt)");
+  eval->add_flag("--dp-grid-error", eval_options.dp_grid_error,
+                 "preview-dp: also solve run 0 at half the grid steps (its resolution error)");
   eval->add_flag("--json", as_json, "Print JSON");
 
   // rpl train

@@ -8,6 +8,7 @@
 #include "common/status_macros.h"
 #include "fleet_sim/gear_oracle.h"
 #include "fleet_sim/powertrain.h"
+#include "fleet_sim/preview_dp.h"
 #include "fleet_sim/trace.h"
 
 namespace rpl::fleet_sim {
@@ -27,7 +28,8 @@ constexpr BuiltinPolicy kAllBuiltins[] = {BuiltinPolicy::kBaseline,   BuiltinPol
                                           BuiltinPolicy::kGearOracle, BuiltinPolicy::kGlide,
                                           BuiltinPolicy::kGapCoast,   BuiltinPolicy::kCalmShift,
                                           BuiltinPolicy::kLag,        BuiltinPolicy::kGlideWide,
-                                          BuiltinPolicy::kOverShift,  BuiltinPolicy::kNoBrake};
+                                          BuiltinPolicy::kOverShift,  BuiltinPolicy::kNoBrake,
+                                          BuiltinPolicy::kPreviewDp};
 
 }  // namespace
 
@@ -53,6 +55,8 @@ const char* BuiltinPolicyName(BuiltinPolicy policy) {
       return "over-shift";
     case BuiltinPolicy::kNoBrake:
       return "no-brake";
+    case BuiltinPolicy::kPreviewDp:
+      return "preview-dp";
   }
   return "?";
 }
@@ -185,6 +189,46 @@ void BuiltinActions(BuiltinPolicy policy, const Fleet& fleet, const EvalOptions&
   }
 }
 
+namespace {
+
+// The preview-DP bound of every run, as Table 2 rows of the bound's MPG, fuel and distance.
+absl::StatusOr<EvalResult> RunPreviewDp(const SimConfig& config, const EvalOptions& options,
+                                        double cycle_km) {
+  PreviewDpOptions opt;
+  opt.reconstruct = false;
+  ASSIGN_OR_RETURN(std::vector<PreviewDpRun> runs,
+                   PreviewDpForBaselineRuns(config, options.cycle, options.runs, options.seed,
+                                            options.noise, opt,
+                                            CorridorFromSafety(config.safety)));
+  std::vector<EpisodeMetrics> per_run;
+  for (const PreviewDpRun& r : runs) {
+    EpisodeMetrics m;
+    m.mpg = r.bound.mpg;
+    m.fuel_g = r.bound.fuel_g;
+    m.distance_m = r.bound.distance_m;
+    m.travel_time_s = r.bound.travel_time_s;
+    m.min_gap_m = r.bound.end_gap_m;
+    per_run.push_back(m);
+  }
+  EvalResult result = Summarize(options.cycle, "preview-dp", cycle_km, std::move(per_run));
+  if (options.dp_grid_error) {
+    ASSIGN_OR_RETURN(DriveCycle cycle,
+                     ResolveCycle(options.cycle, config.vehicle.max_road_speed_kmh / 3.6));
+    ASSIGN_OR_RETURN(std::shared_ptr<const World> world, World::Create(config, {cycle}));
+    const std::vector<BaselineRun> recorded =
+        RecordBaselineRuns(world, MakeFleetSpecs(config, 1, 1, options.seed, options.noise));
+    ASSIGN_OR_RETURN(PreviewDpGridError e,
+                     MeasurePreviewDpGridError(
+                         MakePreviewDpInput(*world, recorded[0], CorridorFromSafety(config.safety)),
+                         opt));
+    result.dp_mpg_run0 = e.mpg;
+    result.dp_mpg_run0_fine = e.mpg_fine;
+  }
+  return result;
+}
+
+}  // namespace
+
 absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOptions& options) {
   if (options.runs < 1) {
     return absl::InvalidArgumentError(absl::StrCat("runs (", options.runs, ") must be >= 1"));
@@ -192,6 +236,12 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
   ASSIGN_OR_RETURN(DriveCycle cycle,
                    ResolveCycle(options.cycle, config.vehicle.max_road_speed_kmh / 3.6));
   const double cycle_km = cycle.DistanceM() / 1000.0;
+  if (options.policy == BuiltinPolicy::kPreviewDp) {
+    if (!options.trace_path.empty()) {
+      return absl::InvalidArgumentError("--trace is not available for preview-dp");
+    }
+    return RunPreviewDp(config, options, cycle_km);
+  }
   ASSIGN_OR_RETURN(std::shared_ptr<const World> world, World::Create(config, {cycle}));
 
   TraceWriter trace;
@@ -217,8 +267,11 @@ absl::StatusOr<EvalResult> RunEvaluation(const SimConfig& config, const EvalOpti
   while (!fleet.all_finished()) {
     if (options.policy == BuiltinPolicy::kGearOracle) {
       for (int i = 0; i < n; ++i) {
-        const auto& plan = plans[i].gear_change;
-        int u = step < plan.size() ? plan[step] : 0;
+        // Steer toward the plan's gear for this step (the plant's interruptions shift the
+        // schedule a little; following gears, not changes, keeps the plan's intent).
+        const auto& plan = plans[i].gear;
+        const int target = step < plan.size() ? plan[step] : fleet.gear(i);
+        int u = target > fleet.gear(i) ? 1 : target < fleet.gear(i) ? -1 : 0;
         if (fleet.shifting(i) || (u != 0 && !fleet.ShiftAllowed(i, u))) u = 0;
         const int g = SaturateGear(*world, fleet.gear(i), u, fleet.speed_mps(i));
         gear_change[i] = g - fleet.gear(i);

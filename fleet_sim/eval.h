@@ -27,6 +27,9 @@ enum class BuiltinPolicy {
   kGlideWide,  // no traction while -0.6 < A_des < 0.4 m/s^2: saves fuel outside the budget
   kOverShift,  // the fuel-optimal gear without a shift cost: saves fuel by shifting more
   kNoBrake,    // never brakes: saves fuel by colliding (unless the arbitration stops it)
+  // The preview-DP bound (preview_dp.h): the most MPG any policy can reach on each run, with
+  // the lead's whole trajectory known, inside the headway corridor around the baseline's run.
+  kPreviewDp,
 };
 
 struct EvalOptions {
@@ -39,6 +42,7 @@ struct EvalOptions {
   double downshift_rpm = 1100.0;  // kShiftSchedule only
   double oracle_shift_cost_g = -1.0;  // kGearOracle only; < 0: the source's q_c * dt
   std::string trace_path;         // per-step CSV of run 0 when not empty
+  bool dp_grid_error = false;     // kPreviewDp only: also solve run 0 at half the grid steps
 };
 
 struct EvalResult {
@@ -55,6 +59,8 @@ struct EvalResult {
   double max_headway_s = 0;                       // largest over all runs
   double interruption_s = 0;                      // mean per run
   double arbitrations = 0;                        // mean per run
+  // kPreviewDp with dp_grid_error: run 0's bound at the default grid and at half its steps.
+  double dp_mpg_run0 = 0, dp_mpg_run0_fine = 0;
   double cycle_distance_km = 0;  // the lead's trace, without noise
   std::vector<EpisodeMetrics> per_run;
 };

@@ -1,11 +1,18 @@
-// The gear oracle: an offline bound on what any gear policy can save on a known trip.
+// The gear oracle: an offline plan of what a gear policy can save on a known trip.
 //
-// With the source's ideal torque inversion the truck follows the driver's A_des exactly in
-// every feasible gear, so its speed trajectory does not depend on the gears. Given that
-// trajectory, dynamic programming over (step, gear) finds the gear sequence (at most one change
-// per step, every gear feasible and able to deliver the torque) that burns the least fuel,
-// with a cost per shift. No causal policy that keeps the trajectory can burn less: this is the
-// ceiling for the gear half of a residual policy.
+// With the source's ideal torque inversion and instantaneous shifts the truck follows the
+// driver's A_des exactly in every feasible gear, so its speed trajectory does not depend on
+// the gears. Given that trajectory, dynamic programming over (step, gear) finds the gear
+// sequence (at most one change per step, every gear feasible and able to deliver the torque)
+// that burns the least fuel, with a cost per shift. No causal policy that keeps the trajectory
+// can burn less: this is the ceiling for the gear half of a residual policy.
+//
+// With the AMT the DP state also holds the TCU's timers (steps since the last shift started,
+// its direction), so that the plan obeys them as the plant does, and a shift is priced at the
+// traction its interruption withholds, made up later at 40 % engine efficiency. The trajectory
+// is still the source's recorded one: the approximation is that the planned shifts do not
+// change it (they do, by their interruptions), so on the AMT plant the oracle is a strong gear
+// rule, not a bound (fleet_sim/README.md, "Headroom probes").
 #ifndef RPL_FLEET_SIM_GEAR_ORACLE_H_
 #define RPL_FLEET_SIM_GEAR_ORACLE_H_
 
@@ -24,6 +31,7 @@ struct TrajectoryStep {
 
 struct GearPlan {
   std::vector<int> gear_change;  // per step, -1, 0 or +1
+  std::vector<int> gear;         // per step, the gear engaged by it
   double fuel_g = 0.0;           // fuel of the plan along the trajectory
   int shifts = 0;
 };

@@ -601,6 +601,7 @@ std::vector<BaselineRun> RecordBaselineRuns(std::shared_ptr<const World> world,
   };
   for (int i = 0; i < n; ++i) {
     runs[i].params = fleet.params(i);
+    runs[i].road = specs[i].road;
     record(i);
   }
   std::vector<double> torque(n);
@@ -617,6 +618,15 @@ std::vector<BaselineRun> RecordBaselineRuns(std::shared_ptr<const World> world,
     for (auto& [i, metrics] : fleet.TakeFinished()) runs[i].metrics = metrics;
   }
   return runs;
+}
+
+CorridorOptions CorridorFromSafety(const SafetyConfig& safety) {
+  CorridorOptions c;
+  c.min_headway_s = safety.min_headway_s;
+  c.min_gap_m = safety.gap_floor_m;
+  c.max_headway_s = safety.max_headway_s;
+  c.max_gap_m = safety.gap_cap_m;
+  return c;
 }
 
 void MakeBaselineCorridor(const BaselineRun& run, const CorridorOptions& c,
@@ -637,7 +647,7 @@ PreviewDpInput MakePreviewDpInput(const World& world, const BaselineRun& run,
   PreviewDpInput in;
   in.world = &world;
   in.params = run.params;
-  in.road = &world.road();
+  in.road = &world.road(std::clamp(run.road, 0, world.num_roads() - 1));
   in.dt_s = world.config().dt_s;
   in.lead_pos_m = run.lead_pos_m;
   MakeBaselineCorridor(run, c, &in.gap_lo_m, &in.gap_hi_m);

@@ -117,6 +117,7 @@ absl::StatusOr<PreviewDpGridError> MeasurePreviewDpGridError(const PreviewDpInpu
 // step k = 0..K, and the run's metrics.
 struct BaselineRun {
   VehicleParams params;
+  int road = 0;  // the World's grade profile the run drove
   std::vector<double> lead_pos_m, lead_speed_mps;
   std::vector<double> ego_pos_m, ego_speed_mps;
   EpisodeMetrics metrics;
@@ -136,6 +137,8 @@ struct CorridorOptions {
   double max_headway_s = 6.0;
   double max_gap_m = 40.0;
 };
+// The corridor of the plant's headway rule (SafetyConfig: min/max headway, gap floor and cap).
+CorridorOptions CorridorFromSafety(const SafetyConfig& safety);
 void MakeBaselineCorridor(const BaselineRun& run, const CorridorOptions& c,
                           std::vector<double>* gap_lo_m, std::vector<double>* gap_hi_m);
 
