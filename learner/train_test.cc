@@ -160,6 +160,21 @@ TEST(TrainTest, CorruptCheckpointIsAClearError) {
   EXPECT_THAT(std::string(s.message()), HasSubstr("networks.rplw"));
 }
 
+// docs/results.md's runs were made on the paper's plant; their configs say so.
+TEST(TrainTest, TheResultsConfigsNameThePaperPlant) {
+  for (const char* name : {"rpl_small.yaml", "rl_small.yaml", "rpl_paper_nets.yaml"}) {
+    auto c = LoadTrainConfig(std::string(RPL_SOURCE_DIR) + "/docs/results/" + name);
+    ASSERT_TRUE(c.ok()) << name << ": " << c.status();
+    const fleet_sim::SimConfig paper = fleet_sim::PaperSimConfig();
+    EXPECT_EQ(c->sim.transmission.shift_model, paper.transmission.shift_model) << name;
+    EXPECT_EQ(c->sim.source_policy.model, paper.source_policy.model) << name;
+    EXPECT_EQ(c->sim.reward.tracking, paper.reward.tracking) << name;
+    EXPECT_EQ(c->sim.reward.w_accel, paper.reward.w_accel) << name;
+    EXPECT_EQ(c->sim.fleet.mass_kg, paper.fleet.mass_kg) << name;
+    EXPECT_EQ(c->sim.observation, paper.observation) << name;
+  }
+}
+
 TEST(TrainTest, ConfigFileIsStrict) {
   const std::string dir = OutDir();
   std::filesystem::create_directories(dir);

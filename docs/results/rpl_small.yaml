@@ -19,3 +19,31 @@ mpo:
   discount: 0.95               # paper: 0.99
   epsilon_mean: 0.001          # paper: 0.1
   initial_std: 0.011           # residual torque exploration: 0.011 x 5,000 N*m
+# The plant these runs were made on: the paper's setting (deploy/config/sim_paper.yaml).
+sim:
+  observation: paper
+  grade_profile: ""
+  engine:
+    torque_buildup_slow_s: 0
+    torque_buildup_fast_s: 0
+  transmission:
+    shift_model: ideal
+  source_policy:
+    gear: fuel_optimal
+    model: "true"
+  safety:
+    arbitration: false
+  reward:
+    tracking: linear
+    w_accel: 4.0
+    w_torque: 0.05
+    w_fuel: 0.5
+    w_gear: 0.03
+    w_power_reserve: 0.005
+    w_corridor: 0
+    w_collision: 0
+  fleet:
+    mass_kg: []
+    rolling_resistance: []
+    drag_coefficient: []
+    grade_profiles: []
