@@ -112,6 +112,32 @@ TEST(HeadroomProbeTest, NoCollisionAcrossTheMassAndGradeGridOnEveryCycle) {
   }
 }
 
+// The bound, as rpl eval --policy preview-dp gives it, is above the baseline and every probe on
+// the same runs of the default plant (the fleet's masses and routes).
+TEST(HeadroomProbeTest, ThePreviewDpBoundIsAboveTheBaselineAndEveryProbe) {
+  EvalOptions o;
+  o.cycle = "artemis_urban";
+  o.runs = 3;
+  o.noise = true;
+  o.policy = BuiltinPolicy::kPreviewDp;
+  auto bound = RunEvaluation(SimConfig(), o);
+  ASSERT_TRUE(bound.ok()) << bound.status();
+  ASSERT_EQ(bound->per_run.size(), 3u);
+  for (BuiltinPolicy p :
+       {BuiltinPolicy::kBaseline, BuiltinPolicy::kGlide, BuiltinPolicy::kGapCoast,
+        BuiltinPolicy::kGlideWide, BuiltinPolicy::kLag, BuiltinPolicy::kGearOracle}) {
+    o.policy = p;
+    auto r = RunEvaluation(SimConfig(), o);
+    ASSERT_TRUE(r.ok()) << r.status();
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_GT(bound->per_run[k].mpg, r->per_run[k].mpg) << BuiltinPolicyName(p) << " run " << k;
+    }
+  }
+  o.trace_path = "/tmp/never_written.csv";
+  o.policy = BuiltinPolicy::kPreviewDp;
+  EXPECT_FALSE(RunEvaluation(SimConfig(), o).ok());  // no per-step trace for the bound
+}
+
 TEST(HeadroomProbeTest, EveryBuiltinPolicyHasANameThatParsesBack) {
   BuiltinPolicy p;
   for (BuiltinPolicy probe : kProbes) {
