@@ -72,8 +72,9 @@ std::optional<Problem> FirstProblem(const ActorConfig& c) {
   if (absl::Status s = c.safety.Validate(); !s.ok()) {
     // "safety.FIELD (...) ...": the section and the key.
     const std::string msg(s.message());
-    static const std::string kFields[] = {"max_residual_torque_nm", "min_torque_nm",
-                                          "max_torque_nm", "max_policy_age_s"};
+    static const std::string kFields[] = {
+        "max_residual_torque_nm",      "min_torque_nm",     "max_torque_nm", "max_policy_age_s",
+        "driver_brake_threshold_mps2", "driver_ttc_limit_s"};
     for (const std::string& f : kFields) {
       if (msg.rfind("safety." + f + " ", 0) == 0) {
         return Problem{"safety", f.c_str(), msg.substr(7 + f.size() + 1)};
@@ -192,7 +193,7 @@ struct ActorMetrics {
                               "finiteness, agent kind, gearbox, version order, age)")),
         clamps(CounterFamily(r, "rpl_actor_safety_clamps_total",
                              "Vehicle commands the safety envelope changed, by bound (residual, "
-                             "torque, gear)")),
+                             "torque, gear, driver: the driver's braking floor)")),
         peak_torque(GaugeFamily(r, "rpl_actor_peak_torque_nm",
                                 "Largest |wheel torque| since start, N*m, by what: applied (the "
                                 "command after the safety envelope), residual (what the policy "
@@ -563,6 +564,8 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
   safety.Read("min_torque_nm", &c.safety.min_torque_nm);
   safety.Read("max_torque_nm", &c.safety.max_torque_nm);
   safety.Read("max_policy_age_s", &c.safety.max_policy_age_s);
+  safety.Read("driver_brake_threshold_mps2", &c.safety.driver_brake_threshold_mps2);
+  safety.Read("driver_ttc_limit_s", &c.safety.driver_ttc_limit_s);
   YamlSection dds = root.Section("dds");
   dds.Read("domain_id", &c.domain_id);
   dds.Read("topic", &c.topic);
@@ -744,6 +747,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   prometheus::Counter& clamps_residual = metrics.clamps.Add({{"bound", "residual"}});
   prometheus::Counter& clamps_torque = metrics.clamps.Add({{"bound", "torque"}});
   prometheus::Counter& clamps_gear = metrics.clamps.Add({{"bound", "gear"}});
+  prometheus::Counter& clamps_driver = metrics.clamps.Add({{"bound", "driver"}});
   prometheus::Gauge& peak_applied = metrics.peak_torque.Add({{"what", "applied"}});
   prometheus::Gauge& peak_residual = metrics.peak_torque.Add({{"what", "residual"}});
   double peak_applied_nm = 0.0, peak_residual_nm = 0.0;
@@ -972,8 +976,11 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
       // The envelope, on every command (source-only ones too): nothing reaches the truck
       // outside it.
       EnvelopeClamps hit;
+      const DriverContext driver{fleet.desired_accel_mps2(i), fleet.gap_m(i),
+                                 fleet.closing_speed_mps(i)};
       cmd = ApplySafetyEnvelope(config.safety, kind, src_torque[i], fleet.gear(i), num_gears, cmd,
-                                &hit);
+                                &hit, &driver);
+      if (hit.driver) clamps_driver.Increment();
       if (hit.residual) clamps_residual.Increment();
       if (hit.torque) clamps_torque.Increment();
       if (hit.gear) clamps_gear.Increment();

@@ -22,12 +22,21 @@ absl::Status SafetyConfig::Validate() const {
     return absl::InvalidArgumentError(absl::StrCat("safety.max_policy_age_s (", max_policy_age_s,
                                                    ") has to be >= 0 (0: no limit)"));
   }
+  if (!(driver_brake_threshold_mps2 < 0) || !std::isfinite(driver_brake_threshold_mps2)) {
+    return absl::InvalidArgumentError(absl::StrCat("safety.driver_brake_threshold_mps2 (",
+                                                   driver_brake_threshold_mps2, ") has to be < 0"));
+  }
+  if (!(driver_ttc_limit_s >= 0) || !std::isfinite(driver_ttc_limit_s)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("safety.driver_ttc_limit_s (", driver_ttc_limit_s, ") has to be >= 0"));
+  }
   return absl::OkStatus();
 }
 
 policy::TruckCommand ApplySafetyEnvelope(const SafetyConfig& s, policy::AgentKind kind,
                                          double source_torque_nm, int gear, int num_gears,
-                                         policy::TruckCommand cmd, EnvelopeClamps* clamps) {
+                                         policy::TruckCommand cmd, EnvelopeClamps* clamps,
+                                         const DriverContext* driver) {
   *clamps = {};
   double t = cmd.torque_nm;
   if (!std::isfinite(t)) {
@@ -41,6 +50,15 @@ policy::TruckCommand ApplySafetyEnvelope(const SafetyConfig& s, policy::AgentKin
       clamps->residual = true;
     }
     clamps->residual_nm = t - source_torque_nm;
+  }
+  if (driver != nullptr && std::isfinite(source_torque_nm)) {
+    const bool braking = driver->desired_accel_mps2 < s.driver_brake_threshold_mps2;
+    const bool near = driver->closing_speed_mps > 0.0 &&
+                      driver->gap_m < s.driver_ttc_limit_s * driver->closing_speed_mps;
+    if ((braking || near) && t > source_torque_nm) {
+      t = source_torque_nm;
+      clamps->driver = true;
+    }
   }
   if (t < s.min_torque_nm || t > s.max_torque_nm) {
     t = std::clamp(t, s.min_torque_nm, s.max_torque_nm);

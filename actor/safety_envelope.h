@@ -4,7 +4,11 @@
 //     source to be a residual of),
 //   - the applied wheel torque in [min_torque_nm, max_torque_nm] (a non-finite torque becomes
 //     the source torque, or 0 for RL, and counts as a torque clamp),
-//   - the gear change in {-1, 0, +1} and the resulting gear in 1..num_gears (else no change).
+//   - the gear change in {-1, 0, +1} and the resulting gear in 1..num_gears (else no change),
+//   - the driver's braking: while the driver asks for more than driver_brake_threshold_mps2 of
+//     deceleration, or the time to collision is under driver_ttc_limit_s, the source's torque
+//     caps the command (a policy may add braking, never remove it; the simulator's own
+//     arbitration, fleet_sim's safety section, applies the same rule inside the plant).
 // RunActor applies it to every vehicle's command every step, the source-only steps included,
 // right before fleet_sim::Fleet::Step, so no path of the actor bypasses it. `rpl train` does
 // not use it (its results stay as they were).
@@ -27,6 +31,10 @@ struct SafetyConfig {
   // "expired"), and the vehicles drop the one acting for the source policy alone once it gets
   // that old. >= 0; 0 (the default): no limit.
   double max_policy_age_s = 0.0;
+  // The driver's braking floor (below 0; default -1.0 m/s^2) and the time-to-collision under
+  // which it applies too (>= 0; default 4 s; 0: never by TTC).
+  double driver_brake_threshold_mps2 = -1.0;
+  double driver_ttc_limit_s = 4.0;
 
   // InvalidArgument naming the field ("safety.max_torque_nm (...) ...").
   absl::Status Validate() const;
@@ -37,17 +45,26 @@ struct EnvelopeClamps {
   bool residual = false;
   bool torque = false;
   bool gear = false;
+  bool driver = false;  // the driver's braking capped the command
   // The policy's residual after its bound (RPL; 0 for RL): what the policy adds to the source.
   // The torque bounds may move the command further from the source; that is the envelope's
   // doing and not counted here.
   double residual_nm = 0.0;
 };
 
+// What the vehicle knows of its driver and the road ahead this step.
+struct DriverContext {
+  double desired_accel_mps2 = 0.0;  // the driver's A_des
+  double gap_m = 1e9;               // radar: gap to the lead
+  double closing_speed_mps = 0.0;   // radar: ego minus lead speed, > 0 when closing
+};
+
 // The command inside the envelope. `source_torque_nm` is the source policy's torque this step,
-// `gear` the gear engaged now (1..num_gears).
+// `gear` the gear engaged now (1..num_gears); without `driver` there is no braking floor.
 policy::TruckCommand ApplySafetyEnvelope(const SafetyConfig& safety, policy::AgentKind kind,
                                          double source_torque_nm, int gear, int num_gears,
-                                         policy::TruckCommand cmd, EnvelopeClamps* clamps);
+                                         policy::TruckCommand cmd, EnvelopeClamps* clamps,
+                                         const DriverContext* driver = nullptr);
 
 }  // namespace rpl::actor
 

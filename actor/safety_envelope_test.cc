@@ -55,6 +55,32 @@ TEST(SafetyEnvelopeTest, GearChangesStayOneStepAndInsideTheGearbox) {
   EXPECT_FALSE(hit.gear);
 }
 
+// When the driver brakes hard or a collision is near, the source's torque caps the command: a
+// residual may add braking, never remove it.
+TEST(SafetyEnvelopeTest, TheDriversBrakingIsAFloor) {
+  SafetyConfig s;
+  EnvelopeClamps hit;
+  const DriverContext hard{-1.5, 80.0, 0.0};
+  auto cmd = ApplySafetyEnvelope(s, AgentKind::kRpl, -4000.0, 6, 10, {-1000.0, 0}, &hit, &hard);
+  EXPECT_DOUBLE_EQ(cmd.torque_nm, -4000.0);
+  EXPECT_TRUE(hit.driver);
+  cmd = ApplySafetyEnvelope(s, AgentKind::kRpl, -4000.0, 6, 10, {-6000.0, 0}, &hit, &hard);
+  EXPECT_DOUBLE_EQ(cmd.torque_nm, -6000.0);  // more braking is kept
+  EXPECT_FALSE(hit.driver);
+  // A short time to collision (20 m at 8 m/s closing: 2.5 s) with the driver not braking yet.
+  const DriverContext closing{-0.2, 20.0, 8.0};
+  cmd = ApplySafetyEnvelope(s, AgentKind::kRl, 500.0, 6, 10, {3000.0, 0}, &hit, &closing);
+  EXPECT_DOUBLE_EQ(cmd.torque_nm, 500.0);
+  EXPECT_TRUE(hit.driver);
+  // Far and not braking: no floor; nor without a driver context.
+  const DriverContext calm{-0.2, 100.0, 8.0};
+  cmd = ApplySafetyEnvelope(s, AgentKind::kRpl, -4000.0, 6, 10, {-1000.0, 0}, &hit, &calm);
+  EXPECT_DOUBLE_EQ(cmd.torque_nm, -1000.0);
+  EXPECT_FALSE(hit.driver);
+  cmd = ApplySafetyEnvelope(s, AgentKind::kRpl, -4000.0, 6, 10, {-1000.0, 0}, &hit);
+  EXPECT_DOUBLE_EQ(cmd.torque_nm, -1000.0);
+}
+
 TEST(SafetyEnvelopeTest, ValidateNamesTheField) {
   SafetyConfig s;
   EXPECT_TRUE(s.Validate().ok());
@@ -66,6 +92,12 @@ TEST(SafetyEnvelopeTest, ValidateNamesTheField) {
   s = {};
   s.max_policy_age_s = -1;
   EXPECT_NE(s.Validate().message().find("safety.max_policy_age_s"), std::string::npos);
+  s = {};
+  s.driver_brake_threshold_mps2 = 0.5;
+  EXPECT_NE(s.Validate().message().find("safety.driver_brake_threshold_mps2"), std::string::npos);
+  s = {};
+  s.driver_ttc_limit_s = -1;
+  EXPECT_NE(s.Validate().message().find("safety.driver_ttc_limit_s"), std::string::npos);
 }
 
 }  // namespace

@@ -60,6 +60,10 @@ safety:
   # this old is dropped for the source policy (rpl_actor_policy_fallback 1, the vehicles'
   # rpl_vehicle_policy_version 0) until a fresh version arrives. 0: no limit.
   max_policy_age_s: 0
+  # The driver's braking floor: while A_des is below this (m/s^2, < 0) or the time to
+  # collision is under driver_ttc_limit_s (s; 0: never), the source's torque caps the command.
+  driver_brake_threshold_mps2: -1.0
+  driver_ttc_limit_s: 4.0
 
 # Transport security (docs/security.md, "Transport security"). Paths relative to this file's
 # directory. Without a tls section gRPC is plaintext and a warning is printed at start;
