@@ -24,5 +24,3 @@ rpl_test(bench_test
   LIBS rpl_bench)
 
 # docs/results.md, "How much there is to gain".
-add_executable(rpl_headroom_probe headroom_probe.cc)
-target_link_libraries(rpl_headroom_probe PRIVATE rpl_fleet_sim)
