@@ -30,9 +30,15 @@ endif()
 rpl_test(policy_test
   SOURCES
     adam_test.cc
+    agent_policy_test.cc
     controller_test.cc
     dense_kernel_test.cc
     hybrid_policy_test.cc
     mlp_test.cc
     weights_test.cc
   LIBS rpl_policy)
+
+# The state of a simulated truck (fleet_sim::Fleet) as the agents see it.
+add_library(rpl_fleet_observation fleet_observation.cc)
+target_link_libraries(rpl_fleet_observation PUBLIC rpl_policy rpl_fleet_sim)
+rpl_test(fleet_observation_test SOURCES fleet_observation_test.cc LIBS rpl_fleet_observation)

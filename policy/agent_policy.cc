@@ -22,6 +22,20 @@ absl::StatusOr<double> MetaNumber(const WeightSet& w, const std::string& key) {
 
 }  // namespace
 
+ObservationMode AgentPolicy::observation() const {
+  auto mode = ObservationModeForSize(kind, actor.input_size());
+  return mode.ok() ? *mode : ObservationMode::kPaper;
+}
+
+absl::Status CheckPolicyObservation(const AgentPolicy& p, ObservationMode expected) {
+  const ObservationMode mode = p.observation();
+  if (mode == expected) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(
+      "the policy reads the ", ObservationModeName(mode), " state (", p.actor.input_size(),
+      " inputs), the sim config's observation is ", ObservationModeName(expected), " (",
+      ObservationSize(p.kind, expected), " inputs)"));
+}
+
 WeightSet PolicyToWeights(const AgentPolicy& p, uint64_t version) {
   WeightSet w;
   w.version = version;
@@ -62,10 +76,13 @@ absl::StatusOr<AgentPolicy> PolicyFromWeights(const WeightSet& w) {
   ASSIGN_OR_RETURN(p.head.max_std, MetaNumber(w, "max_std"));
   RETURN_IF_ERROR(p.controller.Validate());
   RETURN_IF_ERROR(p.head.Validate());
-  if (p.actor.input_size() != ObservationSize(p.kind) || p.actor.output_size() != kHeadSize) {
+  if (!ObservationModeForSize(p.kind, p.actor.input_size()).ok() ||
+      p.actor.output_size() != kHeadSize) {
     return absl::InvalidArgumentError(absl::StrCat(
         "actor ", p.actor.ArchitectureString(), " does not fit a ", AgentKindName(p.kind),
-        " policy (", ObservationSize(p.kind), " inputs, ", kHeadSize, " outputs)"));
+        " policy (", ObservationSize(p.kind, ObservationMode::kPaper), " inputs: paper state, or ",
+        ObservationSize(p.kind, ObservationMode::kEcoAssist), ": eco_assist; ", kHeadSize,
+        " outputs)"));
   }
   return p;
 }

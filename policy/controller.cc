@@ -12,6 +12,27 @@ absl::StatusOr<AgentKind> ParseAgentKind(const std::string& name) {
   return absl::InvalidArgumentError(absl::StrCat("agent '", name, "' must be 'rl' or 'rpl'"));
 }
 
+const char* ObservationModeName(ObservationMode mode) {
+  return mode == ObservationMode::kPaper ? "paper" : "eco_assist";
+}
+
+absl::StatusOr<ObservationMode> ParseObservationMode(const std::string& name) {
+  if (name == "paper") return ObservationMode::kPaper;
+  if (name == "eco_assist") return ObservationMode::kEcoAssist;
+  return absl::InvalidArgumentError(
+      absl::StrCat("observation '", name, "' must be 'paper' or 'eco_assist'"));
+}
+
+absl::StatusOr<ObservationMode> ObservationModeForSize(AgentKind kind, int size) {
+  for (ObservationMode m : {ObservationMode::kPaper, ObservationMode::kEcoAssist}) {
+    if (ObservationSize(kind, m) == size) return m;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat(size, " inputs fit no ", AgentKindName(kind), " state (",
+                   ObservationSize(kind, ObservationMode::kPaper), ": paper, ",
+                   ObservationSize(kind, ObservationMode::kEcoAssist), ": eco_assist)"));
+}
+
 absl::Status ControllerConfig::Validate() const {
   auto positive = [](const char* field, double v) {
     return v > 0.0 ? absl::OkStatus()

@@ -6,6 +6,16 @@
 //                           source action plus the residual, eq. (1), the gear change limited to
 //                           one step. Until the residual is switched on (the critic-loss guard)
 //                           the source action is applied alone.
+//
+// Two observation modes (SimConfig::observation): "paper" is the state above (4 / 6 inputs);
+// "eco_assist" appends what the truck's ACC/AEB radar measures (7 / 9 inputs):
+//   gap to the lead          d / 100 m, clipped to [0, 3]
+//   closing speed            (V_e - V_lead) / 10 m/s, clipped to [-3, 3] (> 0: closing)
+//   time headway             t_h / 10 s, t_h capped at 10 s (Fleet::kMaxHeadwayS): [0, 1]
+// The scales are fixed (kGapScaleM, ...), not ControllerConfig fields, so that a policy file's
+// input size alone says which state it reads (PolicyFromWeights infers the mode from it).
+// The mode is its own argument of ObservationSize and BuildObservation; the paper's inputs
+// are the same values in both modes.
 #ifndef RPL_POLICY_CONTROLLER_H_
 #define RPL_POLICY_CONTROLLER_H_
 
@@ -35,7 +45,21 @@ struct ControllerConfig {
   absl::Status Validate() const;
 };
 
-// What the vehicle reports each step.
+// Which state the agents see (SimConfig::observation).
+enum class ObservationMode { kPaper, kEcoAssist };
+const char* ObservationModeName(ObservationMode mode);  // "paper", "eco_assist"
+// InvalidArgument naming the value and the choices for anything else.
+absl::StatusOr<ObservationMode> ParseObservationMode(const std::string& name);
+
+// The eco_assist inputs' scales and clips (see the top of this file).
+inline constexpr double kGapScaleM = 100.0;
+inline constexpr double kGapMaxScaled = 3.0;
+inline constexpr double kClosingSpeedScaleMps = 10.0;
+inline constexpr double kClosingSpeedMaxScaled = 3.0;
+inline constexpr double kHeadwayScaleS = 10.0;
+inline constexpr int kEcoAssistInputs = 3;
+
+// What the vehicle reports each step. The radar fields are read in eco_assist mode only.
 struct VehicleObservation {
   double speed_mps = 0.0;
   double accel_mps2 = 0.0;
@@ -43,22 +67,43 @@ struct VehicleObservation {
   int gear = 1;
   double source_torque_nm = 0.0;  // T_s
   int source_gear_change = 0;     // u_g,s
+  double gap_m = 0.0;              // to the lead vehicle (Fleet::gap_m)
+  double closing_speed_mps = 0.0;  // ego minus lead, > 0 closing (Fleet::closing_speed_mps)
+  double time_headway_s = 0.0;     // gap / speed, capped (Fleet::time_headway_s)
 };
 
-inline int ObservationSize(AgentKind kind) { return kind == AgentKind::kRl ? 4 : 6; }
+// Inputs of the state: 4 (RL) or 6 (RPL), plus kEcoAssistInputs in eco_assist mode.
+constexpr int ObservationSize(AgentKind kind, ObservationMode mode) {
+  return (kind == AgentKind::kRl ? 4 : 6) +
+         (mode == ObservationMode::kEcoAssist ? kEcoAssistInputs : 0);
+}
 
-// Writes ObservationSize(kind) values to `out`.
+// The mode whose state has `size` inputs for `kind`; InvalidArgument naming the size and the
+// sizes that would fit when none does.
+absl::StatusOr<ObservationMode> ObservationModeForSize(AgentKind kind, int size);
+
+// Writes ObservationSize(kind, mode) values to `out`: the paper's state (identical in both
+// modes), then in eco_assist mode gap, closing speed and headway, scaled and clipped.
 template <typename Scalar>
-void BuildObservation(AgentKind kind, const ControllerConfig& c, const VehicleObservation& v,
-                      Scalar* out) {
+void BuildObservation(AgentKind kind, ObservationMode mode, const ControllerConfig& c,
+                      const VehicleObservation& v, Scalar* out) {
   out[0] = static_cast<Scalar>(v.speed_mps / c.speed_scale_mps);
   out[1] = static_cast<Scalar>(v.accel_mps2 / c.accel_scale_mps2);
   out[2] = static_cast<Scalar>(v.desired_accel_mps2 / c.accel_scale_mps2);
   const double mid = 0.5 * (c.num_gears + 1);
   out[3] = static_cast<Scalar>((v.gear - mid) / (mid - 1.0));
+  int k = 4;
   if (kind == AgentKind::kRpl) {
     out[4] = static_cast<Scalar>(v.source_torque_nm / c.source_torque_scale_nm);
     out[5] = static_cast<Scalar>(v.source_gear_change);
+    k = 6;
+  }
+  if (mode == ObservationMode::kEcoAssist) {
+    // std::clamp passes NaN through; the fleet's values are finite.
+    out[k] = static_cast<Scalar>(std::clamp(v.gap_m / kGapScaleM, 0.0, kGapMaxScaled));
+    out[k + 1] = static_cast<Scalar>(std::clamp(v.closing_speed_mps / kClosingSpeedScaleMps,
+                                                -kClosingSpeedMaxScaled, kClosingSpeedMaxScaled));
+    out[k + 2] = static_cast<Scalar>(std::clamp(v.time_headway_s / kHeadwayScaleS, 0.0, 1.0));
   }
 }
 

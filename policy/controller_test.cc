@@ -13,14 +13,17 @@ VehicleObservation Obs() {
   v.gear = 10;
   v.source_torque_nm = 4000;
   v.source_gear_change = 1;
+  v.gap_m = 45;
+  v.closing_speed_mps = 2.5;
+  v.time_headway_s = 3;
   return v;
 }
 
 TEST(ControllerTest, ObservationsAreScaledStateAndSourceActions) {
   ControllerConfig c;
   float rl[4], rpl[6];
-  BuildObservation(AgentKind::kRl, c, Obs(), rl);
-  BuildObservation(AgentKind::kRpl, c, Obs(), rpl);
+  BuildObservation(AgentKind::kRl, ObservationMode::kPaper, c, Obs(), rl);
+  BuildObservation(AgentKind::kRpl, ObservationMode::kPaper, c, Obs(), rpl);
   EXPECT_FLOAT_EQ(rl[0], 0.5f);
   EXPECT_FLOAT_EQ(rl[1], 0.25f);
   EXPECT_FLOAT_EQ(rl[2], -0.5f);
@@ -28,8 +31,91 @@ TEST(ControllerTest, ObservationsAreScaledStateAndSourceActions) {
   for (int k = 0; k < 4; ++k) EXPECT_EQ(rl[k], rpl[k]);
   EXPECT_FLOAT_EQ(rpl[4], 0.2f);
   EXPECT_FLOAT_EQ(rpl[5], 1.0f);
-  EXPECT_EQ(ObservationSize(AgentKind::kRl), 4);
-  EXPECT_EQ(ObservationSize(AgentKind::kRpl), 6);
+  EXPECT_EQ(ObservationSize(AgentKind::kRl, ObservationMode::kPaper), 4);
+  EXPECT_EQ(ObservationSize(AgentKind::kRpl, ObservationMode::kPaper), 6);
+}
+
+// The paper's state, bit for bit as before the eco_assist mode existed (the expressions of
+// that version), so that policies trained on it read the same inputs.
+TEST(ControllerTest, PaperObservationIsUnchangedValueForValue) {
+  ControllerConfig c;
+  VehicleObservation v = Obs();
+  v.gear = 3;
+  v.speed_mps = 17.3;
+  v.accel_mps2 = -0.37;
+  v.desired_accel_mps2 = 0.11;
+  v.source_torque_nm = -1234.5;
+  v.source_gear_change = -1;
+  v.gap_m = 1e6;  // ignored in paper mode
+  float rpl[7];
+  rpl[6] = 42.0f;  // not written
+  BuildObservation(AgentKind::kRpl, ObservationMode::kPaper, c, v, rpl);
+  const double mid = 0.5 * (c.num_gears + 1);
+  const float want[6] = {static_cast<float>(v.speed_mps / c.speed_scale_mps),
+                         static_cast<float>(v.accel_mps2 / c.accel_scale_mps2),
+                         static_cast<float>(v.desired_accel_mps2 / c.accel_scale_mps2),
+                         static_cast<float>((v.gear - mid) / (mid - 1.0)),
+                         static_cast<float>(v.source_torque_nm / c.source_torque_scale_nm),
+                         static_cast<float>(v.source_gear_change)};
+  for (int k = 0; k < 6; ++k) EXPECT_EQ(rpl[k], want[k]) << k;
+  EXPECT_EQ(rpl[6], 42.0f);
+  float rl[5];
+  rl[4] = 42.0f;
+  BuildObservation(AgentKind::kRl, ObservationMode::kPaper, c, v, rl);
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(rl[k], want[k]) << k;
+  EXPECT_EQ(rl[4], 42.0f);
+}
+
+TEST(ControllerTest, EcoAssistAppendsGapClosingSpeedAndHeadway) {
+  ControllerConfig c;
+  float paper[6], rpl[9], rl[7];
+  BuildObservation(AgentKind::kRpl, ObservationMode::kPaper, c, Obs(), paper);
+  BuildObservation(AgentKind::kRpl, ObservationMode::kEcoAssist, c, Obs(), rpl);
+  BuildObservation(AgentKind::kRl, ObservationMode::kEcoAssist, c, Obs(), rl);
+  for (int k = 0; k < 6; ++k) EXPECT_EQ(rpl[k], paper[k]) << k;
+  EXPECT_FLOAT_EQ(rpl[6], 0.45f);  // 45 m / 100 m
+  EXPECT_FLOAT_EQ(rpl[7], 0.25f);  // 2.5 m/s / 10 m/s, closing
+  EXPECT_FLOAT_EQ(rpl[8], 0.3f);   // 3 s / 10 s
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(rl[k], paper[k]) << k;
+  for (int k = 0; k < 3; ++k) EXPECT_EQ(rl[4 + k], rpl[6 + k]) << k;
+  EXPECT_EQ(ObservationSize(AgentKind::kRl, ObservationMode::kEcoAssist), 7);
+  EXPECT_EQ(ObservationSize(AgentKind::kRpl, ObservationMode::kEcoAssist), 9);
+}
+
+TEST(ControllerTest, EcoAssistInputsAreClippedToTheirRanges) {
+  ControllerConfig c;
+  VehicleObservation v = Obs();
+  float s[9];
+  v.gap_m = 1000;             // lead far away
+  v.closing_speed_mps = -45;  // pulling away fast
+  v.time_headway_s = 10;      // the cap
+  BuildObservation(AgentKind::kRpl, ObservationMode::kEcoAssist, c, v, s);
+  EXPECT_FLOAT_EQ(s[6], 3.0f);
+  EXPECT_FLOAT_EQ(s[7], -3.0f);
+  EXPECT_FLOAT_EQ(s[8], 1.0f);
+  v.gap_m = -2;  // overlapping after a collision
+  v.closing_speed_mps = 80;
+  v.time_headway_s = 0;
+  BuildObservation(AgentKind::kRpl, ObservationMode::kEcoAssist, c, v, s);
+  EXPECT_FLOAT_EQ(s[6], 0.0f);
+  EXPECT_FLOAT_EQ(s[7], 3.0f);
+  EXPECT_FLOAT_EQ(s[8], 0.0f);
+}
+
+TEST(ControllerTest, ObservationModesParseAndFollowFromTheInputSize) {
+  EXPECT_EQ(*ParseObservationMode("paper"), ObservationMode::kPaper);
+  EXPECT_EQ(*ParseObservationMode("eco_assist"), ObservationMode::kEcoAssist);
+  auto bad = ParseObservationMode("radar");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("'radar'"), std::string::npos) << bad.status();
+  EXPECT_STREQ(ObservationModeName(ObservationMode::kEcoAssist), "eco_assist");
+  EXPECT_EQ(*ObservationModeForSize(AgentKind::kRl, 4), ObservationMode::kPaper);
+  EXPECT_EQ(*ObservationModeForSize(AgentKind::kRl, 7), ObservationMode::kEcoAssist);
+  EXPECT_EQ(*ObservationModeForSize(AgentKind::kRpl, 6), ObservationMode::kPaper);
+  EXPECT_EQ(*ObservationModeForSize(AgentKind::kRpl, 9), ObservationMode::kEcoAssist);
+  auto none = ObservationModeForSize(AgentKind::kRpl, 7);
+  ASSERT_FALSE(none.ok());
+  EXPECT_EQ(none.status().message(), "7 inputs fit no rpl state (6: paper, 9: eco_assist)");
 }
 
 TEST(ControllerTest, RlActionIsAppliedAsItIsWithinItsRange) {
