@@ -31,6 +31,7 @@
 #include "fleet_sim/fleet.h"
 #include "fleet_sim/world.h"
 #include "policy/agent_policy.h"
+#include "policy/fleet_observation.h"
 #include "policy/hybrid_policy.h"
 
 namespace rpl::actor {
@@ -280,9 +281,11 @@ struct VehicleState {
   prometheus::Gauge* accel_rmse = nullptr;
 };
 
-// The checks of a verified version that depend on this actor: its agent kind and its gearbox.
-// The error carries the reason label and starts with "policy version N".
-absl::Status CheckFitsActor(const FetchedPolicy& p, policy::AgentKind agent, int num_gears) {
+// The checks of a verified version that depend on this actor: its agent kind, the state it
+// reads (sim.observation) and its gearbox. The error carries the reason label and starts with
+// "policy version N".
+absl::Status CheckFitsActor(const FetchedPolicy& p, policy::AgentKind agent,
+                            policy::ObservationMode observation, int num_gears) {
   const std::string where = absl::StrCat("policy version ", p.version);
   if (p.policy.kind != agent) {
     return WithRejectReason(
@@ -291,6 +294,10 @@ absl::Status CheckFitsActor(const FetchedPolicy& p, policy::AgentKind agent, int
                                                    " policy, this actor runs ",
                                                    policy::AgentKindName(agent))),
         kRejectAgentKind);
+  }
+  if (absl::Status s = policy::CheckPolicyObservation(p.policy, observation); !s.ok()) {
+    return WithRejectReason(absl::FailedPreconditionError(absl::StrCat(where, ": ", s.message())),
+                            kRejectObservation);
   }
   if (p.policy.controller.num_gears != num_gears) {
     return WithRejectReason(
@@ -347,10 +354,11 @@ class PolicyWatcher {
     bool driving = false;
   };
 
-  PolicyWatcher(const ActorConfig& config, int num_gears, PolicyQueue* queue,
-                prometheus::Family<prometheus::Counter>* rejects,
+  PolicyWatcher(const ActorConfig& config, policy::ObservationMode observation, int num_gears,
+                PolicyQueue* queue, prometheus::Family<prometheus::Counter>* rejects,
                 std::shared_ptr<const PolicyTrust> trust, const Resume& resume)
       : config_(config),
+        observation_(observation),
         num_gears_(num_gears),
         queue_(queue),
         rejects_(rejects),
@@ -406,7 +414,7 @@ class PolicyWatcher {
     }
     after_ = std::max(after_, p->version);
     const std::string where = absl::StrCat("policy version ", p->version);
-    if (absl::Status s = CheckFitsActor(*p, config_.agent, num_gears_); !s.ok()) {
+    if (absl::Status s = CheckFitsActor(*p, config_.agent, observation_, num_gears_); !s.ok()) {
       Reject(RejectReasonOf(s), std::string(s.message()));
       return true;
     }
@@ -464,6 +472,7 @@ class PolicyWatcher {
   }
 
   const ActorConfig& config_;
+  const policy::ObservationMode observation_;
   const int num_gears_;
   PolicyQueue* const queue_;
   prometheus::Family<prometheus::Counter>* const rejects_;
@@ -644,12 +653,14 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
 std::string ActorConfigSummary(const ActorConfig& c) {
   return absl::StrCat(
       "actor ", c.actor_id, ": ", c.vehicles, " vehicles, agent ", policy::AgentKindName(c.agent),
-      ", policy ", c.policy_address.empty() ? "(none: source only)" : c.policy_address,
-      ", DDS domain ", c.domain_id, " topics ", c.topic, " / ", c.telemetry_topic, ", chunk ",
-      c.chunk_steps, " steps, resend buffer ", c.resend_buffer_steps, " steps, routes [", absl::StrJoin(c.routes, ", "), "], noise ",
-      c.noise ? "on" : "off", ", eval every ", c.eval_every_episodes, ", max episodes ",
-      c.max_episodes, ", realtime factor ", c.realtime_factor, ", seed ", c.seed, ", trusted keys ",
-      c.policy_public_keys.size(), c.requires_signed() ? " (signed only)" : "",
+      ", observation ", c.sim.observation, ", policy ",
+      c.policy_address.empty() ? "(none: source only)" : c.policy_address, ", DDS domain ",
+      c.domain_id, " topics ", c.topic, " / ", c.telemetry_topic, ", chunk ", c.chunk_steps,
+      " steps, resend buffer ", c.resend_buffer_steps, " steps, routes [",
+      absl::StrJoin(c.routes, ", "), "], noise ", c.noise ? "on" : "off", ", eval every ",
+      c.eval_every_episodes, ", max episodes ", c.max_episodes, ", realtime factor ",
+      c.realtime_factor, ", seed ", c.seed, ", trusted keys ", c.policy_public_keys.size(),
+      c.requires_signed() ? " (signed only)" : "",
       ", safety residual <= ", c.safety.max_residual_torque_nm, " Nm, torque ",
       c.safety.min_torque_nm, "..", c.safety.max_torque_nm, " Nm, max policy age ",
       c.safety.max_policy_age_s > 0 ? absl::StrCat(c.safety.max_policy_age_s, " s") : "none",
@@ -667,6 +678,14 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   }
   const int n = config.vehicles;
   const policy::AgentKind kind = config.agent;
+  // The state the vehicles report (Validate() checked sim.observation); every policy applied
+  // has to read it (CheckFitsActor).
+  const absl::StatusOr<policy::ObservationMode> parsed_observation =
+      policy::ParseObservationMode(config.sim.observation);
+  if (!parsed_observation.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("sim.", parsed_observation.status().message()));
+  }
+  const policy::ObservationMode observation = *parsed_observation;
 
   // The world: one cycle per route; vehicle i drives routes[i % routes.size()].
   std::vector<DriveCycle> cycles;
@@ -735,10 +754,10 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   if (!telemetry.ok()) return telemetry.status();
 
   // Every reason is exported from the start (at 0), so that sums and rates have series.
-  for (const char* r :
-       {kRejectUnsigned, kRejectUnknownKey, kRejectBadSignature, kRejectSha256, kRejectShape,
-        kRejectNonFinite, kRejectMetadata, kRejectMalformed, kRejectAgentKind, kRejectGearbox,
-        kRejectOlderVersion, kRejectVersionConflict, kRejectExpired, kRejectStoredState}) {
+  for (const char* r : {kRejectUnsigned, kRejectUnknownKey, kRejectBadSignature, kRejectSha256,
+                        kRejectShape, kRejectNonFinite, kRejectMetadata, kRejectMalformed,
+                        kRejectAgentKind, kRejectObservation, kRejectGearbox, kRejectOlderVersion,
+                        kRejectVersionConflict, kRejectExpired, kRejectStoredState}) {
     metrics.rejects.Add({{"reason", r}});
   }
   prometheus::Counter& clamps_residual = metrics.clamps.Add({{"bound", "residual"}});
@@ -769,7 +788,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     std::string reason = kRejectStoredState;
     if (stored.found && problem.ok()) {
       absl::StatusOr<FetchedPolicy> p = VerifyPolicyVersion(*stored.message, trust.get());
-      if (p.ok()) problem = CheckFitsActor(*p, config.agent, num_gears);
+      if (p.ok()) problem = CheckFitsActor(*p, config.agent, observation, num_gears);
       if (p.ok() && problem.ok()) problem = CheckAge(*p, config.safety.max_policy_age_s);
       if (!p.ok()) problem = p.status();
       if (problem.ok()) {
@@ -799,8 +818,8 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   PolicyQueue queue;
   std::unique_ptr<PolicyWatcher> watcher;
   if (!config.policy_address.empty()) {
-    watcher = std::make_unique<PolicyWatcher>(config, num_gears, &queue, &metrics.rejects, trust,
-                                              resume);
+    watcher = std::make_unique<PolicyWatcher>(config, observation, num_gears, &queue,
+                                              &metrics.rejects, trust, resume);
     if (absl::Status s = watcher->Start(); !s.ok()) return s;
   }
 
@@ -838,7 +857,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   }
   bool first_step = true;
 
-  const int os = policy::ObservationSize(kind);
+  const int os = policy::ObservationSize(kind, observation);
   std::vector<double> src_torque(n), torque(n);
   std::vector<int> src_gear(n), gear(n);
   std::vector<policy::VehicleObservation> vobs(n);
@@ -932,9 +951,8 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
 
     fleet.SourceActions(src_torque.data(), src_gear.data());
     for (int i = 0; i < n; ++i) {
-      vobs[i] = {fleet.speed_mps(i), fleet.accel_mps2(i), fleet.desired_accel_mps2(i),
-                 fleet.gear(i),      src_torque[i],       src_gear[i]};
-      policy::BuildObservation(kind, controller, vobs[i], obs.col(i).data());
+      vobs[i] = policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
+      policy::BuildObservation(kind, observation, controller, vobs[i], obs.col(i).data());
     }
     std::optional<policy::HybridDistribution> d;
     if (agent) d = policy::ActionDistributions(*agent, obs);  // one pass for every vehicle
@@ -1032,10 +1050,9 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     for (const auto& [i, m] : finished) {
       VehicleState& v = vehicles[i];
       if (!v.eval) {
-        policy::VehicleObservation last{
-            fleet.speed_mps(i), fleet.accel_mps2(i), fleet.desired_accel_mps2(i),
-            fleet.gear(i),      src_torque[i],       src_gear[i]};
-        policy::BuildObservation(kind, controller, last, record.observation.data());
+        const policy::VehicleObservation last =
+            policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
+        policy::BuildObservation(kind, observation, controller, last, record.observation.data());
         record.source_torque_nm = static_cast<float>(src_torque[i]);
         record.source_gear_change = src_gear[i];
         record.applied_torque_nm = 0.0f;

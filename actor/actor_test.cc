@@ -364,7 +364,8 @@ class RunActorTest : public ActorConfigTest {
     RunResult r;
     c.topic = "rpl_actor_run_" + std::to_string(getpid()) + "_" + std::to_string(runs_++);
     c.telemetry_topic = c.topic + "_telemetry";
-    const int obs = policy::ObservationSize(c.agent);
+    const int obs =
+        policy::ObservationSize(c.agent, *policy::ParseObservationMode(c.sim.observation));
     replay::TableOptions topt;
     topt.max_size = 10000;
     topt.spec = {4, obs + 5};

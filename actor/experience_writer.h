@@ -46,7 +46,9 @@ namespace rpl::actor {
 // One step, field for field as ExperienceStep in proto/dds/experience.idl (see there for the
 // meaning of each field).
 struct ExperienceStepRecord {
-  std::vector<float> observation;  // 4 (RL) or 6 (RPL) floats, as BuildObservation writes them
+  // ObservationSize(agent, sim.observation) floats, as BuildObservation writes them: 4 (RL) or
+  // 6 (RPL) on the paper state, 7 or 9 on the eco_assist state.
+  std::vector<float> observation;
   float source_torque_nm = 0.0f;
   int source_gear_change = 0;
   float applied_torque_nm = 0.0f;

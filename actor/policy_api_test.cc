@@ -37,8 +37,9 @@ namespace fs = std::filesystem;
 AgentPolicy SmallPolicy(uint64_t seed = 1) {
   AgentPolicy p;
   p.kind = policy::AgentKind::kRpl;
-  p.actor =
-      *policy::Mlp::Create({policy::ObservationSize(p.kind), 8, policy::kHeadSize}, {.seed = seed});
+  p.actor = *policy::Mlp::Create(
+      {policy::ObservationSize(p.kind, policy::ObservationMode::kEcoAssist), 8, policy::kHeadSize},
+      {.seed = seed});
   return p;
 }
 
@@ -155,7 +156,7 @@ TEST_F(PolicyApiTest, ListVersionsGivesMetadataOnly) {
     EXPECT_EQ(v.weights_size_bytes(), (*store_->Get(i + 1))->weights.size());
     EXPECT_EQ(v.agent_kind(), rpl::v1::AGENT_KIND_RPL);
     EXPECT_THAT(std::vector<int64_t>(v.layer_sizes().begin(), v.layer_sizes().end()),
-                ::testing::ElementsAre(6, 8, 5));
+                ::testing::ElementsAre(9, 8, 5));  // eco_assist state
   }
   grpc::ClientContext ctx2;
   req.set_max_versions(2);

@@ -43,6 +43,8 @@ inline constexpr char kRejectNonFinite[] = "non_finite";        // NaN or infini
 inline constexpr char kRejectMetadata[] = "metadata";           // other metadata mismatch
 inline constexpr char kRejectMalformed[] = "malformed";         // unparsable, version 0, empty
 inline constexpr char kRejectAgentKind[] = "agent_kind";        // the actor's other agent
+inline constexpr char kRejectObservation[] =
+    "observation";  // reads another state (sim.observation)
 inline constexpr char kRejectGearbox[] = "gearbox";             // trained for other gears
 inline constexpr char kRejectOlderVersion[] = "older_version";  // not newer than the applied
 inline constexpr char kRejectVersionConflict[] = "version_conflict";  // same number, other bytes

@@ -191,10 +191,12 @@ absl::StatusOr<json> RunFleetBench(const FleetBenchOptions& options) {
   }
   setenv("CYCLONEDDS_URI", dds_config.c_str(), 1);  // for every child
 
-  // The policy: the paper's actor size by default, residual on.
+  // The policy: the paper's actor size by default, residual on, on the default sim config's
+  // state (eco_assist), which the replay service and the actors are told too.
+  const policy::ObservationMode observation = policy::ObservationMode::kEcoAssist;
   policy::AgentPolicy agent;
   agent.kind = policy::AgentKind::kRpl;
-  std::vector<int64_t> sizes = {policy::ObservationSize(agent.kind)};
+  std::vector<int64_t> sizes = {policy::ObservationSize(agent.kind, observation)};
   sizes.insert(sizes.end(), o.hidden_sizes.begin(), o.hidden_sizes.end());
   sizes.push_back(policy::kHeadSize);
   auto mlp = policy::Mlp::Create(sizes, {.seed = o.seed});
@@ -215,6 +217,8 @@ absl::StatusOr<json> RunFleetBench(const FleetBenchOptions& options) {
                                << "metrics_address: 127.0.0.1:0\n"
                                << "dds: {domain_id: " << domain << ", topic: " << topic << "}\n"
                                << "agent: rpl\n"
+                               << "observation: " << policy::ObservationModeName(observation)
+                               << "\n"
                                << "sequence_length: 16\n"
                                << "table: {max_size: " << o.table_max_size << "}\n"
                                << "rate_limiter: {min_size_to_sample: 1, samples_per_insert: 0, "
@@ -252,6 +256,7 @@ absl::StatusOr<json> RunFleetBench(const FleetBenchOptions& options) {
                           << "seed: " << o.seed << "\n"
                           << "sim:\n"
                           << "  dt_s: 0.2\n"
+                          << "  observation: " << policy::ObservationModeName(observation) << "\n"
                           << "  fleet:\n"
                           << "    mass_kg: [8000, 14000]\n"
                           << "    rolling_resistance: [0.012, 0.018]\n"

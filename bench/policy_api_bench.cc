@@ -424,7 +424,9 @@ absl::StatusOr<json> RunPolicyApiBench(const PolicyApiBenchOptions& options) {
   }
   learner::AgentPolicy policy;
   policy.kind = policy::AgentKind::kRpl;
-  std::vector<int64_t> sizes = {policy::ObservationSize(policy.kind)};
+  // The default sim config's state (eco_assist); the service does not look inside.
+  std::vector<int64_t> sizes = {
+      policy::ObservationSize(policy.kind, policy::ObservationMode::kEcoAssist)};
   sizes.insert(sizes.end(), o.hidden_sizes.begin(), o.hidden_sizes.end());
   sizes.push_back(policy::kHeadSize);
   auto mlp = policy::Mlp::Create(sizes, {.seed = 1});

@@ -121,7 +121,11 @@ absl::Status Figure4(const std::vector<Run>& runs, const fleet_sim::SimConfig& s
   traces.push_back({"baseline", eo.trace_path});
   for (size_t i = 0; i < runs.size(); ++i) {
     eo.trace_path = (out / "traces" / absl::StrCat("run", i, ".csv")).string();
-    RETURN_IF_ERROR(learner::EvaluateAgent(sim, runs[i].agent, eo).status());
+    fleet_sim::SimConfig run_sim = sim;
+    if (o.sim_config.empty()) {
+      run_sim.observation = policy::ObservationModeName(runs[i].agent.observation());
+    }
+    RETURN_IF_ERROR(learner::EvaluateAgent(run_sim, runs[i].agent, eo).status());
     traces.push_back({runs[i].label, eo.trace_path});
   }
   const double x0 = o.window_start_s, x1 = o.window_start_s + o.window_length_s;
@@ -225,6 +229,18 @@ absl::Status RunReport(const ReportOptions& o) {
   fleet_sim::SimConfig sim;
   if (!o.sim_config.empty()) {
     ASSIGN_OR_RETURN(sim, fleet_sim::LoadSimConfig(o.sim_config));
+  }
+  // With --config every run's policy has to read the state it gives (its observation);
+  // without, each run is evaluated on the state its policy reads (Figure4).
+  if (!o.sim_config.empty()) {
+    ASSIGN_OR_RETURN(const policy::ObservationMode mode,
+                     policy::ParseObservationMode(sim.observation));
+    for (const Run& r : runs) {
+      if (absl::Status s = policy::CheckPolicyObservation(r.agent, mode); !s.ok()) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(r.policy.string(), ": ", s.message(), " (--config ", o.sim_config, ")"));
+      }
+    }
   }
   std::error_code ec;
   fs::create_directories(out, ec);

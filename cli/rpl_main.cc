@@ -252,6 +252,20 @@ int RunEval(const std::string& config_path, const std::string& policy,
     }
     auto agent = learner::LoadAgentPolicy(path);
     if (!agent.ok()) return Fail(agent.status());
+    // The policy's input size says which state it reads. Without --config the trucks report
+    // that state; a --config has to give it.
+    if (config_path.empty()) {
+      config->observation = policy::ObservationModeName(agent->observation());
+    } else {
+      auto mode = policy::ParseObservationMode(config->observation);
+      if (!mode.ok()) return Fail(mode.status());
+      if (absl::Status s = policy::CheckPolicyObservation(*agent, *mode); !s.ok()) {
+        return Fail(absl::InvalidArgumentError(
+            absl::StrCat(path, ": ", s.message(), " (--config ", config_path,
+                         "): evaluate it with a sim config whose observation is ",
+                         policy::ObservationModeName(agent->observation()))));
+      }
+    }
     r = learner::EvaluateAgent(*config, *agent, options);
   }
   if (!r.ok()) return Fail(r.status());
@@ -737,7 +751,9 @@ int main(int argc, char** argv) {
   CLI::App* eval = app.add_subcommand("eval", "Evaluate a policy: one Table 2 row");
   std::string eval_config, policy = "baseline";
   fleet_sim::EvalOptions eval_options;
-  eval->add_option("--config", eval_config, "Simulator config (YAML)");
+  eval->add_option("--config", eval_config,
+                   "Simulator config (YAML); its observation has to be the state a --policy file "
+                   "reads (without --config: the defaults, on that state)");
   eval->add_option(
           "--policy", policy,
           "a built-in policy (baseline, shift-schedule, gear-oracle, glide, gap-coast, calm-shift, "
@@ -1018,7 +1034,9 @@ int main(int argc, char** argv) {
                      "An rpl train output directory, or a folder of them")
       ->required();
   report->add_option("--out", report_options.out_dir, "Output directory (default: DIR/report)");
-  report->add_option("--config", report_options.sim_config, "Simulator config (YAML)");
+  report->add_option("--config", report_options.sim_config,
+                     "Simulator config (YAML); its observation has to be the state of every "
+                     "run's policy (without --config: the defaults, each run on its own state)");
   report->add_option("--cycle", report_options.cycle, "Noise-free drive of Figure 4")
       ->capture_default_str();
   report->add_option("--window-start", report_options.window_start_s,

@@ -34,11 +34,12 @@ std::string Read(const std::string& path) {
   return std::string(std::istreambuf_iterator<char>(in), {});
 }
 
-rpl::policy::AgentPolicy SmallPolicy(rpl::policy::AgentKind kind, uint64_t seed) {
+rpl::policy::AgentPolicy SmallPolicy(rpl::policy::AgentKind kind, rpl::policy::ObservationMode mode,
+                                     uint64_t seed) {
   rpl::policy::AgentPolicy p;
   p.kind = kind;
   p.actor = *rpl::policy::Mlp::Create(
-      {rpl::policy::ObservationSize(kind), 4, rpl::policy::kHeadSize}, {.seed = seed});
+      {rpl::policy::ObservationSize(kind, mode), 4, rpl::policy::kHeadSize}, {.seed = seed});
   return p;
 }
 
@@ -51,42 +52,49 @@ int main(int argc, char** argv) {
   }
   out_dir = argv[1];
   using rpl::policy::AgentKind;
+  using rpl::policy::ObservationMode;
 
-  // weights, policy_version: policy files of both agent kinds.
-  for (AgentKind kind : {AgentKind::kRpl, AgentKind::kRl}) {
-    const uint64_t version = kind == AgentKind::kRpl ? 7 : 3;
-    const std::string name = std::string(rpl::policy::AgentKindName(kind));
-    const std::string bytes =
-        *rpl::policy::SerializeWeights(rpl::policy::PolicyToWeights(SmallPolicy(kind, 1), version));
-    Write("weights", name + ".rplw", bytes);
-    rpl::v1::PolicyVersion m;
-    m.set_version(version);
-    m.set_create_time_unix_ms(1700000000000);
-    m.set_agent_kind(kind == AgentKind::kRpl ? rpl::v1::AGENT_KIND_RPL : rpl::v1::AGENT_KIND_RL);
-    for (int64_t s : {int64_t{rpl::policy::ObservationSize(kind)}, int64_t{4},
-                      int64_t{rpl::policy::kHeadSize}}) {
-      m.add_layer_sizes(s);
+  // weights, policy_version: policy files of both agent kinds, on both states (the paper's
+  // keep the names they had before the eco_assist state).
+  for (AgentKind kind : {AgentKind::kRpl, AgentKind::kRl})
+    for (ObservationMode mode : {ObservationMode::kPaper, ObservationMode::kEcoAssist}) {
+      const uint64_t version = kind == AgentKind::kRpl ? 7 : 3;
+      const std::string name = std::string(rpl::policy::AgentKindName(kind)) +
+                               (mode == ObservationMode::kPaper
+                                    ? ""
+                                    : "_" + std::string(rpl::policy::ObservationModeName(mode)));
+      const std::string bytes = *rpl::policy::SerializeWeights(
+          rpl::policy::PolicyToWeights(SmallPolicy(kind, mode, 1), version));
+      Write("weights", name + ".rplw", bytes);
+      rpl::v1::PolicyVersion m;
+      m.set_version(version);
+      m.set_create_time_unix_ms(1700000000000);
+      m.set_agent_kind(kind == AgentKind::kRpl ? rpl::v1::AGENT_KIND_RPL : rpl::v1::AGENT_KIND_RL);
+      for (int64_t s : {int64_t{rpl::policy::ObservationSize(kind, mode)}, int64_t{4},
+                        int64_t{rpl::policy::kHeadSize}}) {
+        m.add_layer_sizes(s);
+      }
+      m.set_weights(bytes);
+      m.set_weights_sha256(rpl::Sha256Hex(bytes));
+      m.set_residual_active(true);
+      m.set_weights_size_bytes(bytes.size());
+      // First byte: 0 keeps the advertised digest, 1 replaces it with the true one.
+      Write("policy_version", name + "_as_sent", std::string(1, '\0') + m.SerializeAsString());
+      Write("policy_version", name + "_digest_fixed", std::string(1, '\1') + m.SerializeAsString());
+      // policy_state: the actor's state file as SavePolicyState writes it (mode 0), and the same
+      // message under a header the target writes itself (mode 1: 8 bytes of version first).
+      const std::string state_dir = out_dir + "/.state_" + name;
+      if (rpl::actor::PrepareStateDir(state_dir).ok() &&
+          rpl::actor::SavePolicyState(state_dir, m).ok()) {
+        Write("policy_state", name + "_saved",
+              std::string(1, '\0') + Read(rpl::actor::PolicyStatePath(state_dir)));
+        fs::remove_all(state_dir);
+      }
+      std::string versioned(8, '\0');
+      std::memcpy(versioned.data(), &version, 8);
+      Write("policy_state", name + "_message",
+            std::string(1, '\1') + versioned + m.SerializeAsString());
     }
-    m.set_weights(bytes);
-    m.set_weights_sha256(rpl::Sha256Hex(bytes));
-    m.set_residual_active(true);
-    m.set_weights_size_bytes(bytes.size());
-    // First byte: 0 keeps the advertised digest, 1 replaces it with the true one.
-    Write("policy_version", name + "_as_sent", std::string(1, '\0') + m.SerializeAsString());
-    Write("policy_version", name + "_digest_fixed", std::string(1, '\1') + m.SerializeAsString());
-    // policy_state: the actor's state file as SavePolicyState writes it (mode 0), and the same
-    // message under a header the target writes itself (mode 1: 8 bytes of version first).
-    const std::string state_dir = out_dir + "/.state_" + name;
-    if (rpl::actor::PrepareStateDir(state_dir).ok() &&
-        rpl::actor::SavePolicyState(state_dir, m).ok()) {
-      Write("policy_state", name + "_saved",
-            std::string(1, '\0') + Read(rpl::actor::PolicyStatePath(state_dir)));
-      fs::remove_all(state_dir);
-    }
-    std::string versioned(8, '\0');
-    std::memcpy(versioned.data(), &version, 8);
-    Write("policy_state", name + "_message", std::string(1, '\1') + versioned + m.SerializeAsString());
-  }
   // A learner checkpoint's networks file holds four networks.
   {
     rpl::learner::MpoConfig c;

@@ -29,7 +29,9 @@ struct Fixture {
       rpl::policy::AgentPolicy p;
       p.kind = rpl::policy::AgentKind::kRpl;
       p.actor = *rpl::policy::Mlp::Create(
-          {rpl::policy::ObservationSize(p.kind), 4, rpl::policy::kHeadSize}, {.seed = seed});
+          {rpl::policy::ObservationSize(p.kind, rpl::policy::ObservationMode::kEcoAssist), 4,
+           rpl::policy::kHeadSize},
+          {.seed = seed});
       rpl::fuzz::Check(store->Publish(p).ok(), "publish");
     }
     service = std::make_unique<rpl::learner::PolicyServiceImpl>(store.get(),

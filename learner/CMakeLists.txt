@@ -29,7 +29,7 @@ add_library(rpl_learner
   agent_eval.cc
   mpo_learner.cc
 )
-target_link_libraries(rpl_learner PUBLIC rpl_learner_math rpl_policy rpl_fleet_sim rpl_replay)
+target_link_libraries(rpl_learner PUBLIC rpl_learner_math rpl_policy rpl_fleet_observation rpl_fleet_sim rpl_replay)
 
 rpl_test(learner_test
   SOURCES

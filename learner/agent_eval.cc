@@ -5,6 +5,7 @@
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
 #include "fleet_sim/trace.h"
+#include "policy/fleet_observation.h"
 
 namespace rpl::learner {
 
@@ -21,9 +22,12 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
                                                    agent.controller.num_gears,
                                                    " gears, this truck has ", world->num_gears()));
   }
+  ASSIGN_OR_RETURN(const policy::ObservationMode mode,
+                   policy::ParseObservationMode(sim.observation));
+  RETURN_IF_ERROR(policy::CheckPolicyObservation(agent, mode));
   Fleet fleet(world, MakeFleetSpecs(sim, options.runs, 1, options.seed, options.noise), false);
   const int n = fleet.size();
-  const int os = policy::ObservationSize(agent.kind);
+  const int os = policy::ObservationSize(agent.kind, mode);
   std::vector<double> src_torque(n), torque(n);
   std::vector<int> src_gear(n), gear(n);
   std::vector<policy::VehicleObservation> vobs(n);
@@ -35,9 +39,8 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
   while (!fleet.all_finished()) {
     fleet.SourceActions(src_torque.data(), src_gear.data());
     for (int i = 0; i < n; ++i) {
-      vobs[i] = {fleet.speed_mps(i),      fleet.accel_mps2(i), fleet.desired_accel_mps2(i),
-                 fleet.gear(i),           src_torque[i],       src_gear[i]};
-      policy::BuildObservation(agent.kind, agent.controller, vobs[i], obs.col(i).data());
+      vobs[i] = policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
+      policy::BuildObservation(agent.kind, mode, agent.controller, vobs[i], obs.col(i).data());
     }
     policy::HybridDistribution d = ActionDistributions(agent, obs);
     for (int i = 0; i < n; ++i) {

@@ -16,8 +16,8 @@ bool ResidualGate::Observe(double critic_loss) {
 absl::StatusOr<std::unique_ptr<LearnerCore>> LearnerCore::Create(
     const LearnerCoreOptions& options) {
   ASSIGN_OR_RETURN(std::unique_ptr<MpoLearner> learner,
-                   MpoLearner::Create(policy::ObservationSize(options.agent), options.mpo,
-                                      options.agent == policy::AgentKind::kRpl));
+                   MpoLearner::Create(policy::ObservationSize(options.agent, options.observation),
+                                      options.mpo, options.agent == policy::AgentKind::kRpl));
   return std::unique_ptr<LearnerCore>(new LearnerCore(options, std::move(learner)));
 }
 

@@ -58,6 +58,9 @@ class ResidualGate {
 
 struct LearnerCoreOptions {
   policy::AgentKind agent = policy::AgentKind::kRpl;
+  // The state the networks read (SimConfig::observation): their input size,
+  // ObservationSize(agent, observation), and so the replay rows' width.
+  policy::ObservationMode observation = policy::ObservationMode::kEcoAssist;
   // The controller the published policies carry (num_gears of the truck set).
   policy::ControllerConfig controller;
   // The learner's config; its seed is used as it is.

@@ -325,10 +325,16 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
   ASSIGN_OR_RETURN(std::unique_ptr<PolicyStore> store,
                    PolicyStore::Open({.directory = PolicyVersionsDir(config.out_dir),
                                       .signing_key = signing_key}));
+  // The state the actors report (sim.observation, validated by LoadLearnerConfig): the
+  // networks' input size and the width of the replay rows asked for.
+  absl::StatusOr<policy::ObservationMode> observation =
+      policy::ParseObservationMode(config.sim.observation);
+  if (!observation.ok()) return InSim(observation.status());
   MpoConfig mpo = config.mpo;
   mpo.seed = config.seed;
   ASSIGN_OR_RETURN(std::unique_ptr<LearnerCore> core,
                    LearnerCore::Create({.agent = config.agent,
+                                        .observation = *observation,
                                         .controller = controller,
                                         .mpo = mpo,
                                         .critic_loss_threshold = config.critic_loss_threshold,
@@ -419,11 +425,12 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
   }
   metrics.policy_version.Set(static_cast<double>(first->version));
   metrics.residual_active.Set(first->residual_active ? 1 : 0);
-  log(absl::StrCat("agent ", policy::AgentKindName(config.agent), ", replay ",
-                   config.replay_address, ", batches of ", config.sequences_per_batch(), " x ",
-                   config.sequence_length, " steps, publish every ", config.publish_every_updates,
-                   ", checkpoint every ", config.checkpoint_every_updates, " updates, out_dir ",
-                   config.out_dir, ", gRPC ", TlsSummary(config.tls),
+  log(absl::StrCat("agent ", policy::AgentKindName(config.agent), ", observation ",
+                   config.sim.observation, ", replay ", config.replay_address, ", batches of ",
+                   config.sequences_per_batch(), " x ", config.sequence_length,
+                   " steps, publish every ", config.publish_every_updates, ", checkpoint every ",
+                   config.checkpoint_every_updates, " updates, out_dir ", config.out_dir, ", gRPC ",
+                   TlsSummary(config.tls),
                    config.fleet.empty() ? "" : absl::StrCat(", fleet ", config.fleet)));
   if (config.tls.unset()) log(absl::StrCat("warning: gRPC ", TlsSummary(config.tls)));
   if (callbacks.on_listening) callbacks.on_listening(server->address());
@@ -460,9 +467,13 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
       if (stopping()) break;
       if (absl::IsInvalidArgument(batch.status())) {
         // The service's table does not fit this learner: retrying cannot help.
-        result = absl::FailedPreconditionError(
-            absl::StrCat("replay service ", config.replay_address,
-                         " rejects the sample request: ", batch.status().message()));
+        result = absl::FailedPreconditionError(absl::StrCat(
+            "replay service ", config.replay_address,
+            " rejects the sample request: ", batch.status().message(),
+            " (this learner's rows: agent ", policy::AgentKindName(config.agent),
+            ", sim.observation ", config.sim.observation, ": ", learner.layout().obs_size,
+            " observation floats + 5; the replay service's agent and observation have to be the "
+            "same)"));
         break;
       }
       metrics.replay_retries.Increment();

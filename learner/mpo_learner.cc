@@ -424,6 +424,14 @@ absl::Status MpoLearner::Save(const std::string& dir) const {
 
 absl::Status MpoLearner::Restore(const std::string& dir) {
   ASSIGN_OR_RETURN(policy::WeightSet ws, policy::LoadWeights(dir + "/networks.rplw"));
+  if (auto it = ws.metadata.find("obs_size");
+      it != ws.metadata.end() && it->second != std::to_string(layout_.obs_size)) {
+    // Another agent kind or sim.observation than the checkpoint's.
+    return absl::InvalidArgumentError(
+        absl::StrCat(dir, "/networks.rplw: the checkpoint's networks read ", it->second,
+                     "-float observations, this learner's ", layout_.obs_size,
+                     " (another agent or sim.observation than the checkpoint's)"));
+  }
   policy::Mlp actor = actor_, critic = critic_, ta = target_actor_, tc = target_critic_;
   RETURN_IF_ERROR(policy::AssignNetwork(ws, "actor", &actor));
   RETURN_IF_ERROR(policy::AssignNetwork(ws, "critic", &critic));

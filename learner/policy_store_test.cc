@@ -20,8 +20,9 @@ namespace fs = std::filesystem;
 AgentPolicy SmallPolicy(uint64_t seed = 1, policy::AgentKind kind = policy::AgentKind::kRpl) {
   AgentPolicy p;
   p.kind = kind;
-  p.actor =
-      *policy::Mlp::Create({policy::ObservationSize(kind), 8, policy::kHeadSize}, {.seed = seed});
+  p.actor = *policy::Mlp::Create(
+      {policy::ObservationSize(kind, policy::ObservationMode::kPaper), 8, policy::kHeadSize},
+      {.seed = seed});
   return p;
 }
 

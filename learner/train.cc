@@ -16,6 +16,7 @@
 #include "fleet_sim/fleet.h"
 #include "learner/agent_eval.h"
 #include "learner/learner_core.h"
+#include "policy/fleet_observation.h"
 #include "replay/sequence_adder.h"
 #include "replay/step_layout.h"
 #include "replay/table.h"
@@ -267,7 +268,9 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   const std::string curve_path = out_dir + "/curve.csv";
 
   const policy::AgentKind kind = config.agent;
-  const int obs_size = policy::ObservationSize(kind);
+  ASSIGN_OR_RETURN(const policy::ObservationMode mode,
+                   policy::ParseObservationMode(config.sim.observation));
+  const int obs_size = policy::ObservationSize(kind, mode);
   MpoConfig mpo = config.mpo;
   mpo.seed = config.seed;
   ASSIGN_OR_RETURN(DriveCycle train_cycle,
@@ -278,6 +281,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   // The learner, its residual gate and publishing: shared with rpl-learner.
   ASSIGN_OR_RETURN(std::unique_ptr<LearnerCore> core,
                    LearnerCore::Create({.agent = kind,
+                                        .observation = mode,
                                         .controller = controller,
                                         .mpo = mpo,
                                         .critic_loss_threshold = config.critic_loss_threshold,
@@ -358,10 +362,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
       double src_torque;
       int src_gear;
       fleet.SourceActions(&src_torque, &src_gear);
-      policy::VehicleObservation v{fleet.speed_mps(0), fleet.accel_mps2(0),
-                                   fleet.desired_accel_mps2(0), fleet.gear(0), src_torque,
-                                   src_gear};
-      policy::BuildObservation(kind, controller, v, obs.data());
+      const policy::VehicleObservation v = policy::ObserveVehicle(fleet, 0, src_torque, src_gear);
+      policy::BuildObservation(kind, mode, controller, v, obs.data());
       policy::HybridDistribution d = learner->Policy(obs);
       policy::HybridAction a;
       if (kind == policy::AgentKind::kRpl && !gate.open()) {
@@ -376,10 +378,10 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
       if (adder.Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
       if (fleet.all_finished()) {
         // The last state, for bootstrapping; its action fields are unused.
-        policy::VehicleObservation last{fleet.speed_mps(0), fleet.accel_mps2(0),
-                                        fleet.desired_accel_mps2(0), fleet.gear(0), 0.0, 0};
-        fleet.SourceActions(&last.source_torque_nm, &last.source_gear_change);
-        policy::BuildObservation(kind, controller, last, obs.data());
+        fleet.SourceActions(&src_torque, &src_gear);
+        const policy::VehicleObservation last =
+            policy::ObserveVehicle(fleet, 0, src_torque, src_gear);
+        policy::BuildObservation(kind, mode, controller, last, obs.data());
         replay::EncodeFinalStep(layout, obs.data(), mpo.discount, step.data());
         if (adder.Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
         for (auto& [i, m] : fleet.TakeFinished()) train_metrics = m;
