@@ -37,7 +37,7 @@ target_link_libraries(rpl_replay_metrics PUBLIC rpl_replay rpl_replay_dds rpl_re
 
 # rpl-replay: the replay service as its own process (DDS ingest + table + gRPC server).
 add_executable(rpl-replay replay_main.cc)
-target_link_libraries(rpl-replay PRIVATE rpl_replay_service rpl_replay_metrics absl::strings)
+target_link_libraries(rpl-replay PRIVATE rpl_replay_service rpl_replay_metrics rpl_policy absl::strings)
 
 # The durability log (segments, framing, torn tails, corruption, compaction).
 rpl_test(experience_log_test SOURCES experience_log_test.cc LIBS rpl_replay_dds)

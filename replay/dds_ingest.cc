@@ -104,8 +104,10 @@ absl::Status IngestOptions::Validate() const {
         absl::StrCat("domain_id (", domain_id, ") has to be in 0..230"));
   }
   if (topic.empty()) return absl::InvalidArgumentError("topic has to be non-empty");
-  if (obs_size != 4 && obs_size != 6) {
-    return absl::InvalidArgumentError(absl::StrCat("obs_size (", obs_size, ") has to be 4 or 6"));
+  if (obs_size != 4 && obs_size != 6 && obs_size != 7 && obs_size != 9) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("obs_size (", obs_size,
+                     ") has to be 4 or 6 (rl, rpl: paper state) or 7 or 9 (eco_assist)"));
   }
   if (sequence_length < 2) {
     return absl::InvalidArgumentError(

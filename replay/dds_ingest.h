@@ -87,7 +87,9 @@ struct IngestOptions {
   int domain_id = 0;
   // Topic of the chunks. Default "rpl_experience".
   std::string topic = "rpl_experience";
-  // Floats per observation: 4 (RL agent) or 6 (RPL agent). Default 6.
+  // Floats per observation (policy/controller.h ObservationSize): 4 / 6 for the RL / RPL agent
+  // on the paper state, 7 / 9 on the eco_assist state. Default 6 (rpl-replay sets it from its
+  // agent and observation keys).
   int obs_size = 6;
   // Steps per stored sequence, >= 2; must match the table's spec.length (and the table's
   // spec.width must be obs_size + 5). Default 16.

@@ -26,6 +26,7 @@
 #include "common/metrics.h"
 #include "common/service_main.h"
 #include "common/yaml_config.h"
+#include "policy/controller.h"
 #include "replay/dds_ingest.h"
 #include "replay/replay_metrics.h"
 #include "replay/replay_service.h"
@@ -46,7 +47,9 @@ struct ReplayConfig {
   int domain_id = 0;
   std::string topic = "rpl_experience";
   int max_pending_chunks = 1024;
-  std::string agent = "rpl";  // rl: 4 observation floats, rpl: 6
+  std::string agent = "rpl";  // rl: 4 observation floats, rpl: 6 (paper state)
+  // The agents' state (SimConfig::observation): paper, or eco_assist (3 floats more).
+  std::string observation = "eco_assist";
   int sequence_length = 16;
   double discount = 0.99;
   int max_size = 1'000'000;
@@ -64,7 +67,12 @@ struct ReplayConfig {
   double hold_timeout_s = 10.0;
   TlsConfig tls;  // the tls section (common/tls.h)
 
-  int obs_size() const { return agent == "rl" ? 4 : 6; }
+  // Floats per observation, as policy/controller.h ObservationSize gives them.
+  int obs_size() const {
+    return policy::ObservationSize(agent == "rl" ? policy::AgentKind::kRl : policy::AgentKind::kRpl,
+                                   observation == "paper" ? policy::ObservationMode::kPaper
+                                                          : policy::ObservationMode::kEcoAssist);
+  }
 };
 
 // "file:line: field: what" for a value that fails validation.
@@ -86,6 +94,7 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   dds.Read("max_held_chunks", &c.max_held_chunks);
   dds.Read("hold_timeout_s", &c.hold_timeout_s);
   root.Read("agent", &c.agent);
+  root.Read("observation", &c.observation);
   root.Read("sequence_length", &c.sequence_length);
   root.Read("discount", &c.discount);
   YamlSection table = root.Section("table");
@@ -125,6 +134,10 @@ absl::StatusOr<ReplayConfig> LoadReplayConfig(const std::string& path) {
   }
   if (c.agent != "rl" && c.agent != "rpl") {
     return Bad(root, "agent", absl::StrCat("'", c.agent, "' is neither rl nor rpl"));
+  }
+  if (c.observation != "paper" && c.observation != "eco_assist") {
+    return Bad(root, "observation",
+               absl::StrCat("'", c.observation, "' is neither paper nor eco_assist"));
   }
   if (c.sequence_length < 2) {
     return Bad(root, "sequence_length", absl::StrCat(c.sequence_length, " has to be >= 2"));
@@ -190,8 +203,9 @@ int CheckConfig(const std::string& config_path) {
   const ReplayConfig& c = *config;
   std::cout << "config ok: listen " << c.listen_address << ", metrics "
             << (c.metrics_address.empty() ? "(none)" : c.metrics_address) << ", DDS domain "
-            << c.domain_id << " topic " << c.topic << ", agent " << c.agent << ", sequences "
-            << c.sequence_length << ", max " << c.max_size << ", checkpoint "
+            << c.domain_id << " topic " << c.topic << ", agent " << c.agent << ", observation "
+            << c.observation << " (" << c.obs_size() << " floats), sequences " << c.sequence_length
+            << ", max " << c.max_size << ", checkpoint "
             << (c.checkpoint_path.empty() ? "(none)" : c.checkpoint_path) << ", durability "
             << (c.durability_dir.empty() ? "(none)"
                                          : absl::StrCat(c.durability_dir, " fsync ", c.fsync))
@@ -290,9 +304,11 @@ int Run(const std::string& config_path) {
   }
   std::cout << "listening on " << (*server)->address() << std::endl;
   if (metrics) std::cout << "metrics on " << metrics->address() << std::endl;
-  std::fprintf(stderr, "rpl-replay: DDS domain %d topic %s, agent %s, sequences %d x %d, max %d\n",
-               c.domain_id, c.topic.c_str(), c.agent.c_str(), c.sequence_length, c.obs_size() + 5,
-               c.max_size);
+  std::fprintf(stderr,
+               "rpl-replay: DDS domain %d topic %s, agent %s, observation %s (%d floats), "
+               "sequences %d x %d, max %d\n",
+               c.domain_id, c.topic.c_str(), c.agent.c_str(), c.observation.c_str(), c.obs_size(),
+               c.sequence_length, c.obs_size() + 5, c.max_size);
 
   const absl::Duration period = absl::Seconds(c.checkpoint_period_s);
   absl::Time next_checkpoint = absl::Now() + period;

@@ -35,9 +35,14 @@ dds:
   max_held_chunks: 256
   hold_timeout_s: 10
 
-# The agent whose experience is stored: rpl (6 observation floats) or rl (4). A row holds the
-# observation plus 5 floats (torque, gear, reward, discount, log-probability).
+# The agent whose experience is stored: rpl (6 observation floats on the paper state) or rl (4).
+# A row holds the observation plus 5 floats (torque, gear, reward, discount, log-probability).
 agent: rpl
+# The agents' state, as the actors' and the learner's sim.observation: paper, or eco_assist
+# (3 floats more: the radar's gap, closing speed and time headway; rpl 9, rl 7). Chunks of
+# another observation length are rejected (rpl_replay_rejects_total{reason="observation_size"}),
+# and a learner of another width is refused at its first sample request.
+observation: eco_assist
 # Steps per stored sequence, >= 2 (the Retrace horizon + 1). Learners must ask for this length.
 sequence_length: 16
 # Discount stored in every row (the learner's gamma), in (0, 1].
