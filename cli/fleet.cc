@@ -176,6 +176,9 @@ class Process {
 struct FleetConfig {
   std::string out_dir = "runs/fleet";
   std::string agent = "rpl";
+  // The agents' state (SimConfig::observation), for every component: the replay's
+  // observation, the learner's and the actors' sim.observation.
+  std::string observation = "eco_assist";
   int domain_id = 0;
   YAML::Node replay = YAML::Node(YAML::NodeType::Map);
   YAML::Node learner = YAML::Node(YAML::NodeType::Map);
@@ -202,10 +205,9 @@ absl::StatusOr<FleetConfig> LoadFleetConfig(const std::string& path) {
   if (!root.IsMap()) return absl::InvalidArgumentError(absl::StrCat(path, ": not a mapping"));
   // Keys of each section that the fleet sets itself.
   const std::map<std::string, std::set<std::string>> reserved = {
-      {"replay", {"listen_address", "metrics_address", "agent", "tls"}},
+      {"replay", {"listen_address", "metrics_address", "agent", "observation", "tls"}},
       {"learner",
-       {"replay_address", "listen_address", "metrics_address", "out_dir", "agent", "tls",
-        "fleet"}},
+       {"replay_address", "listen_address", "metrics_address", "out_dir", "agent", "tls", "fleet"}},
       {"actor", {"actor_id", "vehicles", "policy_address", "metrics_address", "agent", "tls"}},
   };
   try {
@@ -219,6 +221,12 @@ absl::StatusOr<FleetConfig> LoadFleetConfig(const std::string& path) {
         if (c.agent != "rpl" && c.agent != "rl") {
           return absl::InvalidArgumentError(
               absl::StrCat(Where(path, v, key), ": '", c.agent, "' is neither rpl nor rl"));
+        }
+      } else if (key == "observation") {
+        c.observation = v.as<std::string>();
+        if (c.observation != "eco_assist" && c.observation != "paper") {
+          return absl::InvalidArgumentError(absl::StrCat(Where(path, v, key), ": '", c.observation,
+                                                         "' is neither eco_assist nor paper"));
         }
       } else if (key == "dds") {
         for (const auto& d : v) {
@@ -257,6 +265,20 @@ absl::StatusOr<FleetConfig> LoadFleetConfig(const std::string& path) {
               return absl::InvalidArgumentError(absl::StrCat(
                   Where(path, s.first, key + "." + k), ": is set by the fleet; remove it"));
             }
+            // The learner's and the actors' sim section: its observation is the fleet's.
+            if (k == "sim" && key != "replay") {
+              if (!s.second.IsMap() && !s.second.IsNull()) {
+                return absl::InvalidArgumentError(
+                    absl::StrCat(Where(path, s.second, key + ".sim"), ": expected a mapping"));
+              }
+              for (const auto& f : s.second) {
+                if (f.first.as<std::string>() == "observation") {
+                  return absl::InvalidArgumentError(
+                      absl::StrCat(Where(path, f.first, key + ".sim.observation"),
+                                   ": is set by the fleet (its top-level observation); remove it"));
+                }
+              }
+            }
           }
         }
         YAML::Node copy = v.IsMap() ? YAML::Clone(v) : YAML::Node(YAML::NodeType::Map);
@@ -264,7 +286,8 @@ absl::StatusOr<FleetConfig> LoadFleetConfig(const std::string& path) {
       } else {
         return absl::InvalidArgumentError(absl::StrCat(Where(path, kv.first, key),
                                                        ": unknown key (known: out_dir, agent, "
-                                                       "dds, replay, learner, actor, prometheus)"));
+                                                       "observation, dds, replay, learner, actor, "
+                                                       "prometheus)"));
       }
     }
   } catch (const YAML::Exception& e) {
@@ -470,6 +493,7 @@ absl::Status RunFleet(const FleetOptions& options) {
   rc["listen_address"] = "127.0.0.1:0";
   rc["metrics_address"] = "127.0.0.1:0";
   rc["agent"] = config.agent;
+  rc["observation"] = config.observation;
   rc["dds"]["domain_id"] = config.domain_id;
   if (!rc["checkpoint"] || !rc["checkpoint"]["path"]) {
     rc["checkpoint"]["path"] = (out / "replay" / "table.ckpt").string();
@@ -525,6 +549,8 @@ absl::Status RunFleet(const FleetOptions& options) {
   lc["metrics_address"] = "127.0.0.1:0";
   lc["out_dir"] = (out / "learner").string();
   lc["agent"] = config.agent;
+  if (!lc["sim"] || lc["sim"].IsNull()) lc["sim"] = YAML::Node(YAML::NodeType::Map);
+  lc["sim"]["observation"] = config.observation;
   lc["tls"] = tls_node("server");
   if (!options.insecure) {
     lc["tls"]["client_cert"] = (certs_dir / "learner.crt").string();
@@ -554,6 +580,8 @@ absl::Status RunFleet(const FleetOptions& options) {
     ac["policy_address"] = *policy_address;
     ac["metrics_address"] = "127.0.0.1:0";
     ac["agent"] = config.agent;
+    if (!ac["sim"] || ac["sim"].IsNull()) ac["sim"] = YAML::Node(YAML::NodeType::Map);
+    ac["sim"]["observation"] = config.observation;
     ac["tls"] = tls_node("actor-" + id);
     ac["dds"]["domain_id"] = config.domain_id;
     // Each actor keeps the last policy version it applied (actor.h state_dir) in its own

@@ -120,6 +120,9 @@ seed: 1
 # The simulated truck: fleet_sim's SimConfig, as in deploy/config/sim.yaml (every key there
 # may appear here). sim.fleet gives each vehicle its own mass, rolling resistance and drag
 # coefficient, drawn uniformly from [min, max]; empty keeps sim.vehicle's value.
+# sim.observation (default eco_assist) is the state the vehicles report: the replay service's
+# observation has to be the same, and a policy version reading another state is rejected
+# (reason observation).
 sim:
   dt_s: 0.2
   fleet:

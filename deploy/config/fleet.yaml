@@ -1,7 +1,8 @@
 # rpl fleet up --config deploy/config/fleet.yaml --actors 2 --vehicles-per-actor 4
 # The whole system on this machine. Each section is the config of one component (the keys of
 # deploy/config/replay.yaml, learner.yaml and actor.yaml); the fleet sets the addresses, ids,
-# DDS domain, agent and tls sections itself (setting them here is an error): by default mutual
+# DDS domain, agent, observation (replay.observation, learner.sim.observation,
+# actor.sim.observation) and tls sections itself (setting them here is an error): by default mutual
 # TLS with dev-mode certificates made under OUT/certs (`rpl fleet up --fleet NAME` names the
 # fleet, default local; `--insecure`: plaintext; docs/security.md). Unknown keys are rejected by the
 # component that reads them, naming the generated file in OUT/config/.
@@ -11,6 +12,7 @@
 
 out_dir: runs/fleet          # configs, logs, checkpoints, policy versions, fleet.json
 agent: rpl                   # rpl | rl, for every component
+observation: eco_assist      # eco_assist | paper: the agents' state, for every component
 dds:
   domain_id: 0               # the fleet's DDS domain (CYCLONEDDS_URI picks the transport)
 

@@ -3,8 +3,8 @@
 # PolicyService). Every key but replay_address is optional; the values below are the defaults
 # except replay_address. Unknown keys are rejected; errors name the file, line and field.
 
-# The agent: rpl (residual on the source controller, 6 observation floats) or rl (4). Has to
-# match the replay service's agent.
+# The agent: rpl (residual on the source controller, 6 observation floats) or rl (4), 3 more on
+# the eco_assist state (sim.observation). Has to match the replay service's agent.
 agent: rpl
 # Required: the ReplayService (rpl-replay) to sample from, host:port. When it cannot be reached
 # or restarts, the learner retries with backoff (100 ms doubling to 5 s) and logs it.
@@ -97,5 +97,7 @@ mpo:
   max_std: 1.0
 
 # The truck, as in deploy/config/sim.yaml: the learner reads its gearbox for the controller's
-# number of gears.
+# number of gears, and its observation (default eco_assist) for the networks' input size. The
+# observation has to be the replay service's and the actors' (a replay service of another
+# width refuses the learner's first sample request, which stops the learner naming both).
 sim: {}
