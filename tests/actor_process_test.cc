@@ -55,7 +55,8 @@ class ActorProcessTest : public testing_dds::DdsFilesTest {
   void SetUp() override {
     SetUpDdsFiles("actor_process");
 
-    auto replay = testing_actor::StartTestReplay(domain_id_, topic_, 6, kLength);
+    auto replay = testing_actor::StartTestReplay(domain_id_, topic_,
+                                                 testing_actor::kRplObservationSize, kLength);
     ASSERT_TRUE(replay.ok()) << replay.status();
     table_ = std::move(replay->table);
     ingest_ = std::move(replay->ingest);
@@ -171,7 +172,8 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   }
   EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_versions_applied_total"), 3.0);
   EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_version"), 3.0);
-  for (const char* reason : {"agent_kind", "bad_signature", "unsigned", "older_version"}) {
+  for (const char* reason :
+       {"agent_kind", "observation", "bad_signature", "unsigned", "older_version"}) {
     EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", reason}}), 0.0)
         << reason;
   }
@@ -196,6 +198,26 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   EXPECT_EQ(FindMetric(samples, "rpl_vehicle_policy_version", {{"vehicle", "t0-v3"}}), 3.0);
   EXPECT_THAT(ReadFile(dir_ / "stderr.txt"), HasSubstr("a rl policy, this actor runs rpl"));
 
+  // So is one reading the paper's state (version 5; this actor's sim.observation is the
+  // default, eco_assist).
+  ASSERT_TRUE(
+      (*store)
+          ->Publish(SmallPolicy(10, policy::AgentKind::kRpl, policy::ObservationMode::kPaper))
+          .ok());
+  for (const absl::Time until = absl::Now() + absl::Seconds(10);
+       FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", "observation"}})
+               .value_or(0) < 1 &&
+       absl::Now() < until;) {
+    absl::SleepFor(absl::Milliseconds(50));
+    samples = Scrape(metrics);
+  }
+  EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", "observation"}}),
+            1.0);
+  EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_version"), 3.0);
+  EXPECT_THAT(ReadFile(dir_ / "stderr.txt"),
+              HasSubstr("policy version 5: the policy reads the paper state (6 inputs), the sim "
+                        "config's observation is eco_assist (9 inputs)"));
+
   // The learner goes away and comes back on the same port: the actor keeps driving and picks
   // up the next version.
   const int port = (*server)->port();
@@ -205,8 +227,8 @@ TEST_F(ActorProcessTest, DrivesTheSourceAppliesEveryVersionRejectsBadOnesAndAcco
   server = learner::PolicyServer::Start(store->get(),
                                         {.listen_address = "127.0.0.1:" + std::to_string(port)});
   ASSERT_TRUE(server.ok()) << server.status();
-  ASSERT_TRUE((*store)->Publish(SmallPolicy(5)).ok());  // version 5
-  ASSERT_TRUE(child.WaitForExactLine("applied policy version 5", absl::Seconds(15)))
+  ASSERT_TRUE((*store)->Publish(SmallPolicy(5)).ok());  // version 6
+  ASSERT_TRUE(child.WaitForExactLine("applied policy version 6", absl::Seconds(15)))
       << "stderr: " << ReadFile(dir_ / "stderr.txt");
 
   // An evaluation drive (every 3rd episode) has been reported before the stop.

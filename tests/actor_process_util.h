@@ -35,12 +35,14 @@ inline std::string ReadFile(const std::filesystem::path& p) {
   return s.str();
 }
 
-// A policy with hidden layers [16, 16] (residual by default, or an RL one), residual active.
-inline policy::AgentPolicy SmallPolicy(uint64_t seed,
-                                       policy::AgentKind kind = policy::AgentKind::kRpl) {
+// A policy with hidden layers [16, 16] (residual by default, or an RL one), residual active,
+// reading the eco_assist state (the default sim config's) unless told otherwise.
+inline policy::AgentPolicy SmallPolicy(
+    uint64_t seed, policy::AgentKind kind = policy::AgentKind::kRpl,
+    policy::ObservationMode mode = policy::ObservationMode::kEcoAssist) {
   policy::AgentPolicy p;
   p.kind = kind;
-  p.actor = *policy::Mlp::Create({policy::ObservationSize(kind), 16, 16, policy::kHeadSize},
+  p.actor = *policy::Mlp::Create({policy::ObservationSize(kind, mode), 16, 16, policy::kHeadSize},
                                  {.seed = seed});
   p.residual_active = true;
   return p;
@@ -59,6 +61,10 @@ inline void WriteShortRoute(const std::filesystem::path& path, int cruise_s, int
   for (int i = 9; i >= 0; --i) add(i);
   for (int i = 0; i < end_standing_s; ++i) add(0);
 }
+
+// The floats of an RPL actor's observation on the default sim config (eco_assist).
+inline constexpr int kRplObservationSize =
+    policy::ObservationSize(policy::AgentKind::kRpl, policy::ObservationMode::kEcoAssist);
 
 // A replay table (room for 100,000 sequences of `sequence_length` steps of obs_size + 5
 // floats) and a DDS ingest into it on (domain_id, topic).

@@ -112,7 +112,8 @@ class ActorStateTest : public testing_dds::DdsFilesTest, protected testing_actor
     ASSERT_TRUE(key.ok()) << key.status();
     key_ = std::make_shared<const SigningKey>(*std::move(key));
 
-    auto replay = testing_actor::StartTestReplay(domain_id_, topic_, 6, kLength);
+    auto replay = testing_actor::StartTestReplay(domain_id_, topic_,
+                                                 testing_actor::kRplObservationSize, kLength);
     ASSERT_TRUE(replay.ok()) << replay.status();
     table_ = std::move(replay->table);
     ingest_ = std::move(replay->ingest);

@@ -174,12 +174,15 @@ TEST(CliTest, UnknownPolicyIsAnError) {
   EXPECT_THAT(r.out, HasSubstr("--policy"));
 }
 
-// A small RPL policy file, as `rpl train` writes one.
-std::string WriteSmallPolicy(const std::string& path) {
+// A small RPL policy file, as `rpl train` writes one (on the default sim config's state unless
+// told otherwise).
+std::string WriteSmallPolicy(
+    const std::string& path,
+    rpl::policy::ObservationMode mode = rpl::policy::ObservationMode::kEcoAssist) {
   rpl::learner::AgentPolicy p;
   p.kind = rpl::policy::AgentKind::kRpl;
   p.actor = *rpl::policy::Mlp::Create(
-      {rpl::policy::ObservationSize(p.kind), 8, rpl::policy::kHeadSize}, {.seed = 3});
+      {rpl::policy::ObservationSize(p.kind, mode), 8, rpl::policy::kHeadSize}, {.seed = 3});
   EXPECT_TRUE(rpl::policy::SaveWeights(path, rpl::learner::PolicyToWeights(p, 42)).ok());
   return path;
 }
@@ -337,6 +340,83 @@ TEST(CliTest, TrainServeLetsAVehicleWatchVersionsAdvance) {
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status << "\n" << rest;
   EXPECT_THAT(rest, HasSubstr("cycle    4"));
   EXPECT_TRUE(std::filesystem::exists(out_dir + "/policy_versions/policy_v00000001.rplw"));
+}
+
+// A short route for evaluations: 50 s accelerating to 10 m/s and cruising, 10 s standing.
+std::string WriteShortCycle(const std::string& path) {
+  std::ofstream f(path);
+  f << "time_s,speed_mps\n";
+  for (int t = 0; t <= 60; ++t) f << t << "," << (t < 50 ? std::min(t * 0.3, 10.0) : 0.0) << "\n";
+  return path;
+}
+
+// rpl train on the eco_assist state writes a 9-input policy; rpl eval reads it on the same sim
+// config, and refuses it on a paper one, naming the file and both states.
+TEST(CliTest, TrainThenEvalRoundTripsTheEcoAssistState) {
+  const std::string config = WriteTinyTrainConfig(TempPath("eco.yaml"), 1);
+  std::ofstream(config, std::ios::app) << "sim:\n  observation: eco_assist\n";
+  const std::string sim = TempPath("eco_sim.yaml");
+  std::ofstream(sim) << "observation: eco_assist\n";
+  const std::string out_dir = TempPath("eco_run");
+  std::filesystem::remove_all(out_dir);
+  Result t = Rpl("train --config " + config + " --out " + out_dir);
+  ASSERT_EQ(t.exit_code, 0) << t.out;
+  auto policy = rpl::learner::LoadAgentPolicy(out_dir + "/policy.rplw");
+  ASSERT_TRUE(policy.ok()) << policy.status();
+  EXPECT_EQ(policy->actor.input_size(), 9);
+  EXPECT_EQ(policy->observation(), rpl::policy::ObservationMode::kEcoAssist);
+
+  const std::string cycle = WriteShortCycle(TempPath("eco_short.csv"));
+  Result e = Rpl("eval --policy " + out_dir + " --config " + sim + " --cycle " + cycle +
+                 " --runs 1 --json");
+  EXPECT_EQ(e.exit_code, 0) << e.out;
+  EXPECT_THAT(e.out, HasSubstr("\"policy\":\"rpl\""));
+  // Without --config: the policy's own state.
+  Result d = Rpl("eval --policy " + out_dir + " --cycle " + cycle + " --runs 1 --json");
+  EXPECT_EQ(d.exit_code, 0) << d.out;
+
+  const std::string paper = TempPath("paper_sim.yaml");
+  std::ofstream(paper) << "observation: paper\n";
+  Result m =
+      Rpl("eval --policy " + out_dir + " --config " + paper + " --cycle " + cycle + " --runs 1");
+  EXPECT_EQ(m.exit_code, 2) << m.out;
+  EXPECT_THAT(m.out, HasSubstr(out_dir +
+                               "/policy.rplw: the policy reads the eco_assist state "
+                               "(9 inputs), the sim config's observation is paper (6 inputs) "
+                               "(--config " +
+                               paper +
+                               "): evaluate it with a sim config whose "
+                               "observation is eco_assist"));
+}
+
+// A policy file of the paper's state (as every file before eco_assist): without --config it
+// is evaluated on its own state; a --config of the eco_assist state is an error naming the
+// file and both states; a paper one runs it.
+TEST(CliTest, APaperPolicyOnAnEcoAssistConfigIsAnErrorNamingBothStates) {
+  const std::string policy =
+      WriteSmallPolicy(TempPath("paper_policy.rplw"), rpl::policy::ObservationMode::kPaper);
+  const std::string cycle = WriteShortCycle(TempPath("paper_short.csv"));
+  Result own = Rpl("eval --policy " + policy + " --cycle " + cycle + " --runs 1 --json");
+  EXPECT_EQ(own.exit_code, 0) << own.out;
+  EXPECT_THAT(own.out, HasSubstr("\"policy\":\"rpl\""));
+
+  const std::string eco = TempPath("eco_only.yaml");
+  std::ofstream(eco) << "dt_s: 0.2\n";  // observation: the default, eco_assist
+  Result r =
+      Rpl("eval --policy " + policy + " --config " + eco + " --cycle " + cycle + " --runs 1");
+  EXPECT_EQ(r.exit_code, 2) << r.out;
+  EXPECT_THAT(r.out,
+              HasSubstr(policy +
+                        ": the policy reads the paper state (6 inputs), the sim "
+                        "config's observation is eco_assist (9 inputs) (--config " +
+                        eco + "): evaluate it with a sim config whose observation is paper"));
+
+  const std::string paper = TempPath("paper_only.yaml");
+  std::ofstream(paper) << "observation: paper\n";
+  Result ok = Rpl("eval --policy " + policy + " --config " + paper + " --cycle " + cycle +
+                  " --runs 1 --json");
+  EXPECT_EQ(ok.exit_code, 0) << ok.out;
+  EXPECT_EQ(nlohmann::json::parse(ok.out)["mpg_mean"], nlohmann::json::parse(own.out)["mpg_mean"]);
 }
 
 TEST(CliTest, TrainStopsCleanlyOnSigterm) {

@@ -81,11 +81,21 @@ TEST_F(FleetUpTest, RunsTheSystemPrintsProgressAndStopsEveryProcessOnSigint) {
     ASSERT_TRUE(body.ok()) << body.status();
     const auto samples = ParseMetrics(*body);
     EXPECT_GT(FindMetric(samples, "rpl_actor_policy_version").value_or(0), 0.0);
-    for (const char* reason : {"unsigned", "bad_signature", "unknown_key"}) {
+    for (const char* reason : {"unsigned", "bad_signature", "unknown_key", "observation"}) {
       EXPECT_EQ(FindMetric(samples, "rpl_actor_policy_rejects_total", {{"reason", reason}}), 0.0)
           << reason;
     }
   }
+  // Every component runs the default state, eco_assist (the replay's rows hold 9 + 5 floats).
+  for (const char* file : {"replay.yaml", "learner.yaml", "actor-a0.yaml", "actor-a1.yaml"}) {
+    EXPECT_NE(ReadFile((dir_ / "out" / "config" / file).string()).find("observation: eco_assist"),
+              std::string::npos)
+        << file;
+  }
+  EXPECT_NE(ReadFile((dir_ / "out" / "logs" / "replay.err").string())
+                .find("observation eco_assist (9 floats), sequences 16 x 14"),
+            std::string::npos)
+      << ReadFile((dir_ / "out" / "logs" / "replay.err").string());
   EXPECT_TRUE(fs::exists(dir_ / "out" / "keys" / "policy_signing_key.pem"));
   EXPECT_TRUE(fs::exists(dir_ / "out" / "learner" / "policy_versions" / "policy_v00000001.sig"));
   EXPECT_NE(ReadFile((dir_ / "out" / "config" / "actor-a0.yaml").string())
@@ -166,6 +176,27 @@ TEST_F(FleetUpTest, ABadFleetConfigIsAClearErrorAndStartsNothing) {
   EXPECT_NE(ReadFile((dir_ / "tls.err").string()).find("fleet.yaml:2: actor.tls: is set by the fleet"),
             std::string::npos)
       << ReadFile((dir_ / "tls.err").string());
+
+  // The state is the fleet's (one top-level observation for every component), and checked.
+  std::ofstream(config, std::ios::trunc) << "actor:\n  sim:\n    observation: paper\n";
+  Child obs;
+  obs.Spawn({RPL_CLI, "fleet", "up", "--config", config.string(), "--out", (dir_ / "out").string()},
+            (dir_ / "obs.err").string());
+  EXPECT_EQ(obs.Wait(absl::Seconds(20)), 2);
+  EXPECT_NE(ReadFile((dir_ / "obs.err").string())
+                .find("fleet.yaml:3: actor.sim.observation: is set by the fleet"),
+            std::string::npos)
+      << ReadFile((dir_ / "obs.err").string());
+  std::ofstream(config, std::ios::trunc) << "observation: radar\n";
+  Child bad_obs;
+  bad_obs.Spawn(
+      {RPL_CLI, "fleet", "up", "--config", config.string(), "--out", (dir_ / "out").string()},
+      (dir_ / "bad_obs.err").string());
+  EXPECT_EQ(bad_obs.Wait(absl::Seconds(20)), 2);
+  EXPECT_NE(ReadFile((dir_ / "bad_obs.err").string())
+                .find("fleet.yaml:1: observation: 'radar' is neither eco_assist nor paper"),
+            std::string::npos)
+      << ReadFile((dir_ / "bad_obs.err").string());
 }
 
 TEST_F(FleetUpTest, AComponentThatCannotStartStopsTheFleetNamingIt) {

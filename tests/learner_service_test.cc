@@ -158,7 +158,11 @@ class LearnerServiceTest : public ::testing::Test {
                          static_cast<float>(0.3 * std::cos(phase + 0.2)),
                          static_cast<float>(-0.5 + 0.1 * ((t / 40) % 10)),
                          static_cast<float>(0.4 * std::sin(2 * phase)),
-                         static_cast<float>((t % 9 == 0) ? 1 : 0)};
+                         static_cast<float>((t % 9 == 0) ? 1 : 0),
+                         // The eco_assist state's gap, closing speed and headway (the default).
+                         static_cast<float>(0.4 + 0.1 * std::sin(0.5 * phase)),
+                         static_cast<float>(0.05 * std::cos(phase)),
+                         static_cast<float>(0.3 + 0.05 * std::sin(0.5 * phase))};
         s.source_torque_nm = 1000.0f;
         s.applied_torque_nm = 1000.0f;
         s.action_torque = static_cast<float>(0.1 * std::sin(3 * phase));

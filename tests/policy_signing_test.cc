@@ -145,7 +145,8 @@ class PolicySigningTest : public testing_dds::DdsFilesTest, protected testing_ac
     ASSERT_TRUE(store.ok()) << store.status();
     store_ = *std::move(store);
 
-    auto replay = testing_actor::StartTestReplay(domain_id_, topic_, 6, kLength);
+    auto replay = testing_actor::StartTestReplay(domain_id_, topic_,
+                                                 testing_actor::kRplObservationSize, kLength);
     ASSERT_TRUE(replay.ok()) << replay.status();
     table_ = std::move(replay->table);
     ingest_ = std::move(replay->ingest);

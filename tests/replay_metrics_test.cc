@@ -24,7 +24,8 @@ using testing_prometheus::PrometheusServer;
 
 actor::ExperienceStepRecord Step(int t) {
   actor::ExperienceStepRecord s;
-  for (int k = 0; k < 6; ++k) s.observation.push_back(0.01f * t + k);
+  // rpl-replay's default state: the RPL agent's eco_assist observation (9 floats).
+  for (int k = 0; k < 9; ++k) s.observation.push_back(0.01f * t + k);
   s.action_torque = 0.01f;
   s.action_gear = 1;
   s.log_prob = -0.5f;

@@ -44,7 +44,8 @@ using replay::ReplayBatch;
 using replay::ReplayClient;
 using replay::ReplayServer;
 
-constexpr int kObsSize = 6;
+// rpl-replay's default state: the RPL agent's eco_assist observation.
+constexpr int kObsSize = 9;
 constexpr int kWidth = kObsSize + 5;
 constexpr int kLength = 4;
 constexpr int kStepsPerVehicle = 20;

@@ -44,8 +44,9 @@ using ::testing::HasSubstr;
 learner::AgentPolicy SmallPolicy() {
   learner::AgentPolicy p;
   p.kind = policy::AgentKind::kRpl;
-  p.actor = *policy::Mlp::Create({policy::ObservationSize(p.kind), 8, policy::kHeadSize},
-                                 {.seed = 1});
+  p.actor = *policy::Mlp::Create(
+      {policy::ObservationSize(p.kind, policy::ObservationMode::kEcoAssist), 8, policy::kHeadSize},
+      {.seed = 1});
   return p;
 }
 
