@@ -184,6 +184,13 @@ TEST(MpoLearnerTest, CheckpointRestoresExactlyAndRejectsCorruption) {
   auto c = MpoLearner::Create(2, other, false);
   ASSERT_TRUE(c.ok());
   EXPECT_FALSE((*c)->Restore(dir).ok());
+  // So is another observation size (another agent or sim.observation), naming both.
+  auto d = MpoLearner::Create(3, ToyConfig(), false);
+  ASSERT_TRUE(d.ok());
+  s = (*d)->Restore(dir);
+  EXPECT_THAT(std::string(s.message()),
+              HasSubstr("networks.rplw: the checkpoint's networks read 2-float observations, "
+                        "this learner's 3"));
   std::filesystem::remove_all(dir);
 }
 

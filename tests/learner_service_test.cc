@@ -197,6 +197,27 @@ class LearnerServiceTest : public ::testing::Test {
 };
 std::string* LearnerServiceTest::dds_config_ = nullptr;
 
+// A learner on another state than the replay service's (sim.observation paper: rows of 6 + 5
+// floats; the service's default eco_assist: 9 + 5) stops at its first sample request, naming
+// both widths and its own agent and observation.
+TEST_F(LearnerServiceTest, AReplayServiceOfAnotherObservationStopsTheLearnerNamingBoth) {
+  Child replay;
+  const std::string replay_address = StartReplay(&replay);
+  ASSERT_FALSE(replay_address.empty());
+  const std::string config =
+      WriteLearnerConfig(replay_address, "sim:\n  observation: paper\n", "paper.yaml");
+  Child learner;
+  ASSERT_FALSE(StartLearner(&learner, config, "paper.err").first.empty());
+  EXPECT_EQ(learner.Wait(absl::Seconds(30)), 1) << Stderr("paper.err");
+  const std::string err = Stderr("paper.err");
+  EXPECT_NE(err.find("rejects the sample request"), std::string::npos) << err;
+  EXPECT_NE(err.find("sequence_width (11) differs from the table's (14)"), std::string::npos)
+      << err;
+  EXPECT_NE(err.find("agent rpl, sim.observation paper: 6 observation floats + 5"),
+            std::string::npos)
+      << err;
+}
+
 TEST_F(LearnerServiceTest, LearnsFromReplayPublishesVersionsAndResumesAfterSigterm) {
   Child replay;
   const std::string replay_address = StartReplay(&replay);
