@@ -190,7 +190,7 @@ struct ActorMetrics {
                 .Add({})),
         rejects(CounterFamily(r, "rpl_actor_policy_rejects_total",
                               "Policy versions rejected, by reason (signature, digest, shape, "
-                              "finiteness, agent kind, gearbox, version order, age)")),
+                              "finiteness, agent kind, observation, gearbox, version order, age)")),
         clamps(CounterFamily(r, "rpl_actor_safety_clamps_total",
                              "Vehicle commands the safety envelope changed, by bound (residual, "
                              "torque, gear)")),
