@@ -6,7 +6,14 @@ cycle (FTP-75+HUDDS, Artemis Urban, WLTC-HD), 25 noisy runs (seed 1) of the base
 headroom probe and the preview-DP bound, all through `rpl eval --json`, in one table; the raw
 results go to docs/headroom/results.json.
 
-    python3 scripts/headroom.py [--rpl build/cli/rpl] [--runs 25]
+    python3 scripts/headroom.py [--rpl build/cli/rpl] [--runs 25] [--plants default,tcu,paper]
+                                [--table-only]
+
+Results are kept per plant and cycle in docs/headroom/results.json (a rerun of some plants
+keeps the others'); --table-only rewrites the table from that file. The TCU plant gets no
+bound of its own: the preview DP does not depend on the source's gear rule except through the
+corridor's envelope of the baseline's run, and the default plant's bound on the same runs
+stands for it.
 """
 import argparse
 import json
@@ -16,9 +23,10 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PLANTS = [
-    ("default", None, "AMT, nominal source with observer, 7-15 t fleet on flat/rolling/hilly routes"),
-    ("tcu", "deploy/config/sim_tcu.yaml", "the default with the TCU shift-schedule source"),
-    ("paper", "deploy/config/sim_paper.yaml", "the paper's setting: ideal shifts, ideal inversion, one 9,070 kg truck, flat"),
+    # name, config, description, the bound (with its grid error)
+    ("default", None, "AMT, nominal source with observer, 7-15 t fleet on flat/rolling/hilly routes", "grid"),
+    ("tcu", "deploy/config/sim_tcu.yaml", "the default with the TCU shift-schedule source", None),
+    ("paper", "deploy/config/sim_paper.yaml", "the paper's setting: ideal shifts, ideal inversion, one 9,070 kg truck, flat", "bound"),
 ]
 CYCLES = ["ftp75+hudds", "artemis_urban", "wltc3b_hd"]
 PROBES = ["glide", "gap-coast", "calm-shift", "over-shift", "lag", "glide-wide", "gear-oracle"]
@@ -54,31 +62,42 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--rpl", default=os.path.join(ROOT, "build/cli/rpl"))
     ap.add_argument("--runs", type=int, default=25)
+    ap.add_argument("--plants", default=",".join(p[0] for p in PLANTS))
+    ap.add_argument("--table-only", action="store_true")
     args = ap.parse_args()
-    results = {}
+    path_json = os.path.join(ROOT, "docs/headroom/results.json")
+    results = json.load(open(path_json)) if os.path.exists(path_json) else {}
     lines = []
-    for name, config, what in PLANTS:
+    wanted = args.plants.split(",")
+    for name, config, what, dp in PLANTS:
+        if args.table_only or name not in wanted:
+            continue
         for cycle in CYCLES:
             base = rpl_eval(args.rpl, config, "baseline", cycle, args.runs)
             rows = {"baseline": base}
             for p in PROBES:
                 rows[p] = rpl_eval(args.rpl, config, p, cycle, args.runs)
-            rows["preview-dp"] = rpl_eval(args.rpl, config, "preview-dp", cycle, args.runs,
-                                          ["--dp-grid-error"])
+            if dp:
+                rows["preview-dp"] = rpl_eval(args.rpl, config, "preview-dp", cycle, args.runs,
+                                              ["--dp-grid-error"] if dp == "grid" else [])
+            # Merge with what another run of this script wrote meanwhile.
+            results = json.load(open(path_json)) if os.path.exists(path_json) else {}
             results[f"{name}/{cycle}"] = rows
+            os.makedirs(os.path.dirname(path_json), exist_ok=True)
+            with open(path_json, "w") as f:
+                json.dump(results, f, indent=1, sort_keys=True)
             print(name, cycle, "done", file=sys.stderr)
-    os.makedirs(os.path.join(ROOT, "docs/headroom"), exist_ok=True)
-    with open(os.path.join(ROOT, "docs/headroom/results.json"), "w") as f:
-        json.dump(results, f, indent=1, sort_keys=True)
+    results = json.load(open(path_json))
 
-    for name, config, what in PLANTS:
+    for name, config, what, dp in PLANTS:
+        if not all(f"{name}/{c}" in results for c in CYCLES):
+            continue
         lines.append(f"### {name}: {what}\n")
         lines.append(f"`{('--config ' + config) if config else '(no --config)'}`\n")
         for cycle in CYCLES:
             rows = results[f"{name}/{cycle}"]
             b = rows["baseline"]
-            dp = rows["preview-dp"]
-            g = dp["dp_grid"]
+            bound = rows.get("preview-dp") or results.get(f"default/{cycle}", {}).get("preview-dp")
             lines.append(f"**{cycle}** (baseline {b['mpg_mean']:.3f} ± {b['mpg_std']:.3f} MPG, "
                          f"accel RMSE {b['accel_rmse']:.3f} m/s², {b['shifts_mean']:.0f} shifts, "
                          f"{b['collisions']} collisions, {b['corridor_violation_s']:.1f} s outside the corridor)\n")
@@ -91,11 +110,15 @@ def main():
                 lines.append(f"| {p} | {r['mpg_mean']:.3f} | {gain:+.2f} % | {r['accel_rmse']:.3f} | "
                              f"{r['shifts_mean']:.0f} | {r['collisions']} | {r['corridor_violation_s']:.1f} | "
                              f"{r['mean_reward']:.5f} | {v} |")
-            gain = 100 * (dp["mpg_mean"] / b["mpg_mean"] - 1)
             best = max(rows[p]["mpg_mean"] for p in PROBES)
-            lines.append(f"| **preview-dp bound** | {dp['mpg_mean']:.3f} | {gain:+.2f} % | — | — | 0 | 0 | — | "
-                         f"grid: run 0 {g['mpg_run0']:.3f} → {g['mpg_run0_half_steps']:.3f} at half steps "
-                         f"({100 * g['rel_diff']:+.2f} %); ≥ every probe: {'yes' if dp['mpg_mean'] >= best else 'NO'} |")
+            if bound:
+                gain = 100 * (bound["mpg_mean"] / b["mpg_mean"] - 1)
+                g = bound.get("dp_grid")
+                grid = (f"grid: run 0 {g['mpg_run0']:.3f} → {g['mpg_run0_half_steps']:.3f} at half steps "
+                        f"({100 * g['rel_diff']:+.2f} %); " if g else "")
+                own = "" if "preview-dp" in rows else " (the default plant's bound: same runs)"
+                lines.append(f"| **preview-dp bound**{own} | {bound['mpg_mean']:.3f} | {gain:+.2f} % | — | — | 0 | 0 | — | "
+                             f"{grid}≥ every probe: {'yes' if bound['mpg_mean'] >= best else 'NO'} |")
             lines.append("")
     table = "\n".join(lines)
     path = os.path.join(ROOT, "docs/headroom.md")
