@@ -295,11 +295,12 @@ int RunEval(const std::string& config_path, const std::string& policy,
     }
     j["reward_term_means"] = terms;
     if (options.dp_grid_error) {
-      j["dp_grid"] = {{"mpg_run0", r->dp_mpg_run0},
-                      {"mpg_run0_half_steps", r->dp_mpg_run0_fine},
-                      {"rel_diff", r->dp_mpg_run0_fine > 0
-                                       ? (r->dp_mpg_run0_fine - r->dp_mpg_run0) / r->dp_mpg_run0_fine
-                                       : 0.0}};
+      j["dp_grid"] = {
+          {"mpg_run0", r->dp_mpg_run0},
+          {"mpg_run0_half_steps", r->dp_mpg_run0_fine},
+          {"rel_diff", r->dp_mpg_run0_fine > 0
+                           ? (r->dp_mpg_run0_fine - r->dp_mpg_run0) / r->dp_mpg_run0_fine
+                           : 0.0}};
     }
     std::cout << j.dump() << "\n";
   } else {

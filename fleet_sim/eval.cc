@@ -24,12 +24,11 @@ void MeanStd(const std::vector<double>& x, double* mean, double* std) {
 
 namespace {
 
-constexpr BuiltinPolicy kAllBuiltins[] = {BuiltinPolicy::kBaseline,   BuiltinPolicy::kShiftSchedule,
-                                          BuiltinPolicy::kGearOracle, BuiltinPolicy::kGlide,
-                                          BuiltinPolicy::kGapCoast,   BuiltinPolicy::kCalmShift,
-                                          BuiltinPolicy::kLag,        BuiltinPolicy::kGlideWide,
-                                          BuiltinPolicy::kOverShift,  BuiltinPolicy::kNoBrake,
-                                          BuiltinPolicy::kPreviewDp};
+constexpr BuiltinPolicy kAllBuiltins[] = {
+    BuiltinPolicy::kBaseline, BuiltinPolicy::kShiftSchedule, BuiltinPolicy::kGearOracle,
+    BuiltinPolicy::kGlide,    BuiltinPolicy::kGapCoast,      BuiltinPolicy::kCalmShift,
+    BuiltinPolicy::kLag,      BuiltinPolicy::kGlideWide,     BuiltinPolicy::kOverShift,
+    BuiltinPolicy::kNoBrake,  BuiltinPolicy::kPreviewDp};
 
 }  // namespace
 
@@ -198,8 +197,7 @@ absl::StatusOr<EvalResult> RunPreviewDp(const SimConfig& config, const EvalOptio
   opt.reconstruct = false;
   ASSIGN_OR_RETURN(std::vector<PreviewDpRun> runs,
                    PreviewDpForBaselineRuns(config, options.cycle, options.runs, options.seed,
-                                            options.noise, opt,
-                                            CorridorFromSafety(config.safety)));
+                                            options.noise, opt, CorridorFromSafety(config.safety)));
   std::vector<EpisodeMetrics> per_run;
   for (const PreviewDpRun& r : runs) {
     EpisodeMetrics m;
@@ -217,10 +215,10 @@ absl::StatusOr<EvalResult> RunPreviewDp(const SimConfig& config, const EvalOptio
     ASSIGN_OR_RETURN(std::shared_ptr<const World> world, World::Create(config, {cycle}));
     const std::vector<BaselineRun> recorded =
         RecordBaselineRuns(world, MakeFleetSpecs(config, 1, 1, options.seed, options.noise));
-    ASSIGN_OR_RETURN(PreviewDpGridError e,
-                     MeasurePreviewDpGridError(
-                         MakePreviewDpInput(*world, recorded[0], CorridorFromSafety(config.safety)),
-                         opt));
+    ASSIGN_OR_RETURN(
+        PreviewDpGridError e,
+        MeasurePreviewDpGridError(
+            MakePreviewDpInput(*world, recorded[0], CorridorFromSafety(config.safety)), opt));
     result.dp_mpg_run0 = e.mpg;
     result.dp_mpg_run0_fine = e.mpg_fine;
   }

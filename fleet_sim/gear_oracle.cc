@@ -70,13 +70,14 @@ GearPlan PlanGears(const World& w, const VehicleParams& p, int start_gear,
             if (u != 0) {
               // The shift's price: q_c*dt, and with the AMT the traction the interruption
               // withholds, made up later at the engine's good efficiency.
-              const double traction_w = std::max(0.0, torque / cfg.vehicle.wheel_radius_m) *
-                                        s.speed_mps;
+              const double traction_w =
+                  std::max(0.0, torque / cfg.vehicle.wheel_radius_m) * s.speed_mps;
               c += shift_cost_g +
                    traction_w * interruption_s / (kMakeUpEfficiency * kLowerHeatingValueJPerG);
             }
             if (torque > 0.0 && pt.wheel_torque_nm < torque * (1.0 - 1e-9)) c += kSaturatedPenaltyG;
-            const int k = u != 0 ? index(g, 0, u > 0 ? 1 : 0) : index(g, std::min(since + 1, cap), dir);
+            const int k =
+                u != 0 ? index(g, 0, u > 0 ? 1 : 0) : index(g, std::min(since + 1, cap), dir);
             if (c < next[k]) {
               next[k] = c;
               from[t][k] = k0;
@@ -93,7 +94,8 @@ GearPlan PlanGears(const World& w, const VehicleParams& p, int start_gear,
         if (cost[k0] == kInf) continue;
         const int g0 = k0 / per_gear, since = (k0 % per_gear) / 2, dir = k0 % 2;
         const int g = SaturateGear(w, g0, 0, s.speed_mps);
-        const int k = g != g0 ? index(g, 0, g > g0 ? 1 : 0) : index(g, std::min(since + 1, cap), dir);
+        const int k =
+            g != g0 ? index(g, 0, g > g0 ? 1 : 0) : index(g, std::min(since + 1, cap), dir);
         const double c = cost[k0] + kSaturatedPenaltyG;
         if (c < next[k]) {
           next[k] = c;

@@ -67,7 +67,7 @@ struct VehicleObservation {
   int gear = 1;
   double source_torque_nm = 0.0;  // T_s
   int source_gear_change = 0;     // u_g,s
-  double gap_m = 0.0;              // to the lead vehicle (Fleet::gap_m)
+  double gap_m = 0.0;             // to the lead vehicle (Fleet::gap_m)
   double closing_speed_mps = 0.0;  // ego minus lead, > 0 closing (Fleet::closing_speed_mps)
   double time_headway_s = 0.0;     // gap / speed, capped (Fleet::time_headway_s)
 };
