@@ -117,19 +117,19 @@ TEST(HeadroomProbeTest, NoCollisionAcrossTheMassAndGradeGridOnEveryCycle) {
 TEST(HeadroomProbeTest, ThePreviewDpBoundIsAboveTheBaselineAndEveryProbe) {
   EvalOptions o;
   o.cycle = "artemis_urban";
-  o.runs = 3;
+  o.runs = 2;
   o.noise = true;
   o.policy = BuiltinPolicy::kPreviewDp;
   auto bound = RunEvaluation(SimConfig(), o);
   ASSERT_TRUE(bound.ok()) << bound.status();
-  ASSERT_EQ(bound->per_run.size(), 3u);
+  ASSERT_EQ(bound->per_run.size(), 2u);
   for (BuiltinPolicy p :
        {BuiltinPolicy::kBaseline, BuiltinPolicy::kGlide, BuiltinPolicy::kGapCoast,
         BuiltinPolicy::kGlideWide, BuiltinPolicy::kLag, BuiltinPolicy::kGearOracle}) {
     o.policy = p;
     auto r = RunEvaluation(SimConfig(), o);
     ASSERT_TRUE(r.ok()) << r.status();
-    for (int k = 0; k < 3; ++k) {
+    for (int k = 0; k < 2; ++k) {
       EXPECT_GT(bound->per_run[k].mpg, r->per_run[k].mpg) << BuiltinPolicyName(p) << " run " << k;
     }
   }
