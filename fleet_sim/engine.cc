@@ -9,6 +9,7 @@
 #include "common/csv.h"
 #include "common/data_dir.h"
 #include "common/status_macros.h"
+#include "fleet_sim/interp.h"
 #include "fleet_sim/vecto_engine.h"
 
 namespace rpl::fleet_sim {
@@ -18,16 +19,6 @@ constexpr double kLowerHeatingValueJPerG = 42780.0;  // ADVISOR's diesel, J/g.
 // Most torque rows of the repaired map (the source's axis extended down to the motoring torque):
 // a finer torque step than that would take unbounded memory (and overflow the row count).
 constexpr int kMaxTorqueRows = 10000;
-
-// Linear interpolation of y(x) at q with x ascending; clamps outside [x0, xn].
-double Interp(const std::vector<double>& x, const std::vector<double>& y, double q) {
-  if (q <= x.front()) return y.front();
-  if (q >= x.back()) return y.back();
-  auto it = std::upper_bound(x.begin(), x.end(), q);
-  size_t i = static_cast<size_t>(it - x.begin()) - 1;
-  double w = (q - x[i]) / (x[i + 1] - x[i]);
-  return y[i] + w * (y[i + 1] - y[i]);
-}
 
 // Pool-adjacent-violators: the least-squares non-decreasing fit of v, in place.
 void MakeNonDecreasing(std::vector<double>& v) {

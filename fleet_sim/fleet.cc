@@ -10,8 +10,6 @@ constexpr double kMetresPerMile = 1609.344;
 // Headway is measured (and the corridor's time headway applies) above this speed.
 constexpr double kMovingMps = 1.0;
 
-int Steps(double seconds, double dt) { return static_cast<int>(std::lround(seconds / dt)); }
-
 uint64_t SplitMix64(uint64_t* state) {
   uint64_t z = (*state += 0x9e3779b97f4a7c15ULL);
   z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
@@ -105,10 +103,7 @@ Fleet::Fleet(std::shared_ptr<const World> world, std::vector<VehicleSpec> specs,
   nominal_source_ = cfg.source_policy.model == "nominal";
   tcu_source_ = cfg.source_policy.gear == "tcu";
   hinge_ = cfg.reward.tracking == "hinge";
-  interruption_steps_ = amt_ ? Steps(cfg.transmission.traction_interruption_s, dt_) : 0;
-  min_between_steps_ = amt_ ? Steps(cfg.transmission.min_time_between_shifts_s, dt_) : 0;
-  down_after_up_steps_ = amt_ ? Steps(cfg.transmission.downshift_after_upshift_s, dt_) : 0;
-  up_after_down_steps_ = amt_ ? Steps(cfg.transmission.upshift_after_downshift_s, dt_) : 0;
+  tcu_ = TcuTimers::FromConfig(cfg);
   observer_gain_ = dt_ / (cfg.source_policy.observer_time_constant_s + dt_);
   const size_t n = specs_.size();
   for (VehicleSpec& spec : specs_) spec.road = std::clamp(spec.road, 0, world_->num_roads() - 1);
@@ -222,11 +217,7 @@ double Fleet::time_headway_s(int i) const {
 bool Fleet::ShiftAllowed(int i, int direction) const {
   if (!amt_) return true;
   // The next step starts (since_shift_ + 1) steps after the last shift started.
-  const int elapsed = since_shift_[i] + 1;
-  if (shift_left_[i] > 0 || elapsed < min_between_steps_) return false;
-  if (direction < 0 && last_dir_[i] > 0 && elapsed < down_after_up_steps_) return false;
-  if (direction > 0 && last_dir_[i] < 0 && elapsed < up_after_down_steps_) return false;
-  return true;
+  return shift_left_[i] == 0 && tcu_.Allows(since_shift_[i] + 1, last_dir_[i], direction);
 }
 
 double Fleet::RoadLoad(int i) const {
@@ -324,8 +315,8 @@ void Fleet::Step(const double* torque_nm, const int* gear_change, StepOutputs* o
     if (g != g0) {
       since_shift_[i] = 0;
       last_dir_[i] = g > g0 ? 1 : -1;
-      if (interruption_steps_ > 0) {
-        shift_left_[i] = interruption_steps_;
+      if (tcu_.interruption > 0) {
+        shift_left_[i] = tcu_.interruption;
         shift_from_rpm_[i] =
             std::clamp(v * w.rpm_per_mps(g0), w.engine().idle_rpm(), w.engine().governed_rpm());
       }
@@ -363,7 +354,7 @@ void Fleet::Step(const double* torque_nm, const int* gear_change, StepOutputs* o
     double m_eff;
     if (interrupted) {
       const double progress =
-          static_cast<double>(interruption_steps_ - shift_left_[i] + 1) / interruption_steps_;
+          static_cast<double>(tcu_.interruption - shift_left_[i] + 1) / tcu_.interruption;
       pt = InterruptedPowertrain(w, g, v, request, shift_from_rpm_[i], progress);
       m_eff = p.mass_kg + w.wheel_inertia_mass_kg();  // the clutch is open
       --shift_left_[i];
@@ -373,7 +364,7 @@ void Fleet::Step(const double* torque_nm, const int* gear_change, StepOutputs* o
       // Torque build-up: the full load lags behind the torque of the step before.
       double cap = 1e300;
       const double prev = prev_engine_torque_[i];
-      if (request > 0.0) {
+      if (request > 0.0 && w.torque_buildup()) {
         const double rpm =
             std::clamp(v * w.rpm_per_mps(g), w.engine().idle_rpm(), w.engine().governed_rpm());
         const double full = w.engine().MaxTorqueNm(rpm);

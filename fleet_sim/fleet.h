@@ -167,7 +167,7 @@ class Fleet {
   double dt_;
   double idm_inv_two_sqrt_ab_, inv_v0_, inv_noise_window_;
   bool amt_, nominal_source_, tcu_source_, hinge_;
-  int interruption_steps_, min_between_steps_, down_after_up_steps_, up_after_down_steps_;
+  TcuTimers tcu_;
   double observer_gain_;
 
   // Per-truck state (structure of arrays).

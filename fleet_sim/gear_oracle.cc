@@ -30,12 +30,9 @@ GearPlan PlanGears(const World& w, const VehicleParams& p, int start_gear,
   // The TCU's timers as the plant applies them (Fleet::ShiftAllowed), in steps: the DP state is
   // (gear, steps since the last shift started capped at `cap`, that shift's direction).
   const bool amt = cfg.transmission.shift_model == "amt";
-  auto steps = [&](double s) { return amt ? static_cast<int>(std::lround(s / dt)) : 0; };
-  const int between = steps(cfg.transmission.min_time_between_shifts_s);
-  const int down_after_up = steps(cfg.transmission.downshift_after_upshift_s);
-  const int up_after_down = steps(cfg.transmission.upshift_after_downshift_s);
-  const int interruption = steps(cfg.transmission.traction_interruption_s);
-  const int cap = std::max({between, down_after_up, up_after_down, interruption, 1});
+  const TcuTimers tcu = TcuTimers::FromConfig(cfg);
+  const int interruption = tcu.interruption;
+  const int cap = std::max({tcu.between, tcu.down_after_up, tcu.up_after_down, interruption, 1});
   const double interruption_s = amt ? cfg.transmission.traction_interruption_s : 0.0;
   // State index: (gear, since, dir) with dir 0 = down, 1 = up.
   const int per_gear = (cap + 1) * 2;
@@ -56,10 +53,7 @@ GearPlan PlanGears(const World& w, const VehicleParams& p, int start_gear,
           const bool shifting = since + 1 <= interruption && since < cap;
           for (int u = -1; u <= 1; ++u) {
             if (u != 0 && shifting) continue;
-            const int elapsed = since + 1;
-            if (u != 0 && elapsed < between) continue;
-            if (u < 0 && dir == 1 && elapsed < down_after_up) continue;
-            if (u > 0 && dir == 0 && elapsed < up_after_down) continue;
+            if (u != 0 && !tcu.Allows(since + 1, dir == 1 ? 1 : -1, u)) continue;
             // What the transmission would do with this request.
             const int g = SaturateGear(w, g0, u, s.speed_mps);
             if (g - g0 != u) continue;

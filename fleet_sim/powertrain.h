@@ -48,6 +48,31 @@ inline int SaturateGear(const World& w, int gear, int requested_change, double v
   return std::clamp(rpm > w.engine().governed_rpm() ? gear + 1 : gear - 1, 1, w.num_gears());
 }
 
+// The AMT's traction interruption and TCU timers in plant steps (all 0 with ideal shifts), and
+// the rule the plant (Fleet::ShiftAllowed) and the gear oracle's plan both obey.
+struct TcuTimers {
+  int interruption = 0, between = 0, down_after_up = 0, up_after_down = 0;
+
+  static TcuTimers FromConfig(const SimConfig& c) {
+    TcuTimers t;
+    if (c.transmission.shift_model != "amt") return t;
+    auto steps = [&](double s) { return static_cast<int>(std::lround(s / c.dt_s)); };
+    t.interruption = steps(c.transmission.traction_interruption_s);
+    t.between = steps(c.transmission.min_time_between_shifts_s);
+    t.down_after_up = steps(c.transmission.downshift_after_upshift_s);
+    t.up_after_down = steps(c.transmission.upshift_after_downshift_s);
+    return t;
+  }
+  // Whether a shift in `direction` may start `elapsed` steps after the last shift, in
+  // `last_direction` (0: none), started (a shift under way is the caller's to exclude).
+  bool Allows(int elapsed, int last_direction, int direction) const {
+    if (elapsed < between) return false;
+    if (direction < 0 && last_direction > 0 && elapsed < down_after_up) return false;
+    if (direction > 0 && last_direction < 0 && elapsed < up_after_down) return false;
+    return true;
+  }
+};
+
 // What the powertrain does with a wheel-torque request in a gear.
 struct PowertrainPoint {
   double engine_rpm = 0.0;

@@ -17,6 +17,7 @@
 #include "absl/strings/str_join.h"
 #include "common/data_dir.h"
 #include "common/status_macros.h"
+#include "fleet_sim/interp.h"
 
 namespace rpl::fleet_sim {
 namespace {
@@ -158,16 +159,6 @@ absl::StatusOr<double> Cell(const VectoCsv& csv, size_t row, int col) {
                                                    csv.rows[row][col], "' is not a number"));
   }
   return v;
-}
-
-// Linear interpolation of y(x) at q with x ascending; clamps outside [x0, xn].
-double Interp(const std::vector<double>& x, const std::vector<double>& y, double q) {
-  if (q <= x.front()) return y.front();
-  if (q >= x.back()) return y.back();
-  auto it = std::upper_bound(x.begin(), x.end(), q);
-  size_t i = static_cast<size_t>(it - x.begin()) - 1;
-  double w = (q - x[i]) / (x[i + 1] - x[i]);
-  return y[i] + w * (y[i + 1] - y[i]);
 }
 
 }  // namespace

@@ -54,6 +54,10 @@ class World {
   double max_wheel_torque_nm() const { return max_wheel_torque_nm_; }
   // v0 of the driver model and the truck's governed road speed, m/s.
   double max_road_speed_mps() const { return config_.vehicle.max_road_speed_kmh / 3.6; }
+  // Whether the engine has a torque build-up lag at all (EngineConfig's time constants).
+  bool torque_buildup() const {
+    return config_.engine.torque_buildup_slow_s > 0.0 || config_.engine.torque_buildup_fast_s > 0.0;
+  }
   // 1 - exp(-dt/tau(rpm)) of the torque build-up lag (EngineConfig), 1 without a lag.
   double TorqueBuildupGain(double rpm) const {
     double x = (rpm - buildup_rpm0_) * buildup_inv_step_;
