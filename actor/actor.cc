@@ -30,6 +30,7 @@
 #include "fleet_sim/cycle.h"
 #include "fleet_sim/fleet.h"
 #include "fleet_sim/world.h"
+#include "policy/acting.h"
 #include "policy/agent_policy.h"
 #include "policy/fleet_observation.h"
 #include "policy/hybrid_policy.h"
@@ -562,6 +563,8 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
   root.Read("vehicles", &c.vehicles);
   std::string agent = policy::AgentKindName(c.agent);
   root.Read("agent", &agent);
+  std::string gear_residual = policy::GearHeadName(c.gear_residual);
+  root.Read("gear_residual", &gear_residual);
   root.Read("policy_address", &c.policy_address);
   root.Read("metrics_address", &c.metrics_address);
   root.Read("state_dir", &c.state_dir);
@@ -596,6 +599,10 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
     return absl::Status(s.code(), absl::StrCat(doc->file(), ": ", s.message()));
   }
 
+  auto head = policy::ParseGearHead(gear_residual);
+  if (!head.ok())
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", head.status().message()));
+  c.gear_residual = *head;
   auto kind = policy::ParseAgentKind(agent);
   if (!kind.ok()) {
     return absl::InvalidArgumentError(
@@ -968,28 +975,24 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
         continue;
       }
       policy::HybridAction a;
-      double log_prob = 0.0;
+      double log_prob = policy::kDeterministicLogProb;
       policy::TruckCommand cmd;
       if (!agent) {
         // The source alone, deterministic.
         if (kind == policy::AgentKind::kRpl) {
-          a = {0.0, 1};
+          a = policy::SourceOnlyAction(config.gear_residual, src_gear[i]);
         } else {
           a = {std::clamp(src_torque[i] / controller.rl_torque_scale_nm, -1.0, 1.0),
                src_gear[i] + 1};
         }
         cmd = {src_torque[i], src_gear[i]};
       } else {
-        const bool residual = kind == policy::AgentKind::kRl || agent->residual_active;
-        if (!residual) {
-          a = {0.0, 1};  // the source alone: the stored residual is zero
-        } else if (v.eval) {
-          a = policy::Mode(*d, i);
-        } else {
-          a = policy::Sample(*d, i, v.rng);
-        }
-        log_prob = d->LogProb(i, a.torque, a.gear);
-        cmd = policy::MixAction(kind, agent->controller, vobs[i], a, residual);
+        // The acting rule rpl train and rpl eval use (policy/acting.h).
+        const policy::ActStep s =
+            policy::Act(policy::ActingRule::Of(*agent), *d, i, vobs[i], !v.eval, v.rng);
+        a = s.action;
+        log_prob = s.log_prob;
+        cmd = s.command;
       }
       // The envelope, on every command (source-only ones too): nothing reaches the truck
       // outside it.

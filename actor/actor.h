@@ -57,6 +57,10 @@ struct ActorConfig {
   // rpl (residual) or rl (from scratch); must match the published policies (a version of the
   // other kind is rejected). Default rpl.
   policy::AgentKind agent = policy::AgentKind::kRpl;
+  // RPL: the gear head (prior or summed, policy/hybrid_policy.h) that steps driven before the
+  // first policy are recorded under; once a policy is running, its own head. It must match the
+  // learner's mpo.gear_residual. Default prior.
+  policy::GearHead gear_residual = policy::GearHead::kPrior;
   // The learner's PolicyService, "host:port"; empty: drive the source policy only (or the
   // version recorded in state_dir, when it holds a good one). Default empty.
   std::string policy_address;

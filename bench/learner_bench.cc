@@ -86,21 +86,19 @@ SequenceBatch SyntheticBatch(const MpoLearner& l, int sequences, int length, uin
 }
 
 // Critic input columns for N*M samples, laid out like MpoLearner's EvaluateCritic: the state's
-// observation, the clipped torque, the one-hot gear.
+// observation and the clipped torque (the critic values the three gears at once).
 Eigen::MatrixXf CriticInputs(const SequenceBatch& batch, const StepLayout& lay, int m,
                              uint64_t seed) {
   const int n = batch.num_sequences * batch.length;
   std::mt19937_64 gen(seed);
   std::normal_distribution<float> torque(0.0f, 0.3f);
-  std::uniform_int_distribution<int> gear(0, policy::kNumGearActions - 1);
-  Eigen::MatrixXf x = Eigen::MatrixXf::Zero(lay.obs_size + 4, int64_t(n) * m);
+  Eigen::MatrixXf x = Eigen::MatrixXf::Zero(lay.obs_size + 1, int64_t(n) * m);
   for (int c = 0; c < n; ++c) {
     const float* step = &batch.data[size_t(c) * lay.width()];
     for (int j = 0; j < m; ++j) {
       auto col = x.col(int64_t(c) * m + j);
       for (int k = 0; k < lay.obs_size; ++k) col(k) = step[k];
       col(lay.obs_size) = std::clamp(torque(gen), -1.0f, 1.0f);
-      col(lay.obs_size + 1 + gear(gen)) = 1.0f;
     }
   }
   return x;

@@ -9,17 +9,22 @@ Shapes as `rpl train` draws a batch (learner/train.cc): --batch-transitions tran
 B = ceil(batch_transitions / T) sequences of L = T + 1 steps (3072 -> 205 sequences of 16 steps,
 N = B * L = 3280 states).
 
-One update:
-  1. Target actor at all N states; M actions sampled per state (Normal torque, Categorical
-     gear); the target critic on all N * M samples, in column blocks like the C++ learner.
-  2. Critic: Retrace targets on the T transitions of each sequence, with V from the sampled Q
-     and truncated importance weights c = lambda * min(1, pi / mu); squared loss; Adam with
-     global-norm clipping.
-  3. E-step on the first T states: weights softmax(Q / eta); the temperature dual.
+One update (the bias-free gear head, mpo.gear_residual: prior, the default):
+  1. Target actor at all N states, the source prior kappa added to the logit of the source's
+     gear change (state row 5); M torques sampled per state; the target critic, which values
+     the three gears at once (input: state and torque; output: Q per gear), on all N * M
+     samples, in column blocks like the C++ learner.
+  2. Critic: Retrace targets on the T transitions of each sequence, with V the exact
+     expectation over the gears of the sampled Q and truncated importance weights
+     c = lambda * min(1, pi / mu); squared loss at the replayed gear; Adam with clipping.
+  3. E-step on the first T states: torque weights softmax(Q_marginal / eta) with the
+     temperature dual; the gear distribution q ~ p0 exp(Qbar / gear_temperature) (p0 the fixed
+     source prior, Qbar the gears' values averaged over the torque samples).
   4. M-step: decoupled weighted maximum likelihood (mean fitted with the target's std, std
-     with the target's mean, the categorical on its own) plus alpha * KL terms; Adam on the
-     actor with clipping.
-  5. Dual Adam step on the softplus-parameterised eta, alpha_mean, alpha_std, alpha_gear.
+     with the target's mean) and the gear cross-entropy to q, plus alpha * KL terms; Adam on
+     the actor with clipping.
+  5. Dual Adam step on the softplus-parameterised eta, alpha_mean, alpha_std, alpha_gear, then
+     their floors.
   6. Every 100 updates the target networks copy the online ones.
 
 Also timed, alone: the target critic on batch_transitions * M (state, sampled action) rows
@@ -88,6 +93,9 @@ DISCOUNT, RETRACE_LAMBDA = 0.99, 0.9
 EPSILON, EPSILON_MEAN, EPSILON_STD, EPSILON_GEAR = 0.1, 0.1, 0.001, 0.1
 INITIAL_DUALS = (1.0, 1.0, 10.0, 1.0)  # eta, alpha_mean, alpha_std, alpha_gear
 MIN_DUAL = 1e-8
+MIN_TEMPERATURE, MIN_ALPHA = 1e-3, 1e-3
+GEAR_TEMPERATURE, SOURCE_GEAR_LOGIT = 0.1, 3.0
+SOURCE_GEAR_ROW = 5  # policy::kSourceGearChangeRow
 TARGET_UPDATE_PERIOD = 100
 MAX_GRAD_NORM = 40.0
 MIN_STD, MAX_STD = 0.01, 1.0  # HybridPolicyOptions
@@ -115,15 +123,20 @@ def make_actor(obs_size, hidden):
         last.bias.zero_()
         s = (INITIAL_STD - MIN_STD) / (MAX_STD - MIN_STD)
         last.bias[1] = math.log(s / (1 - s))
-        last.bias[3] = INITIAL_KEEP_GEAR_LOGIT
+        # The bias-free head starts from the source prior alone (no keep-gear bias).
     return net
 
 
-def policy_head(raw):
-    """Network output (..., 5) -> (mean, std, gear log-probs)."""
+def source_onehot(obs):
+    """One-hot (..., 3) of the source's gear change in the state's row 5."""
+    return F.one_hot(obs[..., SOURCE_GEAR_ROW].round().clamp(-1, 1).long() + 1, NUM_GEARS).to(obs.dtype)
+
+
+def policy_head(raw, obs):
+    """Network output (..., 5) -> (mean, std, gear log-probs), the source prior in the logits."""
     mean = torch.tanh(raw[..., 0])
     std = MIN_STD + (MAX_STD - MIN_STD) * torch.sigmoid(raw[..., 1])
-    log_probs = F.log_softmax(raw[..., 2:], dim=-1)
+    log_probs = F.log_softmax(raw[..., 2:] + SOURCE_GEAR_LOGIT * source_onehot(obs), dim=-1)
     return mean, std, log_probs
 
 
@@ -131,15 +144,14 @@ def normal_log_prob(x, mean, std):
     return -0.5 * ((x - mean) / std) ** 2 - torch.log(std) - 0.5 * math.log(2 * math.pi)
 
 
-def critic_input(obs, torque, gear):
-    """Critic input rows: observation, clipped torque, one-hot gear."""
-    return torch.cat([obs, torque.clamp(-1.0, 1.0).unsqueeze(-1),
-                      F.one_hot(gear, NUM_GEARS).to(obs.dtype)], dim=-1)
+def critic_input(obs, torque):
+    """Critic input rows: observation, clipped torque (the output is Q per gear)."""
+    return torch.cat([obs, torque.clamp(-1.0, 1.0).unsqueeze(-1)], dim=-1)
 
 
 def critic_in_blocks(net, x, block):
-    """Q of `net` for every row of x (K x inputs), block rows at a time, like the C++ learner."""
-    return torch.cat([net(x[k:k + block]).squeeze(-1) for k in range(0, x.shape[0], block)])
+    """Q per gear of `net` for every row of x (K x inputs -> K x 3), block rows at a time."""
+    return torch.cat([net(x[k:k + block]) for k in range(0, x.shape[0], block)])
 
 
 def retrace_targets(q_t, v_t, r, d, log_rho, lam):
@@ -161,9 +173,9 @@ class Mpo:
         self.m = num_samples
         self.block = critic_block
         self.actor = make_actor(obs_size, hidden)
-        self.critic = mlp([obs_size + 1 + NUM_GEARS, *hidden, 1])
+        self.critic = mlp([obs_size + 1, *hidden, NUM_GEARS])
         self.target_actor = make_actor(obs_size, hidden)
-        self.target_critic = mlp([obs_size + 1 + NUM_GEARS, *hidden, 1])
+        self.target_critic = mlp([obs_size + 1, *hidden, NUM_GEARS])
         self.target_actor.load_state_dict(self.actor.state_dict())
         self.target_critic.load_state_dict(self.critic.state_dict())
         for p in [*self.target_actor.parameters(), *self.target_critic.parameters()]:
@@ -184,26 +196,27 @@ class Mpo:
 
         # 1. Target policy, M samples per state, the target critic on all B * L * M samples.
         with torch.no_grad():
-            t_mean, t_std, t_logp = policy_head(self.target_actor(obs))  # B x L (x 3)
+            t_mean, t_std, t_logp = policy_head(self.target_actor(obs), obs)  # B x L (x 3)
+            t_p = t_logp.exp()
             s_torque = t_mean.unsqueeze(-1) + t_std.unsqueeze(-1) * torch.randn(b, length, m)
-            s_gear = torch.distributions.Categorical(logits=t_logp).sample((m,)).permute(1, 2, 0)
-            x = critic_input(obs.unsqueeze(2).expand(b, length, m, obs_size), s_torque, s_gear)
+            x = critic_input(obs.unsqueeze(2).expand(b, length, m, obs_size), s_torque)
             q_samples = critic_in_blocks(self.target_critic, x.reshape(-1, x.shape[-1]),
-                                         self.block).reshape(b, length, m)
+                                         self.block).reshape(b, length, m, NUM_GEARS)
+            q_marginal = (q_samples * t_p.unsqueeze(2)).sum(-1)  # B x L x M
 
             # 2a. Retrace targets on the T transitions.
-            v_t = q_samples[:, 1:].mean(dim=-1)  # V at steps 1..T
+            v_t = q_marginal[:, 1:].mean(dim=-1)  # V at steps 1..T
             pi_logp = (normal_log_prob(torque, t_mean, t_std)
                        + t_logp.gather(-1, gear.unsqueeze(-1)).squeeze(-1))
             log_rho = (pi_logp - mu_logp)[:, 1:t_len]  # steps 1..T-1
-            x_next = critic_input(obs[:, 1:t_len], torque[:, 1:t_len], gear[:, 1:t_len])
-            q_t = self.target_critic(x_next).squeeze(-1)  # steps 1..T-1
+            x_next = critic_input(obs[:, 1:t_len], torque[:, 1:t_len])
+            q_t = self.target_critic(x_next).gather(-1, gear[:, 1:t_len].unsqueeze(-1)).squeeze(-1)
             targets = retrace_targets(q_t, v_t, reward[:, :t_len], discount[:, :t_len],
                                       log_rho, RETRACE_LAMBDA)
 
         # 2b. Critic step on the replayed actions of steps 0..T-1.
-        x_rep = critic_input(obs[:, :t_len], torque[:, :t_len], gear[:, :t_len])
-        q_online = self.critic(x_rep).squeeze(-1)
+        x_rep = critic_input(obs[:, :t_len], torque[:, :t_len])
+        q_online = self.critic(x_rep).gather(-1, gear[:, :t_len].unsqueeze(-1)).squeeze(-1)
         critic_loss = 0.5 * ((q_online - targets) ** 2).mean()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -214,22 +227,26 @@ class Mpo:
         #    g(eta) = eta * epsilon + eta * mean(logsumexp(Q / eta) - log M).
         duals = F.softplus(self.dual_raw) + MIN_DUAL
         eta, alpha_mean, alpha_std, alpha_gear = duals[0], duals[1], duals[2], duals[3]
-        q_e = q_samples[:, :t_len].reshape(-1, m)  # (B T) x M
+        q_e = q_marginal[:, :t_len].reshape(-1, m)  # (B T) x M
         weights = F.softmax(q_e / eta.detach(), dim=-1)
         eta_loss = eta * EPSILON + eta * (torch.logsumexp(q_e / eta, dim=-1)
                                           - math.log(m)).mean()
+        with torch.no_grad():
+            q_bar = q_samples[:, :t_len].mean(dim=2).reshape(-1, NUM_GEARS)
+            log_p0 = SOURCE_GEAR_LOGIT * source_onehot(obs[:, :t_len]).reshape(-1, NUM_GEARS)
+            gear_q = F.softmax(log_p0 + q_bar / GEAR_TEMPERATURE, dim=-1)
 
         # 4. M-step: decoupled weighted maximum likelihood with KL(target || online) terms.
         tm = t_mean[:, :t_len].reshape(-1, 1)
         ts = t_std[:, :t_len].reshape(-1, 1)
         tlp = t_logp[:, :t_len].reshape(-1, NUM_GEARS)
         a_torque = s_torque[:, :t_len].reshape(-1, m)
-        a_gear = s_gear[:, :t_len].reshape(-1, m)
-        o_mean, o_std, o_logp = policy_head(self.actor(obs[:, :t_len].reshape(-1, obs_size)))
+        obs_e = obs[:, :t_len].reshape(-1, obs_size)
+        o_mean, o_std, o_logp = policy_head(self.actor(obs_e), obs_e)
         o_mean, o_std = o_mean.unsqueeze(-1), o_std.unsqueeze(-1)
-        nll = -(weights * (normal_log_prob(a_torque, o_mean, ts)        # mean, target std
-                           + normal_log_prob(a_torque, tm, o_std)       # std, target mean
-                           + o_logp.gather(-1, a_gear))).sum(-1).mean()  # categorical
+        nll = (-(weights * (normal_log_prob(a_torque, o_mean, ts)       # mean, target std
+                            + normal_log_prob(a_torque, tm, o_std))).sum(-1).mean()  # std
+               - (gear_q * o_logp).sum(-1).mean())                      # categorical
         kl_mean = ((o_mean - tm) ** 2 / (2 * ts ** 2)).mean()
         kl_std = (torch.log(o_std / ts) + ts ** 2 / (2 * o_std ** 2) - 0.5).mean()
         kl_gear = (tlp.exp() * (tlp - o_logp)).sum(-1).mean()
@@ -248,6 +265,10 @@ class Mpo:
         self.dual_opt.zero_grad(set_to_none=True)
         dual_loss.backward()
         self.dual_opt.step()
+        with torch.no_grad():  # the floors
+            floors = torch.tensor([math.log(math.expm1(MIN_TEMPERATURE))]
+                                  + [math.log(math.expm1(MIN_ALPHA))] * 3)
+            self.dual_raw.copy_(torch.maximum(self.dual_raw, floors))
 
         # 6. Target networks.
         self.updates += 1
@@ -268,14 +289,13 @@ def synthetic_batch(mpo, sequences, length, obs_size, m, critic_rows):
     their log-probs as behaviour log-probs, rewards ~ N(-1, 0.5), discount 0.99."""
     obs = torch.rand(sequences, length, obs_size) * 2 - 1
     with torch.no_grad():
-        mean, std, logp = policy_head(mpo.actor(obs))
+        mean, std, logp = policy_head(mpo.actor(obs), obs)
         torque = mean + std * torch.randn(sequences, length)
         gear = torch.distributions.Categorical(logits=logp).sample()
         log_prob = normal_log_prob(torque, mean, std) + logp.gather(-1, gear.unsqueeze(-1))[..., 0]
         s_torque = 0.3 * torch.randn(sequences, length, m)
-        s_gear = torch.randint(0, NUM_GEARS, (sequences, length, m))
         critic_x = critic_input(obs.unsqueeze(2).expand(sequences, length, m, obs_size),
-                                s_torque, s_gear).reshape(-1, obs_size + 1 + NUM_GEARS)
+                                s_torque).reshape(-1, obs_size + 1)
         critic_x = critic_x[:critic_rows]
     return {"obs": obs, "torque": torque, "gear": gear,
             "reward": -1.0 + 0.5 * torch.randn(sequences, length),

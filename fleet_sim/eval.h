@@ -59,6 +59,9 @@ struct EvalResult {
   double max_headway_s = 0;                       // largest over all runs
   double interruption_s = 0;                      // mean per run
   double arbitrations = 0;                        // mean per run
+  // An agent's evaluation (learner/agent_eval.h): the share of steps on which the gear the
+  // truck engaged differs from the one the source's own change would have engaged.
+  double gear_off_source_share = 0;
   // kPreviewDp with dp_grid_error: run 0's bound at the default grid and at half its steps.
   double dp_mpg_run0 = 0, dp_mpg_run0_fine = 0;
   double cycle_distance_km = 0;  // the lead's trace, without noise

@@ -87,6 +87,7 @@ void StepOutputs::Resize(int n) {
   corridor.assign(n, 0);
   interrupted.assign(n, 0);
   done.assign(n, 0);
+  terminal.assign(n, 0);
 }
 
 Fleet::Fleet(std::shared_ptr<const World> world, std::vector<VehicleSpec> specs, bool auto_reset)
@@ -243,6 +244,16 @@ double Fleet::SourceTorque(int i, int gear) const {
   return SourceTorqueNm(*world_, SourceParams(i), gear, speed_[i], a_des_[i], SourceRoadLoad(i));
 }
 
+int Fleet::EngagedGear(int i, int gear_change) const {
+  const int g0 = gear_[i];
+  if (shift_left_[i] > 0) return g0;
+  const double v = speed_[i];
+  const World& w = *world_;
+  const int g = SaturateGear(w, g0, gear_change, v);
+  if (g != g0 && w.GearFeasible(g0, v) && !ShiftAllowed(i, g - g0)) return g0;
+  return g;
+}
+
 void Fleet::SourceActions(double* torque_nm, int* gear_change) const {
   const World& w = *world_;
   for (int i = 0; i < size(); ++i) {
@@ -292,6 +303,7 @@ void Fleet::Step(const double* torque_nm, const int* gear_change, StepOutputs* o
 
   for (int i = 0; i < size(); ++i) {
     out->done[i] = 0;
+    out->terminal[i] = 0;
     if (finished_[i]) {
       out->applied_torque_nm[i] = out->engine_rpm[i] = out->engine_torque_nm[i] = 0.0;
       out->brake_torque_nm[i] = out->fuel_rate_g_per_s[i] = out->reward[i] = 0.0;
@@ -307,11 +319,7 @@ void Fleet::Step(const double* torque_nm, const int* gear_change, StepOutputs* o
     // Saturation: gear first (its engine speed sets the torque limits), then torque. With the
     // AMT, no shift starts while one is under way or before the TCU's timers allow it, except
     // one the engine speed forces.
-    int g = g0;
-    if (shift_left_[i] == 0) {
-      g = SaturateGear(w, g0, gear_change[i], v);
-      if (g != g0 && w.GearFeasible(g0, v) && !ShiftAllowed(i, g - g0)) g = g0;
-    }
+    const int g = EngagedGear(i, gear_change[i]);
     if (g != g0) {
       since_shift_[i] = 0;
       last_dir_[i] = g > g0 ? 1 : -1;
@@ -469,6 +477,7 @@ void Fleet::Step(const double* torque_nm, const int* gear_change, StepOutputs* o
     if (collided ||
         (t >= duration - 1e-9 && (v_new < kStoppedMps || t >= duration + cfg.max_tail_s))) {
       out->done[i] = 1;
+      out->terminal[i] = collided ? 1 : 0;
       FinishRun(i, collided);
     }
   }

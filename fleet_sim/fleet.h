@@ -90,6 +90,10 @@ struct StepOutputs {
   std::vector<uint8_t> corridor;     // the step ended outside the headway corridor
   std::vector<uint8_t> interrupted;  // the clutch was open for a shift during the step
   std::vector<uint8_t> done;  // the run of this truck ended with this step
+  // The run ended in failure (a collision): a terminal state, no value after it. A run that
+  // ends at the end of its cycle is only cut off (done without terminal): its last state is
+  // bootstrapped.
+  std::vector<uint8_t> terminal;
   void Resize(int n);
 };
 
@@ -124,6 +128,11 @@ class Fleet {
   // The source's torque for A_des in `gear` at the current state, with the model it inverts
   // (source_policy.model) and its disturbance estimate.
   double SourceTorque(int i, int gear) const;
+  // The gear truck i engages this step when asked for `gear_change` (-1, 0, +1): the shift
+  // under way's gear while the clutch is open; otherwise the request saturated to a feasible
+  // gear, and kept in the current gear when the TCU's timers refuse it (a shift the engine
+  // speed forces is taken). Step() applies exactly this.
+  int EngagedGear(int i, int gear_change) const;
   double position_m(int i) const { return pos_[i]; }
   bool finished(int i) const { return finished_[i] != 0; }
   bool all_finished() const;

@@ -5,6 +5,7 @@
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
 #include "fleet_sim/trace.h"
+#include "policy/acting.h"
 #include "policy/fleet_observation.h"
 
 namespace rpl::learner {
@@ -34,6 +35,9 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
   Eigen::MatrixXf obs(os, n);
   StepOutputs out;
   std::vector<EpisodeMetrics> per_run(n);
+  const policy::ActingRule rule = policy::ActingRule::Of(agent);
+  policy::PolicyRng unused_rng(0);
+  int64_t steps = 0, off_source = 0;
   TraceWriter trace;
   if (!options.trace_path.empty()) RETURN_IF_ERROR(trace.Open(options.trace_path));
   while (!fleet.all_finished()) {
@@ -44,10 +48,14 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
     }
     policy::HybridDistribution d = ActionDistributions(agent, obs);
     for (int i = 0; i < n; ++i) {
-      policy::TruckCommand c = policy::MixAction(agent.kind, agent.controller, vobs[i],
-                                                 policy::Mode(d, i), agent.residual_active);
-      torque[i] = c.torque_nm;
-      gear[i] = c.gear_change;
+      // The mode: evaluation does not explore (no random draw is made).
+      const policy::ActStep s = policy::Act(rule, d, i, vobs[i], /*explore=*/false, unused_rng);
+      torque[i] = s.command.torque_nm;
+      gear[i] = s.command.gear_change;
+      if (!fleet.finished(i)) {
+        ++steps;
+        if (fleet.EngagedGear(i, gear[i]) != fleet.EngagedGear(i, src_gear[i])) ++off_source;
+      }
     }
     const double a_des0 = fleet.desired_accel_mps2(0);
     const bool tracing = trace.is_open() && !fleet.finished(0);
@@ -56,8 +64,10 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
     for (auto& [i, m] : fleet.TakeFinished()) per_run[i] = m;
   }
   if (trace.is_open()) RETURN_IF_ERROR(trace.Close());
-  return Summarize(options.cycle, policy::AgentKindName(agent.kind), cycle_km,
-                   std::move(per_run));
+  EvalResult r =
+      Summarize(options.cycle, policy::AgentKindName(agent.kind), cycle_km, std::move(per_run));
+  r.gear_off_source_share = steps > 0 ? double(off_source) / steps : 0.0;
+  return r;
 }
 
 }  // namespace rpl::learner

@@ -215,13 +215,7 @@ absl::Status LearnerConfig::Validate() const {
   if (max_updates < 0) {
     return Invalid("max_updates", absl::StrCat(max_updates, " has to be >= 0 (0: until stopped)"));
   }
-  if (!(critic_loss_threshold > 0) || !std::isfinite(critic_loss_threshold)) {
-    return Invalid("critic_loss_threshold", absl::StrCat(critic_loss_threshold, " has to be > 0"));
-  }
-  if (!(critic_loss_ema_rate > 0 && critic_loss_ema_rate <= 1)) {
-    return Invalid("critic_loss_ema_rate",
-                   absl::StrCat(critic_loss_ema_rate, " has to be in (0, 1]"));
-  }
+  RETURN_IF_ERROR(gate.Validate());  // "critic_loss_threshold (...) ...", "gate_min_updates ..."
   if (replay_retry_initial <= absl::ZeroDuration() || replay_retry_max < replay_retry_initial) {
     return Invalid("replay_retry_initial", "has to be > 0 and <= replay_retry_max");
   }
@@ -250,13 +244,13 @@ absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path) {
   root.Read("checkpoint_every_updates", &c.checkpoint_every_updates);
   uint64_t max_updates = 0;
   root.Read("max_updates", &max_updates);
-  root.Read("critic_loss_threshold", &c.critic_loss_threshold);
-  root.Read("critic_loss_ema_rate", &c.critic_loss_ema_rate);
+  absl::Status gate = ReadGateOptions(root, &c.gate);
   root.Read("seed", &c.seed);
   ReadControllerConfig(root.Section("controller"), &c.controller);
   ReadMpoConfig(root.Section("mpo"), &c.mpo);
   fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
   RETURN_IF_ERROR(doc.Finish());
+  if (!gate.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", gate.message()));
   if (max_updates > static_cast<uint64_t>(INT64_MAX)) {
     return absl::InvalidArgumentError(absl::StrCat(root.Where("max_updates"), ": too large"));
   }
@@ -337,8 +331,7 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
                                         .observation = *observation,
                                         .controller = controller,
                                         .mpo = mpo,
-                                        .critic_loss_threshold = config.critic_loss_threshold,
-                                        .critic_loss_ema_rate = config.critic_loss_ema_rate,
+                                        .gate = config.gate,
                                         .store = store.get(),
                                         .publish_every_updates = config.publish_every_updates}));
   MpoLearner& learner = core->learner();

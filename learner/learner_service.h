@@ -41,6 +41,7 @@
 #include "absl/time/time.h"
 #include "common/tls.h"
 #include "fleet_sim/config.h"
+#include "learner/learner_core.h"
 #include "learner/mpo_learner.h"
 #include "policy/controller.h"
 
@@ -69,8 +70,7 @@ struct LearnerConfig {
   int publish_every_updates = 100;
   int checkpoint_every_updates = 1000;
   int64_t max_updates = 0;             // 0: until stopped
-  double critic_loss_threshold = 0.1;  // beta
-  double critic_loss_ema_rate = 0.05;
+  GateOptions gate;  // the residual gate (learner/learner_core.h; keys as rpl train's)
   uint64_t seed = 1;
   policy::ControllerConfig controller;
   MpoConfig mpo;

@@ -24,8 +24,8 @@ TEST(LearnerConfigTest, DeployConfigLoadsAndStatesTheDefaults) {
   EXPECT_EQ(c->publish_every_updates, d.publish_every_updates);
   EXPECT_EQ(c->checkpoint_every_updates, d.checkpoint_every_updates);
   EXPECT_EQ(c->max_updates, d.max_updates);
-  EXPECT_EQ(c->critic_loss_threshold, d.critic_loss_threshold);
-  EXPECT_EQ(c->critic_loss_ema_rate, d.critic_loss_ema_rate);
+  EXPECT_EQ(c->gate.critic_loss_threshold, d.gate.critic_loss_threshold);
+  EXPECT_EQ(c->gate.critic_loss_ema_rate, d.gate.critic_loss_ema_rate);
   EXPECT_EQ(c->seed, d.seed);
   EXPECT_EQ(c->mpo.hidden_sizes, d.mpo.hidden_sizes);
   EXPECT_EQ(c->mpo.num_samples, d.mpo.num_samples);

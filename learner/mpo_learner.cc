@@ -9,6 +9,8 @@
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
 #include "learner/retrace.h"
+#include "policy/agent_policy.h"
+#include "policy/controller.h"
 #include "policy/weights.h"
 
 namespace rpl::learner {
@@ -97,6 +99,9 @@ absl::Status MpoConfig::Validate() const {
   auto fail = [](const std::string& field, double v, const char* what) {
     return absl::InvalidArgumentError(absl::StrCat(field, " (", v, ") ", what));
   };
+  if (!gear_residual_error.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("mpo.", gear_residual_error));
+  }
   if (hidden_sizes.empty()) return absl::InvalidArgumentError("mpo.hidden_sizes is empty");
   for (int64_t h : hidden_sizes) {
     if (h < 1 || h > kMaxHiddenSize) {
@@ -120,6 +125,14 @@ absl::Status MpoConfig::Validate() const {
                       {"mpo.initial_alpha_gear", initial_alpha_gear}}) {
     if (!(v > 0)) return fail(f, v, "must be > 0");
   }
+  if (!(gear_temperature > 0)) return fail("mpo.gear_temperature", gear_temperature, "must be > 0");
+  if (!(min_temperature > 0 && min_temperature < initial_temperature)) {
+    return fail("mpo.min_temperature", min_temperature, "must be > 0 and < initial_temperature");
+  }
+  if (!(min_alpha > 0 &&
+        min_alpha < std::min({initial_alpha_mean, initial_alpha_std, initial_alpha_gear}))) {
+    return fail("mpo.min_alpha", min_alpha, "must be > 0 and below every initial_alpha");
+  }
   if (target_update_period < 1) return fail("mpo.target_update_period", target_update_period, "must be >= 1");
   if (!(initial_std > policy.min_std && initial_std < policy.max_std)) {
     return fail("mpo.initial_std", initial_std, "must lie strictly between min_std and max_std");
@@ -135,15 +148,20 @@ absl::StatusOr<std::unique_ptr<MpoLearner>> MpoLearner::Create(int obs_size,
   if (obs_size < 1) return absl::InvalidArgumentError("obs_size must be >= 1");
   std::unique_ptr<MpoLearner> l(new MpoLearner());
   l->config_ = config;
+  l->residual_ = residual;
+  if (residual && obs_size <= policy::kSourceGearChangeRow) {
+    return absl::InvalidArgumentError(absl::StrCat("a residual learner's state (", obs_size,
+                                                   " inputs) must hold the source's actions"));
+  }
   l->layout_.obs_size = obs_size;
   std::vector<int64_t> actor_sizes = {obs_size};
-  std::vector<int64_t> critic_sizes = {obs_size + 4};
+  std::vector<int64_t> critic_sizes = {obs_size + 1};
   for (int64_t h : config.hidden_sizes) {
     actor_sizes.push_back(h);
     critic_sizes.push_back(h);
   }
   actor_sizes.push_back(kHeadSize);
-  critic_sizes.push_back(1);
+  critic_sizes.push_back(kNumGearActions);
   policy::MlpOptions ao;
   ao.seed = config.seed;
   ao.zero_last_layer = residual;
@@ -154,7 +172,10 @@ absl::StatusOr<std::unique_ptr<MpoLearner>> MpoLearner::Create(int obs_size,
     const auto& p = config.policy;
     double s = (config.initial_std - p.min_std) / (p.max_std - p.min_std);
     b(1) = static_cast<float>(std::log(s / (1 - s)));
-    b(3) = static_cast<float>(config.initial_keep_gear_logit);
+    // The bias-free head starts from the source prior alone (policy/hybrid_policy.h).
+    if (!(residual && p.gear_head == policy::GearHead::kPrior)) {
+      b(3) = static_cast<float>(config.initial_keep_gear_logit);
+    }
   }
   policy::MlpOptions co;
   co.seed = config.seed + 1;
@@ -176,31 +197,42 @@ absl::StatusOr<std::unique_ptr<MpoLearner>> MpoLearner::Create(int obs_size,
   return l;
 }
 
-HybridDistribution MpoLearner::Policy(const Eigen::MatrixXf& obs) const {
-  Eigen::MatrixXd raw = actor_.Predict(obs).cast<double>();
+HybridDistribution MpoLearner::Distributions(const policy::Mlp& net,
+                                             const Eigen::MatrixXf& obs) const {
+  Eigen::MatrixXd raw = net.Predict(obs).cast<double>();
+  if (residual_) policy::AddSourceGearPriorFromObs(config_.policy, obs, raw);
   return policy::MakeDistribution(raw, config_.policy);
 }
 
-Eigen::VectorXf MpoLearner::EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
+HybridDistribution MpoLearner::Policy(const Eigen::MatrixXf& obs) const {
+  return Distributions(actor_, obs);
+}
+
+void MpoLearner::ClampDuals() {
+  const double t_floor = InverseSoftplus(config_.min_temperature);
+  const double a_floor = InverseSoftplus(config_.min_alpha);
+  dual_raw_[0] = std::max(dual_raw_[0], t_floor);
+  for (int k = 1; k < 4; ++k) dual_raw_[k] = std::max(dual_raw_[k], a_floor);
+}
+
+Eigen::MatrixXf MpoLearner::EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
                                            const std::vector<int>& obs_column,
-                                           const Eigen::VectorXf& torque,
-                                           const Eigen::VectorXi& gear) {
+                                           const Eigen::VectorXf& torque) {
   const int n = static_cast<int>(obs_column.size());
   const int rows = critic_input_size();
   const int os = layout_.obs_size;
-  Eigen::VectorXf q(n);
+  Eigen::MatrixXf q(kNumGearActions, n);
   Eigen::MatrixXf& x = critic_block_.x;
   for (int k0 = 0; k0 < n; k0 += config_.critic_block_columns) {
     const int k1 = std::min(n, k0 + config_.critic_block_columns);
-    x.setZero(rows, k1 - k0);
+    x.resize(rows, k1 - k0);
     for (int k = k0; k < k1; ++k) {
       auto col = x.col(k - k0);
       col.head(os) = obs.col(obs_column[k]);
       col(os) = std::clamp(torque[k], -1.0f, 1.0f);
-      col(os + 1 + gear[k]) = 1.0f;
     }
     net.PredictInto(x, &critic_block_.q, &critic_block_.scratch);
-    q.segment(k0, k1 - k0) = critic_block_.q.row(0).transpose();
+    q.middleCols(k0, k1 - k0) = critic_block_.q;
   }
   return q;
 }
@@ -235,28 +267,31 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
     }
   }
 
-  // 1. Target policy and M samples per state, valued by the target critic.
-  Eigen::MatrixXd raw_target = target_actor_.Predict(obs).cast<double>();
-  HybridDistribution target = policy::MakeDistribution(raw_target, config_.policy);
+  // 1. Target policy and M torque samples per state, valued by the target critic for every
+  //    gear index at once.
+  HybridDistribution target = Distributions(target_actor_, obs);
   Eigen::ArrayXXd s_torque(n, m);
-  Eigen::ArrayXXi s_gear(n, m);
   std::vector<int> sample_col(size_t(n) * m);
   Eigen::VectorXf sample_torque(size_t(n) * m);
-  Eigen::VectorXi sample_gear(size_t(n) * m);
   for (int c = 0; c < n; ++c) {
     for (int j = 0; j < m; ++j) {
-      policy::HybridAction a = policy::Sample(target, c, rng_);
-      s_torque(c, j) = a.torque;
-      s_gear(c, j) = a.gear;
+      const double a = target.mean[c] + target.std[c] * rng_.Normal();
+      s_torque(c, j) = a;
       size_t k = size_t(c) * m + j;
       sample_col[k] = c;
-      sample_torque[k] = static_cast<float>(a.torque);
-      sample_gear[k] = a.gear;
+      sample_torque[k] = static_cast<float>(a);
     }
   }
-  Eigen::VectorXf q_samples = EvaluateCritic(target_critic_, obs, sample_col, sample_torque,
-                                             sample_gear);
-  auto q_sample = [&](int c, int j) { return double(q_samples[size_t(c) * m + j]); };
+  const Eigen::MatrixXf q_samples = EvaluateCritic(target_critic_, obs, sample_col, sample_torque);
+  // Q of sample j at state c under the target's gear distribution (the exact expectation over
+  // the three gears), and Qbar_g: gear g's value averaged over the torque samples.
+  Eigen::ArrayXXd target_p = target.log_probs.exp();  // kNumGearActions x n
+  auto q_marginal = [&](int c, int j) {
+    const auto col = q_samples.col(size_t(c) * m + j);
+    double v = 0.0;
+    for (int g = 0; g < kNumGearActions; ++g) v += target_p(g, c) * col(g);
+    return v;
+  };
 
   // 2. Critic with Retrace targets.
   Eigen::ArrayXXd v_t(b, t_len), q_t(b, std::max(0, t_len - 1)), log_rho(b, std::max(0, t_len - 1));
@@ -264,9 +299,10 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
     for (int t = 1; t <= t_len; ++t) {
       const int c = s * len + t;
       double v = 0.0;
-      for (int j = 0; j < m; ++j) v += q_sample(c, j);
+      for (int j = 0; j < m; ++j) v += q_marginal(c, j);
       v_t(s, t - 1) = v / m;
       if (t < t_len) {
+        // A deterministic step (policy/acting.h) stores kDeterministicLogProb: rho = 0.
         log_rho(s, t - 1) = target.LogProb(c, rep_torque[c], rep_gear[c]) - mu_logp[c];
       }
     }
@@ -276,46 +312,45 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
     for (int t = 0; t < t_len; ++t) rep_col.push_back(s * len + t);
     for (int t = 1; t < t_len; ++t) next_col.push_back(s * len + t);
   }
-  auto gather = [&](const std::vector<int>& cols, Eigen::VectorXf* tq, Eigen::VectorXi* gq) {
+  auto gather = [&](const std::vector<int>& cols, Eigen::VectorXf* tq) {
     tq->resize(cols.size());
-    gq->resize(cols.size());
-    for (size_t k = 0; k < cols.size(); ++k) {
-      (*tq)[k] = rep_torque[cols[k]];
-      (*gq)[k] = rep_gear[cols[k]];
-    }
+    for (size_t k = 0; k < cols.size(); ++k) (*tq)[k] = rep_torque[cols[k]];
   };
   Eigen::VectorXf tq;
-  Eigen::VectorXi gq;
   if (t_len > 1) {
-    gather(next_col, &tq, &gq);
-    Eigen::VectorXf qn = EvaluateCritic(target_critic_, obs, next_col, tq, gq);
+    gather(next_col, &tq);
+    Eigen::MatrixXf qn = EvaluateCritic(target_critic_, obs, next_col, tq);
     for (int s = 0; s < b; ++s) {
-      for (int t = 0; t < t_len - 1; ++t) q_t(s, t) = qn[s * (t_len - 1) + t];
+      for (int t = 0; t < t_len - 1; ++t) {
+        const int k = s * (t_len - 1) + t;
+        q_t(s, t) = qn(rep_gear[next_col[k]], k);
+      }
     }
   }
   ASSIGN_OR_RETURN(Eigen::ArrayXXd g_target,
                    RetraceTargets(q_t, v_t, reward, disc, log_rho, config_.retrace_lambda));
 
-  gather(rep_col, &tq, &gq);
+  gather(rep_col, &tq);
   Eigen::MatrixXf x(critic_input_size(), rep_col.size());
-  x.setZero();
   for (size_t k = 0; k < rep_col.size(); ++k) {
     x.col(k).head(os) = obs.col(rep_col[k]);
     x(os, k) = std::clamp(tq[k], -1.0f, 1.0f);
-    x(os + 1 + gq[k], k) = 1.0f;
   }
   critic_.ZeroGradients();
   const Eigen::MatrixXf& q_online = critic_.Forward(x);
   const int bt = static_cast<int>(rep_col.size());
-  Eigen::MatrixXf dq(1, bt);
+  Eigen::MatrixXf dq = Eigen::MatrixXf::Zero(kNumGearActions, bt);
   UpdateStats st;
+  const double g_mean = g_target.mean();
+  st.target_variance = (g_target - g_mean).square().mean();
   for (int s = 0; s < b; ++s) {
     for (int t = 0; t < t_len; ++t) {
       const int k = s * t_len + t;
-      double err = q_online(0, k) - g_target(s, t);
+      const int g = rep_gear[rep_col[k]];
+      double err = q_online(g, k) - g_target(s, t);
       st.critic_loss += 0.5 * err * err / bt;
-      st.q_mean += q_online(0, k) / bt;
-      dq(0, k) = static_cast<float>(err / bt);
+      st.q_mean += q_online(g, k) / bt;
+      dq(g, k) = static_cast<float>(err / bt);
     }
   }
   critic_.Backward(dq);
@@ -323,32 +358,57 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   st.critic_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
   RETURN_IF_ERROR(critic_opt_->Step(&critic_, grads));
 
-  if (!train_policy) {
-    ++updates_;
-    if (updates_ % config_.target_update_period == 0) {
-      RETURN_IF_ERROR(target_critic_.CopyFrom(critic_));
-    }
+  auto fill_duals = [&]() {
     st.update = updates_;
     st.temperature = Softplus(dual_raw_[0]) + kMinDual;
     st.alpha_mean = Softplus(dual_raw_[1]) + kMinDual;
     st.alpha_std = Softplus(dual_raw_[2]) + kMinDual;
     st.alpha_gear = Softplus(dual_raw_[3]) + kMinDual;
+  };
+  if (!train_policy) {
+    ++updates_;
+    if (updates_ % config_.target_update_period == 0) {
+      RETURN_IF_ERROR(target_critic_.CopyFrom(critic_));
+    }
+    fill_duals();
     return st;
   }
 
-  // 3. E-step on the first T states of each sequence.
+  // 3. E-step on the first T states of each sequence: torque weights from the gear-marginal
+  //    Q of each sample; the gear distribution from the exact categorical E-step.
   Eigen::ArrayXXd q_e(bt, m);
+  Eigen::ArrayXXd q_bar(bt, kNumGearActions), gear_prior(bt, kNumGearActions);
+  const bool prior_head = residual_ && config_.policy.gear_head == policy::GearHead::kPrior;
   for (int k = 0; k < bt; ++k) {
-    for (int j = 0; j < m; ++j) q_e(k, j) = q_sample(rep_col[k], j);
+    const int c = rep_col[k];
+    q_bar.row(k).setZero();
+    for (int j = 0; j < m; ++j) {
+      q_e(k, j) = q_marginal(c, j);
+      for (int g = 0; g < kNumGearActions; ++g) q_bar(k, g) += q_samples(g, size_t(c) * m + j);
+    }
+    q_bar.row(k) /= m;
+    if (prior_head) {
+      const int src =
+          std::clamp(static_cast<int>(std::lround(obs(policy::kSourceGearChangeRow, c))), -1, 1) +
+          1;
+      for (int g = 0; g < kNumGearActions; ++g) {
+        gear_prior(k, g) = g == src ? std::exp(config_.policy.source_gear_logit) : 1.0;
+      }
+    } else {
+      gear_prior.row(k) = target_p.col(c).transpose();
+    }
   }
   const double eta = Softplus(dual_raw_[0]) + kMinDual;
   EStepResult e = TemperatureEStep(q_e, eta, config_.epsilon);
+  const Eigen::ArrayXXd gear_q =
+      CategoricalEStep(gear_prior, q_bar, prior_head ? config_.gear_temperature : eta);
 
   // 4. M-step.
   policy::MStepBatch mb;
   mb.torque.resize(bt, m);
-  mb.gear.resize(bt, m);
+  mb.gear.setZero(bt, m);
   mb.weights = e.weights;
+  mb.gear_weights = gear_q.transpose();
   mb.target.mean.resize(bt);
   mb.target.std.resize(bt);
   mb.target.log_probs.resize(kNumGearActions, bt);
@@ -356,7 +416,6 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   for (int k = 0; k < bt; ++k) {
     const int c = rep_col[k];
     mb.torque.row(k) = s_torque.row(c);
-    mb.gear.row(k) = s_gear.row(c);
     mb.target.mean[k] = target.mean[c];
     mb.target.std[k] = target.std[c];
     mb.target.log_probs.col(k) = target.log_probs.col(c);
@@ -367,30 +426,46 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
                                  Softplus(dual_raw_[3]) + kMinDual};
   actor_.ZeroGradients();
   Eigen::MatrixXd raw_online = actor_.Forward(obs_e).cast<double>();
+  if (residual_) policy::AddSourceGearPriorFromObs(config_.policy, obs_e, raw_online);
   policy::MStepResult mr = policy::MStepLoss(raw_online, mb, alpha, config_.policy);
+  // The prior is a constant shift of the logits: the gradient passes through unchanged.
   actor_.Backward(mr.grad_raw.cast<float>());
   grads = actor_.Gradients();
   st.actor_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
   RETURN_IF_ERROR(actor_opt_->Step(&actor_, grads));
+  {
+    const HybridDistribution online = policy::MakeDistribution(raw_online, config_.policy);
+    for (int k = 0; k < bt; ++k) {
+      const auto lp = online.log_probs.col(k);
+      st.gear_entropy -= (lp.exp() * lp).sum() / bt;
+      if (residual_) {
+        Eigen::Index mode;
+        lp.maxCoeff(&mode);
+        const int src =
+            std::clamp(static_cast<int>(std::lround(obs_e(policy::kSourceGearChangeRow, k))), -1,
+                       1) +
+            1;
+        const int source_index = prior_head ? src : 1;
+        if (mode != source_index) st.gear_off_source += 1.0 / bt;
+      }
+    }
+  }
 
-  // 5. Duals: d/d raw of eta * (eps + ...) and of alpha * (eps_x - KL_x).
+  // 5. Duals: d/d raw of eta * (eps + ...) and of alpha * (eps_x - KL_x), then their floors.
   std::vector<double> dual_grad = {
       e.grad_eta * Sigmoid(dual_raw_[0]),
       (config_.epsilon_mean - mr.kl_mean) * Sigmoid(dual_raw_[1]),
       (config_.epsilon_std - mr.kl_std) * Sigmoid(dual_raw_[2]),
       (config_.epsilon_gear - mr.kl_gear) * Sigmoid(dual_raw_[3])};
   RETURN_IF_ERROR(dual_opt_->Step(absl::MakeSpan(dual_raw_), dual_grad));
+  ClampDuals();
 
   ++updates_;
   if (updates_ % config_.target_update_period == 0) {
     RETURN_IF_ERROR(target_actor_.CopyFrom(actor_));
     RETURN_IF_ERROR(target_critic_.CopyFrom(critic_));
   }
-  st.update = updates_;
-  st.temperature = Softplus(dual_raw_[0]) + kMinDual;
-  st.alpha_mean = Softplus(dual_raw_[1]) + kMinDual;
-  st.alpha_std = Softplus(dual_raw_[2]) + kMinDual;
-  st.alpha_gear = Softplus(dual_raw_[3]) + kMinDual;
+  fill_duals();
   st.kl_mean = mr.kl_mean;
   st.kl_std = mr.kl_std;
   st.kl_gear = mr.kl_gear;

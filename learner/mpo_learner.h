@@ -52,13 +52,27 @@ struct MpoConfig {
   double initial_alpha_mean = 1.0;
   double initial_alpha_std = 10.0;
   double initial_alpha_gear = 1.0;
+  // The gear E-step of the bias-free head (policy.gear_head = prior): the gear target is
+  // q(g) ~ p0(g) exp(Qbar_g / gear_temperature), p0 = softmax(source_gear_logit onehot(u_g,s))
+  // the fixed source prior, Qbar_g the critic's value of gear g averaged over the torque
+  // samples. The mode leaves the source's change only where an advantage exceeds
+  // source_gear_logit * gear_temperature (the price of leaving the source), in Q units.
+  // With the summed head the gear E-step is MPO's: prior = the target policy, the temperature eta.
+  double gear_temperature = 0.1;
+  // Floors of the temperature and of the three M-step multipliers (their raw values are
+  // clamped so that a multiplier never sinks to where it takes thousands of updates to rise).
+  double min_temperature = 1e-3;
+  double min_alpha = 1e-3;
   int target_update_period = 100;  // updates between target-network copies
   double max_grad_norm = 40.0;     // global-norm clipping of each network's gradient
   // Initial std of the torque action (normalised units) and initial logit advantage of
   // "no gear change" over the others: where the policy starts exploring.
   double initial_std = 0.2;
   double initial_keep_gear_logit = 2.0;
+  // Includes the gear head (YAML mpo.gear_residual: prior | summed; mpo.source_gear_logit).
   policy::HybridPolicyOptions policy;
+  // Set by ReadMpoConfig for an unknown mpo.gear_residual; Validate() reports it.
+  std::string gear_residual_error;
   // Columns per block when the target critic values many samples (N * M per update). Blocks
   // of about a thousand keep each layer's activations (256 x block floats) in the L2 cache and
   // their buffers off the page-fault path: 16384 took four times as long (docs/benchmarks.md).
@@ -82,6 +96,13 @@ struct SequenceBatch {
 struct UpdateStats {
   int64_t update = 0;
   double critic_loss = 0.0;
+  // Variance of the Retrace targets over the batch: critic_loss / (0.5 target_variance) is the
+  // share of the targets' variance the critic does not explain (the burn-in gate's test).
+  double target_variance = 0.0;
+  // Mean entropy (nats) of the online policy's gear distribution over the E-step states, and
+  // the share of those states whose most probable gear index differs from the source's (RPL).
+  double gear_entropy = 0.0;
+  double gear_off_source = 0.0;
   double q_mean = 0.0;
   double temperature = 0.0;
   double alpha_mean = 0.0, alpha_std = 0.0, alpha_gear = 0.0;
@@ -117,14 +138,22 @@ class MpoLearner {
 
  private:
   MpoLearner() = default;
-  // Critic input rows: observation, clipped torque, one-hot gear.
-  int critic_input_size() const { return layout_.obs_size + 4; }
-  // Q of `net` at (obs column, torque, gear) for every column, in blocks (critic_block_).
-  Eigen::VectorXf EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
-                                 const std::vector<int>& obs_column, const Eigen::VectorXf& torque,
-                                 const Eigen::VectorXi& gear);
+  // Critic input rows: observation, clipped torque. Its output: Q for each of the three gear
+  // indices (one network pass values every gear: the gear expectations below are exact).
+  int critic_input_size() const { return layout_.obs_size + 1; }
+  // Q of `net` at (obs column, torque) for every column and gear index (kNumGearActions x n),
+  // in blocks (critic_block_).
+  Eigen::MatrixXf EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
+                                 const std::vector<int>& obs_column, const Eigen::VectorXf& torque);
+  // The policy's raw outputs at `obs` turned into distributions, with the source gear prior of
+  // the bias-free head (RPL).
+  policy::HybridDistribution Distributions(const policy::Mlp& net,
+                                           const Eigen::MatrixXf& obs) const;
+  // Clamps the raw duals to their floors.
+  void ClampDuals();
 
   MpoConfig config_;
+  bool residual_ = false;  // RPL: the state carries the source's actions
   StepLayout layout_;
   policy::Mlp actor_, critic_, target_actor_, target_critic_;
   // Optional only because Adam has no empty state; always set after Create().

@@ -4,9 +4,11 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <random>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "policy/controller.h"
 #include "policy/weights.h"
 
 namespace rpl::learner {
@@ -136,6 +138,7 @@ TEST(MpoLearnerTest, LearnsTheSameOptimumThroughBootstrappedMultiStepReturns) {
 TEST(MpoLearnerTest, ResidualActorStartsAtZeroMean) {
   MpoConfig c = ToyConfig();
   c.initial_keep_gear_logit = 2.0;
+  c.policy.gear_head = policy::GearHead::kSummed;  // the paper's residual: "keep" favoured
   auto l = MpoLearner::Create(6, c, /*residual=*/true);
   ASSERT_TRUE(l.ok());
   Eigen::MatrixXf obs = Eigen::MatrixXf::Random(6, 4);
@@ -275,6 +278,182 @@ TEST(MpoConfigTest, ValidateNamesTheField) {
   c = MpoConfig();
   c.initial_std = 5;
   EXPECT_THAT(std::string(c.Validate().message()), HasSubstr("mpo.initial_std"));
+}
+
+}  // namespace
+}  // namespace rpl::learner
+
+namespace rpl::learner {
+namespace {
+
+// The bias-free gear head (mpo.gear_residual: prior). A one-step RPL problem in the paper's
+// state (6 inputs, the source's gear change +1 in row 5): reward -(torque)^2 + gear_bonus[g]
+// + noise. The source is at its optimum torque; the gears' values differ by gear_bonus only.
+struct GearProblem {
+  double bonus[3] = {0.0, 0.0, 0.0};
+  double noise = 0.0;  // std of the reward noise
+  // A critic error: per-gear offsets of this std, drawn afresh every 500 updates (what the
+  // critic learns of them is an error of its gear values that comes and goes).
+  double critic_error = 0.0;
+  double offset[3] = {0.0, 0.0, 0.0};
+  void Redraw(std::mt19937_64& gen) {
+    std::normal_distribution<double> e(0.0, std::max(critic_error, 1e-12));
+    for (double& o : offset) o = critic_error > 0 ? e(gen) : 0.0;
+  }
+};
+
+SequenceBatch GearBatch(MpoLearner& l, policy::PolicyRng& rng, std::mt19937_64& gen,
+                        const GearProblem& p, int sequences) {
+  const StepLayout& lay = l.layout();
+  SequenceBatch b;
+  b.num_sequences = sequences;
+  b.length = 2;
+  b.data.assign(size_t(sequences) * 2 * lay.width(), 0.0f);
+  Eigen::MatrixXf obs = Eigen::MatrixXf::Constant(lay.obs_size, 1, 0.3f);
+  obs(policy::kSourceGearChangeRow, 0) = 1.0f;
+  policy::HybridDistribution d = l.Policy(obs);
+  std::normal_distribution<double> noise(0.0, std::max(p.noise, 1e-12));
+  for (int s = 0; s < sequences; ++s) {
+    float* step = &b.data[size_t(s) * 2 * lay.width()];
+    policy::HybridAction a = policy::Sample(d, 0, rng);
+    for (int k = 0; k < lay.obs_size; ++k) step[k] = step[lay.width() + k] = obs(k, 0);
+    step[lay.torque()] = static_cast<float>(a.torque);
+    step[lay.gear()] = static_cast<float>(a.gear);
+    const double t = std::clamp(a.torque, -1.0, 1.0);
+    step[lay.reward()] = static_cast<float>(-t * t + p.bonus[a.gear] + p.offset[a.gear] +
+                                            (p.noise > 0 ? noise(gen) : 0.0));
+    step[lay.discount()] = 0.0f;
+    step[lay.log_prob()] = static_cast<float>(d.LogProb(0, a.torque, a.gear));
+    step[lay.width() + lay.gear()] = 1.0f;
+  }
+  return b;
+}
+
+MpoConfig GearConfig(policy::GearHead head) {
+  MpoConfig c = ToyConfig();
+  c.hidden_sizes = {16};
+  c.num_samples = 8;
+  c.policy.gear_head = head;
+  c.initial_std = 0.2;
+  return c;
+}
+
+// The mode's gear index at the test state.
+int ModeGear(const MpoLearner& l) {
+  Eigen::MatrixXf obs = Eigen::MatrixXf::Constant(l.layout().obs_size, 1, 0.3f);
+  obs(policy::kSourceGearChangeRow, 0) = 1.0f;
+  return policy::Mode(l.Policy(obs), 0).gear;
+}
+
+TEST(GearPriorTest, StartsFromTheSourcePriorAlone) {
+  auto l = MpoLearner::Create(6, GearConfig(policy::GearHead::kPrior), /*residual=*/true);
+  ASSERT_TRUE(l.ok()) << l.status();
+  Eigen::MatrixXf obs = Eigen::MatrixXf::Constant(6, 1, 0.3f);
+  obs(policy::kSourceGearChangeRow, 0) = -1.0f;
+  policy::HybridDistribution d = (*l)->Policy(obs);
+  const double kappa = GearConfig(policy::GearHead::kPrior).policy.source_gear_logit;
+  EXPECT_NEAR(std::exp(d.log_probs(0, 0)), std::exp(kappa) / (std::exp(kappa) + 2), 1e-9);
+  EXPECT_NEAR(d.log_probs(1, 0), d.log_probs(2, 0), 1e-12);
+}
+
+// Three gears of equal true value, a critic that errs by 0.03 (per-gear offsets that come and
+// go): the mode stays on the source's change over 10,000 updates.
+TEST(GearPriorTest, NullAdvantageKeepsTheModeOnTheSource) {
+  auto l = MpoLearner::Create(6, GearConfig(policy::GearHead::kPrior), true);
+  ASSERT_TRUE(l.ok()) << l.status();
+  policy::PolicyRng rng(11);
+  std::mt19937_64 gen(12);
+  GearProblem p;
+  p.critic_error = 0.03;
+  for (int u = 1; u <= 10000; ++u) {
+    if (u % 500 == 1) p.Redraw(gen);
+    auto st = (*l)->Update(GearBatch(**l, rng, gen, p, 16));
+    ASSERT_TRUE(st.ok()) << st.status();
+    if (u % 500 == 0) ASSERT_EQ(ModeGear(**l), 2) << "update " << u;
+  }
+}
+
+// The converse: a real advantage (0.5, above the price kappa * gear_temperature = 0.3) of the
+// gear the source does not pick moves the mode there.
+TEST(GearPriorTest, ARealAdvantageMovesTheMode) {
+  auto l = MpoLearner::Create(6, GearConfig(policy::GearHead::kPrior), true);
+  ASSERT_TRUE(l.ok()) << l.status();
+  policy::PolicyRng rng(11);
+  std::mt19937_64 gen(12);
+  GearProblem p;
+  p.noise = 0.03;
+  p.bonus[0] = 0.5;
+  for (int u = 1; u <= 3000; ++u) ASSERT_TRUE((*l)->Update(GearBatch(**l, rng, gen, p, 16)).ok());
+  EXPECT_EQ(ModeGear(**l), 0);
+}
+
+// What the null-advantage test guards against: priced at nothing (a gear temperature 50 times
+// smaller: kappa * 0.002 = 0.006, below the critic's 0.03 error), the same noise moves the
+// mode off the source within the same 10,000 updates.
+TEST(GearPriorTest, WithoutAPriceTheCriticsErrorMovesTheMode) {
+  MpoConfig c = GearConfig(policy::GearHead::kPrior);
+  c.gear_temperature = 0.002;
+  auto l = MpoLearner::Create(6, c, true);
+  ASSERT_TRUE(l.ok()) << l.status();
+  policy::PolicyRng rng(11);
+  std::mt19937_64 gen(12);
+  GearProblem p;
+  p.critic_error = 0.03;
+  int off = 0;
+  for (int u = 1; u <= 10000; ++u) {
+    if (u % 500 == 1) p.Redraw(gen);
+    ASSERT_TRUE((*l)->Update(GearBatch(**l, rng, gen, p, 16)).ok());
+    if (u % 500 == 0 && ModeGear(**l) != 2) ++off;
+  }
+  EXPECT_GT(off, 0);
+}
+
+// Floors: a multiplier the optimiser drove to its floor while its constraint was slack rises
+// again once the constraint is violated, and the KL is back within its bound within 200
+// updates.
+TEST(MpoLearnerTest, AMultiplierRecoversFromItsFloorWithin200Updates) {
+  MpoConfig c = ToyConfig();
+  c.epsilon_mean = 1e-3;
+  c.initial_alpha_mean = 0.01;
+  c.min_alpha = 1e-3;
+  auto l = MpoLearner::Create(2, c, false);
+  ASSERT_TRUE(l.ok()) << l.status();
+  policy::PolicyRng rng(5);
+  const StepLayout& lay = (*l)->layout();
+  // Slack: every action is worth the same, the policy has no reason to move; alpha_mean
+  // sinks to its floor.
+  UpdateStats st;
+  for (int u = 0; u < 1500; ++u) {
+    SequenceBatch b = ToyBatch(**l, rng, 64);
+    for (int s = 0; s < b.num_sequences; ++s)
+      b.data[size_t(s) * 2 * lay.width() + lay.reward()] = 0;
+    auto s = (*l)->Update(b);
+    ASSERT_TRUE(s.ok());
+    st = *s;
+  }
+  EXPECT_GE(st.alpha_mean, c.min_alpha);
+  EXPECT_LT(st.alpha_mean, 0.01);
+  const double slack_alpha = st.alpha_mean;
+  // Violated: move the optimum far (reward -(t + 0.6)^2 via negated torques in the batch).
+  int back_within = -1, violated = 0;
+  for (int u = 0; u < 200; ++u) {
+    SequenceBatch b = ToyBatch(**l, rng, 64);
+    for (int s = 0; s < b.num_sequences; ++s) {
+      float* step = &b.data[size_t(s) * 2 * lay.width()];
+      const double t = std::clamp(double(step[lay.torque()]), -1.0, 1.0);
+      step[lay.reward()] = static_cast<float>(-(t + 0.6) * (t + 0.6));
+    }
+    auto s = (*l)->Update(b);
+    ASSERT_TRUE(s.ok());
+    if (s->kl_mean > c.epsilon_mean) ++violated;
+    if (violated > 0 && s->kl_mean <= 2 * c.epsilon_mean && back_within < 0 && u > 10) {
+      back_within = u;
+    }
+    st = *s;
+  }
+  EXPECT_GT(violated, 0);
+  EXPECT_GE(back_within, 0) << "KL still " << st.kl_mean << " alpha " << st.alpha_mean;
+  EXPECT_GT(st.alpha_mean, 2 * slack_alpha);
 }
 
 }  // namespace

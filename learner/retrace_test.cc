@@ -149,6 +149,23 @@ TEST(RetraceTargetsTest, TruncatesImportanceWeightsAtOne) {
   EXPECT_DOUBLE_EQ(c(0, 1), 0.5 * std::exp(-0.5));
 }
 
+// Steps the source drove alone store policy::kDeterministicLogProb as their behaviour
+// log-probability (policy/acting.h): the trace is cut there and each target is r + d V'.
+TEST(RetraceTargetsTest, DeterministicStepsCutTheTraceToOneStepTargets) {
+  Reference ref;
+  const double stored = 1e30;  // policy::kDeterministicLogProb
+  Eigen::ArrayXXd log_pi{{-0.3, -1.2}, {0.4, -2.0}};
+  Eigen::ArrayXXd log_rho = log_pi - stored;
+  auto g = RetraceTargets(ref.q_t, ref.v_t, ref.r, ref.d, log_rho, 0.9);
+  ASSERT_TRUE(g.ok()) << g.status();
+  for (int b = 0; b < 2; ++b) {
+    for (int t = 0; t < 3; ++t) {
+      EXPECT_DOUBLE_EQ((*g)(b, t), ref.r(b, t) + ref.d(b, t) * ref.v_t(b, t)) << b << "," << t;
+    }
+  }
+  EXPECT_TRUE((RetraceTraceCoefficients(log_rho, Eigen::ArrayXXd::Constant(1, 1, 0.9)) == 0).all());
+}
+
 TEST(RetraceTargetsTest, RejectsMismatchedShapesNamingTheArgument) {
   const Reference ref;
   const Eigen::ArrayXXd wrong = Eigen::ArrayXXd::Zero(2, 4);

@@ -16,6 +16,7 @@
 #include "fleet_sim/fleet.h"
 #include "learner/agent_eval.h"
 #include "learner/learner_core.h"
+#include "policy/acting.h"
 #include "policy/fleet_observation.h"
 #include "replay/sequence_adder.h"
 #include "replay/step_layout.h"
@@ -25,7 +26,8 @@ namespace rpl::learner {
 
 const char kCurveHeader[] =
     "cycle,updates,eval_mpg,eval_accel_rmse,eval_shifts,eval_mean_reward,residual_active,"
-    "train_mpg,critic_loss,temperature,wall_s";
+    "train_mpg,critic_loss,temperature,wall_s,gate_statistic,alpha_mean,alpha_std,alpha_gear,"
+    "kl_mean,kl_std,kl_gear,gear_entropy,eval_gear_off_source,eval_corridor_s,eval_collisions";
 
 namespace {
 
@@ -93,11 +95,15 @@ absl::StatusOr<TrainerState> LoadTrainerState(const std::string& path) {
 }
 
 std::string Row(const CurveRow& r) {
-  char buf[512];
-  std::snprintf(buf, sizeof(buf), "%d,%lld,%.6f,%.6f,%.1f,%.6f,%d,%.6f,%.6g,%.6g,%.2f", r.cycle,
-                static_cast<long long>(r.updates), r.eval_mpg, r.eval_accel_rmse, r.eval_shifts,
-                r.eval_mean_reward, r.residual_active ? 1 : 0, r.train_mpg, r.critic_loss,
-                r.temperature, r.wall_s);
+  char buf[1024];
+  std::snprintf(buf, sizeof(buf),
+                "%d,%lld,%.6f,%.6f,%.1f,%.6f,%d,%.6f,%.6g,%.6g,%.2f,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,"
+                "%.6g,%.6g,%.6f,%.2f,%d",
+                r.cycle, static_cast<long long>(r.updates), r.eval_mpg, r.eval_accel_rmse,
+                r.eval_shifts, r.eval_mean_reward, r.residual_active ? 1 : 0, r.train_mpg,
+                r.critic_loss, r.temperature, r.wall_s, r.gate_statistic, r.alpha_mean, r.alpha_std,
+                r.alpha_gear, r.kl_mean, r.kl_std, r.kl_gear, r.gear_entropy,
+                r.eval_gear_off_source, r.eval_corridor_s, r.eval_collisions);
   return buf;
 }
 
@@ -150,13 +156,14 @@ absl::Status TrainConfig::Validate() const {
   if (min_replay_sequences > replay_max_sequences) {
     return absl::InvalidArgumentError("min_replay_sequences must be <= replay_max_sequences");
   }
-  RETURN_IF_ERROR(Positive("critic_loss_threshold", critic_loss_threshold));
-  if (!(critic_loss_ema_rate > 0 && critic_loss_ema_rate <= 1)) {
+  RETURN_IF_ERROR(gate.Validate());
+  if (train_vehicles < 1 || train_vehicles > 256) {
     return absl::InvalidArgumentError(
-        absl::StrCat("critic_loss_ema_rate (", critic_loss_ema_rate, ") must be in (0, 1]"));
+        absl::StrCat("train_vehicles (", train_vehicles, ") must be in [1, 256]"));
   }
   RETURN_IF_ERROR(Positive("checkpoint_every", checkpoint_every));
   RETURN_IF_ERROR(Positive("final_eval_runs", final_eval_runs));
+  RETURN_IF_ERROR(Positive("eval_runs", eval_runs));
   RETURN_IF_ERROR(Positive("select_max_accel_rmse", select_max_accel_rmse));
   if (publish_every_updates < 0) {
     return absl::InvalidArgumentError(
@@ -195,6 +202,31 @@ void ReadMpoConfig(YamlSection mpo, MpoConfig* c) {
   mpo.Read("initial_keep_gear_logit", &c->initial_keep_gear_logit);
   mpo.Read("min_std", &c->policy.min_std);
   mpo.Read("max_std", &c->policy.max_std);
+  mpo.Read("gear_temperature", &c->gear_temperature);
+  mpo.Read("min_temperature", &c->min_temperature);
+  mpo.Read("min_alpha", &c->min_alpha);
+  mpo.Read("source_gear_logit", &c->policy.source_gear_logit);
+  std::string head = policy::GearHeadName(c->policy.gear_head);
+  mpo.Read("gear_residual", &head);
+  // An unknown name is reported by MpoConfig::Validate (gear_residual_name).
+  auto parsed = policy::ParseGearHead(head);
+  if (parsed.ok()) {
+    c->policy.gear_head = *parsed;
+  } else {
+    c->gear_residual_error = std::string(parsed.status().message());
+  }
+}
+
+absl::Status ReadGateOptions(YamlSection root, GateOptions* g) {
+  root.Read("critic_loss_threshold", &g->critic_loss_threshold);
+  root.Read("critic_loss_ema_rate", &g->critic_loss_ema_rate);
+  int min_updates = static_cast<int>(g->min_updates);
+  root.Read("gate_min_updates", &min_updates);
+  g->min_updates = min_updates;
+  std::string test = GateTestName(g->test);
+  root.Read("gate_test", &test);
+  ASSIGN_OR_RETURN(g->test, ParseGateTest(test));
+  return absl::OkStatus();
 }
 
 absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
@@ -217,10 +249,11 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   root.Read("min_replay_sequences", &replay_min);
   c.replay_max_sequences = replay_max;
   c.min_replay_sequences = replay_min;
-  root.Read("critic_loss_threshold", &c.critic_loss_threshold);
-  root.Read("critic_loss_ema_rate", &c.critic_loss_ema_rate);
+  absl::Status gate = ReadGateOptions(root, &c.gate);
+  root.Read("train_vehicles", &c.train_vehicles);
   root.Read("checkpoint_every", &c.checkpoint_every);
   root.Read("final_eval_runs", &c.final_eval_runs);
+  root.Read("eval_runs", &c.eval_runs);
   root.Read("final_eval_cycles", &c.final_eval_cycles);
   root.Read("select_max_accel_rmse", &c.select_max_accel_rmse);
   root.Read("publish_every_updates", &c.publish_every_updates);
@@ -230,6 +263,7 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   ReadControllerConfig(root.Section("controller"), &c.controller);
   ReadMpoConfig(root.Section("mpo"), &c.mpo);
   RETURN_IF_ERROR(doc.Finish());
+  if (!gate.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", gate.message()));
   auto kind = policy::ParseAgentKind(agent);
   if (!kind.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", kind.status().message()));
   c.agent = *kind;
@@ -284,8 +318,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
                                         .observation = mode,
                                         .controller = controller,
                                         .mpo = mpo,
-                                        .critic_loss_threshold = config.critic_loss_threshold,
-                                        .critic_loss_ema_rate = config.critic_loss_ema_rate,
+                                        .gate = config.gate,
                                         .store = store,
                                         .publish_every_updates = config.publish_every_updates}));
   MpoLearner* const learner = &core->learner();
@@ -338,56 +371,92 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
 
   const int seq_per_batch =
       (config.batch_transitions + config.sequence_length - 2) / (config.sequence_length - 1);
-  replay::SequenceAdder adder(config.sequence_length, layout.width());
+  const int nv = config.train_vehicles;
+  // One sequence adder per truck: sequences never mix two trucks' steps.
+  std::vector<replay::SequenceAdder> adders(
+      nv, replay::SequenceAdder(config.sequence_length, layout.width()));
   std::vector<float> step(layout.width());
-  Eigen::MatrixXf obs(obs_size, 1);
+  Eigen::MatrixXf obs(obs_size, nv);
+  std::vector<policy::VehicleObservation> vobs(nv);
+  std::vector<double> src_torque(nv), torque(nv);
+  std::vector<int> src_gear(nv), gear(nv);
+  std::vector<policy::ActStep> acts(nv);
   const auto start = std::chrono::steady_clock::now();
-  double last_critic_loss = 0.0, last_temperature = mpo.initial_temperature;
+  UpdateStats last;
+  last.temperature = mpo.initial_temperature;
+  int64_t steps = 0;  // every truck's steps, for the paper's learn_every_steps per truck
 
   for (int cycle = state.next_cycle; cycle <= config.cycles; ++cycle) {
-    VehicleSpec spec;
-    spec.cycle = 0;
-    spec.noise = config.train_noise;
-    spec.seed = config.seed * 100003 + cycle;
-    spec.mass_kg = config.sim.vehicle.mass_kg;
-    spec.rolling_resistance = config.sim.vehicle.rolling_resistance;
-    spec.drag_coefficient = config.sim.vehicle.drag_coefficient;
-    Fleet fleet(world, {spec}, false);
-    adder.Clear();
+    // Trucks drawn from the fleet's variation (sim.fleet) afresh each cycle, their routes
+    // taking the fleet's grade profiles in turn; the paper's setting: the nominal truck.
+    std::vector<VehicleSpec> specs = MakeFleetSpecs(
+        config.sim, nv, 1, config.seed * 100003 + uint64_t(cycle) * 1009, config.train_noise);
+    const int roads = config.sim.grade_profile.empty() && !config.sim.fleet.grade_profiles.empty()
+                          ? static_cast<int>(config.sim.fleet.grade_profiles.size())
+                          : 1;
+    for (int i = 0; i < nv; ++i) {
+      specs[i].road = (i + cycle) % roads;
+      if (nv == 1) specs[i].seed = config.seed * 100003 + cycle;  // one truck's seed as before
+    }
+    Fleet fleet(world, specs, false);
+    for (auto& a : adders) a.Clear();
     StepOutputs out;
-    EpisodeMetrics train_metrics;
-    int64_t steps = 0;
+    double train_mpg_sum = 0.0;
+    int train_runs = 0;
     replay::Sequence seq;
+    // The acting rule of every loop (policy/acting.h); the gate's flag is read each step.
+    policy::ActingRule rule{kind, mpo.policy.gear_head, controller, gate.open()};
+    auto observe = [&](int i) {
+      vobs[i] = policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
+      policy::BuildObservation(kind, mode, controller, vobs[i], obs.col(i).data());
+    };
     while (!fleet.all_finished()) {
-      double src_torque;
-      int src_gear;
-      fleet.SourceActions(&src_torque, &src_gear);
-      const policy::VehicleObservation v = policy::ObserveVehicle(fleet, 0, src_torque, src_gear);
-      policy::BuildObservation(kind, mode, controller, v, obs.data());
+      fleet.SourceActions(src_torque.data(), src_gear.data());
+      for (int i = 0; i < nv; ++i) observe(i);
       policy::HybridDistribution d = learner->Policy(obs);
-      policy::HybridAction a;
-      if (kind == policy::AgentKind::kRpl && !gate.open()) {
-        a = {0.0, 1};  // the source alone: the stored residual is zero
-      } else {
-        a = policy::Sample(d, 0, rng);
+      rule.residual_active = gate.open();
+      for (int i = 0; i < nv; ++i) {
+        if (fleet.finished(i)) {
+          torque[i] = 0.0;
+          gear[i] = 0;
+          continue;
+        }
+        acts[i] = policy::Act(rule, d, i, vobs[i], /*explore=*/true, rng);
+        torque[i] = acts[i].command.torque_nm;
+        gear[i] = acts[i].command.gear_change;
       }
-      policy::TruckCommand cmd = policy::MixAction(kind, controller, v, a, gate.open());
-      fleet.Step(&cmd.torque_nm, &cmd.gear_change, &out);
-      replay::EncodeStep(layout, obs.data(), a.torque, a.gear, out.reward[0], mpo.discount,
-                         d.LogProb(0, a.torque, a.gear), step.data());
-      if (adder.Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
-      if (fleet.all_finished()) {
-        // The last state, for bootstrapping; its action fields are unused.
-        fleet.SourceActions(&src_torque, &src_gear);
-        const policy::VehicleObservation last =
-            policy::ObserveVehicle(fleet, 0, src_torque, src_gear);
-        policy::BuildObservation(kind, mode, controller, last, obs.data());
-        replay::EncodeFinalStep(layout, obs.data(), mpo.discount, step.data());
-        if (adder.Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
-        for (auto& [i, m] : fleet.TakeFinished()) train_metrics = m;
+      std::vector<uint8_t> was_finished(nv);
+      for (int i = 0; i < nv; ++i) was_finished[i] = fleet.finished(i);
+      fleet.Step(torque.data(), gear.data(), &out);
+      bool any_done = false;
+      for (int i = 0; i < nv; ++i) {
+        if (was_finished[i]) continue;
+        ++steps;
+        // A collision is terminal (no value after it); the end of the cycle is a cut-off.
+        const double discount = out.terminal[i] ? 0.0 : mpo.discount;
+        replay::EncodeStep(layout, obs.col(i).data(), acts[i].action.torque, acts[i].action.gear,
+                           out.reward[i], discount, acts[i].log_prob, step.data());
+        if (adders[i].Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
+        any_done = any_done || out.done[i];
       }
-      ++steps;
-      if (steps % config.learn_every_steps == 0 && table->size() >= config.min_replay_sequences) {
+      if (any_done) {
+        // The last state of each run that ended, for bootstrapping; its action fields unused.
+        fleet.SourceActions(src_torque.data(), src_gear.data());
+        for (int i = 0; i < nv; ++i) {
+          if (was_finished[i] || !out.done[i]) continue;
+          observe(i);
+          replay::EncodeFinalStep(layout, obs.col(i).data(), mpo.discount, step.data());
+          if (adders[i].Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
+        }
+        for (auto& [i, m] : fleet.TakeFinished()) {
+          train_mpg_sum += m.mpg;
+          ++train_runs;
+        }
+      }
+      // The paper's ratio per truck: an update every learn_every_steps of each truck's steps.
+      while (steps >= config.learn_every_steps) {
+        steps -= config.learn_every_steps;
+        if (table->size() < config.min_replay_sequences) continue;
         for (int u = 0; u < config.updates_per_learn; ++u) {
           ASSIGN_OR_RETURN(std::vector<replay::Sequence> sample, table->TrySample(seq_per_batch));
           SequenceBatch batch;
@@ -396,9 +465,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
           batch.data.reserve(size_t(batch.num_sequences) * batch.length * layout.width());
           for (const auto& s : sample) batch.data.insert(batch.data.end(), s.data.begin(), s.data.end());
           // The update, the residual gate and publishing every publish_every_updates.
-          ASSIGN_OR_RETURN(UpdateStats st, core->Update(batch));
-          last_critic_loss = st.critic_loss;
-          last_temperature = st.temperature;
+          ASSIGN_OR_RETURN(last, core->Update(batch));
         }
       }
     }
@@ -406,7 +473,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     AgentPolicy agent = core->CurrentAgent();
     EvalOptions eo;
     eo.cycle = config.eval_cycle;
-    eo.runs = 1;
+    eo.runs = config.eval_runs;
     eo.noise = false;
     ASSIGN_OR_RETURN(EvalResult eval, EvaluateAgent(config.sim, agent, eo));
     RETURN_IF_ERROR(publish());
@@ -416,11 +483,22 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     row.eval_mpg = eval.mpg_mean;
     row.eval_accel_rmse = eval.accel_rmse;
     row.eval_shifts = eval.shifts_mean;
-    row.eval_mean_reward = eval.per_run[0].total_reward / std::max(1, eval.per_run[0].steps);
+    row.eval_mean_reward = eval.mean_reward;
     row.residual_active = agent.residual_active;
-    row.train_mpg = train_metrics.mpg;
-    row.critic_loss = gate.critic_loss_ema() < 0 ? last_critic_loss : gate.critic_loss_ema();
-    row.temperature = last_temperature;
+    row.train_mpg = train_runs > 0 ? train_mpg_sum / train_runs : 0.0;
+    row.critic_loss = last.critic_loss;
+    row.gate_statistic = gate.critic_loss_ema();
+    row.temperature = last.temperature;
+    row.alpha_mean = last.alpha_mean;
+    row.alpha_std = last.alpha_std;
+    row.alpha_gear = last.alpha_gear;
+    row.kl_mean = last.kl_mean;
+    row.kl_std = last.kl_std;
+    row.kl_gear = last.kl_gear;
+    row.gear_entropy = last.gear_entropy;
+    row.eval_gear_off_source = eval.gear_off_source_share;
+    row.eval_corridor_s = eval.corridor_violation_s;
+    row.eval_collisions = eval.collisions;
     row.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     {
       std::ofstream out(curve_path, std::ios::app);

@@ -2,8 +2,7 @@
 // noisy training route (FTP-75+HUDDS by default), exploring with the stochastic policy; every
 // learn_every_steps steps the learner makes updates_per_learn MPO updates from the replay
 // table; after each training cycle the policy's mode is evaluated on the noise-free route.
-// For the RPL agent the residual is applied only once the critic loss (an exponential moving
-// average over updates) falls below critic_loss_threshold (beta of Table 1).
+// For the RPL agent the residual is applied only once the residual gate opens (learner_core.h).
 //
 // Writes into the output directory:
 //   curve.csv            one row per training cycle (see kCurveHeader)
@@ -24,6 +23,7 @@
 #include "absl/status/statusor.h"
 #include "common/yaml_config.h"
 #include "fleet_sim/config.h"
+#include "learner/learner_core.h"
 #include "learner/mpo_learner.h"
 #include "learner/policy_store.h"
 #include "policy/controller.h"
@@ -45,8 +45,16 @@ struct TrainConfig {
   int sequence_length = 16;          // steps per replayed sequence: 15 transitions (Table 1)
   int64_t replay_max_sequences = 200000;
   int64_t min_replay_sequences = 100;
-  double critic_loss_threshold = 0.1;   // beta, Table 1
-  double critic_loss_ema_rate = 0.05;   // weight of the newest update in the moving average
+  // The residual gate (learner/learner_core.h): YAML keys critic_loss_threshold (beta),
+  // critic_loss_ema_rate, gate_min_updates, gate_test (relative | absolute).
+  GateOptions gate;
+  // Trucks driving the training route at once, each with its own noise seed, one batched
+  // policy pass for all: the paper's protocol per truck (an update every learn_every_steps of
+  // each truck's steps), n times the experience per cycle. 1: the paper's single truck.
+  int train_vehicles = 1;
+  // Noise-free runs of the evaluation after each cycle (trucks of MakeFleetSpecs with seed 1:
+  // with the default fleet, run i drives grade profile i % 3). Their mean is the curve's row.
+  int eval_runs = 3;
   int checkpoint_every = 5;             // cycles
   // Version selection, as a fleet operator would gate a rollout: the policy of the cycle with
   // the best evaluated MPG whose accel RMSE is at most this is kept as best_policy.rplw and
@@ -73,6 +81,9 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path);
 // document's Finish()).
 void ReadControllerConfig(YamlSection controller, policy::ControllerConfig* c);
 void ReadMpoConfig(YamlSection mpo, MpoConfig* c);
+// The gate's keys of a config's top level (see TrainConfig::gate); an unknown gate_test is
+// InvalidArgument naming it.
+absl::Status ReadGateOptions(YamlSection root, GateOptions* g);
 
 // One row of curve.csv.
 struct CurveRow {
@@ -81,6 +92,13 @@ struct CurveRow {
   double eval_mpg = 0, eval_accel_rmse = 0, eval_shifts = 0, eval_mean_reward = 0;
   bool residual_active = false;
   double train_mpg = 0, critic_loss = 0, temperature = 0, wall_s = 0;
+  // The gate's moving average (learner_core.h), the last update's multipliers, KLs and gear
+  // entropy, and the evaluation's share of steps off the source's gear, corridor time (s) and
+  // collisions.
+  double gate_statistic = 0, alpha_mean = 0, alpha_std = 0, alpha_gear = 0;
+  double kl_mean = 0, kl_std = 0, kl_gear = 0, gear_entropy = 0;
+  double eval_gear_off_source = 0, eval_corridor_s = 0;
+  int eval_collisions = 0;
 };
 extern const char kCurveHeader[];
 

@@ -29,7 +29,8 @@ TrainConfig Tiny(policy::AgentKind kind) {
   c.checkpoint_every = 1;
   c.final_eval_runs = 2;
   c.final_eval_cycles = {"artemis_urban"};
-  c.critic_loss_threshold = 1e9;  // switch the residual on at the first update
+  c.gate.critic_loss_threshold = 1e9;
+  c.gate.min_updates = 0;  // switch the residual on at the first update
   c.mpo.hidden_sizes = {16};
   c.mpo.num_samples = 4;
   c.seed = 5;

@@ -1,5 +1,8 @@
 #include "policy/agent_policy.h"
 
+#include <cmath>
+#include <vector>
+
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
@@ -50,6 +53,8 @@ WeightSet PolicyToWeights(const AgentPolicy& p, uint64_t version) {
   w.metadata["num_gears"] = absl::StrCat(p.controller.num_gears);
   w.metadata["min_std"] = absl::StrCat(p.head.min_std);
   w.metadata["max_std"] = absl::StrCat(p.head.max_std);
+  w.metadata["gear_residual"] = GearHeadName(p.head.gear_head);
+  w.metadata["source_gear_logit"] = absl::StrCat(p.head.source_gear_logit);
   return w;
 }
 
@@ -74,6 +79,12 @@ absl::StatusOr<AgentPolicy> PolicyFromWeights(const WeightSet& w) {
   p.controller.num_gears = static_cast<int>(gears);
   ASSIGN_OR_RETURN(p.head.min_std, MetaNumber(w, "min_std"));
   ASSIGN_OR_RETURN(p.head.max_std, MetaNumber(w, "max_std"));
+  // Policies written before the bias-free gear head are the paper's summed residual.
+  p.head.gear_head = GearHead::kSummed;
+  if (auto head = w.metadata.find("gear_residual"); head != w.metadata.end()) {
+    ASSIGN_OR_RETURN(p.head.gear_head, ParseGearHead(head->second));
+    ASSIGN_OR_RETURN(p.head.source_gear_logit, MetaNumber(w, "source_gear_logit"));
+  }
   RETURN_IF_ERROR(p.controller.Validate());
   RETURN_IF_ERROR(p.head.Validate());
   if (!ObservationModeForSize(p.kind, p.actor.input_size()).ok() ||
@@ -94,9 +105,21 @@ absl::StatusOr<AgentPolicy> LoadAgentPolicy(const std::string& path) {
   return p;
 }
 
+void AddSourceGearPriorFromObs(const HybridPolicyOptions& head,
+                               const Eigen::Ref<const Eigen::MatrixXf>& obs,
+                               Eigen::Ref<Eigen::MatrixXd> raw) {
+  if (head.gear_head != GearHead::kPrior) return;
+  std::vector<int> src(obs.cols());
+  for (Eigen::Index i = 0; i < obs.cols(); ++i) {
+    src[i] = static_cast<int>(std::lround(obs(kSourceGearChangeRow, i)));
+  }
+  AddSourceGearPrior(head, src.data(), raw);
+}
+
 HybridDistribution ActionDistributions(const AgentPolicy& agent,
                                        const Eigen::Ref<const Eigen::MatrixXf>& obs) {
   Eigen::MatrixXd raw = agent.actor.Predict(obs).cast<double>();
+  if (agent.kind == AgentKind::kRpl) AddSourceGearPriorFromObs(agent.head, obs, raw);
   return MakeDistribution(raw, agent.head);
 }
 

@@ -48,8 +48,15 @@ absl::StatusOr<AgentPolicy> LoadAgentPolicy(const std::string& path);
 // The agent's action distributions for a batch of states (ObservationSize(kind, observation())
 // x B, one state per column, as BuildObservation writes them): one forward pass of the actor
 // network.
+// With the bias-free gear head the logits carry the source prior (HybridPolicyOptions).
 HybridDistribution ActionDistributions(const AgentPolicy& agent,
                                        const Eigen::Ref<const Eigen::MatrixXf>& obs);
+
+// AddSourceGearPrior with each column's source gear change read from an RPL state batch
+// (row kSourceGearChangeRow of `obs`).
+void AddSourceGearPriorFromObs(const HybridPolicyOptions& head,
+                               const Eigen::Ref<const Eigen::MatrixXf>& obs,
+                               Eigen::Ref<Eigen::MatrixXd> raw);
 
 }  // namespace rpl::policy
 

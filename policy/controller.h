@@ -20,6 +20,8 @@
 #define RPL_POLICY_CONTROLLER_H_
 
 #include <algorithm>
+#include <cmath>
+#include <limits>
 #include <string>
 
 #include "absl/status/status.h"
@@ -70,7 +72,20 @@ struct VehicleObservation {
   double gap_m = 0.0;             // to the lead vehicle (Fleet::gap_m)
   double closing_speed_mps = 0.0;  // ego minus lead, > 0 closing (Fleet::closing_speed_mps)
   double time_headway_s = 0.0;     // gap / speed, capped (Fleet::time_headway_s)
+  // The source's torque for the gear the truck engages when asked for change k - 1
+  // (Fleet::EngagedGear, Fleet::SourceTorque): the torque the residual is added to when the
+  // agent changes the gear. NaN (not filled): source_torque_nm for every change.
+  double source_torque_for_change_nm[3] = {kNaN, kNaN, kNaN};
+  static constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+  double SourceTorqueFor(int gear_change) const {
+    const double t = source_torque_for_change_nm[std::clamp(gear_change, -1, 1) + 1];
+    return std::isnan(t) ? source_torque_nm : t;
+  }
 };
+
+// The row of the RPL state that holds the source's gear change u_g,s.
+inline constexpr int kSourceGearChangeRow = 5;
 
 // Inputs of the state: 4 (RL) or 6 (RPL), plus kEcoAssistInputs in eco_assist mode.
 constexpr int ObservationSize(AgentKind kind, ObservationMode mode) {
@@ -113,15 +128,29 @@ struct TruckCommand {
 };
 
 // The command sent to the truck for an agent action (normalised torque, gear index 0..2).
-inline TruckCommand MixAction(AgentKind kind, const ControllerConfig& c,
+//   RL:           the torque request and the gear change as they are.
+//   RPL, summed:  applied change u = clamp(u_g,s + (gear - 1), -1, 1) (the paper's eq. 1).
+//   RPL, prior:   applied change u = gear - 1 (the bias-free head).
+// For RPL the torque is the source's torque for the gear the change engages plus the residual:
+// with a zero torque residual the truck meets A_des in whatever gear the agent picks (where
+// the plant is not saturated). Until the residual is switched on the source acts alone.
+inline TruckCommand MixAction(AgentKind kind, GearHead head, const ControllerConfig& c,
                               const VehicleObservation& v, const HybridAction& a,
                               bool residual_active) {
   const double t = std::clamp(a.torque, -1.0, 1.0);
   const int u = a.gear - 1;
   if (kind == AgentKind::kRl) return {t * c.rl_torque_scale_nm, u};
   if (!residual_active) return {v.source_torque_nm, v.source_gear_change};
-  return {v.source_torque_nm + t * c.rpl_torque_scale_nm,
-          std::clamp(v.source_gear_change + u, -1, 1)};
+  const int applied =
+      head == GearHead::kPrior ? std::clamp(u, -1, 1) : std::clamp(v.source_gear_change + u, -1, 1);
+  return {v.SourceTorqueFor(applied) + t * c.rpl_torque_scale_nm, applied};
+}
+
+// The action an RPL agent stores for a step the source drove alone: no torque residual and
+// the gear index that gives the source's change under `head` (summed: 1, no residual; prior:
+// u_g,s + 1).
+inline HybridAction SourceOnlyAction(GearHead head, int source_gear_change) {
+  return {0.0, head == GearHead::kPrior ? std::clamp(source_gear_change, -1, 1) + 1 : 1};
 }
 
 }  // namespace rpl::policy

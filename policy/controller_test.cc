@@ -120,22 +120,49 @@ TEST(ControllerTest, ObservationModesParseAndFollowFromTheInputSize) {
 
 TEST(ControllerTest, RlActionIsAppliedAsItIsWithinItsRange) {
   ControllerConfig c;
-  TruckCommand cmd = MixAction(AgentKind::kRl, c, Obs(), {0.2, 0}, true);
+  TruckCommand cmd = MixAction(AgentKind::kRl, GearHead::kSummed, c, Obs(), {0.2, 0}, true);
   EXPECT_DOUBLE_EQ(cmd.torque_nm, 0.2 * c.rl_torque_scale_nm);
   EXPECT_EQ(cmd.gear_change, -1);
-  EXPECT_DOUBLE_EQ(MixAction(AgentKind::kRl, c, Obs(), {7.0, 1}, true).torque_nm,
+  EXPECT_DOUBLE_EQ(MixAction(AgentKind::kRl, GearHead::kSummed, c, Obs(), {7.0, 1}, true).torque_nm,
                    c.rl_torque_scale_nm);
 }
 
 TEST(ControllerTest, ResidualIsAddedToTheSourceOnlyOnceActive) {
   ControllerConfig c;
-  TruckCommand off = MixAction(AgentKind::kRpl, c, Obs(), {0.5, 0}, false);
+  TruckCommand off = MixAction(AgentKind::kRpl, GearHead::kSummed, c, Obs(), {0.5, 0}, false);
   EXPECT_DOUBLE_EQ(off.torque_nm, 4000);
   EXPECT_EQ(off.gear_change, 1);
-  TruckCommand on = MixAction(AgentKind::kRpl, c, Obs(), {-0.5, 0}, true);
+  TruckCommand on = MixAction(AgentKind::kRpl, GearHead::kSummed, c, Obs(), {-0.5, 0}, true);
   EXPECT_DOUBLE_EQ(on.torque_nm, 4000 - 0.5 * c.rpl_torque_scale_nm);
   EXPECT_EQ(on.gear_change, 0);  // +1 source, -1 residual
-  EXPECT_EQ(MixAction(AgentKind::kRpl, c, Obs(), {0, 2}, true).gear_change, 1);  // limited
+  EXPECT_EQ(MixAction(AgentKind::kRpl, GearHead::kSummed, c, Obs(), {0, 2}, true).gear_change,
+            1);  // limited
+}
+
+TEST(ControllerTest, TheTorqueIsTheSourcesForTheGearTheChangeEngages) {
+  ControllerConfig c;
+  VehicleObservation v = Obs();             // source: +1 at 4000 N*m
+  v.source_torque_for_change_nm[0] = 9000;  // down a gear
+  v.source_torque_for_change_nm[1] = 6000;  // stay
+  v.source_torque_for_change_nm[2] = 4000;  // up a gear (the source's)
+  // Summed: residual -1 on the source's +1 keeps the gear, with the torque for that gear.
+  TruckCommand keep = MixAction(AgentKind::kRpl, GearHead::kSummed, c, v, {0.0, 0}, true);
+  EXPECT_EQ(keep.gear_change, 0);
+  EXPECT_DOUBLE_EQ(keep.torque_nm, 6000);
+  // Prior: the index is the applied change itself.
+  TruckCommand down = MixAction(AgentKind::kRpl, GearHead::kPrior, c, v, {0.1, 0}, true);
+  EXPECT_EQ(down.gear_change, -1);
+  EXPECT_DOUBLE_EQ(down.torque_nm, 9000 + 0.1 * c.rpl_torque_scale_nm);
+  TruckCommand src = MixAction(AgentKind::kRpl, GearHead::kPrior, c, v, {0.0, 2}, true);
+  EXPECT_EQ(src.gear_change, 1);
+  EXPECT_DOUBLE_EQ(src.torque_nm, 4000);
+  // Not filled: the source's torque for every change (the old mixing).
+  EXPECT_DOUBLE_EQ(MixAction(AgentKind::kRpl, GearHead::kPrior, c, Obs(), {0.0, 1}, true).torque_nm,
+                   4000);
+  // The source-only action under each head.
+  EXPECT_EQ(SourceOnlyAction(GearHead::kSummed, 1).gear, 1);
+  EXPECT_EQ(SourceOnlyAction(GearHead::kPrior, 1).gear, 2);
+  EXPECT_EQ(SourceOnlyAction(GearHead::kPrior, -1).gear, 0);
 }
 
 TEST(ControllerTest, AgentKindsParse) {

@@ -14,6 +14,10 @@ VehicleObservation ObserveVehicle(const fleet_sim::Fleet& fleet, int i, double s
   v.gap_m = fleet.gap_m(i);
   v.closing_speed_mps = fleet.closing_speed_mps(i);
   v.time_headway_s = fleet.time_headway_s(i);
+  for (int u = -1; u <= 1; ++u) {
+    v.source_torque_for_change_nm[u + 1] =
+        u == source_gear_change ? source_torque_nm : fleet.SourceTorque(i, fleet.EngagedGear(i, u));
+  }
   return v;
 }
 

@@ -1,5 +1,6 @@
 #include "policy/hybrid_policy.h"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -20,7 +21,29 @@ absl::Status HybridPolicyOptions::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("max_std (", max_std, ") must be > min_std (", min_std, ")"));
   }
+  if (!(source_gear_logit >= 0.0 && source_gear_logit <= 20.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("source_gear_logit (", source_gear_logit, ") must be in [0, 20]"));
+  }
   return absl::OkStatus();
+}
+
+const char* GearHeadName(GearHead head) { return head == GearHead::kSummed ? "summed" : "prior"; }
+
+absl::StatusOr<GearHead> ParseGearHead(const std::string& name) {
+  if (name == "summed") return GearHead::kSummed;
+  if (name == "prior") return GearHead::kPrior;
+  return absl::InvalidArgumentError(
+      absl::StrCat("gear_residual '", name, "' must be 'summed' or 'prior'"));
+}
+
+void AddSourceGearPrior(const HybridPolicyOptions& options, const int* source_change,
+                        Eigen::Ref<Eigen::MatrixXd> raw) {
+  if (options.gear_head != GearHead::kPrior) return;
+  for (Eigen::Index i = 0; i < raw.cols(); ++i) {
+    const int k = std::clamp(source_change[i], -1, 1) + 1;
+    raw(2 + k, i) += options.source_gear_logit;
+  }
 }
 
 double HybridDistribution::LogProb(int i, double torque, int gear) const {
@@ -107,6 +130,7 @@ MStepResult MStepLoss(const Eigen::Ref<const Eigen::MatrixXd>& raw, const MStepB
     const double mu_t = target.mean[i], sd_t = target.std[i];
     double nll = 0.0, d_mu = 0.0, d_sd = 0.0;
     double q_gear[kNumGearActions] = {0.0, 0.0, 0.0};
+    const bool exact_gear = batch.gear_weights.size() > 0;
     for (int j = 0; j < m; ++j) {
       const double w = batch.weights(i, j);
       const double t = batch.torque(i, j);
@@ -117,9 +141,17 @@ MStepResult MStepLoss(const Eigen::Ref<const Eigen::MatrixXd>& raw, const MStepB
       nll += w * (0.5 * zs * zs + std::log(sd) + kHalfLog2Pi);
       d_mu += -w * (t - mu) / (sd_t * sd_t);
       d_sd += w * (1.0 / sd - (t - mu_t) * (t - mu_t) / (sd * sd * sd));
-      const int g = batch.gear(i, j);
-      nll -= w * online.log_probs(g, i);
-      q_gear[g] += w;
+      if (!exact_gear) {
+        const int g = batch.gear(i, j);
+        nll -= w * online.log_probs(g, i);
+        q_gear[g] += w;
+      }
+    }
+    if (exact_gear) {
+      for (int k = 0; k < kNumGearActions; ++k) {
+        q_gear[k] = batch.gear_weights(k, i);
+        nll -= q_gear[k] * online.log_probs(k, i);
+      }
     }
     // Decoupled KL(target || online).
     const double kl_mu = (mu - mu_t) * (mu - mu_t) / (2.0 * sd_t * sd_t);

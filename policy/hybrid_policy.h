@@ -9,9 +9,11 @@
 #define RPL_POLICY_HYBRID_POLICY_H_
 
 #include <cstdint>
+#include <string>
 
 #include "Eigen/Core"
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 
 namespace rpl::policy {
 
@@ -19,12 +21,30 @@ namespace rpl::policy {
 inline constexpr int kHeadSize = 5;
 inline constexpr int kNumGearActions = 3;  // index = gear change + 1
 
+// What the RPL agent's gear output means (policy/controller.h MixAction):
+//   kSummed  the paper's residual: u_g = clamp(u_g,s + u_g,r, -1, 1). Two residuals can do the
+//            same thing and one is unreachable ("biased toward the source gear policy").
+//   kPrior   bias-free: the output is the applied gear change itself, its logits the network's
+//            plus source_gear_logit (kappa) on the source's change. RL is kappa = 0; the
+//            learner anchors the gear E-step to that prior (learner/mpo_learner.h).
+enum class GearHead { kSummed, kPrior };
+const char* GearHeadName(GearHead head);  // "summed", "prior"
+// InvalidArgument naming the value and the choices for anything else.
+absl::StatusOr<GearHead> ParseGearHead(const std::string& name);
+
 struct HybridPolicyOptions {
   // std = min_std + (max_std - min_std) * sigmoid(raw_std), in normalised torque units.
   double min_std = 0.01;
   double max_std = 1.0;
+  GearHead gear_head = GearHead::kPrior;
+  double source_gear_logit = 3.0;  // kappa, kPrior only: p(source's change) = 0.91 at start
   absl::Status Validate() const;
 };
+
+// kPrior: adds kappa to the logit of each column's source gear change (`source_change[i]` in
+// {-1, 0, +1}) of raw network outputs (kHeadSize x B). Nothing for kSummed.
+void AddSourceGearPrior(const HybridPolicyOptions& options, const int* source_change,
+                        Eigen::Ref<Eigen::MatrixXd> raw);
 
 // A batch of B factorised distributions.
 struct HybridDistribution {
@@ -74,6 +94,10 @@ struct MStepBatch {
   Eigen::ArrayXXd torque;   // B x M sampled torques
   Eigen::ArrayXXi gear;     // B x M sampled gear indices
   Eigen::ArrayXXd weights;  // B x M, each row sums to 1
+  // Optional, kNumGearActions x B, each column summing to 1: the E-step's gear distribution,
+  // fitted instead of the sampled gears' weights (an exact categorical E-step). Empty: the
+  // gears of the samples, weighted by `weights`.
+  Eigen::ArrayXXd gear_weights;
   HybridDistribution target;
 };
 

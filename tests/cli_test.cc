@@ -274,7 +274,8 @@ std::string WriteTinyTrainConfig(const std::string& path, int cycles) {
   f << "agent: rpl\ntrain_cycle: artemis_urban\neval_cycle: artemis_urban\ncycles: " << cycles
     << "\nlearn_every_steps: 250\nbatch_transitions: 60\nmin_replay_sequences: 10\n"
        "checkpoint_every: 1\nfinal_eval_runs: 1\nfinal_eval_cycles: [artemis_urban]\n"
-       "critic_loss_threshold: 1.0e9\nseed: 5\nmpo:\n  hidden_sizes: [16]\n  num_samples: 4\n";
+       "critic_loss_threshold: 1.0e9\ngate_min_updates: 0\nseed: 5\nmpo:\n  hidden_sizes: [16]\n  "
+       "num_samples: 4\n";
   return path;
 }
 

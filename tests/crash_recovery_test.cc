@@ -94,10 +94,11 @@ TEST_F(ReplayCrashTest, KillNineOfReplayMidRunLosesNoTransition) {
   StartReplay(ReplaySettings());
   if (HasFatalFailure()) return;
   // (Its stdout is drained below: a full pipe would block it.)
-  StartLearner("batch_transitions: 160\nsequence_length: 16\n"
-               "publish_every_updates: 200\ncheckpoint_every_updates: 2000\n"
-               "critic_loss_threshold: 1.0e9\nseed: 3\n"
-               "mpo:\n  hidden_sizes: [16, 16]\n  num_samples: 4\n  discount: 0.95\n");
+  StartLearner(
+      "batch_transitions: 160\nsequence_length: 16\n"
+      "publish_every_updates: 200\ncheckpoint_every_updates: 2000\n"
+      "critic_loss_threshold: 1.0e9\ngate_min_updates: 0\nseed: 3\n"
+      "mpo:\n  hidden_sizes: [16, 16]\n  num_samples: 4\n  discount: 0.95\n");
   if (HasFatalFailure()) return;
   constexpr int kActors = 2, kVehicles = 2;
   for (int a = 0; a < kActors; ++a) {
@@ -237,7 +238,7 @@ TEST_F(LearnerCrashTest, KillNineResumesFromTheCheckpointAndNeverReusesAVersion)
   const std::string learner_settings =
       "batch_transitions: 160\nsequence_length: 16\n"
       "publish_every_updates: 5\ncheckpoint_every_updates: 10\n"
-      "critic_loss_threshold: 1.0e9\nseed: 3\n"
+      "critic_loss_threshold: 1.0e9\ngate_min_updates: 0\nseed: 3\n"
       "mpo:\n  hidden_sizes: [16, 16]\n  num_samples: 4\n  discount: 0.95\n";
   StartLearner(learner_settings);
   if (HasFatalFailure()) return;

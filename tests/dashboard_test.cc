@@ -190,10 +190,11 @@ TEST_F(DashboardTest, EveryQueryOfTheFleetDashboardReturnsSeries) {
               "rate_limiter:\n  min_size_to_sample: 16\n");
   if (HasFatalFailure()) return;
   // Learner: tiny networks, quick updates on two cores.
-  StartLearner("batch_transitions: 128\nsequence_length: 16\n"
-               "publish_every_updates: 20\ncheckpoint_every_updates: 1000\n"
-               "critic_loss_threshold: 1.0e9\nseed: 3\n"
-               "mpo:\n  hidden_sizes: [16, 16]\n  num_samples: 4\n  discount: 0.95\n");
+  StartLearner(
+      "batch_transitions: 128\nsequence_length: 16\n"
+      "publish_every_updates: 20\ncheckpoint_every_updates: 1000\n"
+      "critic_loss_threshold: 1.0e9\ngate_min_updates: 0\nseed: 3\n"
+      "mpo:\n  hidden_sizes: [16, 16]\n  num_samples: 4\n  discount: 0.95\n");
   if (HasFatalFailure()) return;
   // Actors.
   std::vector<std::pair<std::string, std::string>> targets = {{"rpl-replay", replay_metrics_},

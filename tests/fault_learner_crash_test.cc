@@ -58,7 +58,7 @@ constexpr absl::Duration kMaxRecovery = absl::Seconds(15);
 constexpr char kLearnerSettings[] =
     "batch_transitions: 240\nsequence_length: 16\n"
     "publish_every_updates: 5\ncheckpoint_every_updates: 5\n"
-    "critic_loss_threshold: 1.0e9\nseed: 3\n"
+    "critic_loss_threshold: 1.0e9\ngate_min_updates: 0\nseed: 3\n"
     "mpo:\n  hidden_sizes: [32, 32]\n  num_samples: 8\n  discount: 0.95\n";
 
 // `line` starts with `prefix` followed by a number: that number.

@@ -146,10 +146,11 @@ TEST_F(FaultPartitionTest, CutActorLosesNothingWithinItsResendBufferAndCountsEve
   StartReplay("sequence_length: 16\ndiscount: 0.95\ntable:\n  max_size: 400000\n"
               "rate_limiter:\n  min_size_to_sample: 32\n");
   if (HasFatalFailure()) return;
-  StartLearner("batch_transitions: 240\nsequence_length: 16\n"
-               "publish_every_updates: 20\ncheckpoint_every_updates: 1000\n"
-               "critic_loss_threshold: 1.0e9\nseed: 5\n"
-               "mpo:\n  hidden_sizes: [32, 32]\n  num_samples: 8\n  discount: 0.95\n");
+  StartLearner(
+      "batch_transitions: 240\nsequence_length: 16\n"
+      "publish_every_updates: 20\ncheckpoint_every_updates: 1000\n"
+      "critic_loss_threshold: 1.0e9\ngate_min_updates: 0\nseed: 5\n"
+      "mpo:\n  hidden_sizes: [32, 32]\n  num_samples: 8\n  discount: 0.95\n");
   if (HasFatalFailure()) return;
   const std::string actor_settings =
       "chunk_steps: 25\nnoise: true\neval_every_episodes: 0\nrealtime_factor: 10\n";

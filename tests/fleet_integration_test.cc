@@ -57,10 +57,11 @@ TEST_F(FleetIntegrationTest, VersionsAdvanceEveryActorAppliesThemAndReplayHoldsE
   if (HasFatalFailure()) return;
   // Learner: small networks so that updates are quick on two cores; the residual is applied at
   // once (a huge beta) so that the vehicles really drive on the published weights.
-  StartLearner("batch_transitions: 240\nsequence_length: 16\n"
-               "publish_every_updates: 10\ncheckpoint_every_updates: 100\n"
-               "critic_loss_threshold: 1.0e9\nseed: 3\n"
-               "mpo:\n  hidden_sizes: [32, 32]\n  num_samples: 8\n  discount: 0.95\n");
+  StartLearner(
+      "batch_transitions: 240\nsequence_length: 16\n"
+      "publish_every_updates: 10\ncheckpoint_every_updates: 100\n"
+      "critic_loss_threshold: 1.0e9\ngate_min_updates: 0\nseed: 3\n"
+      "mpo:\n  hidden_sizes: [32, 32]\n  num_samples: 8\n  discount: 0.95\n");
   if (HasFatalFailure()) return;
   // Two actors of four vehicles.
   for (int a = 0; a < kActors; ++a) {

@@ -644,7 +644,8 @@ TEST_F(ServePolicyTlsTest, TrainServeServesSignedVersionsOverMutualTls) {
       << "agent: rpl\ntrain_cycle: artemis_urban\neval_cycle: artemis_urban\ncycles: 30\n"
          "learn_every_steps: 250\nbatch_transitions: 60\nmin_replay_sequences: 10\n"
          "checkpoint_every: 1\nfinal_eval_runs: 1\nfinal_eval_cycles: [artemis_urban]\n"
-         "critic_loss_threshold: 1.0e9\nseed: 5\nmpo:\n  hidden_sizes: [16]\n  num_samples: 4\n";
+         "critic_loss_threshold: 1.0e9\ngate_min_updates: 0\nseed: 5\nmpo:\n  hidden_sizes: [16]\n "
+         " num_samples: 4\n";
   const TlsConfig server_tls = DevTlsConfig(alpha(), "server");
   testing_process::Child train;
   ASSERT_TRUE(train.Spawn({RPL_CLI,           "train",

@@ -34,7 +34,8 @@ TrainConfig Tiny(int cycles) {
   c.checkpoint_every = 1;
   c.final_eval_runs = 1;
   c.final_eval_cycles = {"artemis_urban"};
-  c.critic_loss_threshold = 1e9;  // switch the residual on at the first update
+  c.gate.critic_loss_threshold = 1e9;
+  c.gate.min_updates = 0;  // switch the residual on at the first update
   c.mpo.hidden_sizes = {16};
   c.mpo.num_samples = 4;
   c.seed = 5;
@@ -131,7 +132,7 @@ TEST(TrainPublishTest, PublishesVersionsWhileTrainingAndContinuesAfterResume) {
 TEST(TrainPublishTest, BurnInVersionsCarryTheResidualOff) {
   const std::string out = OutDir();
   TrainConfig c = Tiny(1);
-  c.critic_loss_threshold = 1e-30;  // never reached: the source alone
+  c.gate.critic_loss_threshold = 1e-30;  // never reached: the source alone
   c.publish_every_updates = 1;
   ASSERT_TRUE(RunTraining(c, out, false, nullptr).ok());
   auto store = PolicyStore::Open({.directory = PolicyVersionsDir(out)});

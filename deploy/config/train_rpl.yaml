@@ -11,8 +11,15 @@ batch_transitions: 3072
 sequence_length: 16        # 15 transitions per replayed sequence
 replay_max_sequences: 200000
 min_replay_sequences: 100
-critic_loss_threshold: 0.1 # beta: the residual is applied once the critic loss EMA is below
+# The residual gate (learner/learner_core.h): applied once the moving average of the critic's
+# unexplained share of its targets' variance (gate_test: relative; absolute: the paper's loss)
+# is below beta, and not before gate_min_updates updates (five target periods).
+critic_loss_threshold: 0.1 # beta
 critic_loss_ema_rate: 0.05
+gate_min_updates: 500
+gate_test: relative
+train_vehicles: 1          # trucks driving the training route at once (the paper's ratio per truck)
+eval_runs: 3               # noise-free evaluation runs after each cycle (one per grade profile)
 checkpoint_every: 5
 final_eval_runs: 25
 final_eval_cycles: [ftp75+hudds, artemis_urban, wltc3b_hd]
@@ -42,7 +49,13 @@ mpo:
   target_update_period: 100
   max_grad_norm: 40
   initial_std: 0.2
-  initial_keep_gear_logit: 2.0
+  initial_keep_gear_logit: 2.0  # summed head only
+  gear_residual: prior        # prior (bias-free) | summed (the paper's u_g,s + u_g,r)
+  source_gear_logit: 3.0      # kappa: the source prior's logit on the source's gear change
+  gear_temperature: 0.1       # the gear E-step's temperature: the price of leaving the source
+                              # is kappa * gear_temperature in Q units
+  min_temperature: 0.001      # floors of eta and of the M-step multipliers
+  min_alpha: 0.001
   min_std: 0.01
   max_std: 1.0
 sim: {}                       # simulator settings, as in deploy/config/sim.yaml
