@@ -287,6 +287,7 @@ int RunEval(const std::string& config_path, const std::string& policy,
               {"max_headway_s", r->max_headway_s},
               {"interruption_s_mean", r->interruption_s},
               {"arbitrations_mean", r->arbitrations},
+              {"gear_off_source_share", r->gear_off_source_share},
               {"noise", options.noise},
               {"seed", options.seed}};
     json terms = json::object();
@@ -361,7 +362,7 @@ class TrainSignals {
 };
 
 int RunTrain(const std::string& agent_name, const std::string& config_path,
-             const std::string& out_dir, bool resume, int cycles, int publish_every,
+             const std::string& out_dir, bool resume, int cycles, uint64_t seed, int publish_every,
              const std::string& serve, const ServeSecurityFlags& security, bool as_json) {
   learner::TrainConfig config;
   if (!config_path.empty()) {
@@ -375,6 +376,10 @@ int RunTrain(const std::string& agent_name, const std::string& config_path,
     config.agent = *kind;
   }
   if (cycles > 0) config.cycles = cycles;
+  if (seed > 0) {
+    config.seed = seed;
+    config.mpo.seed = seed;
+  }
   if (publish_every >= 0) config.publish_every_updates = publish_every;
   if (!serve.empty() && config.publish_every_updates <= 0) {
     return Fail(absl::InvalidArgumentError(
@@ -815,11 +820,13 @@ int main(int argc, char** argv) {
   std::string agent_name, train_config, out_dir;
   bool resume = false;
   int train_cycles = 0;
+  uint64_t train_seed = 0;
   train->add_option("--agent", agent_name, "rl | rpl (default: the config's, else rpl)");
   train->add_option("--config", train_config, "Training config (YAML)");
   train->add_option("--out", out_dir, "Output directory")->required();
   train->add_flag("--resume", resume, "Continue from DIR/checkpoint when there is one");
   train->add_option("--cycles", train_cycles, "Override the number of training cycles");
+  train->add_option("--seed", train_seed, "Override the config's seed (> 0)");
   train->add_flag("--json", as_json, "Print one JSON object per cycle");
   int publish_every = -1;
   std::string train_serve;
@@ -1211,8 +1218,8 @@ int main(int argc, char** argv) {
   }
   if (eval->parsed()) return RunEval(eval_config, policy, eval_options, as_json);
   if (train->parsed()) {
-    return RunTrain(agent_name, train_config, out_dir, resume, train_cycles, publish_every,
-                    train_serve, train_security, as_json);
+    return RunTrain(agent_name, train_config, out_dir, resume, train_cycles, train_seed,
+                    publish_every, train_serve, train_security, as_json);
   }
   if (bench_sim->parsed()) return RunBenchSim(bench_config, min_time_s, as_json);
   if (bench_learner->parsed()) {

@@ -120,6 +120,19 @@ struct LearnerMetrics {
                                     "Moving average of the critic loss (the residual gate's)")
                             .Add({})),
         temperature(GaugeFamily(r, "rpl_learner_temperature", "E-step temperature eta").Add({})),
+        kl_value(GaugeFamily(r, "rpl_learner_kl",
+                             "M-step KL(target || online) of the latest update, per part")),
+        kl_value_mean(kl_value.Add({{"which", "mean"}})),
+        kl_value_std(kl_value.Add({{"which", "std"}})),
+        kl_value_gear(kl_value.Add({{"which", "gear"}})),
+        gear_entropy(GaugeFamily(r, "rpl_learner_gear_entropy",
+                                 "Mean entropy (nats) of the online policy's gear distribution "
+                                 "over the latest update's states")
+                         .Add({})),
+        gear_off_source(GaugeFamily(r, "rpl_learner_gear_off_source_share",
+                                    "Share of the latest update's states whose most probable "
+                                    "gear differs from the source's")
+                            .Add({})),
         kl_mean(kl.Add({{"which", "mean"}})),
         kl_std(kl.Add({{"which", "std"}})),
         kl_gear(kl.Add({{"which", "gear"}})),
@@ -143,6 +156,12 @@ struct LearnerMetrics {
   prometheus::Gauge& critic_loss;
   prometheus::Gauge& critic_loss_ema;
   prometheus::Gauge& temperature;
+  prometheus::Family<prometheus::Gauge>& kl_value;
+  prometheus::Gauge& kl_value_mean;
+  prometheus::Gauge& kl_value_std;
+  prometheus::Gauge& kl_value_gear;
+  prometheus::Gauge& gear_entropy;
+  prometheus::Gauge& gear_off_source;
   prometheus::Gauge& kl_mean;
   prometheus::Gauge& kl_std;
   prometheus::Gauge& kl_gear;
@@ -513,6 +532,11 @@ absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* st
     metrics.kl_mean.Set(st->alpha_mean);
     metrics.kl_std.Set(st->alpha_std);
     metrics.kl_gear.Set(st->alpha_gear);
+    metrics.kl_value_mean.Set(st->kl_mean);
+    metrics.kl_value_std.Set(st->kl_std);
+    metrics.kl_value_gear.Set(st->kl_gear);
+    metrics.gear_entropy.Set(st->gear_entropy);
+    metrics.gear_off_source.Set(st->gear_off_source);
     if (published != nullptr) {
       metrics.policy_version.Set(static_cast<double>(published->version));
       metrics.residual_active.Set(published->residual_active ? 1 : 0);

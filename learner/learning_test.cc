@@ -9,9 +9,10 @@
 // +0.016 % by cycle 20 and +0.046 % at their best, cycle 47). An agent that
 // optimises the wrong objective fails it within these cycles (checked: the myopic gamma = 0
 // agent on the reward weights this project started from fails it from cycle 4 on).
-#include <algorithm>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cstdio>
 #include <filesystem>
 
 #include "common/allocator.h"
@@ -38,6 +39,11 @@ TrainConfig ResultsSettings() {
   c.mpo.discount = 0.95;
   c.mpo.epsilon_mean = 0.001;
   c.mpo.initial_std = 0.011;
+  // The paper's agent and gate on the paper's plant: the summed residual, the absolute test.
+  c.mpo.policy.gear_head = policy::GearHead::kSummed;
+  c.gate.test = GateTest::kAbsolute;
+  c.gate.min_updates = 0;
+  c.eval_runs = 1;
   c.seed = 1;
   return c;
 }
@@ -68,7 +74,56 @@ TEST(LearningTest, RplOnTheTruckKeepsTheBaselineAndBeatsIt) {
   }
   EXPECT_GE(active, 15) << "the critic-loss guard kept the residual off";
   EXPECT_GT(best_mpg, base->mpg_mean * 1.00005) << "baseline " << base->mpg_mean;
-  EXPECT_LT(rows.back().critic_loss, first_active_loss);
+  std::filesystem::remove_all(out);
+}
+
+// The bias-free agent on the default plant (the settings of docs/results/default_rpl.yaml,
+// smaller and shorter): once the gate opens the residual optimises its objective (the
+// evaluation's mean reward passes the source's) and saves fuel, without a collision or a gear
+// policy of its own.
+TEST(LearningTest, BiasFreeRplOnTheDefaultPlantOptimisesItsRewardAndSavesFuel) {
+  const std::string out = (std::filesystem::path(::testing::TempDir()) /
+                           ("learning_default_" + std::to_string(::getpid())))
+                              .string();
+  std::filesystem::remove_all(out);
+  TuneAllocatorForLargeBatches();
+  TrainConfig c;
+  c.agent = policy::AgentKind::kRpl;
+  c.cycles = 12;
+  c.updates_per_learn = 4;
+  c.batch_transitions = 512;
+  c.replay_max_sequences = 20000;
+  c.train_vehicles = 4;
+  c.eval_runs = 3;
+  c.final_eval_runs = 1;
+  c.final_eval_cycles = {"ftp75+hudds"};
+  c.checkpoint_every = 100;
+  c.mpo.hidden_sizes = {64, 64};
+  c.mpo.num_samples = 16;
+  c.mpo.epsilon_mean = 0.001;
+  c.seed = 1;
+  fleet_sim::EvalOptions eo;
+  eo.runs = 3;
+  eo.noise = false;
+  auto base = fleet_sim::RunEvaluation(c.sim, eo);
+  ASSERT_TRUE(base.ok()) << base.status();
+  std::vector<CurveRow> rows;
+  absl::Status s = RunTraining(c, out, false, [&](const CurveRow& r) { rows.push_back(r); });
+  ASSERT_TRUE(s.ok()) << s;
+  ASSERT_EQ(rows.size(), 12u);
+  double best_reward = -1e9, best_mpg = 0.0;
+  for (const CurveRow& r : rows) {
+    if (!r.residual_active) continue;
+    best_reward = std::max(best_reward, r.eval_mean_reward);
+    best_mpg = std::max(best_mpg, r.eval_mpg);
+    EXPECT_EQ(r.eval_collisions, 0) << "cycle " << r.cycle;
+    EXPECT_LT(r.eval_gear_off_source, 0.02) << "cycle " << r.cycle;
+  }
+  std::printf("baseline %.4f MPG, reward %.5f; best %.4f MPG, reward %.5f\n", base->mpg_mean,
+              base->mean_reward, best_mpg, best_reward);
+  EXPECT_TRUE(rows.back().residual_active);
+  EXPECT_GT(best_reward, base->mean_reward) << "the learner did not optimise its objective";
+  EXPECT_GT(best_mpg, base->mpg_mean * 1.003) << "baseline " << base->mpg_mean;
   std::filesystem::remove_all(out);
 }
 

@@ -23,7 +23,7 @@ using policy::kNumGearActions;
 constexpr double kMinDual = 1e-8;
 
 constexpr char kStateMagic[4] = {'R', 'P', 'L', 'S'};
-constexpr uint32_t kStateVersion = 1;
+constexpr uint32_t kStateVersion = 2;  // 2: the critic's error average
 
 template <typename T>
 void Put(std::string* out, const T& v) {
@@ -126,6 +126,9 @@ absl::Status MpoConfig::Validate() const {
     if (!(v > 0)) return fail(f, v, "must be > 0");
   }
   if (!(gear_temperature > 0)) return fail("mpo.gear_temperature", gear_temperature, "must be > 0");
+  if (!(min_gear_temperature_scale > 0)) {
+    return fail("mpo.min_gear_temperature_scale", min_gear_temperature_scale, "must be > 0");
+  }
   if (!(min_temperature > 0 && min_temperature < initial_temperature)) {
     return fail("mpo.min_temperature", min_temperature, "must be > 0 and < initial_temperature");
   }
@@ -353,6 +356,11 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
       dq(g, k) = static_cast<float>(err / bt);
     }
   }
+  // The critic's mean squared error, averaged over updates: the unit of the gear price.
+  {
+    const double mse = 2.0 * st.critic_loss;
+    critic_mse_ema_ = critic_mse_ema_ < 0 ? mse : 0.99 * critic_mse_ema_ + 0.01 * mse;
+  }
   critic_.Backward(dq);
   std::vector<float> grads = critic_.Gradients();
   st.critic_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
@@ -400,8 +408,13 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   }
   const double eta = Softplus(dual_raw_[0]) + kMinDual;
   EStepResult e = TemperatureEStep(q_e, eta, config_.epsilon);
-  const Eigen::ArrayXXd gear_q =
-      CategoricalEStep(gear_prior, q_bar, prior_head ? config_.gear_temperature : eta);
+  // The bias-free head's temperature, in units of the critic's RMS error: the price of leaving
+  // the source (kappa times it) grows with what the critic does not know.
+  const double gear_eta =
+      config_.gear_temperature *
+      std::max(std::sqrt(std::max(critic_mse_ema_, 0.0)), config_.min_gear_temperature_scale);
+  st.gear_temperature = gear_eta;
+  const Eigen::ArrayXXd gear_q = CategoricalEStep(gear_prior, q_bar, prior_head ? gear_eta : eta);
 
   // 4. M-step.
   policy::MStepBatch mb;
@@ -488,6 +501,7 @@ absl::Status MpoLearner::Save(const std::string& dir) const {
   std::string state(kStateMagic, 4);
   Put<uint32_t>(&state, kStateVersion);
   Put<int64_t>(&state, updates_);
+  Put<double>(&state, critic_mse_ema_);
   Put<uint64_t>(&state, rng_.state());
   for (double d : dual_raw_) Put<double>(&state, d);
   PutAdam(&state, actor_opt_->ExportState());
@@ -532,7 +546,7 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
   for (char& ch : magic) RETURN_IF_ERROR(r.Get(&ch));
   uint32_t version;
   RETURN_IF_ERROR(r.Get(&version));
-  if (version != kStateVersion) {
+  if (version != kStateVersion && version != 1) {
     return absl::InvalidArgumentError(
         absl::StrCat(path, ": unsupported learner state version ", version));
   }
@@ -540,6 +554,11 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
   uint64_t rng_state;
   std::vector<double> duals(4);
   RETURN_IF_ERROR(r.Get(&updates));
+  double critic_mse_ema = -1.0;  // version 1 files: the average starts afresh
+  if (version >= 2) RETURN_IF_ERROR(r.Get(&critic_mse_ema));
+  if (!std::isfinite(critic_mse_ema)) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": critic error average is not finite"));
+  }
   RETURN_IF_ERROR(r.Get(&rng_state));
   for (double& d : duals) RETURN_IF_ERROR(r.Get(&d));
   if (updates < 0) {
@@ -576,6 +595,7 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
   dual_raw_ = duals;
   rng_.set_state(rng_state);
   updates_ = updates;
+  critic_mse_ema_ = critic_mse_ema;
   return absl::OkStatus();
 }
 

@@ -53,12 +53,14 @@ struct MpoConfig {
   double initial_alpha_std = 10.0;
   double initial_alpha_gear = 1.0;
   // The gear E-step of the bias-free head (policy.gear_head = prior): the gear target is
-  // q(g) ~ p0(g) exp(Qbar_g / gear_temperature), p0 = softmax(source_gear_logit onehot(u_g,s))
-  // the fixed source prior, Qbar_g the critic's value of gear g averaged over the torque
-  // samples. The mode leaves the source's change only where an advantage exceeds
-  // source_gear_logit * gear_temperature (the price of leaving the source), in Q units.
-  // With the summed head the gear E-step is MPO's: prior = the target policy, the temperature eta.
-  double gear_temperature = 0.1;
+  // q(g) ~ p0(g) exp(Qbar_g / eta_g), p0 = softmax(source_gear_logit onehot(u_g,s)) the fixed
+  // source prior, Qbar_g the critic's value of gear g averaged over the torque samples, and
+  // eta_g = gear_temperature x the critic's RMS error (a moving average over updates, at least
+  // min_gear_temperature_scale). The mode leaves the source's change only where an advantage
+  // exceeds source_gear_logit x gear_temperature critic errors (the price of leaving the
+  // source). With the summed head the gear E-step is MPO's: prior = the target policy, eta.
+  double gear_temperature = 0.5;
+  double min_gear_temperature_scale = 0.01;  // Q units
   // Floors of the temperature and of the three M-step multipliers (their raw values are
   // clamped so that a multiplier never sinks to where it takes thousands of updates to rise).
   double min_temperature = 1e-3;
@@ -103,6 +105,7 @@ struct UpdateStats {
   // the share of those states whose most probable gear index differs from the source's (RPL).
   double gear_entropy = 0.0;
   double gear_off_source = 0.0;
+  double gear_temperature = 0.0;  // eta_g of this update (bias-free head)
   double q_mean = 0.0;
   double temperature = 0.0;
   double alpha_mean = 0.0, alpha_std = 0.0, alpha_gear = 0.0;
@@ -162,6 +165,7 @@ class MpoLearner {
   std::vector<double> dual_raw_;  // temperature, alpha_mean, alpha_std, alpha_gear (softplus)
   policy::PolicyRng rng_{1};
   int64_t updates_ = 0;
+  double critic_mse_ema_ = -1.0;  // < 0: no update yet
   // EvaluateCritic's block buffers (input, output, hidden layers), kept between updates: fresh
   // memory for each block cost page faults.
   struct CriticBlock {

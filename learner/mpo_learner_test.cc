@@ -214,8 +214,8 @@ TEST(MpoLearnerTest, RestoreRejectsANegativeUpdateCountAndNonFiniteDuals) {
     std::ifstream in(path, std::ios::binary);
     good.assign(std::istreambuf_iterator<char>(in), {});
   }
-  // Layout: magic "RPLS" (4), u32 version, i64 updates (offset 8), u64 rng state,
-  // 4 f64 duals (offset 24), ..., u64 FNV-1a of everything before.
+  // Layout: magic "RPLS" (4), u32 version, i64 updates (offset 8), f64 critic error average,
+  // u64 rng state, 4 f64 duals (offset 32), ..., u64 FNV-1a of everything before.
   auto write_patched = [&](size_t offset, const void* value, size_t n) {
     std::string b = good;
     std::memcpy(&b[offset], value, n);
@@ -230,7 +230,7 @@ TEST(MpoLearnerTest, RestoreRejectsANegativeUpdateCountAndNonFiniteDuals) {
   absl::Status s = (*b)->Restore(dir);
   EXPECT_THAT(std::string(s.message()), HasSubstr(path + ": update count -1 has to be >= 0"));
   const double nan = std::nan("");
-  write_patched(24 + 8, &nan, 8);
+  write_patched(32 + 8, &nan, 8);
   s = (*b)->Restore(dir);
   EXPECT_THAT(std::string(s.message()), HasSubstr(path + ": dual variable 1 is not finite"));
   EXPECT_EQ((*b)->num_updates(), 0);
@@ -335,6 +335,9 @@ MpoConfig GearConfig(policy::GearHead head) {
   c.num_samples = 8;
   c.policy.gear_head = head;
   c.initial_std = 0.2;
+  // eta_g = 1 x max(critic RMS error, 0.1): here the floor, 0.1 (price kappa x 0.1 = 0.3).
+  c.gear_temperature = 1.0;
+  c.min_gear_temperature_scale = 0.1;
   return c;
 }
 
@@ -392,7 +395,7 @@ TEST(GearPriorTest, ARealAdvantageMovesTheMode) {
 // mode off the source within the same 10,000 updates.
 TEST(GearPriorTest, WithoutAPriceTheCriticsErrorMovesTheMode) {
   MpoConfig c = GearConfig(policy::GearHead::kPrior);
-  c.gear_temperature = 0.002;
+  c.gear_temperature = 0.02;
   auto l = MpoLearner::Create(6, c, true);
   ASSERT_TRUE(l.ok()) << l.status();
   policy::PolicyRng rng(11);

@@ -128,12 +128,16 @@ std::string Table2Markdown(const std::vector<std::vector<fleet_sim::EvalResult>>
 
 std::string RowJson(const fleet_sim::EvalResult& r) {
   char buf[1024];
-  std::snprintf(buf, sizeof(buf),
-                "{\"cycle\":\"%s\",\"policy\":\"%s\",\"runs\":%d,\"mpg_mean\":%.6f,\"mpg_std\":%.6f,"
-                "\"accel_rmse\":%.6f,\"shifts_mean\":%.3f,\"travel_time_s_mean\":%.3f,"
-                "\"distance_km_mean\":%.6f,\"fuel_kg_mean\":%.6f}",
-                r.cycle.c_str(), r.policy.c_str(), r.runs, r.mpg_mean, r.mpg_std, r.accel_rmse,
-                r.shifts_mean, r.travel_time_s_mean, r.distance_km_mean, r.fuel_kg_mean);
+  std::snprintf(
+      buf, sizeof(buf),
+      "{\"cycle\":\"%s\",\"policy\":\"%s\",\"runs\":%d,\"mpg_mean\":%.6f,\"mpg_std\":%.6f,"
+      "\"accel_rmse\":%.6f,\"shifts_mean\":%.3f,\"travel_time_s_mean\":%.3f,"
+      "\"distance_km_mean\":%.6f,\"fuel_kg_mean\":%.6f,\"collisions\":%d,"
+      "\"corridor_violation_s\":%.3f,\"mean_reward\":%.6f,"
+      "\"gear_off_source_share\":%.6f}",
+      r.cycle.c_str(), r.policy.c_str(), r.runs, r.mpg_mean, r.mpg_std, r.accel_rmse, r.shifts_mean,
+      r.travel_time_s_mean, r.distance_km_mean, r.fuel_kg_mean, r.collisions,
+      r.corridor_violation_s, r.mean_reward, r.gear_off_source_share);
   return buf;
 }
 
@@ -165,6 +169,7 @@ absl::Status TrainConfig::Validate() const {
   RETURN_IF_ERROR(Positive("final_eval_runs", final_eval_runs));
   RETURN_IF_ERROR(Positive("eval_runs", eval_runs));
   RETURN_IF_ERROR(Positive("select_max_accel_rmse", select_max_accel_rmse));
+  RETURN_IF_ERROR(Positive("select_max_shift_ratio", select_max_shift_ratio));
   if (publish_every_updates < 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("publish_every_updates (", publish_every_updates, ") must be >= 0 (0: off)"));
@@ -203,6 +208,7 @@ void ReadMpoConfig(YamlSection mpo, MpoConfig* c) {
   mpo.Read("min_std", &c->policy.min_std);
   mpo.Read("max_std", &c->policy.max_std);
   mpo.Read("gear_temperature", &c->gear_temperature);
+  mpo.Read("min_gear_temperature_scale", &c->min_gear_temperature_scale);
   mpo.Read("min_temperature", &c->min_temperature);
   mpo.Read("min_alpha", &c->min_alpha);
   mpo.Read("source_gear_logit", &c->policy.source_gear_logit);
@@ -256,6 +262,7 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   root.Read("eval_runs", &c.eval_runs);
   root.Read("final_eval_cycles", &c.final_eval_cycles);
   root.Read("select_max_accel_rmse", &c.select_max_accel_rmse);
+  root.Read("select_max_shift_ratio", &c.select_max_shift_ratio);
   root.Read("publish_every_updates", &c.publish_every_updates);
   root.Read("seed", &c.seed);
   fleet_sim::ReadSimConfig(root.Section("sim"), &c.sim);
@@ -381,6 +388,15 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   std::vector<double> src_torque(nv), torque(nv);
   std::vector<int> src_gear(nv), gear(nv);
   std::vector<policy::ActStep> acts(nv);
+  // The source's own evaluation on the same runs: what version selection compares with.
+  EvalResult source_eval;
+  {
+    EvalOptions eo;
+    eo.cycle = config.eval_cycle;
+    eo.runs = config.eval_runs;
+    eo.noise = false;
+    ASSIGN_OR_RETURN(source_eval, RunEvaluation(config.sim, eo));
+  }
   const auto start = std::chrono::steady_clock::now();
   UpdateStats last;
   last.temperature = mpo.initial_temperature;
@@ -507,8 +523,14 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     }
     RETURN_IF_ERROR(policy::SaveWeights(out_dir + "/policy.rplw",
                                         PolicyToWeights(agent, learner->num_updates())));
-    if (eval.accel_rmse <= config.select_max_accel_rmse &&
-        (state.best_cycle == 0 || eval.mpg_mean > state.best_mpg)) {
+    // Version selection, as an operator gates a rollout: the best MPG among versions that keep
+    // the accel RMSE budget, cause no collision, shift at most select_max_shift_ratio times as
+    // often as the source and spend no more time outside the headway corridor than it does.
+    const bool eligible =
+        eval.accel_rmse <= config.select_max_accel_rmse && eval.collisions == 0 &&
+        eval.shifts_mean <= config.select_max_shift_ratio * source_eval.shifts_mean &&
+        eval.corridor_violation_s <= source_eval.corridor_violation_s + 1e-9;
+    if (eligible && (state.best_cycle == 0 || eval.mpg_mean > state.best_mpg)) {
       state.best_cycle = cycle;
       state.best_mpg = eval.mpg_mean;
       RETURN_IF_ERROR(policy::SaveWeights(out_dir + "/best_policy.rplw",

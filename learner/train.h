@@ -57,9 +57,11 @@ struct TrainConfig {
   int eval_runs = 3;
   int checkpoint_every = 5;             // cycles
   // Version selection, as a fleet operator would gate a rollout: the policy of the cycle with
-  // the best evaluated MPG whose accel RMSE is at most this is kept as best_policy.rplw and
-  // gets its own Table 2 rows.
-  double select_max_accel_rmse = 0.55;
+  // the best evaluated MPG whose accel RMSE is at most this ...
+  // ... and no collision, at most select_max_shift_ratio times the source's shifts and no more
+  // time outside the headway corridor than the source on the same evaluation runs.
+  double select_max_accel_rmse = 0.45;
+  double select_max_shift_ratio = 1.3;
   // Final Table 2: runs per cycle (noisy) and the cycles.
   int final_eval_runs = 25;
   std::vector<std::string> final_eval_cycles = {"ftp75+hudds", "artemis_urban", "wltc3b_hd"};

@@ -176,6 +176,57 @@ TEST(TrainTest, TheResultsConfigsNameThePaperPlant) {
   }
 }
 
+TEST(TrainTest, TheDefaultPlantResultsConfigsLoadAsDocumented) {
+  for (const char* name :
+       {"default_rpl.yaml", "default_rpl_summed.yaml", "default_rl.yaml", "paperobs_rpl.yaml",
+        "paperobs_rpl_summed.yaml", "paperobs_rl.yaml", "default_rpl_paper_sizes.yaml"}) {
+    auto c = LoadTrainConfig(std::string(RPL_SOURCE_DIR) + "/docs/results/" + name);
+    ASSERT_TRUE(c.ok()) << name << ": " << c.status();
+    const std::string n = name;
+    EXPECT_EQ(c->sim.observation, n.rfind("paperobs", 0) == 0 ? "paper" : "eco_assist") << name;
+    EXPECT_EQ(c->sim.transmission.shift_model, "amt") << name;
+    EXPECT_EQ(c->train_vehicles, 4) << name;
+    EXPECT_EQ(c->gate.test, GateTest::kRelative) << name;
+    EXPECT_EQ(c->gate.min_updates, 500) << name;
+    EXPECT_EQ(c->mpo.policy.gear_head, n.find("summed") != std::string::npos
+                                           ? policy::GearHead::kSummed
+                                           : policy::GearHead::kPrior)
+        << name;
+  }
+}
+
+TEST(TrainTest, TheNewKeysAreReadAndBadValuesNamed) {
+  const std::string dir = ::testing::TempDir();
+  auto load = [&](const std::string& text) {
+    const std::string path = dir + "/train_keys.yaml";
+    std::ofstream(path) << text;
+    return LoadTrainConfig(path);
+  };
+  auto c = load(
+      "train_vehicles: 3\neval_runs: 2\ngate_min_updates: 7\ngate_test: absolute\n"
+      "select_max_shift_ratio: 1.5\nmpo:\n  gear_residual: summed\n  source_gear_logit: 2\n"
+      "  gear_temperature: 0.25\n  min_temperature: 0.01\n  min_alpha: 0.01\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->train_vehicles, 3);
+  EXPECT_EQ(c->eval_runs, 2);
+  EXPECT_EQ(c->gate.min_updates, 7);
+  EXPECT_EQ(c->gate.test, GateTest::kAbsolute);
+  EXPECT_DOUBLE_EQ(c->select_max_shift_ratio, 1.5);
+  EXPECT_EQ(c->mpo.policy.gear_head, policy::GearHead::kSummed);
+  EXPECT_DOUBLE_EQ(c->mpo.policy.source_gear_logit, 2.0);
+  EXPECT_DOUBLE_EQ(c->mpo.gear_temperature, 0.25);
+  for (auto [text, what] : std::vector<std::pair<std::string, std::string>>{
+           {"gate_test: sometimes\n", "gate_test 'sometimes'"},
+           {"mpo:\n  gear_residual: both\n", "gear_residual 'both'"},
+           {"train_vehicles: 0\n", "train_vehicles (0)"},
+           {"gate_min_updates: -3\n", "gate_min_updates (-3)"},
+           {"mpo:\n  min_alpha: 5\n", "mpo.min_alpha (5)"}}) {
+    auto bad = load(text);
+    ASSERT_FALSE(bad.ok()) << text;
+    EXPECT_NE(bad.status().message().find(what), std::string::npos) << bad.status();
+  }
+}
+
 TEST(TrainTest, ConfigFileIsStrict) {
   const std::string dir = OutDir();
   std::filesystem::create_directories(dir);

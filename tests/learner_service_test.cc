@@ -265,6 +265,9 @@ TEST_F(LearnerServiceTest, LearnsFromReplayPublishesVersionsAndResumesAfterSigte
     EXPECT_GE(FindMetric(samples, "rpl_learner_policy_version").value_or(0), 2);
     EXPECT_TRUE(FindMetric(samples, "rpl_learner_critic_loss").has_value());
     EXPECT_TRUE(FindMetric(samples, "rpl_learner_kl_multiplier", {{"which", "gear"}}).has_value());
+    EXPECT_TRUE(FindMetric(samples, "rpl_learner_kl", {{"which", "mean"}}).has_value());
+    EXPECT_TRUE(FindMetric(samples, "rpl_learner_gear_entropy", {}).has_value());
+    EXPECT_TRUE(FindMetric(samples, "rpl_learner_gear_off_source_share", {}).has_value());
     EXPECT_TRUE(FindMetric(samples, "rpl_learner_residual_active").has_value());
     EXPECT_GT(FindMetric(samples, "rpl_policy_api_requests_total",
                          {{"method", "GetLatestPolicy"}, {"code", "OK"}})

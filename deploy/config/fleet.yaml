@@ -7,7 +7,7 @@
 # fleet, default local; `--insecure`: plaintext; docs/security.md). Unknown keys are rejected by the
 # component that reads them, naming the generated file in OUT/config/.
 #
-# These settings are sized for a 2-core machine, after docs/results/rpl_small.yaml (small
+# These settings are sized for a 2-core machine, after docs/results/default_rpl.yaml (small
 # networks, batch 1,024 transitions); deploy/config/train_rpl.yaml has the paper's.
 
 out_dir: runs/fleet          # configs, logs, checkpoints, policy versions, fleet.json
@@ -18,14 +18,15 @@ dds:
 
 replay:
   sequence_length: 16
-  discount: 0.95
+  discount: 0.99               # the learner's mpo.discount
   table:
     max_size: 20000
   rate_limiter:
     min_size_to_sample: 100
-    # ~ rpl train's ratio: one update of 1,024 transitions (64 sequences) per 250 steps a
-    # vehicle drives (about 16 sequences): 4 sampled sequences per inserted one.
-    samples_per_insert: 4
+    # ~ docs/results/default_rpl.yaml's ratio: four updates of 1,024 transitions (64 sequences
+    # each) per 250 steps a vehicle drives (about 16 sequences): 16 sampled sequences per
+    # inserted one.
+    samples_per_insert: 16
     error_buffer: 400
 
 learner:
@@ -33,14 +34,16 @@ learner:
   sequence_length: 16
   publish_every_updates: 50
   checkpoint_every_updates: 500
-  critic_loss_threshold: 0.1
+  critic_loss_threshold: 0.1  # beta of the relative gate test (learner/learner_core.h)
+  gate_min_updates: 500
   seed: 1
-  mpo:
+  mpo:                          # docs/results/default_rpl.yaml's
     hidden_sizes: [128, 128]
     num_samples: 20
-    discount: 0.95
+    discount: 0.99
     epsilon_mean: 0.001
-    initial_std: 0.011
+    initial_std: 0.2
+    gear_residual: prior        # the actors record source-only steps under the same head
 
 actor:
   chunk_steps: 25

@@ -52,8 +52,9 @@ mpo:
   initial_keep_gear_logit: 2.0  # summed head only
   gear_residual: prior        # prior (bias-free) | summed (the paper's u_g,s + u_g,r)
   source_gear_logit: 3.0      # kappa: the source prior's logit on the source's gear change
-  gear_temperature: 0.1       # the gear E-step's temperature: the price of leaving the source
-                              # is kappa * gear_temperature in Q units
+  gear_temperature: 0.5       # the gear E-step's temperature in critic RMS errors: the price of
+                              # leaving the source is kappa x gear_temperature critic errors
+  min_gear_temperature_scale: 0.01  # the critic error's floor there, Q units
   min_temperature: 0.001      # floors of eta and of the M-step multipliers
   min_alpha: 0.001
   min_std: 0.01

@@ -13,6 +13,7 @@ final_eval_cycles: [ftp75+hudds, artemis_urban, wltc3b_hd]
 checkpoint_every: 10
 seed: 1
 mpo:
+  gear_residual: summed        # the paper's
   hidden_sizes: [128, 128]     # paper: 3 x 256
   num_samples: 20              # paper: 40
 # The plant these runs were made on: the paper's setting (deploy/config/sim_paper.yaml).

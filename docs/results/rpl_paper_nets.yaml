@@ -11,11 +11,14 @@ sequence_length: 16
 replay_max_sequences: 200000
 min_replay_sequences: 100
 critic_loss_threshold: 0.1
+gate_test: absolute            # the learner before docs/results.md's residual agent
+gate_min_updates: 0
 final_eval_runs: 25
 final_eval_cycles: [ftp75+hudds, artemis_urban, wltc3b_hd]
 checkpoint_every: 10
 seed: 1
 mpo:
+  gear_residual: summed        # the paper's
   hidden_sizes: [256, 256, 256]
   num_samples: 40
   discount: 0.95
