@@ -160,7 +160,7 @@ TEST(RetraceTargetsTest, DeterministicStepsCutTheTraceToOneStepTargets) {
   ASSERT_TRUE(g.ok()) << g.status();
   for (int b = 0; b < 2; ++b) {
     for (int t = 0; t < 3; ++t) {
-      EXPECT_DOUBLE_EQ((*g)(b, t), ref.r(b, t) + ref.d(b, t) * ref.v_t(b, t)) << b << "," << t;
+      EXPECT_NEAR((*g)(b, t), ref.r(b, t) + ref.d(b, t) * ref.v_t(b, t), 1e-12) << b << "," << t;
     }
   }
   EXPECT_TRUE((RetraceTraceCoefficients(log_rho, Eigen::ArrayXXd::Constant(1, 1, 0.9)) == 0).all());

@@ -388,6 +388,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   std::vector<double> src_torque(nv), torque(nv);
   std::vector<int> src_gear(nv), gear(nv);
   std::vector<policy::ActStep> acts(nv);
+  std::vector<uint8_t> was_finished(nv);
   // The source's own evaluation on the same runs: what version selection compares with.
   EvalResult source_eval;
   {
@@ -441,7 +442,6 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
         torque[i] = acts[i].command.torque_nm;
         gear[i] = acts[i].command.gear_change;
       }
-      std::vector<uint8_t> was_finished(nv);
       for (int i = 0; i < nv; ++i) was_finished[i] = fleet.finished(i);
       fleet.Step(torque.data(), gear.data(), &out);
       bool any_done = false;

@@ -14,6 +14,9 @@ vehicles: 4
 # rpl (residual on the source policy) or rl (from scratch). Must match the published policies:
 # a version of the other kind is rejected (counted in rpl_actor_policy_rejects_total).
 agent: rpl
+# RPL: the gear head (prior | summed) that steps driven before the first policy are recorded
+# under; it must match the learner's mpo.gear_residual (a running policy uses its own).
+gear_residual: prior
 # The learner's PolicyService, host:port (`rpl train --serve`). Watched for new versions,
 # reconnecting with backoff while it is down. Empty: drive the source policy only.
 policy_address: 127.0.0.1:50051

@@ -54,12 +54,16 @@ checkpoint_every_updates: 1000
 # Stop (checkpoint, exit 0) after this many updates in all, counted across restarts; 0: run
 # until SIGINT / SIGTERM.
 max_updates: 0
-# beta (Table 1): the RPL residual is applied, and the policy trained, once the moving average
-# of the critic loss falls below this; until then the published policy has residual_active
-# false. > 0.
+# The residual gate (learner/learner_core.h): the RPL residual is applied, and the policy
+# trained, once the moving average of the gate's statistic falls below beta, and not before
+# gate_min_updates updates; until then the published policy has residual_active false.
+# gate_test relative: critic loss / (0.5 variance of its targets), scale-free; absolute: the
+# paper's critic loss. beta > 0.
 critic_loss_threshold: 0.1
 # Weight of the newest update in that moving average, in (0, 1].
 critic_loss_ema_rate: 0.05
+gate_min_updates: 500
+gate_test: relative
 # Seed of the networks' initialisation and the learner's sampling.
 seed: 1
 
@@ -92,9 +96,15 @@ mpo:
   target_update_period: 100
   max_grad_norm: 40
   initial_std: 0.2
-  initial_keep_gear_logit: 2.0
+  initial_keep_gear_logit: 2.0  # summed head only
   min_std: 0.01
   max_std: 1.0
+  gear_residual: prior        # prior (bias-free) | summed; the actors' gear_residual must match
+  source_gear_logit: 3.0
+  gear_temperature: 0.5       # in critic RMS errors: leaving the source costs kappa x this
+  min_gear_temperature_scale: 0.01
+  min_temperature: 0.001
+  min_alpha: 0.001
 
 # The truck, as in deploy/config/sim.yaml: the learner reads its gearbox for the controller's
 # number of gears, and its observation (default eco_assist) for the networks' input size. The
