@@ -4,8 +4,9 @@
 // RL agent (from scratch):  s = [V_e, A_e, A_des, n_g]; the action is applied as it is.
 // RPL agent (residual):     s = [V_e, A_e, A_des, n_g, T_s, u_g,s]; the applied action is the
 //                           source action plus the residual, eq. (1), the gear change limited to
-//                           one step. Until the residual is switched on (the critic-loss guard)
-//                           the source action is applied alone.
+//                           one step (the paper's summed residual; the bias-free head gives
+//                           the applied change itself, see MixAction). Until the residual is
+//                           switched on (the gate) the source action is applied alone.
 //
 // Two observation modes (SimConfig::observation): "paper" is the state above (4 / 6 inputs);
 // "eco_assist" appends what the truck's ACC/AEB radar measures (7 / 9 inputs):
