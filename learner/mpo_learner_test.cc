@@ -359,21 +359,32 @@ TEST(GearPriorTest, StartsFromTheSourcePriorAlone) {
   EXPECT_NEAR(d.log_probs(1, 0), d.log_probs(2, 0), 1e-12);
 }
 
-// Three gears of equal true value, a critic that errs by 0.03 (per-gear offsets that come and
-// go): the mode stays on the source's change over 10,000 updates.
-TEST(GearPriorTest, NullAdvantageKeepsTheModeOnTheSource) {
-  auto l = MpoLearner::Create(6, GearConfig(policy::GearHead::kPrior), true);
-  ASSERT_TRUE(l.ok()) << l.status();
+// Updates `c`'s learner 10,000 times on three gears of equal true value with a critic that
+// errs by 0.03 (per-gear offsets that come and go); the checks, every 500 updates, at which
+// the mode was off the source's change.
+int ChecksOffTheSource(const MpoConfig& c) {
+  auto l = MpoLearner::Create(6, c, true);
+  EXPECT_TRUE(l.ok()) << l.status();
+  if (!l.ok()) return -1;
   policy::PolicyRng rng(11);
   std::mt19937_64 gen(12);
   GearProblem p;
   p.critic_error = 0.03;
+  int off = 0;
   for (int u = 1; u <= 10000; ++u) {
     if (u % 500 == 1) p.Redraw(gen);
     auto st = (*l)->Update(GearBatch(**l, rng, gen, p, 16));
-    ASSERT_TRUE(st.ok()) << st.status();
-    if (u % 500 == 0) ASSERT_EQ(ModeGear(**l), 2) << "update " << u;
+    EXPECT_TRUE(st.ok()) << st.status();
+    if (!st.ok()) return -1;
+    if (u % 500 == 0 && ModeGear(**l) != 2) ++off;
   }
+  return off;
+}
+
+// Three gears of equal true value, a critic that errs by 0.03: the mode stays on the source's
+// change over 10,000 updates.
+TEST(GearPriorTest, NullAdvantageKeepsTheModeOnTheSource) {
+  EXPECT_EQ(ChecksOffTheSource(GearConfig(policy::GearHead::kPrior)), 0);
 }
 
 // The converse: a real advantage (0.5, above the price kappa * gear_temperature = 0.3) of the
@@ -396,19 +407,7 @@ TEST(GearPriorTest, ARealAdvantageMovesTheMode) {
 TEST(GearPriorTest, WithoutAPriceTheCriticsErrorMovesTheMode) {
   MpoConfig c = GearConfig(policy::GearHead::kPrior);
   c.gear_temperature = 0.02;
-  auto l = MpoLearner::Create(6, c, true);
-  ASSERT_TRUE(l.ok()) << l.status();
-  policy::PolicyRng rng(11);
-  std::mt19937_64 gen(12);
-  GearProblem p;
-  p.critic_error = 0.03;
-  int off = 0;
-  for (int u = 1; u <= 10000; ++u) {
-    if (u % 500 == 1) p.Redraw(gen);
-    ASSERT_TRUE((*l)->Update(GearBatch(**l, rng, gen, p, 16)).ok());
-    if (u % 500 == 0 && ModeGear(**l) != 2) ++off;
-  }
-  EXPECT_GT(off, 0);
+  EXPECT_GT(ChecksOffTheSource(c), 0);
 }
 
 // Floors: a multiplier the optimiser drove to its floor while its constraint was slack rises
