@@ -967,6 +967,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     }
     std::optional<policy::HybridDistribution> d;
     if (agent) d = policy::ActionDistributions(*agent, obs);  // one pass for every vehicle
+    const policy::ActingRule rule = agent ? policy::ActingRule::Of(*agent) : policy::ActingRule{};
     for (int i = 0; i < n; ++i) {
       VehicleState& v = vehicles[i];
       if (fleet.finished(i)) {
@@ -988,8 +989,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
         cmd = {src_torque[i], src_gear[i]};
       } else {
         // The acting rule rpl train and rpl eval use (policy/acting.h).
-        const policy::ActStep s =
-            policy::Act(policy::ActingRule::Of(*agent), *d, i, vobs[i], !v.eval, v.rng);
+        const policy::ActStep s = policy::Act(rule, *d, i, vobs[i], !v.eval, v.rng);
         a = s.action;
         log_prob = s.log_prob;
         cmd = s.command;

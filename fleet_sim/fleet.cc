@@ -56,13 +56,17 @@ double MilesPerGallon(double distance_m, double fuel_g, double fuel_density_g_pe
   return distance_m / kMetresPerMile / gallons;
 }
 
+int FleetRoadCount(const SimConfig& config) {
+  return config.grade_profile.empty() && !config.fleet.grade_profiles.empty()
+             ? static_cast<int>(config.fleet.grade_profiles.size())
+             : 1;
+}
+
 std::vector<VehicleSpec> MakeFleetSpecs(const SimConfig& config, int n, int num_cycles,
                                         uint64_t seed, bool noise) {
   std::vector<VehicleSpec> specs(n);
   uint64_t rng = seed ^ 0x5eedf1ee7ULL;
-  const int roads = config.grade_profile.empty() && !config.fleet.grade_profiles.empty()
-                        ? static_cast<int>(config.fleet.grade_profiles.size())
-                        : 1;
+  const int roads = FleetRoadCount(config);
   for (int i = 0; i < n; ++i) {
     VehicleSpec& s = specs[i];
     s.cycle = num_cycles > 0 ? i % num_cycles : 0;

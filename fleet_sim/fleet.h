@@ -42,6 +42,9 @@ struct VehicleSpec {
 // vehicle's values when a range is unset).
 std::vector<VehicleSpec> MakeFleetSpecs(const SimConfig& config, int n, int num_cycles,
                                         uint64_t seed, bool noise);
+// The grade profiles a fleet's vehicles take in turn: fleet.grade_profiles' count, or 1 when a
+// single grade_profile is set or the list is empty.
+int FleetRoadCount(const SimConfig& config);
 
 // The terms of eq. (2), each normalised to [0, 1]; the reward is -sum(w_k * term_k).
 enum RewardTerm : int {

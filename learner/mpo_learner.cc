@@ -386,6 +386,7 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   //    Q of each sample; the gear distribution from the exact categorical E-step.
   Eigen::ArrayXXd q_e(bt, m);
   Eigen::ArrayXXd q_bar(bt, kNumGearActions), gear_prior(bt, kNumGearActions);
+  std::vector<int> source_index(bt, 1);  // the source's gear index (RPL), else "no change"
   const bool prior_head = residual_ && config_.policy.gear_head == policy::GearHead::kPrior;
   for (int k = 0; k < bt; ++k) {
     const int c = rep_col[k];
@@ -396,11 +397,9 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
     }
     q_bar.row(k) /= m;
     if (prior_head) {
-      const int src =
-          std::clamp(static_cast<int>(std::lround(obs(policy::kSourceGearChangeRow, c))), -1, 1) +
-          1;
+      source_index[k] = policy::SourceGearIndex(obs(policy::kSourceGearChangeRow, c));
       for (int g = 0; g < kNumGearActions; ++g) {
-        gear_prior(k, g) = g == src ? std::exp(config_.policy.source_gear_logit) : 1.0;
+        gear_prior(k, g) = g == source_index[k] ? std::exp(config_.policy.source_gear_logit) : 1.0;
       }
     } else {
       gear_prior.row(k) = target_p.col(c).transpose();
@@ -418,8 +417,7 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
 
   // 4. M-step.
   policy::MStepBatch mb;
-  mb.torque.resize(bt, m);
-  mb.gear.setZero(bt, m);
+  mb.torque.resize(bt, m);  // mb.gear stays empty: the gear part is fitted to gear_weights
   mb.weights = e.weights;
   mb.gear_weights = gear_q.transpose();
   mb.target.mean.resize(bt);
@@ -454,12 +452,7 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
       if (residual_) {
         Eigen::Index mode;
         lp.maxCoeff(&mode);
-        const int src =
-            std::clamp(static_cast<int>(std::lround(obs_e(policy::kSourceGearChangeRow, k))), -1,
-                       1) +
-            1;
-        const int source_index = prior_head ? src : 1;
-        if (mode != source_index) st.gear_off_source += 1.0 / bt;
+        if (mode != source_index[k]) st.gear_off_source += 1.0 / bt;
       }
     }
   }

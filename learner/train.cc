@@ -408,9 +408,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     // taking the fleet's grade profiles in turn; the paper's setting: the nominal truck.
     std::vector<VehicleSpec> specs = MakeFleetSpecs(
         config.sim, nv, 1, config.seed * 100003 + uint64_t(cycle) * 1009, config.train_noise);
-    const int roads = config.sim.grade_profile.empty() && !config.sim.fleet.grade_profiles.empty()
-                          ? static_cast<int>(config.sim.fleet.grade_profiles.size())
-                          : 1;
+    const int roads = FleetRoadCount(config.sim);
     for (int i = 0; i < nv; ++i) {
       specs[i].road = (i + cycle) % roads;
       if (nv == 1) specs[i].seed = config.seed * 100003 + cycle;  // one truck's seed as before

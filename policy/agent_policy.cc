@@ -111,7 +111,7 @@ void AddSourceGearPriorFromObs(const HybridPolicyOptions& head,
   if (head.gear_head != GearHead::kPrior) return;
   std::vector<int> src(obs.cols());
   for (Eigen::Index i = 0; i < obs.cols(); ++i) {
-    src[i] = static_cast<int>(std::lround(obs(kSourceGearChangeRow, i)));
+    src[i] = SourceGearIndex(obs(kSourceGearChangeRow, i));
   }
   AddSourceGearPrior(head, src.data(), raw);
 }

@@ -87,6 +87,10 @@ struct VehicleObservation {
 
 // The row of the RPL state that holds the source's gear change u_g,s.
 inline constexpr int kSourceGearChangeRow = 5;
+// The gear index (0..2) of the source's change as that row stores it.
+inline int SourceGearIndex(double stored_change) {
+  return std::clamp(static_cast<int>(std::lround(stored_change)), -1, 1) + 1;
+}
 
 // Inputs of the state: 4 (RL) or 6 (RPL), plus kEcoAssistInputs in eco_assist mode.
 constexpr int ObservationSize(AgentKind kind, ObservationMode mode) {

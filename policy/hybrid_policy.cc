@@ -37,12 +37,11 @@ absl::StatusOr<GearHead> ParseGearHead(const std::string& name) {
       absl::StrCat("gear_residual '", name, "' must be 'summed' or 'prior'"));
 }
 
-void AddSourceGearPrior(const HybridPolicyOptions& options, const int* source_change,
+void AddSourceGearPrior(const HybridPolicyOptions& options, const int* source_index,
                         Eigen::Ref<Eigen::MatrixXd> raw) {
   if (options.gear_head != GearHead::kPrior) return;
   for (Eigen::Index i = 0; i < raw.cols(); ++i) {
-    const int k = std::clamp(source_change[i], -1, 1) + 1;
-    raw(2 + k, i) += options.source_gear_logit;
+    raw(2 + std::clamp(source_index[i], 0, kNumGearActions - 1), i) += options.source_gear_logit;
   }
 }
 

@@ -41,9 +41,10 @@ struct HybridPolicyOptions {
   absl::Status Validate() const;
 };
 
-// kPrior: adds kappa to the logit of each column's source gear change (`source_change[i]` in
-// {-1, 0, +1}) of raw network outputs (kHeadSize x B). Nothing for kSummed.
-void AddSourceGearPrior(const HybridPolicyOptions& options, const int* source_change,
+// kPrior: adds kappa to the logit of each column's source gear index (`source_index[i]` in
+// 0..2, policy/controller.h SourceGearIndex) of raw network outputs (kHeadSize x B). Nothing
+// for kSummed.
+void AddSourceGearPrior(const HybridPolicyOptions& options, const int* source_index,
                         Eigen::Ref<Eigen::MatrixXd> raw);
 
 // A batch of B factorised distributions.
