@@ -273,9 +273,11 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
         rep.min_bsfc_torque_nm = t;
       }
     }
-    if (n >= 2) {
-      double slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);  // g/s per N*m
-      double eff = omega / (slope * kLowerHeatingValueJPerG);
+    // A column whose fuel does not rise with torque has no Willans line (a flat map, say).
+    const double spread = n * sxx - sx * sx;
+    const double slope = n >= 2 && spread > 0 ? (n * sxy - sx * sy) / spread : 0.0;  // g/s per N*m
+    if (slope > 0) {
+      const double eff = omega / (slope * kLowerHeatingValueJPerG);
       rep.willans_efficiency_min = std::min(rep.willans_efficiency_min, eff);
       rep.willans_efficiency_max = std::max(rep.willans_efficiency_max, eff);
     }
@@ -287,6 +289,8 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
     m.max_fuel_g_per_s_ = std::max(m.max_fuel_g_per_s_, m.FuelRateGPerS(urpm[i], m.max_torque_[i]));
   }
   m.idle_fuel_g_per_s_ = m.FuelRateGPerS(config.idle_rpm, 0.0);
+  // No column with a Willans line: 0, as for a report never filled.
+  if (!(rep.willans_efficiency_max > 0)) rep.willans_efficiency_min = 0.0;
   rep.idle_fuel_g_per_s = m.idle_fuel_g_per_s_;
   rep.motoring_torque_at_idle_nm = m.MotoringTorqueNm(config.idle_rpm);
   rep.motoring_torque_at_governed_nm = m.MotoringTorqueNm(config.governed_rpm);

@@ -403,6 +403,26 @@ TEST(VectoEngineTest, APlaneMapIsReproducedOnTheGrid) {
   EXPECT_LT(e->vecto_report().max_error_random_g_per_s, 1e-9);
 }
 
+TEST(VectoEngineTest, AMapWhoseFuelDoesNotRiseWithTorqueLoadsWithoutAWillansLine) {
+  // The fuzzer's find: a flat map made the Willans-line diagnostic divide by a zero slope.
+  auto flat = [](double, double) { return 900.0; };
+  auto points = RandomPoints(50, 500, 2300, -400, 2500, flat);
+  for (double rpm : {500.0, 2300.0}) {
+    for (double t : {-400.0, 2500.0}) points.push_back({rpm, t, flat(rpm, t)});
+  }
+  auto map = DelaunayMap::Triangulate(points);
+  ASSERT_TRUE(map.ok()) << map.status();
+  EngineConfig c = VectoConfig();
+  c.idle_rpm = 600;
+  c.governed_rpm = 2200;
+  auto e =
+      EngineModel::BuildVecto(c, *map, {600, 1200, 2200}, {1200, 2300, 1100}, {-150, -200, -330});
+  ASSERT_TRUE(e.ok()) << e.status();
+  EXPECT_EQ(e->repair_report().willans_efficiency_min, 0.0);
+  EXPECT_EQ(e->repair_report().willans_efficiency_max, 0.0);
+  EXPECT_NEAR(e->FuelRateGPerS(1500, 1000), 900.0 / 3600, 1e-9);
+}
+
 TEST(VectoEngineTest, ReadsCommentsByteOrderMarkAndCrlf) {
   TempDir dir;
   EngineConfig c = VectoConfig();

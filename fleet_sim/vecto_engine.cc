@@ -402,8 +402,10 @@ absl::StatusOr<EngineModel> EngineModel::BuildVecto(const EngineConfig& config,
         rep.min_bsfc_torque_nm = t;
       }
     }
-    if (n >= 2) {
-      const double slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);  // g/s per N*m
+    // A column whose fuel does not rise with torque has no Willans line (a flat map, say).
+    const double spread = n * sxx - sx * sx;
+    const double slope = n >= 2 && spread > 0 ? (n * sxy - sx * sy) / spread : 0.0;  // g/s per N*m
+    if (slope > 0) {
       const double eff = omega / (slope * kVectoDieselLhvJPerG);
       rep.willans_efficiency_min = std::min(rep.willans_efficiency_min, eff);
       rep.willans_efficiency_max = std::max(rep.willans_efficiency_max, eff);
@@ -412,6 +414,8 @@ absl::StatusOr<EngineModel> EngineModel::BuildVecto(const EngineConfig& config,
     m.max_fuel_g_per_s_ = std::max(m.max_fuel_g_per_s_, m.FuelRateGPerS(rpm, m.max_torque_[i]));
   }
   m.idle_fuel_g_per_s_ = m.FuelRateGPerS(config.idle_rpm, 0.0);
+  // No column with a Willans line: 0, as for a report never filled.
+  if (!(rep.willans_efficiency_max > 0)) rep.willans_efficiency_min = 0.0;
   rep.idle_fuel_g_per_s = m.idle_fuel_g_per_s_;
   rep.source_idle_fuel_g_per_s = fuel_g_per_h.Evaluate(config.idle_rpm, 0.0) / 3600.0;
   rep.motoring_torque_at_idle_nm = m.MotoringTorqueNm(config.idle_rpm);

@@ -4,7 +4,9 @@
 #   scripts/fuzz.sh [SECONDS_PER_TARGET] [TARGET ...]     (default 30 s; TARGET e.g. weights)
 # Environment: FUZZ_BUILD_DIR (default build-fuzz), FUZZ_JOBS (targets run at once, default 2),
 # FUZZ_RSS_MB (default 2048), FUZZ_TIMEOUT_S (one input, default 10), JOBS (build, default 2),
-# FUZZ_SKIP_BUILD=1 (run the targets as built).
+# FUZZ_SKIP_BUILD=1 (run the targets as built), FUZZ_SEED (libFuzzer's -seed; unset: a new one
+# each run). With a seed a run explores the same inputs in the same order, so a CI run that stops
+# sooner than a local one with the same seed finds nothing the local one did not.
 # Fails when any target reports a crash, leak, timeout, out-of-memory or UBSan error; its
 # input is kept under FUZZ_BUILD_DIR/fuzz_out/TARGET/ and the command that replays it printed.
 # The corpus each run grows is FUZZ_BUILD_DIR/fuzz_out/TARGET/corpus (the committed seeds in
@@ -40,6 +42,7 @@ run_one() {
   rm -rf "$dir" && mkdir -p "$dir/corpus"
   local args=(-max_total_time="$seconds" -rss_limit_mb="${FUZZ_RSS_MB:-2048}"
     -timeout="${FUZZ_TIMEOUT_S:-10}" -print_final_stats=1 -artifact_prefix="$dir/")
+  [ -n "${FUZZ_SEED:-}" ] && args+=(-seed="$FUZZ_SEED")
   [ -f "fuzz/$name.dict" ] && args+=(-dict="$root/fuzz/$name.dict")
   local seeds=()
   [ -d "fuzz/corpus/$name" ] && seeds=("$root/fuzz/corpus/$name")

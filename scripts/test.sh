@@ -21,11 +21,12 @@ echo "test: suite and scripts/run.sh took $((SECONDS - start)) s"
 #   RPL_CI_SANITIZERS=0      skips the three stages (default 1)
 #   RPL_CI_FUZZ=0, RPL_CI_ASAN=0, RPL_CI_TSAN=0   skip one stage
 #   RPL_CI_FUZZ_SECONDS=N    seconds per fuzz target (default 5; two targets run at once)
+#   RPL_CI_FUZZ_SEED=N       libFuzzer seed (default 1: CI explores what a local run with it did)
 #   RPL_CI_ASAN_TESTS="..."  the ASan test binaries (default: scripts/sanitize.sh's whole list)
 if [ "${RPL_CI_SANITIZERS:-1}" != 0 ]; then
   if [ "${RPL_CI_FUZZ:-1}" != 0 ]; then
     start=$SECONDS
-    FUZZ_BUILD_DIR=build-asan bash scripts/fuzz.sh "${RPL_CI_FUZZ_SECONDS:-5}"
+    FUZZ_BUILD_DIR=build-asan FUZZ_SEED="${RPL_CI_FUZZ_SEED:-1}" bash scripts/fuzz.sh "${RPL_CI_FUZZ_SECONDS:-5}"
     echo "test: fuzz stage took $((SECONDS - start)) s"
   fi
   if [ "${RPL_CI_ASAN:-1}" != 0 ]; then
