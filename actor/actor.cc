@@ -872,12 +872,15 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
   std::vector<double> src_torque(n), torque(n);
   std::vector<int> src_gear(n), gear(n);
   std::vector<policy::VehicleObservation> vobs(n);
-  std::vector<policy::HybridAction> actions(n);
-  std::vector<double> log_probs(n);
   Eigen::MatrixXf obs(os, n);
   StepOutputs out;
   ExperienceStepRecord record;
   record.observation.resize(os);
+  // Each vehicle's decision interval (the policy's controller.decision_steps; the source alone:
+  // every step) and the transition it makes for replay: column i of `obs` keeps the state of
+  // vehicle i's decision, pending[i] the rest of its record until the interval ends.
+  std::vector<policy::HeldAction> held(n);
+  std::vector<ExperienceStepRecord> pending(n);
 
   const absl::Duration step_wall = config.realtime_factor > 0
                                        ? absl::Seconds(config.sim.dt_s / config.realtime_factor)
@@ -960,13 +963,40 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
     }
     const policy::ControllerConfig& controller = agent ? agent->controller : source_controller;
 
+    // The transition of vehicle i's decision interval, to replay (training drives only).
+    auto emit = [&](int i) -> absl::Status {
+      const policy::HeldAction& h = held[i];
+      record = pending[i];  // pending records carry no observation: column i has it
+      record.observation.assign(obs.col(i).data(), obs.col(i).data() + os);
+      record.reward = static_cast<float>(h.reward());
+      for (float& t : record.reward_terms) t /= static_cast<float>(h.steps());
+      record.plant_steps = h.steps();
+      record.done = false;
+      held[i].Take();
+      return add_experience(i);
+    };
     fleet.SourceActions(src_torque.data(), src_gear.data());
+    bool any_due = false;
     for (int i = 0; i < n; ++i) {
       vobs[i] = policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
+      // The source alone decides every step: an interval of a policy that gave way ends here.
+      if (!agent && !held[i].due()) {
+        held[i].Cut();
+        if (held[i].pending() && !vehicles[i].eval) {
+          if (absl::Status s = emit(i); !s.ok()) {
+            result = s;
+            break;
+          }
+        }
+        held[i].Take();
+      }
+      if (!held[i].due()) continue;
       policy::BuildObservation(kind, observation, controller, vobs[i], obs.col(i).data());
+      any_due = true;
     }
+    if (!result.ok()) break;
     std::optional<policy::HybridDistribution> d;
-    if (agent) d = policy::ActionDistributions(*agent, obs);  // one pass for every vehicle
+    if (agent && any_due) d = policy::ActionDistributions(*agent, obs);  // every vehicle at once
     const policy::ActingRule rule = agent ? policy::ActingRule::Of(*agent) : policy::ActingRule{};
     for (int i = 0; i < n; ++i) {
       VehicleState& v = vehicles[i];
@@ -975,24 +1005,33 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
         gear[i] = 0;
         continue;
       }
-      policy::HybridAction a;
-      double log_prob = policy::kDeterministicLogProb;
-      policy::TruckCommand cmd;
-      if (!agent) {
-        // The source alone, deterministic.
+      const bool decides = held[i].due();
+      if (decides && !agent) {
+        // The source alone, deterministic, every step.
+        policy::ActStep s;
         if (kind == policy::AgentKind::kRpl) {
-          a = policy::SourceOnlyAction(config.gear_residual, src_gear[i]);
+          s.action = policy::SourceOnlyAction(config.gear_residual, src_gear[i]);
         } else {
-          a = {std::clamp(src_torque[i] / controller.rl_torque_scale_nm, -1.0, 1.0),
-               src_gear[i] + 1};
+          s.action = {std::clamp(src_torque[i] / controller.rl_torque_scale_nm, -1.0, 1.0),
+                      src_gear[i] + 1};
         }
-        cmd = {src_torque[i], src_gear[i]};
-      } else {
-        // The acting rule rpl train and rpl eval use (policy/acting.h).
-        const policy::ActStep s = policy::Act(rule, *d, i, vobs[i], !v.eval, v.rng);
-        a = s.action;
-        log_prob = s.log_prob;
-        cmd = s.command;
+        s.command = {src_torque[i], src_gear[i]};
+        held[i].Start(s, vobs[i], 1);
+      } else if (decides) {
+        // The acting rule rpl train and rpl eval use (policy/acting.h), held for the policy's
+        // decision interval.
+        held[i].Start(policy::Act(rule, *d, i, vobs[i], !v.eval, v.rng), vobs[i],
+                      agent->controller.decision_steps);
+      }
+      policy::TruckCommand cmd = held[i].Command(rule, vobs[i]);
+      if (decides) {
+        ExperienceStepRecord& p = pending[i];
+        p.source_torque_nm = static_cast<float>(src_torque[i]);
+        p.source_gear_change = src_gear[i];
+        p.action_torque = static_cast<float>(held[i].decision().action.torque);
+        p.action_gear = held[i].decision().action.gear;
+        p.log_prob = static_cast<float>(held[i].decision().log_prob);
+        p.reward_terms = {};
       }
       // The envelope, on every command (source-only ones too): nothing reaches the truck
       // outside it.
@@ -1013,8 +1052,6 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
         peak_residual_nm = std::abs(hit.residual_nm);
         peak_residual.Set(peak_residual_nm);
       }
-      actions[i] = a;
-      log_probs[i] = log_prob;
       torque[i] = cmd.torque_nm;
       gear[i] = cmd.gear_change;
     }
@@ -1031,21 +1068,22 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
       ++v.steps;
       ++rate_steps;
       v.steps_total->Increment();
-      if (v.eval) continue;
-      std::copy(obs.col(i).data(), obs.col(i).data() + os, record.observation.begin());
-      record.source_torque_nm = static_cast<float>(src_torque[i]);
-      record.source_gear_change = src_gear[i];
-      record.applied_torque_nm = static_cast<float>(out.applied_torque_nm[i]);
-      record.applied_gear_change = out.applied_gear_change[i];
-      record.action_torque = static_cast<float>(actions[i].torque);
-      record.action_gear = actions[i].gear;
-      record.log_prob = static_cast<float>(log_probs[i]);
-      record.reward = static_cast<float>(out.reward[i]);
-      for (int k = 0; k < kNumRewardTerms; ++k) {
-        record.reward_terms[k] = static_cast<float>(std::clamp(out.terms[k][i], 0.0, 1.0));
+      ExperienceStepRecord& p = pending[i];
+      if (held[i].steps() == 0) {  // the interval's first step: what the truck applied
+        p.applied_torque_nm = static_cast<float>(out.applied_torque_nm[i]);
+        p.applied_gear_change = out.applied_gear_change[i];
       }
-      record.done = false;
-      if (absl::Status s = add_experience(i); !s.ok()) {
+      for (int k = 0; k < kNumRewardTerms; ++k) {
+        p.reward_terms[k] += static_cast<float>(std::clamp(out.terms[k][i], 0.0, 1.0));
+      }
+      held[i].Record(out.reward[i], 1.0);    // the replay service discounts (plant_steps)
+      if (fleet.finished(i)) held[i].Cut();  // the episode ended: so does the interval
+      if (!held[i].due()) continue;
+      if (v.eval) {
+        held[i].Take();
+        continue;
+      }
+      if (absl::Status s = emit(i); !s.ok()) {
         result = s;
         break;
       }
@@ -1072,6 +1110,7 @@ absl::Status RunActor(const ActorConfig& config, const std::atomic<bool>* stop,
         record.log_prob = 0.0f;
         record.reward = 0.0f;
         record.reward_terms = {};
+        record.plant_steps = 1;
         record.done = true;
         if (absl::Status s = add_experience(i); !s.ok()) {
           result = s;

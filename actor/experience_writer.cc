@@ -352,6 +352,7 @@ absl::Status ExperienceWriter::WriteChunk(const ExperienceChunkRecord& chunk) {
     s.log_prob = r.log_prob;
     s.reward = r.reward;
     for (int k = 0; k < rpl_kNumRewardTerms; ++k) s.reward_terms[k] = r.reward_terms[k];
+    s.plant_steps = static_cast<uint16_t>(r.plant_steps);
     s.done = r.done;
   }
   sample.steps._maximum = sample.steps._length = static_cast<uint32_t>(steps.size());

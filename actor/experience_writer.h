@@ -58,6 +58,7 @@ struct ExperienceStepRecord {
   float log_prob = 0.0f;
   float reward = 0.0f;
   std::array<float, 5> reward_terms{};  // each in [0, 1], fleet_sim's RewardTerm order
+  int plant_steps = 1;                  // the decision interval this transition spans, 1..50
   bool done = false;                    // the episode's final state
 };
 

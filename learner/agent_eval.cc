@@ -1,6 +1,8 @@
 #include "learner/agent_eval.h"
 
 #include <cstdlib>
+#include <optional>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
@@ -40,18 +42,28 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
   int64_t steps = 0, off_source = 0;
   TraceWriter trace;
   if (!options.trace_path.empty()) RETURN_IF_ERROR(trace.Open(options.trace_path));
+  // The policy's decision interval, as the vehicles drive it (policy/acting.h HeldAction).
+  std::vector<policy::HeldAction> held(n);
   while (!fleet.all_finished()) {
     fleet.SourceActions(src_torque.data(), src_gear.data());
+    bool any_due = false;
     for (int i = 0; i < n; ++i) {
       vobs[i] = policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
+      if (!held[i].due()) continue;
       policy::BuildObservation(agent.kind, mode, agent.controller, vobs[i], obs.col(i).data());
+      any_due = true;
     }
-    policy::HybridDistribution d = ActionDistributions(agent, obs);
+    std::optional<policy::HybridDistribution> d;
+    if (any_due) d = ActionDistributions(agent, obs);
     for (int i = 0; i < n; ++i) {
       // The mode: evaluation does not explore (no random draw is made).
-      const policy::ActStep s = policy::Act(rule, d, i, vobs[i], /*explore=*/false, unused_rng);
-      torque[i] = s.command.torque_nm;
-      gear[i] = s.command.gear_change;
+      if (held[i].due()) {
+        held[i].Start(policy::Act(rule, *d, i, vobs[i], /*explore=*/false, unused_rng), vobs[i],
+                      agent.controller.decision_steps);
+      }
+      const policy::TruckCommand cmd = held[i].Command(rule, vobs[i]);
+      torque[i] = cmd.torque_nm;
+      gear[i] = cmd.gear_change;
       if (!fleet.finished(i)) {
         ++steps;
         if (fleet.EngagedGear(i, gear[i]) != fleet.EngagedGear(i, src_gear[i])) ++off_source;
@@ -61,6 +73,7 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
     const bool tracing = trace.is_open() && !fleet.finished(0);
     fleet.Step(torque.data(), gear.data(), &out);
     if (tracing) trace.Write(fleet, 0, a_des0, out);
+    for (int i = 0; i < n; ++i) held[i].Record(0.0, 1.0);  // only the interval's count
     for (auto& [i, m] : fleet.TakeFinished()) per_run[i] = m;
   }
   if (trace.is_open()) RETURN_IF_ERROR(trace.Close());

@@ -183,6 +183,7 @@ void ReadControllerConfig(YamlSection controller, policy::ControllerConfig* c) {
   controller.Read("speed_scale_mps", &c->speed_scale_mps);
   controller.Read("accel_scale_mps2", &c->accel_scale_mps2);
   controller.Read("source_torque_scale_nm", &c->source_torque_scale_nm);
+  controller.Read("decision_steps", &c->decision_steps);
 }
 
 void ReadMpoConfig(YamlSection mpo, MpoConfig* c) {
@@ -387,7 +388,6 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   std::vector<policy::VehicleObservation> vobs(nv);
   std::vector<double> src_torque(nv), torque(nv);
   std::vector<int> src_gear(nv), gear(nv);
-  std::vector<policy::ActStep> acts(nv);
   std::vector<uint8_t> was_finished(nv);
   // The source's own evaluation on the same runs: what version selection compares with.
   EvalResult source_eval;
@@ -421,24 +421,45 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     replay::Sequence seq;
     // The acting rule of every loop (policy/acting.h); the gate's flag is read each step.
     policy::ActingRule rule{kind, mpo.policy.gear_head, controller, gate.open()};
-    auto observe = [&](int i) {
-      vobs[i] = policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
-      policy::BuildObservation(kind, mode, controller, vobs[i], obs.col(i).data());
+    // Each truck's decision interval: replay gets one transition per decision, written when
+    // its interval ends (with decision_steps 1, after every step as it is taken).
+    std::vector<policy::HeldAction> held(nv);
+    auto write_decision = [&](int i) -> absl::Status {
+      const policy::HeldAction& h = held[i];
+      replay::EncodeStep(layout, obs.col(i).data(), h.decision().action.torque,
+                         h.decision().action.gear, h.reward(), h.discount(), h.decision().log_prob,
+                         step.data());
+      held[i].Take();
+      if (adders[i].Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
+      return absl::OkStatus();
     };
     while (!fleet.all_finished()) {
       fleet.SourceActions(src_torque.data(), src_gear.data());
-      for (int i = 0; i < nv; ++i) observe(i);
-      policy::HybridDistribution d = learner->Policy(obs);
+      bool any_due = false;
+      for (int i = 0; i < nv; ++i) {
+        if (fleet.finished(i)) continue;
+        vobs[i] = policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
+        if (!held[i].due()) continue;
+        // Column i holds the state of truck i's current decision until the next one.
+        policy::BuildObservation(kind, mode, controller, vobs[i], obs.col(i).data());
+        any_due = true;
+      }
       rule.residual_active = gate.open();
+      std::optional<policy::HybridDistribution> d;
+      if (any_due) d = learner->Policy(obs);
       for (int i = 0; i < nv; ++i) {
         if (fleet.finished(i)) {
           torque[i] = 0.0;
           gear[i] = 0;
           continue;
         }
-        acts[i] = policy::Act(rule, d, i, vobs[i], /*explore=*/true, rng);
-        torque[i] = acts[i].command.torque_nm;
-        gear[i] = acts[i].command.gear_change;
+        if (held[i].due()) {
+          held[i].Start(policy::Act(rule, *d, i, vobs[i], /*explore=*/true, rng), vobs[i],
+                        controller.decision_steps);
+        }
+        const policy::TruckCommand cmd = held[i].Command(rule, vobs[i]);
+        torque[i] = cmd.torque_nm;
+        gear[i] = cmd.gear_change;
       }
       for (int i = 0; i < nv; ++i) was_finished[i] = fleet.finished(i);
       fleet.Step(torque.data(), gear.data(), &out);
@@ -447,10 +468,9 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
         if (was_finished[i]) continue;
         ++steps;
         // A collision is terminal (no value after it); the end of the cycle is a cut-off.
-        const double discount = out.terminal[i] ? 0.0 : mpo.discount;
-        replay::EncodeStep(layout, obs.col(i).data(), acts[i].action.torque, acts[i].action.gear,
-                           out.reward[i], discount, acts[i].log_prob, step.data());
-        if (adders[i].Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
+        held[i].Record(out.reward[i], out.terminal[i] ? 0.0 : mpo.discount);
+        if (out.done[i]) held[i].Cut();
+        if (held[i].due()) RETURN_IF_ERROR(write_decision(i));
         any_done = any_done || out.done[i];
       }
       if (any_done) {
@@ -458,7 +478,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
         fleet.SourceActions(src_torque.data(), src_gear.data());
         for (int i = 0; i < nv; ++i) {
           if (was_finished[i] || !out.done[i]) continue;
-          observe(i);
+          vobs[i] = policy::ObserveVehicle(fleet, i, src_torque[i], src_gear[i]);
+          policy::BuildObservation(kind, mode, controller, vobs[i], obs.col(i).data());
           replay::EncodeFinalStep(layout, obs.col(i).data(), mpo.discount, step.data());
           if (adders[i].Add(step.data(), &seq)) RETURN_IF_ERROR(table->TryInsert(seq));
         }

@@ -3,6 +3,7 @@
 
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -11,6 +12,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "learner/agent_eval.h"
+#include "replay/table.h"
 
 namespace rpl::learner {
 namespace {
@@ -92,6 +94,51 @@ TEST(TrainTest, WritesCurvePolicyCheckpointAndTable2) {
     if (mpg > best_mpg) best_mpg = mpg, best_cycle = cycle;
   }
   EXPECT_THAT(table[4], HasSubstr("| rpl (selected, cycle " + std::to_string(best_cycle) + ") |"));
+}
+
+// With a decision interval replay gets one transition per decision: a fifth of the rows, each
+// with the interval's discount, and the policy file says how it decides.
+TEST(TrainTest, ADecisionIntervalStoresOneTransitionPerDecision) {
+  auto replay_of = [](int decision_steps, int64_t* sequences, std::vector<float>* discounts) {
+    const std::string out = OutDir() + "_" + std::to_string(decision_steps);
+    TrainConfig c = Tiny(policy::AgentKind::kRpl);
+    c.cycles = 1;
+    c.controller.decision_steps = decision_steps;
+    ASSERT_TRUE(RunTraining(c, out, false, nullptr).ok());
+    auto p = LoadAgentPolicy(out + "/policy.rplw");
+    ASSERT_TRUE(p.ok()) << p.status();
+    EXPECT_EQ(p->controller.decision_steps, decision_steps);
+    replay::TableOptions topt;
+    const int width =
+        policy::ObservationSize(policy::AgentKind::kRpl, policy::ObservationMode::kEcoAssist) + 5;
+    topt.spec = {c.sequence_length, width};
+    topt.max_size = c.replay_max_sequences;
+    auto table = replay::Table::Load(out + "/checkpoint/replay.rplr", topt);
+    ASSERT_TRUE(table.ok()) << table.status();
+    *sequences = (*table)->size();
+    auto sample = (*table)->TrySample(20);
+    ASSERT_TRUE(sample.ok()) << sample.status();
+    for (const replay::Sequence& q : *sample) {
+      for (int t = 0; t < q.length; ++t) discounts->push_back(q.at(t, width - 2));
+    }
+    std::filesystem::remove_all(out);
+  };
+  int64_t per_step = 0, per_decision = 0;
+  std::vector<float> d1, d5;
+  replay_of(1, &per_step, &d1);
+  replay_of(5, &per_decision, &d5);
+  ASSERT_GT(per_step, 100);
+  EXPECT_NEAR(double(per_decision) / per_step, 0.2, 0.02) << per_decision << " of " << per_step;
+  const float step_discount = static_cast<float>(MpoConfig().discount);
+  const float interval_discount = static_cast<float>(std::pow(MpoConfig().discount, 5));
+  int intervals = 0;
+  for (float d : d5) {
+    // The episode's final row carries the per-step discount for bootstrapping.
+    EXPECT_TRUE(d == interval_discount || d == step_discount) << d;
+    intervals += d == interval_discount;
+  }
+  EXPECT_GT(intervals, 0);
+  for (float d : d1) EXPECT_EQ(d, step_discount);
 }
 
 TEST(TrainTest, ResumeContinuesWhereTheCheckpointStopped) {

@@ -64,6 +64,67 @@ inline ActStep Act(const ActingRule& rule, const HybridDistribution& d, int i,
   return s;
 }
 
+// One truck's decision interval (ControllerConfig::decision_steps plant steps): the decision
+// taken at its first step, the command at each step (HeldCommand after the first), and what
+// replay stores for it as one transition: the decision's state and action, the sum of its
+// steps' rewards and the product of their discounts, g^k (0 once a step was terminal). The
+// sum is not discounted within the interval (an SMDP transition whose reward arrives at its
+// start; at g 0.99 and k 5 the two differ by under 2 %), so that a vehicle can report it without
+// knowing the learner's g. With decision_steps 1 this is the per-step transition.
+class HeldAction {
+ public:
+  // True when the next step starts a new interval (a decision is due).
+  bool due() const { return left_ <= 0; }
+  // True while a decision's transition has steps not yet written to replay.
+  bool pending() const { return steps_ > 0; }
+
+  // Starts an interval of `steps` steps with decision `s`, taken in state `v`.
+  void Start(const ActStep& s, const VehicleObservation& v, int steps) {
+    step_ = s;
+    left_ = steps;
+    steps_ = 0;
+    first_ = true;
+    follows_source_gear_ = s.command.gear_change == v.source_gear_change;
+    reward_ = 0.0;
+    discount_ = 1.0;
+  }
+
+  // The command for this step of the interval, in state `v`.
+  TruckCommand Command(const ActingRule& rule, const VehicleObservation& v) const {
+    if (first_) return step_.command;
+    return HeldCommand(rule.kind, rule.controller, v, step_.action, rule.policy_applied(),
+                       follows_source_gear_);
+  }
+
+  // After the plant step: its reward and discount (0 at a terminal step).
+  void Record(double reward, double discount) {
+    reward_ += reward;
+    discount_ *= discount;
+    first_ = false;
+    --left_;
+    ++steps_;
+  }
+
+  // Ends the interval early (the truck's run ended).
+  void Cut() { left_ = 0; }
+
+  // The decision and its transition; Take() marks it written.
+  const ActStep& decision() const { return step_; }
+  double reward() const { return reward_; }
+  double discount() const { return discount_; }
+  int steps() const { return steps_; }
+  void Take() { steps_ = 0; }
+
+ private:
+  ActStep step_;
+  int left_ = 0;
+  int steps_ = 0;
+  bool first_ = false;
+  bool follows_source_gear_ = true;
+  double reward_ = 0.0;
+  double discount_ = 1.0;
+};
+
 }  // namespace rpl::policy
 
 #endif  // RPL_POLICY_ACTING_H_

@@ -118,8 +118,12 @@ absl::Status AdamT<Scalar>::ImportState(AdamStateT<Scalar> state) {
 
 template <typename Scalar>
 double ClipByGlobalNorm(absl::Span<Scalar> grads, double max_norm) {
-  ConstArrayMap<Scalar> g(grads.data(), static_cast<Eigen::Index>(grads.size()));
-  const double norm = std::sqrt(g.template cast<double>().square().sum());
+  // One sum in index order: a vectorised reduction over memory Eigen did not allocate peels
+  // at the first aligned address, so its rounding (and every update after it) would depend on
+  // where the heap put the gradients (it did: on the length of rpl train's --out path).
+  double sq = 0.0;
+  for (const Scalar x : grads) sq += static_cast<double>(x) * static_cast<double>(x);
+  const double norm = std::sqrt(sq);
   if (max_norm > 0.0 && std::isfinite(norm) && norm > max_norm) {
     ArrayMap<Scalar>(grads.data(), static_cast<Eigen::Index>(grads.size())) *=
         static_cast<Scalar>(max_norm / norm);

@@ -51,6 +51,7 @@ WeightSet PolicyToWeights(const AgentPolicy& p, uint64_t version) {
   w.metadata["accel_scale_mps2"] = absl::StrCat(p.controller.accel_scale_mps2);
   w.metadata["source_torque_scale_nm"] = absl::StrCat(p.controller.source_torque_scale_nm);
   w.metadata["num_gears"] = absl::StrCat(p.controller.num_gears);
+  w.metadata["decision_steps"] = absl::StrCat(p.controller.decision_steps);
   w.metadata["min_std"] = absl::StrCat(p.head.min_std);
   w.metadata["max_std"] = absl::StrCat(p.head.max_std);
   w.metadata["gear_residual"] = GearHeadName(p.head.gear_head);
@@ -77,6 +78,16 @@ absl::StatusOr<AgentPolicy> PolicyFromWeights(const WeightSet& w) {
   ASSIGN_OR_RETURN(p.controller.source_torque_scale_nm, MetaNumber(w, "source_torque_scale_nm"));
   ASSIGN_OR_RETURN(double gears, MetaNumber(w, "num_gears"));
   p.controller.num_gears = static_cast<int>(gears);
+  // Policies written before the decision interval decide every plant step.
+  if (w.metadata.count("decision_steps")) {
+    ASSIGN_OR_RETURN(double k, MetaNumber(w, "decision_steps"));
+    if (!(k >= 1 && k <= ControllerConfig::kMaxDecisionSteps) || k != std::floor(k)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("policy metadata 'decision_steps' = ", w.metadata.at("decision_steps"),
+                       " is not a whole number in [1, ", ControllerConfig::kMaxDecisionSteps, "]"));
+    }
+    p.controller.decision_steps = static_cast<int>(k);
+  }
   ASSIGN_OR_RETURN(p.head.min_std, MetaNumber(w, "min_std"));
   ASSIGN_OR_RETURN(p.head.max_std, MetaNumber(w, "max_std"));
   // Policies written before the bias-free gear head are the paper's summed residual.

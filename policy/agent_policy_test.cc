@@ -57,5 +57,24 @@ TEST(AgentPolicyTest, AModeMismatchNamesBothStates) {
             "paper (4 inputs)");
 }
 
+TEST(AgentPolicyTest, TheDecisionIntervalTravelsWithThePolicy) {
+  AgentPolicy p = Policy(AgentKind::kRpl, 9);
+  p.controller.decision_steps = 5;
+  WeightSet w = PolicyToWeights(p, 2);
+  EXPECT_EQ(w.metadata.at("decision_steps"), "5");
+  auto back = PolicyFromWeights(w);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->controller.decision_steps, 5);
+  // Files written before the decision interval decide every plant step.
+  w.metadata.erase("decision_steps");
+  EXPECT_EQ(PolicyFromWeights(w)->controller.decision_steps, 1);
+  for (const char* bad : {"0", "2.5", "51", "nan", "1e300"}) {
+    w.metadata["decision_steps"] = bad;
+    auto refused = PolicyFromWeights(w);
+    ASSERT_FALSE(refused.ok()) << bad;
+    EXPECT_THAT(refused.status().message(), HasSubstr("decision_steps")) << bad;
+  }
+}
+
 }  // namespace
 }  // namespace rpl::policy

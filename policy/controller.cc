@@ -49,6 +49,10 @@ absl::Status ControllerConfig::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("controller.num_gears (", num_gears, ") must be >= 2"));
   }
+  if (decision_steps < 1 || decision_steps > kMaxDecisionSteps) {
+    return absl::InvalidArgumentError(absl::StrCat("controller.decision_steps (", decision_steps,
+                                                   ") must be in [1, ", kMaxDecisionSteps, "]"));
+  }
   return absl::OkStatus();
 }
 

@@ -45,6 +45,11 @@ struct ControllerConfig {
   double accel_scale_mps2 = 2.0;
   double source_torque_scale_nm = 20000.0;
   int num_gears = 10;
+  // The decision interval in plant steps: the agent decides at the first step of each interval
+  // and holds its decision for the rest (HeldAction in policy/acting.h); 1: every step (the
+  // paper's). Policies without the metadata key decide every step.
+  int decision_steps = 1;
+  static constexpr int kMaxDecisionSteps = 50;
   absl::Status Validate() const;
 };
 
@@ -148,6 +153,21 @@ inline TruckCommand MixAction(AgentKind kind, GearHead head, const ControllerCon
   if (!residual_active) return {v.source_torque_nm, v.source_gear_change};
   const int applied =
       head == GearHead::kPrior ? std::clamp(u, -1, 1) : std::clamp(v.source_gear_change + u, -1, 1);
+  return {v.SourceTorqueFor(applied) + t * c.rpl_torque_scale_nm, applied};
+}
+
+// The command at a later step of a decision interval (HeldAction): the decided torque held
+// (RL: the request; RPL: the residual, on the source's torque for the applied gear) and the
+// gear change made once: RL and an RPL decision off the source's change hold the gear (0);
+// an RPL decision that followed the source's change goes on following it, as does the source
+// alone before the residual is switched on.
+inline TruckCommand HeldCommand(AgentKind kind, const ControllerConfig& c,
+                                const VehicleObservation& v, const HybridAction& a,
+                                bool residual_active, bool follows_source_gear) {
+  const double t = std::clamp(a.torque, -1.0, 1.0);
+  if (kind == AgentKind::kRl) return {t * c.rl_torque_scale_nm, 0};
+  if (!residual_active) return {v.source_torque_nm, v.source_gear_change};
+  const int applied = follows_source_gear ? v.source_gear_change : 0;
   return {v.SourceTorqueFor(applied) + t * c.rpl_torque_scale_nm, applied};
 }
 

@@ -1,6 +1,7 @@
 #include "policy/controller.h"
 
 #include "gtest/gtest.h"
+#include "policy/acting.h"
 
 namespace rpl::policy {
 namespace {
@@ -163,6 +164,106 @@ TEST(ControllerTest, TheTorqueIsTheSourcesForTheGearTheChangeEngages) {
   EXPECT_EQ(SourceOnlyAction(GearHead::kSummed, 1).gear, 1);
   EXPECT_EQ(SourceOnlyAction(GearHead::kPrior, 1).gear, 2);
   EXPECT_EQ(SourceOnlyAction(GearHead::kPrior, -1).gear, 0);
+}
+
+void SetTorques(VehicleObservation* v, double down, double stay, double up) {
+  v->source_torque_for_change_nm[0] = down;
+  v->source_torque_for_change_nm[1] = stay;
+  v->source_torque_for_change_nm[2] = up;
+}
+
+// The decision interval: the decision's command at its first step; later the residual held on
+// the source's current torque, the gear changed once; one transition with the summed reward
+// and the product of the discounts.
+TEST(HeldActionTest, HoldsTheResidualChangesGearOnceAndSumsTheInterval) {
+  ControllerConfig c;
+  c.decision_steps = 3;
+  const ActingRule rule{AgentKind::kRpl, GearHead::kPrior, c, true};
+  VehicleObservation v = Obs();  // source: +1 at 4000 N*m
+  SetTorques(&v, 9000, 6000, 4000);
+  ActStep down;
+  down.action = {0.1, 0};  // a downshift the source did not ask for, +500 N*m
+  down.log_prob = -1.5;
+  down.command = MixAction(AgentKind::kRpl, GearHead::kPrior, c, v, down.action, true);
+  HeldAction h;
+  EXPECT_TRUE(h.due());
+  h.Start(down, v, c.decision_steps);
+  EXPECT_FALSE(h.due());
+  EXPECT_EQ(h.Command(rule, v).gear_change, -1);
+  EXPECT_DOUBLE_EQ(h.Command(rule, v).torque_nm, 9500);
+  h.Record(-0.2, 0.99);
+  // The next step: the source asks for +1 again at other torques; the decision holds the gear.
+  SetTorques(&v, 8000, 5000, 3000);
+  TruckCommand held = h.Command(rule, v);
+  EXPECT_EQ(held.gear_change, 0);
+  EXPECT_DOUBLE_EQ(held.torque_nm, 5500);
+  h.Record(-0.3, 0.99);
+  EXPECT_FALSE(h.due());
+  h.Record(-0.1, 0.99);
+  EXPECT_TRUE(h.due());
+  EXPECT_TRUE(h.pending());
+  EXPECT_EQ(h.steps(), 3);
+  EXPECT_DOUBLE_EQ(h.reward(), -0.6);
+  EXPECT_DOUBLE_EQ(h.discount(), 0.99 * 0.99 * 0.99);
+  EXPECT_DOUBLE_EQ(h.decision().log_prob, -1.5);
+  h.Take();
+  EXPECT_FALSE(h.pending());
+
+  // A decision that took the source's change goes on following the source's changes.
+  ActStep with_source;
+  with_source.action = {0.0, 2};
+  with_source.command =
+      MixAction(AgentKind::kRpl, GearHead::kPrior, c, v, with_source.action, true);
+  h.Start(with_source, v, c.decision_steps);
+  h.Record(0.0, 0.99);
+  v.source_gear_change = -1;
+  EXPECT_EQ(h.Command(rule, v).gear_change, -1);
+  EXPECT_DOUBLE_EQ(h.Command(rule, v).torque_nm, 8000);
+  // A terminal step zeroes the discount; a run that ends cuts the interval short.
+  h.Record(-1.0, 0.0);
+  h.Cut();
+  EXPECT_TRUE(h.due());
+  EXPECT_EQ(h.steps(), 2);
+  EXPECT_DOUBLE_EQ(h.discount(), 0.0);
+
+  // RL holds its torque request and makes its gear change once; the source alone (the residual
+  // off) is the source at every step.
+  EXPECT_EQ(HeldCommand(AgentKind::kRl, c, v, {0.2, 2}, true, false).gear_change, 0);
+  EXPECT_DOUBLE_EQ(HeldCommand(AgentKind::kRl, c, v, {0.2, 2}, true, false).torque_nm,
+                   0.2 * c.rl_torque_scale_nm);
+  const TruckCommand source = HeldCommand(AgentKind::kRpl, c, v, {0.5, 0}, false, false);
+  EXPECT_DOUBLE_EQ(source.torque_nm, v.source_torque_nm);
+  EXPECT_EQ(source.gear_change, v.source_gear_change);
+}
+
+TEST(HeldActionTest, OneStepIntervalsAreThePerStepTransition) {
+  ControllerConfig c;
+  const ActingRule rule{AgentKind::kRpl, GearHead::kPrior, c, true};
+  VehicleObservation v = Obs();
+  ActStep s;
+  s.action = {-0.2, 1};
+  s.command = MixAction(AgentKind::kRpl, GearHead::kPrior, c, v, s.action, true);
+  HeldAction h;
+  for (int t = 0; t < 4; ++t) {
+    ASSERT_TRUE(h.due());
+    h.Start(s, v, c.decision_steps);
+    EXPECT_DOUBLE_EQ(h.Command(rule, v).torque_nm, s.command.torque_nm);
+    h.Record(-0.25, 0.99);
+    EXPECT_TRUE(h.due());
+    EXPECT_DOUBLE_EQ(h.reward(), -0.25);
+    EXPECT_DOUBLE_EQ(h.discount(), 0.99);
+  }
+}
+
+TEST(ControllerTest, TheDecisionIntervalIsBounded) {
+  ControllerConfig c;
+  EXPECT_TRUE(c.Validate().ok());
+  for (int k : {0, -3, ControllerConfig::kMaxDecisionSteps + 1}) {
+    c.decision_steps = k;
+    absl::Status s = c.Validate();
+    ASSERT_FALSE(s.ok()) << k;
+    EXPECT_NE(s.message().find("controller.decision_steps"), std::string::npos) << s;
+  }
 }
 
 TEST(ControllerTest, AgentKindsParse) {

@@ -56,6 +56,8 @@ const char* RejectReasonName(RejectReason reason) {
       return "gear_change";
     case RejectReason::kRewardTerm:
       return "reward_term";
+    case RejectReason::kPlantSteps:
+      return "plant_steps";
     case RejectReason::kNumReasons:
       break;
   }
@@ -93,6 +95,9 @@ std::optional<RejectReason> ValidateChunk(const rpl_ExperienceChunk& chunk, int 
     }
     for (float t : s.reward_terms) {
       if (t < 0.0f || t > 1.0f) return RejectReason::kRewardTerm;
+    }
+    if (s.plant_steps < 1 || s.plant_steps > kMaxPlantSteps || (s.done && s.plant_steps != 1)) {
+      return RejectReason::kPlantSteps;
     }
   }
   return std::nullopt;
@@ -316,6 +321,7 @@ void ExperienceIngest::ProcessChunk(const rpl_ExperienceChunk& chunk) {
     c.log_prob.resize(n);
     c.action_gear.resize(n);
     c.done.resize(n);
+    c.plant_steps.resize(n);
     for (uint32_t i = 0; i < n; ++i) {
       const rpl_ExperienceStep& s = chunk.steps._buffer[i];
       std::memcpy(&c.observations[static_cast<size_t>(i) * c.obs_size], s.observation._buffer,
@@ -325,6 +331,7 @@ void ExperienceIngest::ProcessChunk(const rpl_ExperienceChunk& chunk) {
       c.reward[i] = s.reward;
       c.log_prob[i] = s.log_prob;
       c.done[i] = s.done ? 1 : 0;
+      c.plant_steps[i] = static_cast<uint8_t>(s.plant_steps);
     }
     id = c.vehicle_id;
     Offer(std::move(c), &delta, &vdelta);
@@ -442,8 +449,10 @@ void ExperienceIngest::Accept(VehicleState& v, const LoggedChunk& c, bool recove
     if (c.done[i]) {
       EncodeFinalStep(layout_, obs, options_.discount, row_.data());
     } else {
+      // A decision interval of k control steps: the discount to the power k.
       EncodeStep(layout_, obs, c.action_torque[i], c.action_gear[i], c.reward[i],
-                 options_.discount, c.log_prob[i], row_.data());
+                 std::pow(options_.discount, i < c.plant_steps.size() ? c.plant_steps[i] : 1),
+                 c.log_prob[i], row_.data());
     }
     Sequence seq;
     if (v.adder.Add(row_.data(), &seq)) {

@@ -71,11 +71,12 @@ enum class RejectReason : int {
   kGearIndex,        // action_gear outside 0..2
   kGearChange,       // source or applied gear change outside -1..+1
   kRewardTerm,       // a reward term outside [0, 1]
+  kPlantSteps,       // plant_steps outside 1..50, or not 1 on a done step
   kNumReasons
 };
 inline constexpr int kNumRejectReasons = static_cast<int>(RejectReason::kNumReasons);
 // "vehicle_id", "chunk_size", "step_number", "observation_size", "non_finite", "gear_index",
-// "gear_change", "reward_term": label values for metrics.
+// "gear_change", "reward_term", "plant_steps": label values for metrics.
 const char* RejectReasonName(RejectReason reason);
 
 // The first problem of `chunk` for a service whose observations have `obs_size` floats, or

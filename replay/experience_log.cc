@@ -23,6 +23,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// The high bit of a logged chunk's observation-size byte: each step carries a plant-steps byte.
+constexpr uint8_t kPlantStepsFlag = 0x80;
+
 constexpr size_t kFrameBytes = 8;
 constexpr uint32_t kMaxRecordBytes = 64u << 20;
 constexpr char kSegmentPrefix[] = "experience-";
@@ -114,6 +117,7 @@ void LoggedChunk::DropFront(size_t n) {
   log_prob.erase(log_prob.begin(), log_prob.begin() + n);
   action_gear.erase(action_gear.begin(), action_gear.begin() + n);
   done.erase(done.begin(), done.begin() + n);
+  plant_steps.erase(plant_steps.begin(), plant_steps.begin() + n);
 }
 
 std::string EncodeLoggedChunk(const LoggedChunk& c) {
@@ -125,7 +129,12 @@ std::string EncodeLoggedChunk(const LoggedChunk& c) {
   Put<uint64_t>(&out, c.episode);
   Put<uint64_t>(&out, c.first_step);
   Put<uint32_t>(&out, n);
-  Put<uint8_t>(&out, static_cast<uint8_t>(c.obs_size));
+  // The high bit of the observation-size byte: a plant-steps byte follows each step. Chunks of
+  // one-step transitions are written without it, as before decision intervals, so that logs
+  // written by either version read back with both.
+  const bool intervals =
+      std::any_of(c.plant_steps.begin(), c.plant_steps.end(), [](uint8_t k) { return k != 1; });
+  Put<uint8_t>(&out, static_cast<uint8_t>(c.obs_size | (intervals ? kPlantStepsFlag : 0)));
   for (uint32_t i = 0; i < n; ++i) {
     out.append(reinterpret_cast<const char*>(c.observations.data() + i * c.obs_size),
                sizeof(float) * c.obs_size);
@@ -134,6 +143,7 @@ std::string EncodeLoggedChunk(const LoggedChunk& c) {
     Put<float>(&out, c.reward[i]);
     Put<float>(&out, c.log_prob[i]);
     Put<uint8_t>(&out, c.done[i]);
+    if (intervals) Put<uint8_t>(&out, c.plant_steps[i]);
   }
   return out;
 }
@@ -147,6 +157,8 @@ absl::StatusOr<LoggedChunk> DecodeLoggedChunk(absl::string_view bytes) {
       !r.Get(&c.episode) || !r.Get(&c.first_step) || !r.Get(&n) || !r.Get(&obs)) {
     return absl::DataLossError("malformed chunk header");
   }
+  const bool intervals = (obs & kPlantStepsFlag) != 0;
+  obs = static_cast<uint8_t>(obs & ~kPlantStepsFlag);
   if (n == 0 || n > 4096 || obs > 16) {
     return absl::DataLossError(absl::StrCat("chunk of ", n, " steps of ", int{obs}, " floats"));
   }
@@ -157,13 +169,18 @@ absl::StatusOr<LoggedChunk> DecodeLoggedChunk(absl::string_view bytes) {
   c.log_prob.resize(n);
   c.action_gear.resize(n);
   c.done.resize(n);
+  c.plant_steps.assign(n, 1);
   for (uint32_t i = 0; i < n; ++i) {
     for (int k = 0; k < obs; ++k) {
       if (!r.Get(&c.observations[i * obs + k])) return absl::DataLossError("chunk cut short");
     }
     if (!r.Get(&c.action_torque[i]) || !r.Get(&c.action_gear[i]) || !r.Get(&c.reward[i]) ||
-        !r.Get(&c.log_prob[i]) || !r.Get(&c.done[i])) {
+        !r.Get(&c.log_prob[i]) || !r.Get(&c.done[i]) || (intervals && !r.Get(&c.plant_steps[i]))) {
       return absl::DataLossError("chunk cut short");
+    }
+    if (c.plant_steps[i] < 1 || c.plant_steps[i] > kMaxPlantSteps) {
+      return absl::DataLossError(absl::StrCat("step ", i, " spans ", int{c.plant_steps[i]},
+                                              " control steps (1..", kMaxPlantSteps, ")"));
     }
   }
   if (!r.done()) return absl::DataLossError("trailing bytes after the chunk");

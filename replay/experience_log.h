@@ -33,6 +33,9 @@
 
 namespace rpl::replay {
 
+// The longest decision interval a transition may span (policy::ControllerConfig's bound).
+inline constexpr int kMaxPlantSteps = 50;
+
 // CRC-32C (Castagnoli) of `data`, continuing from `crc` (0 to start).
 uint32_t Crc32c(const void* data, size_t n, uint32_t crc = 0);
 
@@ -47,6 +50,9 @@ struct LoggedChunk {
   std::vector<float> action_torque, reward, log_prob;
   std::vector<int32_t> action_gear;
   std::vector<uint8_t> done;
+  // Control steps per transition (the decision interval, 1..kMaxPlantSteps); 1 each in chunks
+  // logged before decision intervals.
+  std::vector<uint8_t> plant_steps;
 
   size_t steps() const { return done.size(); }
   // Drops the first `n` steps (n <= steps()); first_step moves on by n.

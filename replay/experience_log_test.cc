@@ -27,6 +27,7 @@ LoggedChunk MakeChunk(const std::string& id, uint64_t first, int n) {
     c.reward.push_back(-0.1f * i);
     c.log_prob.push_back(-1.0f);
     c.done.push_back(i == n - 1 ? 1 : 0);
+    c.plant_steps.push_back(1);
   }
   return c;
 }
@@ -89,6 +90,35 @@ TEST(LoggedChunkTest, EncodesAndDecodesEveryField) {
   std::string bytes = EncodeLoggedChunk(c);
   EXPECT_EQ(DecodeLoggedChunk(bytes.substr(0, bytes.size() - 1)).status().code(),
             absl::StatusCode::kDataLoss);
+}
+
+// Decision intervals: a plant-steps byte per step, flagged in the observation-size byte; a
+// chunk of one-step transitions is written as before they existed (old logs read back).
+TEST(LoggedChunkTest, DecisionIntervalsRoundTripAndOneStepChunksKeepTheOldFormat) {
+  LoggedChunk c = MakeChunk("truck-1", 40, 5);
+  const std::string one_step = EncodeLoggedChunk(c);
+  const size_t obs_byte = 1 + c.vehicle_id.size() + 8 + 8 + 4;
+  EXPECT_EQ(static_cast<uint8_t>(one_step[obs_byte]), 4);
+  EXPECT_EQ(one_step.size(), obs_byte + 1 + 5 * (4 * 4 + 4 + 4 + 4 + 4 + 1));
+  c.plant_steps = {5, 5, 3, 5, 1};
+  const std::string held = EncodeLoggedChunk(c);
+  EXPECT_EQ(static_cast<uint8_t>(held[obs_byte]), 0x80 | 4);
+  EXPECT_EQ(held.size(), one_step.size() + 5);
+  auto d = DecodeLoggedChunk(held);
+  ASSERT_TRUE(d.ok()) << d.status();
+  EXPECT_EQ(d->obs_size, 4);
+  EXPECT_EQ(d->plant_steps, c.plant_steps);
+  EXPECT_EQ(d->observations, c.observations);
+  EXPECT_EQ(DecodeLoggedChunk(one_step)->plant_steps, std::vector<uint8_t>(5, 1));
+  // A plant-steps byte out of range is damage, named.
+  std::string bad = held;
+  bad[bad.size() - 1] = 0;
+  auto refused = DecodeLoggedChunk(bad);
+  ASSERT_EQ(refused.status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_NE(refused.status().message().find("control steps"), std::string::npos)
+      << refused.status();
+  d->DropFront(2);
+  EXPECT_EQ(d->plant_steps, (std::vector<uint8_t>{3, 5, 1}));
 }
 
 TEST_F(ExperienceLogTest, ReplaysRecordsInOrderAcrossReopens) {

@@ -64,7 +64,7 @@ std::vector<float> ExpectedRow(const ExperienceStepRecord& s, double discount) {
     replay::EncodeFinalStep(layout, s.observation.data(), discount, row.data());
   } else {
     replay::EncodeStep(layout, s.observation.data(), s.action_torque, s.action_gear, s.reward,
-                       discount, s.log_prob, row.data());
+                       std::pow(discount, s.plant_steps), s.log_prob, row.data());
   }
   return row;
 }
@@ -153,6 +153,8 @@ TEST_F(DdsExperienceTest, EveryStepOfThreeVehiclesArrivesOnceAndFillsTheTable) {
       const bool done = t == kEpisodeEnd || t == kSteps - 1;
       const uint64_t episode = t <= kEpisodeEnd ? 0 : 1;
       ExperienceStepRecord s = MakeStep(v, t, done);
+      // truck-2 reports decision intervals of 1..5 control steps: discounted to the power k.
+      if (v == 2 && !done) s.plant_steps = 1 + t % 5;
       ASSERT_TRUE(writer_->Add(ids[v], episode, /*policy_version=*/3, s).ok());
       auto& eps = episodes[ids[v]];
       if (eps.size() <= episode) eps.emplace_back();
@@ -225,16 +227,22 @@ TEST_F(DdsExperienceTest, RejectsBadChunksByReasonAndKeepsTheVehiclesState) {
   ExperienceChunkRecord inf_obs = chunk("v", 0, 5);
   inf_obs.steps[0].observation[0] = std::numeric_limits<float>::infinity();
   ExperienceChunkRecord no_id = chunk("", 0, 5);
-  for (const auto* c :
-       {&nan_reward, &bad_gear, &short_obs, &bad_term, &bad_shift, &inf_obs, &no_id}) {
+  ExperienceChunkRecord no_interval = chunk("v", 0, 5);
+  no_interval.steps[2].plant_steps = 0;
+  ExperienceChunkRecord long_done = chunk("v", 0, 5);
+  long_done.steps[4].done = true;
+  long_done.steps[4].plant_steps = 5;
+  for (const auto* c : {&nan_reward, &bad_gear, &short_obs, &bad_term, &bad_shift, &inf_obs, &no_id,
+                        &no_interval, &long_done}) {
     ASSERT_TRUE(writer_->WriteChunk(*c).ok());
   }
   ASSERT_TRUE(writer_->WriteChunk(chunk("v", 0, 5)).ok());  // valid: the vehicle starts here
   Drain();
 
   replay::IngestCounters c = ingest_->counters();
-  EXPECT_EQ(c.chunks_received, 8);
-  EXPECT_EQ(c.chunks_rejected, 7);
+  EXPECT_EQ(c.chunks_received, 10);
+  EXPECT_EQ(c.chunks_rejected, 9);
+  EXPECT_EQ(c.rejected(RejectReason::kPlantSteps), 2);
   EXPECT_EQ(c.rejected(RejectReason::kNonFinite), 2);
   EXPECT_EQ(c.rejected(RejectReason::kGearIndex), 1);
   EXPECT_EQ(c.rejected(RejectReason::kObservationSize), 1);
@@ -774,6 +782,7 @@ TEST(DdsIngestOptionsTest, ReasonNamesAreMetricLabels) {
   EXPECT_STREQ(replay::RejectReasonName(RejectReason::kNonFinite), "non_finite");
   EXPECT_STREQ(replay::RejectReasonName(RejectReason::kObservationSize), "observation_size");
   EXPECT_STREQ(replay::RejectReasonName(RejectReason::kGearIndex), "gear_index");
+  EXPECT_STREQ(replay::RejectReasonName(RejectReason::kPlantSteps), "plant_steps");
 }
 
 }  // namespace

@@ -74,6 +74,7 @@ controller:
   speed_scale_mps: 30
   accel_scale_mps2: 2
   source_torque_scale_nm: 20000
+  decision_steps: 1           # the policy decides every N plant steps and holds (policy/acting.h)
 
 # MPO with a Retrace critic (Table 1), as in deploy/config/train_rpl.yaml. The networks'
 # architecture has to match a checkpoint being restored.

@@ -30,6 +30,7 @@ controller:
   speed_scale_mps: 30
   accel_scale_mps2: 2
   source_torque_scale_nm: 20000
+  decision_steps: 1           # the policy decides every N plant steps and holds (policy/acting.h)
 mpo:
   hidden_sizes: [256, 256, 256]
   actor_learning_rate: 5.0e-5
