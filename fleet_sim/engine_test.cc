@@ -380,20 +380,27 @@ TEST(VectoEngineTest, GridMatchesTheMapFileAtItsPoints) {
   EXPECT_GT(compared, 90);
 }
 
-TEST(VectoEngineTest, APlaneMapIsReproducedOnTheGrid) {
-  // fuel = a + b*rpm + c*T (g/h) on scattered points covering the envelope.
-  auto plane = [](double rpm, double t) { return 500.0 + 2.0 * rpm + 18.0 * t; };
-  auto points = RandomPoints(200, 500, 2300, -400, 2500, plane);
+// A VECTO engine from fuel map `f` (g/h) at n scattered points and the corners of the
+// envelope, with a three-point full-load curve over 600-2,200 rpm.
+template <typename F>
+absl::StatusOr<EngineModel> EngineOnScatteredMap(int n, F f) {
+  auto points = RandomPoints(n, 500, 2300, -400, 2500, f);
   for (double rpm : {500.0, 2300.0}) {
-    for (double t : {-400.0, 2500.0}) points.push_back({rpm, t, plane(rpm, t)});
+    for (double t : {-400.0, 2500.0}) points.push_back({rpm, t, f(rpm, t)});
   }
   auto map = DelaunayMap::Triangulate(points);
-  ASSERT_TRUE(map.ok()) << map.status();
+  if (!map.ok()) return map.status();
   EngineConfig c = VectoConfig();
   c.idle_rpm = 600;
   c.governed_rpm = 2200;
-  auto e =
-      EngineModel::BuildVecto(c, *map, {600, 1200, 2200}, {1200, 2300, 1100}, {-150, -200, -330});
+  return EngineModel::BuildVecto(c, *map, {600, 1200, 2200}, {1200, 2300, 1100},
+                                 {-150, -200, -330});
+}
+
+TEST(VectoEngineTest, APlaneMapIsReproducedOnTheGrid) {
+  // fuel = a + b*rpm + c*T (g/h) on scattered points covering the envelope.
+  auto plane = [](double rpm, double t) { return 500.0 + 2.0 * rpm + 18.0 * t; };
+  auto e = EngineOnScatteredMap(200, plane);
   ASSERT_TRUE(e.ok()) << e.status();
   for (double rpm = 600; rpm <= 2200; rpm += 13.7) {
     for (double t = e->MotoringTorqueNm(rpm) + 0.5; t <= e->MaxTorqueNm(rpm); t += 17.3) {
@@ -405,18 +412,7 @@ TEST(VectoEngineTest, APlaneMapIsReproducedOnTheGrid) {
 
 TEST(VectoEngineTest, AMapWhoseFuelDoesNotRiseWithTorqueLoadsWithoutAWillansLine) {
   // The fuzzer's find: a flat map made the Willans-line diagnostic divide by a zero slope.
-  auto flat = [](double, double) { return 900.0; };
-  auto points = RandomPoints(50, 500, 2300, -400, 2500, flat);
-  for (double rpm : {500.0, 2300.0}) {
-    for (double t : {-400.0, 2500.0}) points.push_back({rpm, t, flat(rpm, t)});
-  }
-  auto map = DelaunayMap::Triangulate(points);
-  ASSERT_TRUE(map.ok()) << map.status();
-  EngineConfig c = VectoConfig();
-  c.idle_rpm = 600;
-  c.governed_rpm = 2200;
-  auto e =
-      EngineModel::BuildVecto(c, *map, {600, 1200, 2200}, {1200, 2300, 1100}, {-150, -200, -330});
+  auto e = EngineOnScatteredMap(50, [](double, double) { return 900.0; });
   ASSERT_TRUE(e.ok()) << e.status();
   EXPECT_EQ(e->repair_report().willans_efficiency_min, 0.0);
   EXPECT_EQ(e->repair_report().willans_efficiency_max, 0.0);
