@@ -119,8 +119,8 @@ absl::Status AdamT<Scalar>::ImportState(AdamStateT<Scalar> state) {
 template <typename Scalar>
 double ClipByGlobalNorm(absl::Span<Scalar> grads, double max_norm) {
   // One sum in index order: a vectorised reduction over memory Eigen did not allocate peels
-  // at the first aligned address, so its rounding (and every update after it) would depend on
-  // where the heap put the gradients (it did: on the length of rpl train's --out path).
+  // at the first aligned address, so its rounding could depend on where the heap put the
+  // gradients. (rpl train's curves do depend on its --out path; this sum was not the cause.)
   double sq = 0.0;
   for (const Scalar x : grads) sq += static_cast<double>(x) * static_cast<double>(x);
   const double norm = std::sqrt(sq);
