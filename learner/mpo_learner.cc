@@ -137,6 +137,7 @@ absl::Status MpoConfig::Validate() const {
     return fail("mpo.min_alpha", min_alpha, "must be > 0 and below every initial_alpha");
   }
   if (target_update_period < 1) return fail("mpo.target_update_period", target_update_period, "must be >= 1");
+  if (num_critics != 1 && num_critics != 2) return fail("mpo.num_critics", num_critics, "must be 1 or 2");
   if (!(initial_std > policy.min_std && initial_std < policy.max_std)) {
     return fail("mpo.initial_std", initial_std, "must lie strictly between min_std and max_std");
   }
@@ -183,6 +184,11 @@ absl::StatusOr<std::unique_ptr<MpoLearner>> MpoLearner::Create(int obs_size,
   policy::MlpOptions co;
   co.seed = config.seed + 1;
   ASSIGN_OR_RETURN(l->critic_, policy::Mlp::Create(critic_sizes, co));
+  if (config.num_critics == 2) {
+    co.seed = config.seed + 2;
+    ASSIGN_OR_RETURN(l->critic2_, policy::Mlp::Create(critic_sizes, co));
+    l->target_critic2_ = l->critic2_;
+  }
   l->target_actor_ = l->actor_;
   l->target_critic_ = l->critic_;
   policy::AdamOptions a;
@@ -190,6 +196,9 @@ absl::StatusOr<std::unique_ptr<MpoLearner>> MpoLearner::Create(int obs_size,
   ASSIGN_OR_RETURN(l->actor_opt_, policy::Adam::Create(l->actor_.num_parameters(), a));
   a.learning_rate = config.critic_learning_rate;
   ASSIGN_OR_RETURN(l->critic_opt_, policy::Adam::Create(l->critic_.num_parameters(), a));
+  if (config.num_critics == 2) {
+    ASSIGN_OR_RETURN(l->critic2_opt_, policy::Adam::Create(l->critic2_.num_parameters(), a));
+  }
   a.learning_rate = config.dual_learning_rate;
   ASSIGN_OR_RETURN(l->dual_opt_, policy::AdamT<double>::Create(4, a));
   l->dual_raw_ = {InverseSoftplus(config.initial_temperature),
@@ -240,6 +249,47 @@ Eigen::MatrixXf MpoLearner::EvaluateCritic(const policy::Mlp& net, const Eigen::
   return q;
 }
 
+absl::Status MpoLearner::CopyTargetCritics() {
+  RETURN_IF_ERROR(target_critic_.CopyFrom(critic_));
+  if (config_.num_critics == 2) RETURN_IF_ERROR(target_critic2_.CopyFrom(critic2_));
+  return absl::OkStatus();
+}
+
+Eigen::MatrixXf MpoLearner::EvaluateTargetCritics(const Eigen::MatrixXf& obs,
+                                                  const std::vector<int>& obs_column,
+                                                  const Eigen::VectorXf& torque) {
+  Eigen::MatrixXf q = EvaluateCritic(target_critic_, obs, obs_column, torque);
+  if (config_.num_critics == 2) {
+    q = q.cwiseMin(EvaluateCritic(target_critic2_, obs, obs_column, torque));
+  }
+  return q;
+}
+
+absl::StatusOr<double> MpoLearner::FitCritic(policy::Mlp* net, policy::Adam* opt,
+                                             const Eigen::MatrixXf& x,
+                                             const std::vector<int>& gear_of_column,
+                                             const Eigen::ArrayXXd& g_target, int t_len,
+                                             double* q_mean, double* grad_norm) {
+  const int bt = static_cast<int>(x.cols());
+  net->ZeroGradients();
+  const Eigen::MatrixXf& q_online = net->Forward(x);
+  Eigen::MatrixXf dq = Eigen::MatrixXf::Zero(kNumGearActions, bt);
+  double loss = 0.0;
+  *q_mean = 0.0;
+  for (int k = 0; k < bt; ++k) {
+    const int g = gear_of_column[k];
+    const double err = q_online(g, k) - g_target(k / t_len, k % t_len);
+    loss += 0.5 * err * err / bt;
+    *q_mean += q_online(g, k) / bt;
+    dq(g, k) = static_cast<float>(err / bt);
+  }
+  net->Backward(dq);
+  std::vector<float> grads = net->Gradients();
+  *grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
+  RETURN_IF_ERROR(opt->Step(net, grads));
+  return loss;
+}
+
 absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool train_policy) {
   const int b = batch.num_sequences, len = batch.length, t_len = len - 1;
   const int w = layout_.width(), os = layout_.obs_size, m = config_.num_samples;
@@ -285,7 +335,7 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
       sample_torque[k] = static_cast<float>(a);
     }
   }
-  const Eigen::MatrixXf q_samples = EvaluateCritic(target_critic_, obs, sample_col, sample_torque);
+  const Eigen::MatrixXf q_samples = EvaluateTargetCritics(obs, sample_col, sample_torque);
   // Q of sample j at state c under the target's gear distribution (the exact expectation over
   // the three gears), and Qbar_g: gear g's value averaged over the torque samples.
   Eigen::ArrayXXd target_p = target.log_probs.exp();  // kNumGearActions x n
@@ -322,7 +372,7 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   Eigen::VectorXf tq;
   if (t_len > 1) {
     gather(next_col, &tq);
-    Eigen::MatrixXf qn = EvaluateCritic(target_critic_, obs, next_col, tq);
+    Eigen::MatrixXf qn = EvaluateTargetCritics(obs, next_col, tq);
     for (int s = 0; s < b; ++s) {
       for (int t = 0; t < t_len - 1; ++t) {
         const int k = s * (t_len - 1) + t;
@@ -339,32 +389,28 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
     x.col(k).head(os) = obs.col(rep_col[k]);
     x(os, k) = std::clamp(tq[k], -1.0f, 1.0f);
   }
-  critic_.ZeroGradients();
-  const Eigen::MatrixXf& q_online = critic_.Forward(x);
   const int bt = static_cast<int>(rep_col.size());
-  Eigen::MatrixXf dq = Eigen::MatrixXf::Zero(kNumGearActions, bt);
+  std::vector<int> gear_of_column(bt);
+  for (int k = 0; k < bt; ++k) gear_of_column[k] = rep_gear[rep_col[k]];
   UpdateStats st;
   const double g_mean = g_target.mean();
   st.target_variance = (g_target - g_mean).square().mean();
-  for (int s = 0; s < b; ++s) {
-    for (int t = 0; t < t_len; ++t) {
-      const int k = s * t_len + t;
-      const int g = rep_gear[rep_col[k]];
-      double err = q_online(g, k) - g_target(s, t);
-      st.critic_loss += 0.5 * err * err / bt;
-      st.q_mean += q_online(g, k) / bt;
-      dq(g, k) = static_cast<float>(err / bt);
-    }
+  ASSIGN_OR_RETURN(st.critic_loss, FitCritic(&critic_, &*critic_opt_, x, gear_of_column, g_target,
+                                             t_len, &st.q_mean, &st.critic_grad_norm));
+  if (config_.num_critics == 2) {
+    // The loss and values reported are the two critics' means.
+    double q2 = 0.0, norm2 = 0.0;
+    ASSIGN_OR_RETURN(double loss2, FitCritic(&critic2_, &*critic2_opt_, x, gear_of_column,
+                                             g_target, t_len, &q2, &norm2));
+    st.critic_loss = 0.5 * (st.critic_loss + loss2);
+    st.q_mean = 0.5 * (st.q_mean + q2);
+    st.critic_grad_norm = 0.5 * (st.critic_grad_norm + norm2);
   }
   // The critic's mean squared error, averaged over updates: the unit of the gear price.
   {
     const double mse = 2.0 * st.critic_loss;
     critic_mse_ema_ = critic_mse_ema_ < 0 ? mse : 0.99 * critic_mse_ema_ + 0.01 * mse;
   }
-  critic_.Backward(dq);
-  std::vector<float> grads = critic_.Gradients();
-  st.critic_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
-  RETURN_IF_ERROR(critic_opt_->Step(&critic_, grads));
 
   auto fill_duals = [&]() {
     st.update = updates_;
@@ -375,9 +421,7 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   };
   if (!train_policy) {
     ++updates_;
-    if (updates_ % config_.target_update_period == 0) {
-      RETURN_IF_ERROR(target_critic_.CopyFrom(critic_));
-    }
+    if (updates_ % config_.target_update_period == 0) RETURN_IF_ERROR(CopyTargetCritics());
     fill_duals();
     return st;
   }
@@ -441,7 +485,7 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   policy::MStepResult mr = policy::MStepLoss(raw_online, mb, alpha, config_.policy);
   // The prior is a constant shift of the logits: the gradient passes through unchanged.
   actor_.Backward(mr.grad_raw.cast<float>());
-  grads = actor_.Gradients();
+  std::vector<float> grads = actor_.Gradients();
   st.actor_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
   RETURN_IF_ERROR(actor_opt_->Step(&actor_, grads));
   {
@@ -469,7 +513,7 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   ++updates_;
   if (updates_ % config_.target_update_period == 0) {
     RETURN_IF_ERROR(target_actor_.CopyFrom(actor_));
-    RETURN_IF_ERROR(target_critic_.CopyFrom(critic_));
+    RETURN_IF_ERROR(CopyTargetCritics());
   }
   fill_duals();
   st.kl_mean = mr.kl_mean;
@@ -489,6 +533,11 @@ absl::Status MpoLearner::Save(const std::string& dir) const {
   ws.networks["critic"] = critic_;
   ws.networks["target_actor"] = target_actor_;
   ws.networks["target_critic"] = target_critic_;
+  if (config_.num_critics == 2) {
+    ws.metadata["num_critics"] = "2";
+    ws.networks["critic2"] = critic2_;
+    ws.networks["target_critic2"] = target_critic2_;
+  }
   RETURN_IF_ERROR(policy::SaveWeights(dir + "/networks.rplw", ws));
 
   std::string state(kStateMagic, 4);
@@ -500,6 +549,7 @@ absl::Status MpoLearner::Save(const std::string& dir) const {
   PutAdam(&state, actor_opt_->ExportState());
   PutAdam(&state, critic_opt_->ExportState());
   PutAdam(&state, dual_opt_->ExportState());
+  if (config_.num_critics == 2) PutAdam(&state, critic2_opt_->ExportState());
   Put<uint64_t>(&state, policy::Fnv1a64(state));
   return WriteAtomically(dir + "/learner_state.bin", state);
 }
@@ -514,11 +564,25 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
                      "-float observations, this learner's ", layout_.obs_size,
                      " (another agent or sim.observation than the checkpoint's)"));
   }
+  {
+    auto it = ws.metadata.find("num_critics");
+    const std::string stored = it == ws.metadata.end() ? "1" : it->second;
+    if (stored != std::to_string(config_.num_critics)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(dir, "/networks.rplw: the checkpoint has ", stored,
+                       " critic(s), this learner's mpo.num_critics is ", config_.num_critics));
+    }
+  }
   policy::Mlp actor = actor_, critic = critic_, ta = target_actor_, tc = target_critic_;
+  policy::Mlp critic2 = critic2_, tc2 = target_critic2_;
   RETURN_IF_ERROR(policy::AssignNetwork(ws, "actor", &actor));
   RETURN_IF_ERROR(policy::AssignNetwork(ws, "critic", &critic));
   RETURN_IF_ERROR(policy::AssignNetwork(ws, "target_actor", &ta));
   RETURN_IF_ERROR(policy::AssignNetwork(ws, "target_critic", &tc));
+  if (config_.num_critics == 2) {
+    RETURN_IF_ERROR(policy::AssignNetwork(ws, "critic2", &critic2));
+    RETURN_IF_ERROR(policy::AssignNetwork(ws, "target_critic2", &tc2));
+  }
 
   const std::string path = dir + "/learner_state.bin";
   std::ifstream in(path, std::ios::binary);
@@ -564,11 +628,12 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
           absl::StrCat(path, ": dual variable ", k, " is not finite (", duals[k], ")"));
     }
   }
-  policy::AdamState a_state, c_state;
+  policy::AdamState a_state, c_state, c2_state;
   policy::AdamStateT<double> d_state;
   RETURN_IF_ERROR(r.GetAdam(&a_state, actor.num_parameters()));
   RETURN_IF_ERROR(r.GetAdam(&c_state, critic.num_parameters()));
   RETURN_IF_ERROR(r.GetAdam(&d_state, 4));
+  if (config_.num_critics == 2) RETURN_IF_ERROR(r.GetAdam(&c2_state, critic2.num_parameters()));
   if (r.pos() + 8 != bytes.size()) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": unexpected trailing bytes"));
   }
@@ -577,11 +642,16 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
   RETURN_IF_ERROR(a_opt.ImportState(std::move(a_state)));
   RETURN_IF_ERROR(c_opt.ImportState(std::move(c_state)));
   RETURN_IF_ERROR(d_opt.ImportState(std::move(d_state)));
+  std::optional<policy::Adam> c2_opt = critic2_opt_;
+  if (config_.num_critics == 2) RETURN_IF_ERROR(c2_opt->ImportState(std::move(c2_state)));
   // Everything checked: commit.
   actor_ = std::move(actor);
   critic_ = std::move(critic);
   target_actor_ = std::move(ta);
   target_critic_ = std::move(tc);
+  critic2_ = std::move(critic2);
+  target_critic2_ = std::move(tc2);
+  critic2_opt_ = std::move(c2_opt);
   actor_opt_ = std::move(a_opt);
   critic_opt_ = std::move(c_opt);
   dual_opt_ = std::move(d_opt);

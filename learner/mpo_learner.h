@@ -66,6 +66,11 @@ struct MpoConfig {
   double min_temperature = 1e-3;
   double min_alpha = 1e-3;
   int target_update_period = 100;  // updates between target-network copies
+  // 1: one critic. 2: clipped double Q (Fujimoto et al. 2018): two critics learn the same
+  // Retrace targets, and every value the learner acts on (the E-step's samples, the Retrace
+  // bootstrap) is the smaller of the two target critics', so that the E-step does not pick the
+  // samples one critic happens to overvalue.
+  int num_critics = 1;
   double max_grad_norm = 40.0;     // global-norm clipping of each network's gradient
   // Initial std of the torque action (normalised units) and initial logit advantage of
   // "no gear change" over the others: where the policy starts exploring.
@@ -148,19 +153,32 @@ class MpoLearner {
   // in blocks (critic_block_).
   Eigen::MatrixXf EvaluateCritic(const policy::Mlp& net, const Eigen::MatrixXf& obs,
                                  const std::vector<int>& obs_column, const Eigen::VectorXf& torque);
+  // The target critics' value: target_critic_'s, or with two critics the smaller of the two.
+  Eigen::MatrixXf EvaluateTargetCritics(const Eigen::MatrixXf& obs,
+                                        const std::vector<int>& obs_column,
+                                        const Eigen::VectorXf& torque);
+  // One critic's regression step toward `g_target`; returns its loss (0.5 x MSE).
+  absl::StatusOr<double> FitCritic(policy::Mlp* net, policy::Adam* opt, const Eigen::MatrixXf& x,
+                                   const std::vector<int>& gear_of_column,
+                                   const Eigen::ArrayXXd& g_target, int t_len, double* q_mean,
+                                   double* grad_norm);
   // The policy's raw outputs at `obs` turned into distributions, with the source gear prior of
   // the bias-free head (RPL).
   policy::HybridDistribution Distributions(const policy::Mlp& net,
                                            const Eigen::MatrixXf& obs) const;
   // Clamps the raw duals to their floors.
   void ClampDuals();
+  // Copies the online critic(s) to their targets.
+  absl::Status CopyTargetCritics();
 
   MpoConfig config_;
   bool residual_ = false;  // RPL: the state carries the source's actions
   StepLayout layout_;
   policy::Mlp actor_, critic_, target_actor_, target_critic_;
+  // The second critic of num_critics 2 (empty networks and no optimiser otherwise).
+  policy::Mlp critic2_, target_critic2_;
   // Optional only because Adam has no empty state; always set after Create().
-  std::optional<policy::Adam> actor_opt_, critic_opt_;
+  std::optional<policy::Adam> actor_opt_, critic_opt_, critic2_opt_;
   std::optional<policy::AdamT<double>> dual_opt_;
   std::vector<double> dual_raw_;  // temperature, alpha_mean, alpha_std, alpha_gear (softplus)
   policy::PolicyRng rng_{1};

@@ -271,6 +271,48 @@ TEST(MpoLearnerTest, BatchOfTheWrongShapeIsAnError) {
   EXPECT_THAT(std::string((*l)->Update(b).status().message()), HasSubstr("expected"));
 }
 
+// Clipped double Q (mpo.num_critics 2): the learner still finds the optimum, checkpoints both
+// critics and their optimiser, and a checkpoint is only restored into a learner with as many.
+TEST(MpoLearnerTest, TwoCriticsFindTheOptimumAndCheckpointBoth) {
+  MpoConfig c2 = ToyConfig();
+  c2.num_critics = 2;
+  auto l = MpoLearner::Create(2, c2, /*residual=*/false);
+  ASSERT_TRUE(l.ok()) << l.status();
+  policy::PolicyRng rng(5);
+  for (int u = 0; u < 600; ++u) {
+    auto st = (*l)->Update(ToyBatch(**l, rng, 64));
+    ASSERT_TRUE(st.ok()) << st.status();
+  }
+  Eigen::MatrixXf obs = Eigen::MatrixXf::Constant(2, 1, 0.5f);
+  policy::HybridAction mode = policy::Mode((*l)->Policy(obs), 0);
+  EXPECT_NEAR(mode.torque, 0.4, 0.05);
+  EXPECT_EQ(mode.gear, 2);
+
+  const std::string dir =
+      (std::filesystem::path(::testing::TempDir()) / "mpo_learner_two_critics").string();
+  std::filesystem::remove_all(dir);
+  ASSERT_TRUE((*l)->Save(dir).ok());
+  auto b = MpoLearner::Create(2, c2, false);
+  ASSERT_TRUE(b.ok());
+  ASSERT_TRUE((*b)->Restore(dir).ok());
+  policy::PolicyRng r1(11);
+  SequenceBatch batch = ToyBatch(**l, r1, 16);
+  auto sa = (*l)->Update(batch);
+  auto sb = (*b)->Update(batch);
+  ASSERT_TRUE(sa.ok() && sb.ok());
+  EXPECT_EQ(sa->critic_loss, sb->critic_loss);  // both critics and their Adam moments restored
+  EXPECT_EQ((*l)->actor().Parameters(), (*b)->actor().Parameters());
+
+  auto one = MpoLearner::Create(2, ToyConfig(), false);
+  ASSERT_TRUE(one.ok());
+  const auto before = (*one)->actor().Parameters();
+  absl::Status s = (*one)->Restore(dir);
+  EXPECT_THAT(std::string(s.message()),
+              HasSubstr("the checkpoint has 2 critic(s), this learner's mpo.num_critics is 1"));
+  EXPECT_EQ((*one)->actor().Parameters(), before);
+  std::filesystem::remove_all(dir);
+}
+
 TEST(MpoConfigTest, ValidateNamesTheField) {
   MpoConfig c;
   c.epsilon_std = 0;
@@ -278,6 +320,9 @@ TEST(MpoConfigTest, ValidateNamesTheField) {
   c = MpoConfig();
   c.initial_std = 5;
   EXPECT_THAT(std::string(c.Validate().message()), HasSubstr("mpo.initial_std"));
+  c = MpoConfig();
+  c.num_critics = 3;
+  EXPECT_THAT(std::string(c.Validate().message()), HasSubstr("mpo.num_critics"));
 }
 
 }  // namespace

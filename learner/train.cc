@@ -203,6 +203,7 @@ void ReadMpoConfig(YamlSection mpo, MpoConfig* c) {
   mpo.Read("initial_alpha_std", &c->initial_alpha_std);
   mpo.Read("initial_alpha_gear", &c->initial_alpha_gear);
   mpo.Read("target_update_period", &c->target_update_period);
+  mpo.Read("num_critics", &c->num_critics);
   mpo.Read("max_grad_norm", &c->max_grad_norm);
   mpo.Read("initial_std", &c->initial_std);
   mpo.Read("initial_keep_gear_logit", &c->initial_keep_gear_logit);
