@@ -11,7 +11,7 @@ target_include_directories(rpl_common PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(rpl_common PRIVATE RPL_DEFAULT_DATA_DIR="${RPL_DATA_DIR}")
 target_link_libraries(rpl_common PUBLIC absl::status absl::statusor absl::strings yaml-cpp)
 
-rpl_test(common_test SOURCES atomic_dir_test.cc csv_test.cc yaml_config_test.cc LIBS rpl_common)
+rpl_test(common_test SOURCES atomic_dir_test.cc atomic_file_test.cc csv_test.cc yaml_config_test.cc LIBS rpl_common)
 
 # SHA-256 (OpenSSL EVP) for the policy API's weight digests.
 find_package(OpenSSL REQUIRED)

@@ -18,6 +18,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "common/atomic_file.h"
 
 namespace rpl {
 namespace {
@@ -53,32 +54,6 @@ bool ValidPart(const std::string& p) {
     }
   }
   return true;
-}
-
-// Writes `bytes` to `path` with permissions `mode` (temp file, fsync, rename).
-absl::Status WriteFileMode(const fs::path& path, const std::string& bytes, mode_t mode) {
-  const std::string tmp = absl::StrCat(path.string(), ".tmp.", getpid());
-  const int fd = open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, mode);
-  if (fd < 0) {
-    return absl::InternalError(absl::StrCat("cannot create ", tmp, ": ", std::strerror(errno)));
-  }
-  bool ok = fchmod(fd, mode) == 0;  // the umask does not widen or narrow it
-  size_t done = 0;
-  while (ok && done < bytes.size()) {
-    const ssize_t n = write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    ok = n > 0;
-    if (ok) done += static_cast<size_t>(n);
-  }
-  ok = ok && fsync(fd) == 0;
-  const int err = errno;
-  ok = close(fd) == 0 && ok;
-  if (!ok || rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string why = std::strerror(ok ? errno : err);
-    unlink(tmp.c_str());
-    return absl::InternalError(absl::StrCat("cannot write ", path.string(), ": ", why));
-  }
-  return absl::OkStatus();
 }
 
 absl::StatusOr<PkeyPtr> NewKey() {
@@ -194,8 +169,9 @@ absl::Status WritePair(const fs::path& dir, const std::string& name, X509* cert,
   auto key_pem = KeyPem(key);
   if (!key_pem.ok()) return key_pem.status();
   // The key first: a certificate on disk always has its key beside it.
-  if (auto s = WriteFileMode(dir / (name + ".key"), *key_pem, 0600); !s.ok()) return s;
-  return WriteFileMode(dir / (name + ".crt"), *cert_pem, 0644);
+  if (auto s = WriteFileAtomically((dir / (name + ".key")).string(), *key_pem, 0600); !s.ok())
+    return s;
+  return WriteFileAtomically((dir / (name + ".crt")).string(), *cert_pem, 0644);
 }
 
 // A new key and a certificate for it signed by the CA, written as dir/<name>.{crt,key}.

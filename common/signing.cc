@@ -17,6 +17,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "common/atomic_file.h"
 #include "common/sha256.h"
 
 namespace rpl {
@@ -35,53 +36,6 @@ std::string OpenSslError() {
 }
 
 std::shared_ptr<EVP_PKEY> Own(EVP_PKEY* k) { return std::shared_ptr<EVP_PKEY>(k, EVP_PKEY_free); }
-
-absl::StatusOr<std::string> ReadWhole(const std::string& path, const char* what) {
-  std::error_code ec;
-  if (!fs::exists(path, ec)) {
-    return absl::NotFoundError(absl::StrCat(what, " ", path, ": no such file"));
-  }
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat(what, " ", path, ": cannot open"));
-  std::ostringstream buf;
-  buf << in.rdbuf();
-  return std::move(buf).str();
-}
-
-// Writes `bytes` to a temporary file created with `mode`, fsyncs and renames it over `path`.
-absl::Status WriteWithMode(const std::string& path, absl::string_view bytes, mode_t mode) {
-  const std::string tmp = absl::StrCat(path, ".tmp.", getpid());
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, mode);
-  if (fd < 0) return absl::InternalError(absl::StrCat(path, ": cannot create: ", strerror(errno)));
-  auto fail = [&](const char* step) {
-    const std::string why = strerror(errno);
-    ::close(fd);
-    ::unlink(tmp.c_str());
-    return absl::InternalError(absl::StrCat(path, ": cannot ", step, ": ", why));
-  };
-  // An old temporary file of the same name keeps its mode: set it.
-  if (::fchmod(fd, mode) != 0) return fail("chmod");
-  size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t w = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (w < 0) {
-      if (errno == EINTR) continue;
-      return fail("write");
-    }
-    done += static_cast<size_t>(w);
-  }
-  if (::fsync(fd) != 0) return fail("fsync");
-  if (::close(fd) != 0) {
-    ::unlink(tmp.c_str());
-    return absl::InternalError(absl::StrCat(path, ": cannot close: ", strerror(errno)));
-  }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string why = strerror(errno);
-    ::unlink(tmp.c_str());
-    return absl::InternalError(absl::StrCat(path, ": cannot rename into place: ", why));
-  }
-  return absl::OkStatus();
-}
 
 std::string KeyIdOf(absl::string_view raw) { return Sha256Hex(raw).substr(0, 16); }
 
@@ -131,7 +85,7 @@ absl::StatusOr<VerifyingKey> VerifyingKey::FromRaw(absl::string_view raw) {
 }
 
 absl::StatusOr<VerifyingKey> VerifyingKey::Load(const std::string& path) {
-  auto pem = ReadWhole(path, "public key");
+  auto pem = ReadFileToString(path, "public key");
   if (!pem.ok()) return pem.status();
   std::unique_ptr<BIO, decltype(&BIO_free)> bio(BIO_new_mem_buf(pem->data(), pem->size()),
                                                 BIO_free);
@@ -167,7 +121,7 @@ absl::Status VerifyingKey::Save(const std::string& path) const {
   }
   char* data = nullptr;
   const long n = BIO_get_mem_data(bio.get(), &data);
-  return WriteWithMode(path, absl::string_view(data, static_cast<size_t>(n)), 0644);
+  return WriteFileAtomically(path, absl::string_view(data, static_cast<size_t>(n)), 0644);
 }
 
 bool VerifyingKey::Verify(absl::string_view message, absl::string_view signature) const {
@@ -207,7 +161,7 @@ absl::StatusOr<SigningKey> SigningKey::Generate() {
 }
 
 absl::StatusOr<SigningKey> SigningKey::Load(const std::string& path) {
-  auto pem = ReadWhole(path, "private key");
+  auto pem = ReadFileToString(path, "private key");
   if (!pem.ok()) return pem.status();
   struct stat st {};
   if (::stat(path.c_str(), &st) == 0 && (st.st_mode & 077) != 0) {
@@ -240,7 +194,7 @@ absl::Status SigningKey::Save(const std::string& path) const {
   }
   char* data = nullptr;
   const long n = BIO_get_mem_data(bio.get(), &data);
-  return WriteWithMode(path, absl::string_view(data, static_cast<size_t>(n)), 0600);
+  return WriteFileAtomically(path, absl::string_view(data, static_cast<size_t>(n)), 0600);
 }
 
 absl::StatusOr<std::string> SigningKey::Sign(absl::string_view message) const {

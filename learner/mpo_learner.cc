@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "common/atomic_file.h"
 #include "common/status_macros.h"
 #include "learner/retrace.h"
 #include "policy/agent_policy.h"
@@ -77,21 +78,6 @@ class Reader {
   std::string name_;
   size_t pos_ = 0;
 };
-
-absl::Status WriteAtomically(const std::string& path, const std::string& bytes) {
-  std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return absl::InternalError(absl::StrCat(tmp, ": cannot write"));
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.flush();
-    if (!out) return absl::InternalError(absl::StrCat(tmp, ": write failed"));
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) return absl::InternalError(absl::StrCat(path, ": rename failed: ", ec.message()));
-  return absl::OkStatus();
-}
 
 }  // namespace
 
@@ -551,7 +537,7 @@ absl::Status MpoLearner::Save(const std::string& dir) const {
   PutAdam(&state, dual_opt_->ExportState());
   if (config_.num_critics == 2) PutAdam(&state, critic2_opt_->ExportState());
   Put<uint64_t>(&state, policy::Fnv1a64(state));
-  return WriteAtomically(dir + "/learner_state.bin", state);
+  return WriteFileAtomically(dir + "/learner_state.bin", state);
 }
 
 absl::Status MpoLearner::Restore(const std::string& dir) {

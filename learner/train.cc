@@ -10,6 +10,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/atomic_dir.h"
+#include "common/atomic_file.h"
 #include "common/status_macros.h"
 #include "common/yaml_config.h"
 #include "fleet_sim/eval.h"
@@ -48,19 +49,12 @@ struct TrainerState {
 };
 
 absl::Status SaveTrainerState(const std::string& path, const TrainerState& s) {
-  std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    out.precision(17);
-    out << "next_cycle " << s.next_cycle << "\nresidual_active " << s.residual_active
-        << "\ncritic_loss_ema " << s.critic_loss_ema << "\nrng_state " << s.rng_state
-        << "\nbest_cycle " << s.best_cycle << "\nbest_mpg " << s.best_mpg << "\n";
-    if (!out) return absl::InternalError(absl::StrCat(tmp, ": cannot write"));
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) return absl::InternalError(absl::StrCat(path, ": ", ec.message()));
-  return absl::OkStatus();
+  std::ostringstream out;
+  out.precision(17);
+  out << "next_cycle " << s.next_cycle << "\nresidual_active " << s.residual_active
+      << "\ncritic_loss_ema " << s.critic_loss_ema << "\nrng_state " << s.rng_state
+      << "\nbest_cycle " << s.best_cycle << "\nbest_mpg " << s.best_mpg << "\n";
+  return WriteFileAtomically(path, out.str());
 }
 
 absl::StatusOr<TrainerState> LoadTrainerState(const std::string& path) {

@@ -17,6 +17,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/string_view.h"
+#include "common/atomic_file.h"
 #include "common/status_macros.h"
 
 namespace rpl::replay {
@@ -252,47 +253,6 @@ absl::StatusOr<Snapshot> Parse(absl::string_view bytes, absl::string_view source
                       absl::StrCat(body.remaining(), " unexpected bytes before the checksum"));
   }
   return snap;
-}
-
-absl::Status WriteFileAtomically(const std::string& path, absl::string_view bytes) {
-  static std::atomic<uint64_t> counter{0};
-  const std::string tmp = absl::StrCat(path, ".tmp.", ::getpid(), ".", counter++);
-  auto fail = [&](absl::string_view what, int fd) {
-    const int err = errno;
-    if (fd >= 0) ::close(fd);
-    ::unlink(tmp.c_str());
-    return absl::InternalError(absl::StrCat(path, ": ", what, ": ", std::strerror(err)));
-  };
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) {
-    const int err = errno;
-    return absl::Status(
-        err == ENOENT ? absl::StatusCode::kNotFound : absl::StatusCode::kInternal,
-        absl::StrCat(path, ": cannot create temporary file ", tmp, ": ", std::strerror(err)));
-  }
-  const char* p = bytes.data();
-  size_t left = bytes.size();
-  while (left > 0) {
-    const ssize_t n = ::write(fd, p, left);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      return fail("write", fd);
-    }
-    p += n;
-    left -= static_cast<size_t>(n);
-  }
-  if (::fsync(fd) != 0) return fail("fsync", fd);
-  if (::close(fd) != 0) return fail("close", -1);
-  if (::rename(tmp.c_str(), path.c_str()) != 0) return fail("rename", -1);
-  // Make the rename itself durable (best effort).
-  const size_t slash = path.rfind('/');
-  const std::string dir = slash == std::string::npos ? "." : path.substr(0, slash + 1);
-  const int dir_fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (dir_fd >= 0) {
-    ::fsync(dir_fd);
-    ::close(dir_fd);
-  }
-  return absl::OkStatus();
 }
 
 absl::StatusOr<std::string> ReadFile(const std::string& path) {
