@@ -28,19 +28,8 @@ constexpr char kUsage[] =
     "                   kept there and driven again after a restart\n"
     "  --check-config   loads and validates the config, prints its summary, exits 0 (2: bad)\n";
 
-int Run(const std::string& config_path, const std::string& actor_id,
-        const std::string& state_dir, bool check_only) {
-  // Block the stop signals in every thread (gRPC's and DDS's inherit this mask); a signal
-  // thread waits for them. A shell starts background jobs with SIGINT ignored, and an ignored
-  // signal is discarded even while blocked: restore the default.
-  sigset_t stop_signals;
-  sigemptyset(&stop_signals);
-  sigaddset(&stop_signals, SIGINT);
-  sigaddset(&stop_signals, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
-  signal(SIGINT, SIG_DFL);
-  signal(SIGTERM, SIG_DFL);
-
+int Run(const std::string& config_path, const std::string& actor_id, const std::string& state_dir,
+        bool check_only) {
   auto config = LoadActorConfig(config_path);
   if (config.ok() && !actor_id.empty()) {
     auto id = ResolveActorId(actor_id);
@@ -69,22 +58,9 @@ int Run(const std::string& config_path, const std::string& actor_id,
   }
   std::fprintf(stderr, "rpl-actor: %s\n", ActorConfigSummary(*config).c_str());
 
-  std::atomic<bool> stop{false}, finished{false};
-  std::thread signals([&] {
-    const timespec period{0, 100'000'000};
-    while (!finished.load()) {
-      const int sig = sigtimedwait(&stop_signals, nullptr, &period);
-      if (sig == SIGINT || sig == SIGTERM) {
-        std::fprintf(stderr, "rpl-actor: %s, stopping\n", sig == SIGINT ? "SIGINT" : "SIGTERM");
-        stop.store(true);
-        return;
-      }
-    }
-  });
-  absl::Status s =
-      RunActor(*config, &stop, [](const std::string& line) { std::cout << line << std::endl; });
-  finished.store(true);
-  signals.join();
+  StopOnSignal stop("rpl-actor", "stopping");
+  absl::Status s = RunActor(*config, stop.flag(),
+                            [](const std::string& line) { std::cout << line << std::endl; });
   if (!s.ok()) {
     std::fprintf(stderr, "rpl-actor: %s\n", std::string(s.message()).c_str());
     return 1;

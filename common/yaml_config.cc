@@ -1,6 +1,7 @@
 #include "common/yaml_config.h"
 
 #include <fstream>
+#include <functional>
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
@@ -57,6 +58,23 @@ std::string YamlSection::Where(const char* key) const {
     }
   }
   return absl::StrCat(ctx_->file, ": ", PathOf(key));
+}
+
+absl::Status YamlSection::AtField(const absl::Status& valid) const {
+  if (valid.ok()) return valid;
+  const std::string msg(valid.message());
+  const std::string field = msg.substr(0, msg.find_first_of(": ("));
+  if (field.empty()) return absl::Status(valid.code(), absl::StrCat(ctx_->file, ": ", msg));
+  // Down the dotted path one section at a time. No YamlSection is assigned to: assigning a
+  // YAML::Node writes through to the node it refers to (it would overwrite the document).
+  std::function<std::string(const YamlSection&, size_t)> where = [&](const YamlSection& at,
+                                                                     size_t begin) {
+    const size_t dot = field.find('.', begin);
+    if (dot == std::string::npos) return at.Where(field.substr(begin).c_str());
+    YamlSection copy = at;
+    return where(copy.Section(field.substr(begin, dot - begin).c_str()), dot + 1);
+  };
+  return absl::Status(valid.code(), absl::StrCat(where(*this, 0), msg.substr(field.size())));
 }
 
 void YamlSection::Fail(const YAML::Node& at, const std::string& field, const std::string& message) {

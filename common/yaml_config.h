@@ -53,6 +53,11 @@ class YamlSection {
   // "file:line: dotted.key" where `key` is present in this section, else "file: dotted.key":
   // the prefix of a caller's own validation message about the key's value.
   std::string Where(const char* key) const;
+  // The project's validation idiom: a config's Validate() names the dotted field first
+  // ("dds.domain_id: 231 is outside 0..230", "mpo.discount (2) ..."); called on the root
+  // section, this points that message at the field's line ("file:line: dds.domain_id: ...").
+  // OK stays OK; a message that names no field of the file gets the file's name.
+  absl::Status AtField(const absl::Status& valid) const;
 
  private:
   friend class YamlDocument;

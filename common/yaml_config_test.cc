@@ -85,5 +85,22 @@ TEST(YamlConfigTest, MissingFileIsNotFound) {
   EXPECT_TRUE(absl::IsNotFound(YamlDocument::LoadFile("/nonexistent.yaml").status()));
 }
 
+// The validation idiom: a Validate() message that starts with the dotted field is pointed at
+// the field's line; an absent field gets the file; OK stays OK.
+TEST(YamlConfigTest, AtFieldPointsAValidationMessageAtItsLine) {
+  auto doc = YamlDocument::LoadString("a: 1\ndds:\n  domain_id: 231\n", "t.yaml");
+  ASSERT_TRUE(doc.ok());
+  YamlSection root = doc->root();
+  EXPECT_TRUE(root.AtField(absl::OkStatus()).ok());
+  absl::Status s = root.AtField(absl::InvalidArgumentError("dds.domain_id: 231 is outside 0..230"));
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(s.message(), "t.yaml:3: dds.domain_id: 231 is outside 0..230");
+  EXPECT_EQ(
+      root.AtField(absl::InvalidArgumentError("mpo.discount (2) is outside (0, 1]")).message(),
+      "t.yaml: mpo.discount (2) is outside (0, 1]");
+  EXPECT_EQ(root.AtField(absl::InvalidArgumentError("a: too big")).message(),
+            "t.yaml:1: a: too big");
+}
+
 }  // namespace
 }  // namespace rpl

@@ -1,14 +1,11 @@
-// rpl-replay's config: the YAML text is written to a file and loaded with LoadReplayConfig.
-// That parser lives in replay/replay_main.cc (file-local), so this target compiles that file
-// with its main() renamed; once the parser moves into a library, link that instead.
+// rpl-replay's config: the YAML text is written to a file and loaded with LoadReplayConfig
+// (replay/replay_config.h).
 #include <cstddef>
 #include <cstdint>
+#include <string>
 
 #include "fuzz/fuzz_util.h"
-
-#define main rpl_replay_main_unused
-#include "replay/replay_main.cc"
-#undef main
+#include "replay/replay_config.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = rpl::fuzz::WriteScratch(

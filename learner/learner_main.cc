@@ -40,34 +40,13 @@ int CheckConfig(const std::string& config_path) {
 }
 
 int Run(const std::string& config_path) {
-  // Block the stop signals in every thread (gRPC's and prometheus-cpp's inherit this mask); one
-  // thread waits for them. Restore the default disposition that a shell's background job lacks.
-  sigset_t stop_signals;
-  sigemptyset(&stop_signals);
-  sigaddset(&stop_signals, SIGINT);
-  sigaddset(&stop_signals, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
-  signal(SIGINT, SIG_DFL);
-  signal(SIGTERM, SIG_DFL);
-
   auto config = LoadLearnerConfig(config_path);
   if (!config.ok()) {
     std::fprintf(stderr, "rpl-learner: %s\n", std::string(config.status().message()).c_str());
     return 2;
   }
 
-  std::atomic<bool> stop{false}, done{false};
-  std::thread waiter([&] {
-    const timespec period{0, 100'000'000};
-    while (!done.load()) {
-      const int sig = sigtimedwait(&stop_signals, nullptr, &period);
-      if (sig == SIGINT || sig == SIGTERM) {
-        std::fprintf(stderr, "rpl-learner: %s, stopping after the current update\n",
-                     sig == SIGINT ? "SIGINT" : "SIGTERM");
-        stop.store(true);
-      }
-    }
-  });
+  StopOnSignal stop("rpl-learner", "stopping after the current update");
 
   LearnerCallbacks cb;
   cb.on_listening = [](const std::string& a) { std::cout << "listening on " << a << std::endl; };
@@ -79,9 +58,7 @@ int Run(const std::string& config_path) {
     std::fprintf(stderr, "rpl-learner: checkpoint at update %lld\n",
                  static_cast<long long>(update));
   };
-  const absl::Status s = RunLearner(*config, &stop, cb);
-  done.store(true);
-  waiter.join();
+  const absl::Status s = RunLearner(*config, stop.flag(), cb);
   if (!s.ok()) {
     std::fprintf(stderr, "rpl-learner: %s\n", std::string(s.message()).c_str());
     return 1;

@@ -281,20 +281,7 @@ absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path) {
   }
   c.agent = *kind;
   c.mpo.seed = c.seed;
-  if (absl::Status valid = c.Validate(); !valid.ok()) {
-    // Validate's messages start with the dotted field ("batch_transitions: 0 ...",
-    // "mpo.discount (2) ..."): point at its line.
-    const std::string msg(valid.message());
-    const std::string field = msg.substr(0, msg.find_first_of(": ("));
-    YamlSection section = root;
-    size_t begin = 0;
-    for (size_t dot = field.find('.'); dot != std::string::npos; dot = field.find('.', begin)) {
-      section = section.Section(field.substr(begin, dot - begin).c_str());
-      begin = dot + 1;
-    }
-    return absl::InvalidArgumentError(
-        absl::StrCat(section.Where(field.substr(begin).c_str()), msg.substr(field.size())));
-  }
+  RETURN_IF_ERROR(root.AtField(c.Validate()));
   if (absl::Status files = CheckTlsFiles(c.tls); !files.ok()) {
     return absl::Status(files.code(), absl::StrCat(doc.file(), ": ", files.message()));
   }

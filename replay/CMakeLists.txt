@@ -35,9 +35,17 @@ target_link_libraries(rpl_replay_client PUBLIC rpl_common rpl_tls rpl_proto gRPC
 add_library(rpl_replay_metrics replay_metrics.cc)
 target_link_libraries(rpl_replay_metrics PUBLIC rpl_replay rpl_replay_dds rpl_replay_service rpl_metrics)
 
+# rpl-replay's config (validation and loader) and the process as a library (RunReplay).
+add_library(rpl_replay_config replay_config.cc)
+target_link_libraries(rpl_replay_config PUBLIC rpl_common rpl_tls PRIVATE rpl_policy)
+add_library(rpl_replay_process replay_process.cc)
+target_link_libraries(rpl_replay_process PUBLIC rpl_replay_config PRIVATE rpl_replay_service
+  rpl_replay_metrics)
+
 # rpl-replay: the replay service as its own process (DDS ingest + table + gRPC server).
 add_executable(rpl-replay replay_main.cc)
-target_link_libraries(rpl-replay PRIVATE rpl_replay_service rpl_replay_metrics rpl_policy absl::strings)
+target_link_libraries(rpl-replay PRIVATE rpl_replay_process absl::strings)
 
 # The durability log (segments, framing, torn tails, corruption, compaction).
 rpl_test(experience_log_test SOURCES experience_log_test.cc LIBS rpl_replay_dds)
+rpl_test(replay_config_test SOURCES replay_config_test.cc LIBS rpl_replay_config)
