@@ -23,7 +23,8 @@ add_library(rpl_health health.cc)
 target_link_libraries(rpl_health PUBLIC rpl_common rpl_tls absl::status absl::time PRIVATE gRPC::grpc++
   absl::strings)
 
-add_executable(rpl rpl_main.cc)
+add_executable(rpl rpl_main.cc commands.cc eval_commands.cc bench_commands.cc inspect_command.cc
+  policy_commands.cc ops_commands.cc)
 target_link_libraries(rpl PRIVATE rpl_fleet_sim rpl_learner_train rpl_bench rpl_service_bench
   rpl_policy_service rpl_policy_client rpl_fleet_launcher rpl_report rpl_health CLI11::CLI11
   nlohmann_json::nlohmann_json)
