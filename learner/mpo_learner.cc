@@ -56,8 +56,7 @@ class Reader {
     RETURN_IF_ERROR(Get(&n));
     if (n != expected_size) {
       return absl::InvalidArgumentError(absl::StrCat(name_, ": optimiser state has ", n,
-                                                     " parameters, this learner ",
-                                                     expected_size));
+                                                     " parameters, this learner ", expected_size));
     }
     if (pos_ + 2 * n * sizeof(Scalar) > b_.size()) return Truncated();
     s->m.resize(n);
@@ -95,11 +94,15 @@ absl::Status MpoConfig::Validate() const {
           absl::StrCat("mpo.hidden_sizes entry (", h, ") must be in [1, ", kMaxHiddenSize, "]"));
     }
   }
-  if (!(actor_learning_rate > 0)) return fail("mpo.actor_learning_rate", actor_learning_rate, "must be > 0");
-  if (!(critic_learning_rate > 0)) return fail("mpo.critic_learning_rate", critic_learning_rate, "must be > 0");
-  if (!(dual_learning_rate > 0)) return fail("mpo.dual_learning_rate", dual_learning_rate, "must be > 0");
+  if (!(actor_learning_rate > 0))
+    return fail("mpo.actor_learning_rate", actor_learning_rate, "must be > 0");
+  if (!(critic_learning_rate > 0))
+    return fail("mpo.critic_learning_rate", critic_learning_rate, "must be > 0");
+  if (!(dual_learning_rate > 0))
+    return fail("mpo.dual_learning_rate", dual_learning_rate, "must be > 0");
   if (!(discount >= 0 && discount <= 1)) return fail("mpo.discount", discount, "must be in [0, 1]");
-  if (!(retrace_lambda >= 0 && retrace_lambda <= 1)) return fail("mpo.retrace_lambda", retrace_lambda, "must be in [0, 1]");
+  if (!(retrace_lambda >= 0 && retrace_lambda <= 1))
+    return fail("mpo.retrace_lambda", retrace_lambda, "must be in [0, 1]");
   if (num_samples < 1) return fail("mpo.num_samples", num_samples, "must be >= 1");
   for (auto [f, v] : {std::pair<const char*, double>{"mpo.epsilon", epsilon},
                       {"mpo.epsilon_mean", epsilon_mean},
@@ -122,12 +125,15 @@ absl::Status MpoConfig::Validate() const {
         min_alpha < std::min({initial_alpha_mean, initial_alpha_std, initial_alpha_gear}))) {
     return fail("mpo.min_alpha", min_alpha, "must be > 0 and below every initial_alpha");
   }
-  if (target_update_period < 1) return fail("mpo.target_update_period", target_update_period, "must be >= 1");
-  if (num_critics != 1 && num_critics != 2) return fail("mpo.num_critics", num_critics, "must be 1 or 2");
+  if (target_update_period < 1)
+    return fail("mpo.target_update_period", target_update_period, "must be >= 1");
+  if (num_critics != 1 && num_critics != 2)
+    return fail("mpo.num_critics", num_critics, "must be 1 or 2");
   if (!(initial_std > policy.min_std && initial_std < policy.max_std)) {
     return fail("mpo.initial_std", initial_std, "must lie strictly between min_std and max_std");
   }
-  if (critic_block_columns < 1) return fail("mpo.critic_block_columns", critic_block_columns, "must be >= 1");
+  if (critic_block_columns < 1)
+    return fail("mpo.critic_block_columns", critic_block_columns, "must be >= 1");
   return policy.Validate();
 }
 
@@ -187,10 +193,9 @@ absl::StatusOr<std::unique_ptr<MpoLearner>> MpoLearner::Create(int obs_size,
   }
   a.learning_rate = config.dual_learning_rate;
   ASSIGN_OR_RETURN(l->dual_opt_, policy::AdamT<double>::Create(4, a));
-  l->dual_raw_ = {InverseSoftplus(config.initial_temperature),
-                  InverseSoftplus(config.initial_alpha_mean),
-                  InverseSoftplus(config.initial_alpha_std),
-                  InverseSoftplus(config.initial_alpha_gear)};
+  l->dual_raw_ = {
+      InverseSoftplus(config.initial_temperature), InverseSoftplus(config.initial_alpha_mean),
+      InverseSoftplus(config.initial_alpha_std), InverseSoftplus(config.initial_alpha_gear)};
   l->rng_ = policy::PolicyRng(config.seed * 7919 + 17);
   return l;
 }
@@ -276,142 +281,168 @@ absl::StatusOr<double> MpoLearner::FitCritic(policy::Mlp* net, policy::Adam* opt
   return loss;
 }
 
-absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool train_policy) {
+// One update's batch, laid out by column c = s * length + t, its target-policy samples and
+// their values.
+struct MpoLearner::UpdateState {
+  int b = 0, len = 0, t_len = 0, n = 0, m = 0;
+  Eigen::MatrixXf obs;
+  Eigen::VectorXf rep_torque;
+  Eigen::VectorXi rep_gear;
+  Eigen::VectorXd mu_logp;
+  Eigen::ArrayXXd reward, disc;
+  // The first T states of each sequence (learned from), and states 1..T-1 (bootstrapped).
+  std::vector<int> rep_col, next_col;
+  HybridDistribution target;
+  Eigen::ArrayXXd s_torque;   // n x m torque samples of the target policy
+  Eigen::MatrixXf q_samples;  // kNumGearActions x (n * m): the target critic(s) on them
+  Eigen::ArrayXXd target_p;   // kNumGearActions x n: the target's gear probabilities
+  // Q of sample j at state c under the target's gear distribution (the exact expectation over
+  // the three gears).
+  double QMarginal(int c, int j) const {
+    const auto col = q_samples.col(size_t(c) * m + j);
+    double v = 0.0;
+    for (int g = 0; g < kNumGearActions; ++g) v += target_p(g, c) * col(g);
+    return v;
+  }
+};
+
+absl::Status MpoLearner::Unpack(const SequenceBatch& batch, UpdateState* u) const {
   const int b = batch.num_sequences, len = batch.length, t_len = len - 1;
-  const int w = layout_.width(), os = layout_.obs_size, m = config_.num_samples;
+  const int w = layout_.width(), os = layout_.obs_size;
   if (b < 1 || len < 2 || batch.data.size() != size_t(b) * len * w) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "batch of ", b, " sequences x ", len, " steps holds ", batch.data.size(),
-        " floats, expected ", size_t(b) * len * w, " (", w, " per step)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("batch of ", b, " sequences x ", len, " steps holds ", batch.data.size(),
+                     " floats, expected ", size_t(b) * len * w, " (", w, " per step)"));
   }
   const int n = b * len;
+  u->b = b;
+  u->len = len;
+  u->t_len = t_len;
+  u->n = n;
+  u->m = config_.num_samples;
   auto at = [&](int s, int t, int k) { return batch.data[(size_t(s) * len + t) * w + k]; };
-
-  Eigen::MatrixXf obs(os, n);
-  Eigen::VectorXf rep_torque(n);
-  Eigen::VectorXi rep_gear(n);
-  Eigen::VectorXd mu_logp(n);
-  Eigen::ArrayXXd reward(b, t_len), disc(b, t_len);
+  u->obs.resize(os, n);
+  u->rep_torque.resize(n);
+  u->rep_gear.resize(n);
+  u->mu_logp.resize(n);
+  u->reward.resize(b, t_len);
+  u->disc.resize(b, t_len);
   for (int s = 0; s < b; ++s) {
     for (int t = 0; t < len; ++t) {
       const int c = s * len + t;
-      for (int k = 0; k < os; ++k) obs(k, c) = at(s, t, k);
-      rep_torque[c] = at(s, t, layout_.torque());
-      rep_gear[c] = std::clamp(static_cast<int>(at(s, t, layout_.gear())), 0, kNumGearActions - 1);
-      mu_logp[c] = at(s, t, layout_.log_prob());
+      for (int k = 0; k < os; ++k) u->obs(k, c) = at(s, t, k);
+      u->rep_torque[c] = at(s, t, layout_.torque());
+      u->rep_gear[c] =
+          std::clamp(static_cast<int>(at(s, t, layout_.gear())), 0, kNumGearActions - 1);
+      u->mu_logp[c] = at(s, t, layout_.log_prob());
       if (t < t_len) {
-        reward(s, t) = at(s, t, layout_.reward());
-        disc(s, t) = at(s, t, layout_.discount());
+        u->reward(s, t) = at(s, t, layout_.reward());
+        u->disc(s, t) = at(s, t, layout_.discount());
       }
     }
   }
+  for (int s = 0; s < b; ++s) {
+    for (int t = 0; t < t_len; ++t) u->rep_col.push_back(s * len + t);
+    for (int t = 1; t < t_len; ++t) u->next_col.push_back(s * len + t);
+  }
+  return absl::OkStatus();
+}
 
-  // 1. Target policy and M torque samples per state, valued by the target critic for every
-  //    gear index at once.
-  HybridDistribution target = Distributions(target_actor_, obs);
-  Eigen::ArrayXXd s_torque(n, m);
+void MpoLearner::SampleTargetPolicy(UpdateState* u) {
+  // Target policy and M torque samples per state, valued by the target critic for every gear
+  // index at once.
+  const int n = u->n, m = u->m;
+  u->target = Distributions(target_actor_, u->obs);
+  u->s_torque.resize(n, m);
   std::vector<int> sample_col(size_t(n) * m);
   Eigen::VectorXf sample_torque(size_t(n) * m);
   for (int c = 0; c < n; ++c) {
     for (int j = 0; j < m; ++j) {
-      const double a = target.mean[c] + target.std[c] * rng_.Normal();
-      s_torque(c, j) = a;
+      const double a = u->target.mean[c] + u->target.std[c] * rng_.Normal();
+      u->s_torque(c, j) = a;
       size_t k = size_t(c) * m + j;
       sample_col[k] = c;
       sample_torque[k] = static_cast<float>(a);
     }
   }
-  const Eigen::MatrixXf q_samples = EvaluateTargetCritics(obs, sample_col, sample_torque);
-  // Q of sample j at state c under the target's gear distribution (the exact expectation over
-  // the three gears), and Qbar_g: gear g's value averaged over the torque samples.
-  Eigen::ArrayXXd target_p = target.log_probs.exp();  // kNumGearActions x n
-  auto q_marginal = [&](int c, int j) {
-    const auto col = q_samples.col(size_t(c) * m + j);
-    double v = 0.0;
-    for (int g = 0; g < kNumGearActions; ++g) v += target_p(g, c) * col(g);
-    return v;
-  };
+  u->q_samples = EvaluateTargetCritics(u->obs, sample_col, sample_torque);
+  u->target_p = u->target.log_probs.exp();
+}
 
-  // 2. Critic with Retrace targets.
+Eigen::VectorXf MpoLearner::ReplayedTorque(const UpdateState& u, const std::vector<int>& cols) {
+  Eigen::VectorXf tq(cols.size());
+  for (size_t k = 0; k < cols.size(); ++k) tq[k] = u.rep_torque[cols[k]];
+  return tq;
+}
+
+absl::StatusOr<Eigen::ArrayXXd> MpoLearner::CriticTargets(const UpdateState& u) {
+  const int b = u.b, len = u.len, t_len = u.t_len, m = u.m;
   Eigen::ArrayXXd v_t(b, t_len), q_t(b, std::max(0, t_len - 1)), log_rho(b, std::max(0, t_len - 1));
   for (int s = 0; s < b; ++s) {
     for (int t = 1; t <= t_len; ++t) {
       const int c = s * len + t;
       double v = 0.0;
-      for (int j = 0; j < m; ++j) v += q_marginal(c, j);
+      for (int j = 0; j < m; ++j) v += u.QMarginal(c, j);
       v_t(s, t - 1) = v / m;
       if (t < t_len) {
         // A deterministic step (policy/acting.h) stores kDeterministicLogProb: rho = 0.
-        log_rho(s, t - 1) = target.LogProb(c, rep_torque[c], rep_gear[c]) - mu_logp[c];
+        log_rho(s, t - 1) = u.target.LogProb(c, u.rep_torque[c], u.rep_gear[c]) - u.mu_logp[c];
       }
     }
   }
-  std::vector<int> rep_col, next_col;
-  for (int s = 0; s < b; ++s) {
-    for (int t = 0; t < t_len; ++t) rep_col.push_back(s * len + t);
-    for (int t = 1; t < t_len; ++t) next_col.push_back(s * len + t);
-  }
-  auto gather = [&](const std::vector<int>& cols, Eigen::VectorXf* tq) {
-    tq->resize(cols.size());
-    for (size_t k = 0; k < cols.size(); ++k) (*tq)[k] = rep_torque[cols[k]];
-  };
-  Eigen::VectorXf tq;
   if (t_len > 1) {
-    gather(next_col, &tq);
-    Eigen::MatrixXf qn = EvaluateTargetCritics(obs, next_col, tq);
+    Eigen::MatrixXf qn = EvaluateTargetCritics(u.obs, u.next_col, ReplayedTorque(u, u.next_col));
     for (int s = 0; s < b; ++s) {
       for (int t = 0; t < t_len - 1; ++t) {
         const int k = s * (t_len - 1) + t;
-        q_t(s, t) = qn(rep_gear[next_col[k]], k);
+        q_t(s, t) = qn(u.rep_gear[u.next_col[k]], k);
       }
     }
   }
-  ASSIGN_OR_RETURN(Eigen::ArrayXXd g_target,
-                   RetraceTargets(q_t, v_t, reward, disc, log_rho, config_.retrace_lambda));
+  return RetraceTargets(q_t, v_t, u.reward, u.disc, log_rho, config_.retrace_lambda);
+}
 
-  gather(rep_col, &tq);
-  Eigen::MatrixXf x(critic_input_size(), rep_col.size());
-  for (size_t k = 0; k < rep_col.size(); ++k) {
-    x.col(k).head(os) = obs.col(rep_col[k]);
+absl::Status MpoLearner::FitCritics(const UpdateState& u, const Eigen::ArrayXXd& g_target,
+                                    UpdateStats* st) {
+  const int os = layout_.obs_size;
+  const Eigen::VectorXf tq = ReplayedTorque(u, u.rep_col);
+  Eigen::MatrixXf x(critic_input_size(), u.rep_col.size());
+  for (size_t k = 0; k < u.rep_col.size(); ++k) {
+    x.col(k).head(os) = u.obs.col(u.rep_col[k]);
     x(os, k) = std::clamp(tq[k], -1.0f, 1.0f);
   }
-  const int bt = static_cast<int>(rep_col.size());
+  const int bt = static_cast<int>(u.rep_col.size());
   std::vector<int> gear_of_column(bt);
-  for (int k = 0; k < bt; ++k) gear_of_column[k] = rep_gear[rep_col[k]];
-  UpdateStats st;
+  for (int k = 0; k < bt; ++k) gear_of_column[k] = u.rep_gear[u.rep_col[k]];
   const double g_mean = g_target.mean();
-  st.target_variance = (g_target - g_mean).square().mean();
-  ASSIGN_OR_RETURN(st.critic_loss, FitCritic(&critic_, &*critic_opt_, x, gear_of_column, g_target,
-                                             t_len, &st.q_mean, &st.critic_grad_norm));
+  st->target_variance = (g_target - g_mean).square().mean();
+  ASSIGN_OR_RETURN(st->critic_loss, FitCritic(&critic_, &*critic_opt_, x, gear_of_column, g_target,
+                                              u.t_len, &st->q_mean, &st->critic_grad_norm));
   if (config_.num_critics == 2) {
     // The loss and values reported are the two critics' means.
     double q2 = 0.0, norm2 = 0.0;
-    ASSIGN_OR_RETURN(double loss2, FitCritic(&critic2_, &*critic2_opt_, x, gear_of_column,
-                                             g_target, t_len, &q2, &norm2));
-    st.critic_loss = 0.5 * (st.critic_loss + loss2);
-    st.q_mean = 0.5 * (st.q_mean + q2);
-    st.critic_grad_norm = 0.5 * (st.critic_grad_norm + norm2);
+    ASSIGN_OR_RETURN(double loss2, FitCritic(&critic2_, &*critic2_opt_, x, gear_of_column, g_target,
+                                             u.t_len, &q2, &norm2));
+    st->critic_loss = 0.5 * (st->critic_loss + loss2);
+    st->q_mean = 0.5 * (st->q_mean + q2);
+    st->critic_grad_norm = 0.5 * (st->critic_grad_norm + norm2);
   }
   // The critic's mean squared error, averaged over updates: the unit of the gear price.
-  {
-    const double mse = 2.0 * st.critic_loss;
-    critic_mse_ema_ = critic_mse_ema_ < 0 ? mse : 0.99 * critic_mse_ema_ + 0.01 * mse;
-  }
+  const double mse = 2.0 * st->critic_loss;
+  critic_mse_ema_ = critic_mse_ema_ < 0 ? mse : 0.99 * critic_mse_ema_ + 0.01 * mse;
+  return absl::OkStatus();
+}
 
-  auto fill_duals = [&]() {
-    st.update = updates_;
-    st.temperature = Softplus(dual_raw_[0]) + kMinDual;
-    st.alpha_mean = Softplus(dual_raw_[1]) + kMinDual;
-    st.alpha_std = Softplus(dual_raw_[2]) + kMinDual;
-    st.alpha_gear = Softplus(dual_raw_[3]) + kMinDual;
-  };
-  if (!train_policy) {
-    ++updates_;
-    if (updates_ % config_.target_update_period == 0) RETURN_IF_ERROR(CopyTargetCritics());
-    fill_duals();
-    return st;
-  }
-
+absl::Status MpoLearner::ImprovePolicy(const UpdateState& u, UpdateStats* st_out) {
+  UpdateStats& st = *st_out;
+  const int bt = static_cast<int>(u.rep_col.size()), m = u.m, os = layout_.obs_size;
+  const Eigen::MatrixXf& obs = u.obs;
+  const std::vector<int>& rep_col = u.rep_col;
+  const HybridDistribution& target = u.target;
+  const Eigen::ArrayXXd& target_p = u.target_p;
+  const Eigen::MatrixXf& q_samples = u.q_samples;
+  const Eigen::ArrayXXd& s_torque = u.s_torque;
+  auto q_marginal = [&](int c, int j) { return u.QMarginal(c, j); };
   // 3. E-step on the first T states of each sequence: torque weights from the gear-marginal
   //    Q of each sample; the gear distribution from the exact categorical E-step.
   Eigen::ArrayXXd q_e(bt, m);
@@ -488,23 +519,39 @@ absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool 
   }
 
   // 5. Duals: d/d raw of eta * (eps + ...) and of alpha * (eps_x - KL_x), then their floors.
-  std::vector<double> dual_grad = {
-      e.grad_eta * Sigmoid(dual_raw_[0]),
-      (config_.epsilon_mean - mr.kl_mean) * Sigmoid(dual_raw_[1]),
-      (config_.epsilon_std - mr.kl_std) * Sigmoid(dual_raw_[2]),
-      (config_.epsilon_gear - mr.kl_gear) * Sigmoid(dual_raw_[3])};
+  std::vector<double> dual_grad = {e.grad_eta * Sigmoid(dual_raw_[0]),
+                                   (config_.epsilon_mean - mr.kl_mean) * Sigmoid(dual_raw_[1]),
+                                   (config_.epsilon_std - mr.kl_std) * Sigmoid(dual_raw_[2]),
+                                   (config_.epsilon_gear - mr.kl_gear) * Sigmoid(dual_raw_[3])};
   RETURN_IF_ERROR(dual_opt_->Step(absl::MakeSpan(dual_raw_), dual_grad));
   ClampDuals();
 
-  ++updates_;
-  if (updates_ % config_.target_update_period == 0) {
-    RETURN_IF_ERROR(target_actor_.CopyFrom(actor_));
-    RETURN_IF_ERROR(CopyTargetCritics());
-  }
-  fill_duals();
   st.kl_mean = mr.kl_mean;
   st.kl_std = mr.kl_std;
   st.kl_gear = mr.kl_gear;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<UpdateStats> MpoLearner::Update(const SequenceBatch& batch, bool train_policy) {
+  UpdateState u;
+  RETURN_IF_ERROR(Unpack(batch, &u));
+  // 1. Target policy samples; 2. the critic(s) toward Retrace targets.
+  SampleTargetPolicy(&u);
+  ASSIGN_OR_RETURN(const Eigen::ArrayXXd g_target, CriticTargets(u));
+  UpdateStats st;
+  RETURN_IF_ERROR(FitCritics(u, g_target, &st));
+  // 3.-5. E-step, M-step, duals (not before the residual gate opens: only the critic learns).
+  if (train_policy) RETURN_IF_ERROR(ImprovePolicy(u, &st));
+  ++updates_;
+  if (updates_ % config_.target_update_period == 0) {
+    if (train_policy) RETURN_IF_ERROR(target_actor_.CopyFrom(actor_));
+    RETURN_IF_ERROR(CopyTargetCritics());
+  }
+  st.update = updates_;
+  st.temperature = Softplus(dual_raw_[0]) + kMinDual;
+  st.alpha_mean = Softplus(dual_raw_[1]) + kMinDual;
+  st.alpha_std = Softplus(dual_raw_[2]) + kMinDual;
+  st.alpha_gear = Softplus(dual_raw_[3]) + kMinDual;
   return st;
 }
 

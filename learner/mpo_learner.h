@@ -37,17 +37,18 @@ namespace rpl::learner {
 inline constexpr int64_t kMaxHiddenSize = 4096;
 
 struct MpoConfig {
-  std::vector<int64_t> hidden_sizes = {256, 256, 256};  // actor and critic torsos (paper), each 1..kMaxHiddenSize
-  double actor_learning_rate = 5e-5;                    // Table 1
-  double critic_learning_rate = 1e-4;                   // Table 1
-  double dual_learning_rate = 1e-2;                     // temperature and KL multipliers
-  double discount = 0.99;                               // gamma, Table 1
-  double retrace_lambda = 0.9;                          // Table 1
-  int num_samples = 40;                                 // M, Table 1
-  double epsilon = 0.1;                                 // E-step KL bound
-  double epsilon_mean = 0.1;                            // Table 1
-  double epsilon_std = 0.001;                           // Table 1
-  double epsilon_gear = 0.1;                            // Table 1
+  std::vector<int64_t> hidden_sizes = {
+      256, 256, 256};                  // actor and critic torsos (paper), each 1..kMaxHiddenSize
+  double actor_learning_rate = 5e-5;   // Table 1
+  double critic_learning_rate = 1e-4;  // Table 1
+  double dual_learning_rate = 1e-2;    // temperature and KL multipliers
+  double discount = 0.99;              // gamma, Table 1
+  double retrace_lambda = 0.9;         // Table 1
+  int num_samples = 40;                // M, Table 1
+  double epsilon = 0.1;                // E-step KL bound
+  double epsilon_mean = 0.1;           // Table 1
+  double epsilon_std = 0.001;          // Table 1
+  double epsilon_gear = 0.1;           // Table 1
   double initial_temperature = 1.0;
   double initial_alpha_mean = 1.0;
   double initial_alpha_std = 10.0;
@@ -71,7 +72,7 @@ struct MpoConfig {
   // bootstrap) is the smaller of the two target critics', so that the E-step does not pick the
   // samples one critic happens to overvalue.
   int num_critics = 1;
-  double max_grad_norm = 40.0;     // global-norm clipping of each network's gradient
+  double max_grad_norm = 40.0;  // global-norm clipping of each network's gradient
   // Initial std of the torque action (normalised units) and initial logit advantage of
   // "no gear change" over the others: where the policy starts exploring.
   double initial_std = 0.2;
@@ -170,6 +171,15 @@ class MpoLearner {
   void ClampDuals();
   // Copies the online critic(s) to their targets.
   absl::Status CopyTargetCritics();
+  // The parts of Update, in order.
+  struct UpdateState;
+  absl::Status Unpack(const SequenceBatch& batch, UpdateState* u) const;
+  void SampleTargetPolicy(UpdateState* u);
+  absl::StatusOr<Eigen::ArrayXXd> CriticTargets(const UpdateState& u);
+  absl::Status FitCritics(const UpdateState& u, const Eigen::ArrayXXd& g_target, UpdateStats* st);
+  // E-step, M-step and the duals' step (fills the KL and the gear statistics of `st`).
+  absl::Status ImprovePolicy(const UpdateState& u, UpdateStats* st);
+  static Eigen::VectorXf ReplayedTorque(const UpdateState& u, const std::vector<int>& cols);
 
   MpoConfig config_;
   bool residual_ = false;  // RPL: the state carries the source's actions
