@@ -16,7 +16,7 @@ rpl_test(policy_api_test SOURCES policy_api_test.cc
 
 # The actor: a batched group of trucks driving on the published policy (actor.h), and
 # rpl-actor, the actor as its own process.
-add_library(rpl_actor actor.cc actor_config.cc actor_metrics.cc policy_state.cc policy_watcher.cc
+add_library(rpl_actor actor.cc actor_loop.cc actor_config.cc actor_metrics.cc policy_state.cc policy_watcher.cc
   safety_envelope.cc)
 target_link_libraries(rpl_actor PUBLIC rpl_actor_dds rpl_policy_client rpl_signing rpl_policy rpl_fleet_observation rpl_fleet_sim
   rpl_metrics rpl_common absl::status absl::statusor absl::strings absl::str_format absl::time)
