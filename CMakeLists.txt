@@ -26,7 +26,11 @@ if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
 endif()
 
-add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# Warning-free with these on the project's code (scripts/build.sh fails on a warning in it).
+# -Wno-missing-field-initializers: a designated initializer that leaves fields out gives them
+# their default member initializers (C++20), the idiom of the options structs; GCC 12 warns
+# about it anyway (Clang does not for designated initializers).
+add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers)
 if(RPL_NATIVE)
   add_compile_options(-march=native)
 endif()

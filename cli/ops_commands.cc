@@ -30,7 +30,6 @@ using nlohmann::json;
 }  // namespace
 
 void AddOpsCommands(CLI::App& app, Commands* commands) {
-  static bool as_json = false;
   // rpl report
   CLI::App* report = app.add_subcommand(
       "report", "Figure 3, Figure 4 and Table 2 (PNG and Markdown) from training runs");

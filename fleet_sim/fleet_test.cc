@@ -113,7 +113,9 @@ TEST(FleetTest, LeadNoiseIsOneOffsetPerWindowWithinTheAmplitude) {
       window_offsets.push_back(offset);
       offsets_in_window.clear();
     }
-    if (!offsets_in_window.empty()) ASSERT_NEAR(offset, offsets_in_window.front(), 1e-9) << t;
+    if (!offsets_in_window.empty()) {
+      ASSERT_NEAR(offset, offsets_in_window.front(), 1e-9) << t;
+    }
     offsets_in_window.push_back(offset);
   }
   ASSERT_GE(window_offsets.size(), 5u);

@@ -39,7 +39,9 @@ TEST(GearOracleTest, PlanIsFeasibleAndNeverWorseThanTheSourceGears) {
     double torque = InverseDynamicsTorqueNm(*world, p, g, trip[k].speed_mps, trip[k].accel_mps2,
                                             trip[k].road_load_n);
     PowertrainPoint pt = ApplyTorque(*world, g, trip[k].speed_mps, torque);
-    if (torque > 0) ASSERT_NEAR(pt.wheel_torque_nm, torque, 1e-6 * torque) << "step " << k;
+    if (torque > 0) {
+      ASSERT_NEAR(pt.wheel_torque_nm, torque, 1e-6 * torque) << "step " << k;
+    }
     fuel += pt.fuel_rate_g_per_s * world->config().dt_s;
   }
   EXPECT_NEAR(fuel, plan.fuel_g, 1e-6 * fuel);

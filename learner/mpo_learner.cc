@@ -567,7 +567,7 @@ absl::Status MpoLearner::Save(const std::string& dir) const {
   ws.networks["target_actor"] = target_actor_;
   ws.networks["target_critic"] = target_critic_;
   if (config_.num_critics == 2) {
-    ws.metadata["num_critics"] = "2";
+    ws.metadata["num_critics"] = std::to_string(config_.num_critics);
     ws.networks["critic2"] = critic2_;
     ws.networks["target_critic2"] = target_critic2_;
   }

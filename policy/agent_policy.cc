@@ -44,7 +44,7 @@ WeightSet PolicyToWeights(const AgentPolicy& p, uint64_t version) {
   w.version = version;
   w.networks["actor"] = p.actor;
   w.metadata["agent"] = AgentKindName(p.kind);
-  w.metadata["residual_active"] = p.residual_active ? "1" : "0";
+  w.metadata["residual_active"] = std::string(p.residual_active ? "1" : "0");
   w.metadata["rl_torque_scale_nm"] = absl::StrCat(p.controller.rl_torque_scale_nm);
   w.metadata["rpl_torque_scale_nm"] = absl::StrCat(p.controller.rpl_torque_scale_nm);
   w.metadata["speed_scale_mps"] = absl::StrCat(p.controller.speed_scale_mps);

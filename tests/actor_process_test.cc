@@ -321,7 +321,9 @@ TEST_F(ActorProcessTest, StopsAfterMaxEpisodesWithEvalDrivesAndTelemetry) {
   EXPECT_EQ(episodes, 3 * kVehicles);
   // Only the two training episodes wrote experience: the steps of each, plus its final state.
   for (const std::string& line : child.lines()) {
-    if (line.rfind("final ", 0) == 0) EXPECT_THAT(line, HasSubstr(" episodes 3")) << line;
+    if (line.rfind("final ", 0) == 0) {
+      EXPECT_THAT(line, HasSubstr(" episodes 3")) << line;
+    }
   }
 
   // One telemetry sample per vehicle per episode (KEEP_LAST 1 per vehicle: the last one).

@@ -55,7 +55,9 @@ TEST(ReplayMetricsTest, PrometheusScrapesPerVehicleAccountingAndRejects) {
   ASSERT_TRUE(writer.ok()) << writer.status();
   for (int t = 0; t < 20; ++t) {
     ASSERT_TRUE((*writer)->Add("truck-1", 0, 1, Step(t)).ok());
-    if (t < 10) ASSERT_TRUE((*writer)->Add("truck-2", 0, 1, Step(t)).ok());
+    if (t < 10) {
+      ASSERT_TRUE((*writer)->Add("truck-2", 0, 1, Step(t)).ok());
+    }
   }
   actor::ExperienceChunkRecord bad{"truck-3", 0, 0, 1, {Step(0)}};
   bad.steps[0].reward = std::numeric_limits<float>::quiet_NaN();
