@@ -32,6 +32,7 @@ CYCLES = ["ftp75+hudds", "artemis_urban", "wltc3b_hd"]
 # name -> (environment, agent label, rpl eval --config)
 RUNS_KNOWN = {
     "default_rpl": ("default", "RPL, bias-free gear head", None),
+    "default_rpl_twin": ("default", "RPL, bias-free gear head, two critics", None),
     "default_rpl_summed": ("default", "RPL, the paper's summed gear residual", None),
     "default_rl": ("default", "RL from scratch", None),
     "paperobs_rpl": ("paper-faithful", "RPL, bias-free gear head", "docs/results/sim_paperobs.yaml"),
