@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <memory>
 #include <fstream>
 #include <random>
 
@@ -55,18 +56,32 @@ MpoConfig ToyConfig() {
   return c;
 }
 
-TEST(MpoLearnerTest, ConvergesToTheKnownOptimumOfAOneStepProblem) {
-  auto l = MpoLearner::Create(2, ToyConfig(), /*residual=*/false);
-  ASSERT_TRUE(l.ok()) << l.status();
+// 600 updates of a learner made with `config` on the one-step problem; the learner, whose mode
+// the caller checks.
+std::unique_ptr<MpoLearner> TrainOnTheOneStepProblem(const MpoConfig& config) {
+  auto l = MpoLearner::Create(2, config, /*residual=*/false);
+  EXPECT_TRUE(l.ok()) << l.status();
+  if (!l.ok()) return nullptr;
   policy::PolicyRng rng(5);
   for (int u = 0; u < 600; ++u) {
     auto st = (*l)->Update(ToyBatch(**l, rng, 64));
-    ASSERT_TRUE(st.ok()) << st.status();
+    EXPECT_TRUE(st.ok()) << st.status();
+    if (!st.ok()) return nullptr;
   }
+  return *std::move(l);
+}
+
+void ExpectTheOneStepOptimum(const MpoLearner& l) {
   Eigen::MatrixXf obs = Eigen::MatrixXf::Constant(2, 1, 0.5f);
-  policy::HybridAction mode = policy::Mode((*l)->Policy(obs), 0);
+  policy::HybridAction mode = policy::Mode(l.Policy(obs), 0);
   EXPECT_NEAR(mode.torque, 0.4, 0.05);
   EXPECT_EQ(mode.gear, 2);
+}
+
+TEST(MpoLearnerTest, ConvergesToTheKnownOptimumOfAOneStepProblem) {
+  std::unique_ptr<MpoLearner> l = TrainOnTheOneStepProblem(ToyConfig());
+  ASSERT_NE(l, nullptr);
+  ExpectTheOneStepOptimum(*l);
 }
 
 // A contextual bandit seen through multi-step sequences: the observation is random each step
@@ -276,32 +291,24 @@ TEST(MpoLearnerTest, BatchOfTheWrongShapeIsAnError) {
 TEST(MpoLearnerTest, TwoCriticsFindTheOptimumAndCheckpointBoth) {
   MpoConfig c2 = ToyConfig();
   c2.num_critics = 2;
-  auto l = MpoLearner::Create(2, c2, /*residual=*/false);
-  ASSERT_TRUE(l.ok()) << l.status();
-  policy::PolicyRng rng(5);
-  for (int u = 0; u < 600; ++u) {
-    auto st = (*l)->Update(ToyBatch(**l, rng, 64));
-    ASSERT_TRUE(st.ok()) << st.status();
-  }
-  Eigen::MatrixXf obs = Eigen::MatrixXf::Constant(2, 1, 0.5f);
-  policy::HybridAction mode = policy::Mode((*l)->Policy(obs), 0);
-  EXPECT_NEAR(mode.torque, 0.4, 0.05);
-  EXPECT_EQ(mode.gear, 2);
+  std::unique_ptr<MpoLearner> learner = TrainOnTheOneStepProblem(c2);
+  ASSERT_NE(learner, nullptr);
+  ExpectTheOneStepOptimum(*learner);
 
   const std::string dir =
       (std::filesystem::path(::testing::TempDir()) / "mpo_learner_two_critics").string();
   std::filesystem::remove_all(dir);
-  ASSERT_TRUE((*l)->Save(dir).ok());
+  ASSERT_TRUE(learner->Save(dir).ok());
   auto b = MpoLearner::Create(2, c2, false);
   ASSERT_TRUE(b.ok());
   ASSERT_TRUE((*b)->Restore(dir).ok());
   policy::PolicyRng r1(11);
-  SequenceBatch batch = ToyBatch(**l, r1, 16);
-  auto sa = (*l)->Update(batch);
+  SequenceBatch batch = ToyBatch(*learner, r1, 16);
+  auto sa = learner->Update(batch);
   auto sb = (*b)->Update(batch);
   ASSERT_TRUE(sa.ok() && sb.ok());
   EXPECT_EQ(sa->critic_loss, sb->critic_loss);  // both critics and their Adam moments restored
-  EXPECT_EQ((*l)->actor().Parameters(), (*b)->actor().Parameters());
+  EXPECT_EQ(learner->actor().Parameters(), (*b)->actor().Parameters());
 
   auto one = MpoLearner::Create(2, ToyConfig(), false);
   ASSERT_TRUE(one.ok());
