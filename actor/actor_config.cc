@@ -9,6 +9,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "common/signing.h"
+#include "common/status_macros.h"
 #include "common/yaml_config.h"
 #include "fleet_sim/cycle.h"
 
@@ -233,13 +234,8 @@ absl::StatusOr<ActorConfig> LoadActorConfig(const std::string& path) {
           "), this actor is '", c.actor_id, "': the learner would refuse its vehicles"));
     }
   }
-  if (auto p = FirstProblem(c)) {
-    const std::string section = p->section;
-    const std::string where = section == "dds"      ? dds.Where(p->key)
-                              : section == "safety" ? safety.Where(p->key)
-                                                    : root.Where(p->key);
-    return absl::InvalidArgumentError(absl::StrCat(where, ": ", p->what));
-  }
+  // Validate names the dotted field; the message points at its line.
+  RETURN_IF_ERROR(root.AtField(c.Validate()));
   for (const std::string& r : c.routes) {
     auto cycle = fleet_sim::ResolveCycle(r, c.sim.vehicle.max_road_speed_kmh / 3.6);
     if (!cycle.ok()) {
