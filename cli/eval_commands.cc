@@ -39,6 +39,10 @@ int RunEval(const std::string& config_path, const std::string& policy,
   if (!config.ok()) return Fail(config.status());
   absl::StatusOr<fleet_sim::EvalResult> r;
   if (fleet_sim::ParseBuiltinPolicy(policy, &options.policy)) {
+    if (options.sample_actions) {
+      return Fail(absl::InvalidArgumentError(
+          "--sample: " + policy + " is a built-in rule with no distribution to draw from"));
+    }
     r = fleet_sim::RunEvaluation(*config, options);
   } else {
     // A policy file, or a training output directory holding policy.rplw.
@@ -88,6 +92,7 @@ int RunEval(const std::string& config_path, const std::string& policy,
               {"arbitrations_mean", r->arbitrations},
               {"gear_off_source_share", r->gear_off_source_share},
               {"noise", options.noise},
+              {"sampled", options.sample_actions},
               {"seed", options.seed}};
     json terms = json::object();
     for (int q = 0; q < fleet_sim::kNumAllTerms; ++q) {
@@ -104,8 +109,9 @@ int RunEval(const std::string& config_path, const std::string& policy,
     }
     std::cout << j.dump() << "\n";
   } else {
-    std::printf("cycle %s, policy %s, %d run(s)%s\n", r->cycle.c_str(), r->policy.c_str(), r->runs,
-                options.noise ? " with lead-vehicle noise" : "");
+    std::printf("cycle %s, policy %s, %d run(s)%s%s\n", r->cycle.c_str(), r->policy.c_str(),
+                r->runs, options.noise ? " with lead-vehicle noise" : "",
+                options.sample_actions ? ", actions sampled" : "");
     std::printf("  MPG            %.3f +- %.3f\n", r->mpg_mean, r->mpg_std);
     std::printf("  accel RMSE     %.3f m/s^2\n", r->accel_rmse);
     std::printf("  shifts         %.1f\n", r->shifts_mean);
@@ -302,6 +308,9 @@ void AddEvalCommands(CLI::App& app, Commands* commands) {
       "gear-oracle: grams of fuel one shift is worth (default: the source's q_c * dt)");
   eval->add_flag("--dp-grid-error", eval_options.dp_grid_error,
                  "preview-dp: also solve run 0 at half the grid steps (its resolution error)");
+  eval->add_flag("--sample", eval_options.sample_actions,
+                 "a learned policy: draw its actions (as its training drives do) instead of "
+                 "taking its mode");
   eval->add_flag("--json", as_json, "Print JSON");
 
   // rpl train

@@ -38,11 +38,14 @@ struct EvalOptions {
   bool noise = false;
   uint64_t seed = 1;  // run k uses noise seed seed + k
   BuiltinPolicy policy = BuiltinPolicy::kBaseline;
-  double upshift_rpm = 1800.0;    // kShiftSchedule only
-  double downshift_rpm = 1100.0;  // kShiftSchedule only
+  double upshift_rpm = 1800.0;        // kShiftSchedule only
+  double downshift_rpm = 1100.0;      // kShiftSchedule only
   double oracle_shift_cost_g = -1.0;  // kGearOracle only; < 0: the source's q_c * dt
-  std::string trace_path;         // per-step CSV of run 0 when not empty
-  bool dp_grid_error = false;     // kPreviewDp only: also solve run 0 at half the grid steps
+  std::string trace_path;             // per-step CSV of run 0 when not empty
+  bool dp_grid_error = false;         // kPreviewDp only: also solve run 0 at half the grid steps
+  // Learned policies only: actions drawn from the policy (as its training drives act, the
+  // draws seeded by `seed`) instead of its mode.
+  bool sample_actions = false;
 };
 
 struct EvalResult {
@@ -51,9 +54,9 @@ struct EvalResult {
   int runs = 0;
   double mpg_mean = 0, mpg_std = 0, accel_rmse = 0, shifts_mean = 0, travel_time_s_mean = 0,
          distance_km_mean = 0, fuel_kg_mean = 0;
-  int collisions = 0;            // runs in which the gap reached 0
-  double min_gap_m = 0;          // smallest gap over all runs
-  double mean_reward = 0;        // per step, over all runs' steps
+  int collisions = 0;                             // runs in which the gap reached 0
+  double min_gap_m = 0;                           // smallest gap over all runs
+  double mean_reward = 0;                         // per step, over all runs' steps
   std::array<double, kNumAllTerms> term_means{};  // each reward term's mean per step
   double corridor_violation_s = 0;                // mean per run
   double max_headway_s = 0;                       // largest over all runs

@@ -17,7 +17,8 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
                                                     const fleet_sim::EvalOptions& options) {
   using namespace fleet_sim;
   if (options.runs < 1) return absl::InvalidArgumentError("runs must be >= 1");
-  ASSIGN_OR_RETURN(DriveCycle cycle, ResolveCycle(options.cycle, sim.vehicle.max_road_speed_kmh / 3.6));
+  ASSIGN_OR_RETURN(DriveCycle cycle,
+                   ResolveCycle(options.cycle, sim.vehicle.max_road_speed_kmh / 3.6));
   const double cycle_km = cycle.DistanceM() / 1000.0;
   ASSIGN_OR_RETURN(std::shared_ptr<const World> world, World::Create(sim, {cycle}));
   if (world->num_gears() != agent.controller.num_gears) {
@@ -38,7 +39,9 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
   StepOutputs out;
   std::vector<EpisodeMetrics> per_run(n);
   const policy::ActingRule rule = policy::ActingRule::Of(agent);
-  policy::PolicyRng unused_rng(0);
+  // Sampled actions draw from their own stream, so that the lead's noise stays that of the
+  // mode's runs with the same seed.
+  policy::PolicyRng rng(options.seed * 0x9E3779B97F4A7C15ull + 17);
   int64_t steps = 0, off_source = 0;
   TraceWriter trace;
   if (!options.trace_path.empty()) RETURN_IF_ERROR(trace.Open(options.trace_path));
@@ -56,9 +59,9 @@ absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& 
     std::optional<policy::HybridDistribution> d;
     if (any_due) d = ActionDistributions(agent, obs);
     for (int i = 0; i < n; ++i) {
-      // The mode: evaluation does not explore (no random draw is made).
+      // The mode (the paper's evaluation: no random draw is made), or a draw.
       if (held[i].due()) {
-        held[i].Start(policy::Act(rule, *d, i, vobs[i], /*explore=*/false, unused_rng), vobs[i],
+        held[i].Start(policy::Act(rule, *d, i, vobs[i], options.sample_actions, rng), vobs[i],
                       agent.controller.decision_steps);
       }
       const policy::TruckCommand cmd = held[i].Command(rule, vobs[i]);

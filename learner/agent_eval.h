@@ -12,7 +12,8 @@
 
 namespace rpl::learner {
 
-// Runs `options.runs` runs (options.policy is ignored) with the agent's mode actions.
+// Runs `options.runs` runs (options.policy is ignored) with the agent's mode actions, or with
+// actions drawn from it when options.sample_actions.
 absl::StatusOr<fleet_sim::EvalResult> EvaluateAgent(const fleet_sim::SimConfig& sim,
                                                     const AgentPolicy& agent,
                                                     const fleet_sim::EvalOptions& options);

@@ -28,7 +28,8 @@ namespace rpl::learner {
 const char kCurveHeader[] =
     "cycle,updates,eval_mpg,eval_accel_rmse,eval_shifts,eval_mean_reward,residual_active,"
     "train_mpg,critic_loss,temperature,wall_s,gate_statistic,alpha_mean,alpha_std,alpha_gear,"
-    "kl_mean,kl_std,kl_gear,gear_entropy,eval_gear_off_source,eval_corridor_s,eval_collisions";
+    "kl_mean,kl_std,kl_gear,gear_entropy,eval_gear_off_source,eval_corridor_s,eval_collisions,"
+    "train_mean_reward";
 
 namespace {
 
@@ -92,12 +93,12 @@ std::string Row(const CurveRow& r) {
   char buf[1024];
   std::snprintf(buf, sizeof(buf),
                 "%d,%lld,%.6f,%.6f,%.1f,%.6f,%d,%.6f,%.6g,%.6g,%.2f,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,"
-                "%.6g,%.6g,%.6f,%.2f,%d",
+                "%.6g,%.6g,%.6f,%.2f,%d,%.6f",
                 r.cycle, static_cast<long long>(r.updates), r.eval_mpg, r.eval_accel_rmse,
                 r.eval_shifts, r.eval_mean_reward, r.residual_active ? 1 : 0, r.train_mpg,
                 r.critic_loss, r.temperature, r.wall_s, r.gate_statistic, r.alpha_mean, r.alpha_std,
                 r.alpha_gear, r.kl_mean, r.kl_std, r.kl_gear, r.gear_entropy,
-                r.eval_gear_off_source, r.eval_corridor_s, r.eval_collisions);
+                r.eval_gear_off_source, r.eval_corridor_s, r.eval_collisions, r.train_mean_reward);
   return buf;
 }
 
@@ -111,7 +112,8 @@ std::string Table2Markdown(const std::vector<std::vector<fleet_sim::EvalResult>>
     const fleet_sim::EvalResult& base = group.front();
     for (const auto& r : group) {
       double diff = 100.0 * (r.mpg_mean / base.mpg_mean - 1.0);
-      std::snprintf(buf, sizeof(buf), "| %s | %s | %d | %.3f ± %.3f | %+.2f %% | %.3f | %.1f | %.1f |\n",
+      std::snprintf(buf, sizeof(buf),
+                    "| %s | %s | %d | %.3f ± %.3f | %+.2f %% | %.3f | %.1f | %.1f |\n",
                     r.cycle.c_str(), r.policy.c_str(), r.runs, r.mpg_mean, r.mpg_std, diff,
                     r.accel_rmse, r.shifts_mean, r.travel_time_s_mean);
       md << buf;
@@ -268,7 +270,8 @@ absl::StatusOr<TrainConfig> LoadTrainConfig(const std::string& path) {
   RETURN_IF_ERROR(doc.Finish());
   if (!gate.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", gate.message()));
   auto kind = policy::ParseAgentKind(agent);
-  if (!kind.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", kind.status().message()));
+  if (!kind.ok())
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", kind.status().message()));
   c.agent = *kind;
   c.mpo.seed = c.seed;
   absl::Status valid = c.Validate();
@@ -290,7 +293,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
   RETURN_IF_ERROR(config.Validate());
   std::error_code ec;
   fs::create_directories(out_dir, ec);
-  if (ec) return absl::InvalidArgumentError(absl::StrCat(out_dir, ": cannot create: ", ec.message()));
+  if (ec)
+    return absl::InvalidArgumentError(absl::StrCat(out_dir, ": cannot create: ", ec.message()));
   // The store that published versions go to (publishing off: none).
   std::unique_ptr<PolicyStore> own_store;
   PolicyStore* store = nullptr;
@@ -413,6 +417,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     StepOutputs out;
     double train_mpg_sum = 0.0;
     int train_runs = 0;
+    double train_reward_sum = 0.0;  // over every truck's plant steps
+    int64_t train_steps = 0;
     replay::Sequence seq;
     // The acting rule of every loop (policy/acting.h); the gate's flag is read each step.
     policy::ActingRule rule{kind, mpo.policy.gear_head, controller, gate.open()};
@@ -462,6 +468,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
       for (int i = 0; i < nv; ++i) {
         if (was_finished[i]) continue;
         ++steps;
+        train_reward_sum += out.reward[i];
+        ++train_steps;
         // A collision is terminal (no value after it); the end of the cycle is a cut-off.
         held[i].Record(out.reward[i], out.terminal[i] ? 0.0 : mpo.discount);
         if (out.done[i]) held[i].Cut();
@@ -493,7 +501,8 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
           batch.num_sequences = static_cast<int>(sample.size());
           batch.length = config.sequence_length;
           batch.data.reserve(size_t(batch.num_sequences) * batch.length * layout.width());
-          for (const auto& s : sample) batch.data.insert(batch.data.end(), s.data.begin(), s.data.end());
+          for (const auto& s : sample)
+            batch.data.insert(batch.data.end(), s.data.begin(), s.data.end());
           // The update, the residual gate and publishing every publish_every_updates.
           ASSIGN_OR_RETURN(last, core->Update(batch));
         }
@@ -529,6 +538,7 @@ absl::Status RunTraining(const TrainConfig& config, const std::string& out_dir, 
     row.eval_gear_off_source = eval.gear_off_source_share;
     row.eval_corridor_s = eval.corridor_violation_s;
     row.eval_collisions = eval.collisions;
+    row.train_mean_reward = train_steps > 0 ? train_reward_sum / train_steps : 0.0;
     row.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     {
       std::ofstream out(curve_path, std::ios::app);

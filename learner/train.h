@@ -38,11 +38,11 @@ struct TrainConfig {
   std::string train_cycle = "ftp75+hudds";
   std::string eval_cycle = "ftp75+hudds";
   bool train_noise = true;
-  int cycles = 100;                  // training cycles
-  int learn_every_steps = 250;       // paper: learn every 250 simulation steps
-  int updates_per_learn = 1;         // gradient updates per learning phase
-  int batch_transitions = 3072;      // Table 1; drawn as sequences of sequence_length - 1
-  int sequence_length = 16;          // steps per replayed sequence: 15 transitions (Table 1)
+  int cycles = 100;              // training cycles
+  int learn_every_steps = 250;   // paper: learn every 250 simulation steps
+  int updates_per_learn = 1;     // gradient updates per learning phase
+  int batch_transitions = 3072;  // Table 1; drawn as sequences of sequence_length - 1
+  int sequence_length = 16;      // steps per replayed sequence: 15 transitions (Table 1)
   int64_t replay_max_sequences = 200000;
   int64_t min_replay_sequences = 100;
   // The residual gate (learner/learner_core.h): YAML keys critic_loss_threshold (beta),
@@ -55,7 +55,7 @@ struct TrainConfig {
   // Noise-free runs of the evaluation after each cycle (trucks of MakeFleetSpecs with seed 1:
   // with the default fleet, run i drives grade profile i % 3). Their mean is the curve's row.
   int eval_runs = 3;
-  int checkpoint_every = 5;             // cycles
+  int checkpoint_every = 5;  // cycles
   // Version selection, as a fleet operator would gate a rollout: the policy of the cycle with
   // the best evaluated MPG whose accel RMSE is at most this ...
   // ... and no collision, at most select_max_shift_ratio times the source's shifts and no more
@@ -101,6 +101,9 @@ struct CurveRow {
   double kl_mean = 0, kl_std = 0, kl_gear = 0, gear_entropy = 0;
   double eval_gear_off_source = 0, eval_corridor_s = 0;
   int eval_collisions = 0;
+  // The training drives' mean reward per plant step (noisy lead, sampled actions), beside the
+  // evaluation's (noise-free lead, the policy's mode).
+  double train_mean_reward = 0;
 };
 extern const char kCurveHeader[];
 

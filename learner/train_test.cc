@@ -48,9 +48,10 @@ std::vector<std::string> Lines(const std::string& path) {
 }
 
 std::string OutDir() {
-  auto d = std::filesystem::path(::testing::TempDir()) /
-           (std::string("train_") + ::testing::UnitTest::GetInstance()->current_test_info()->name() +
-            "_" + std::to_string(::getpid()));
+  auto d =
+      std::filesystem::path(::testing::TempDir()) /
+      (std::string("train_") + ::testing::UnitTest::GetInstance()->current_test_info()->name() +
+       "_" + std::to_string(::getpid()));
   std::filesystem::remove_all(d);
   return d.string();
 }
@@ -58,13 +59,15 @@ std::string OutDir() {
 TEST(TrainTest, WritesCurvePolicyCheckpointAndTable2) {
   const std::string out = OutDir();
   int rows = 0;
-  ASSERT_TRUE(RunTraining(Tiny(policy::AgentKind::kRpl), out, false,
-                          [&](const CurveRow& r) {
-                            ++rows;
-                            EXPECT_GT(r.eval_mpg, 3.0);
-                            EXPECT_GT(r.updates, 0);
-                          })
-                  .ok());
+  ASSERT_TRUE(RunTraining(Tiny(policy::AgentKind::kRpl), out, false, [&](const CurveRow& r) {
+                ++rows;
+                EXPECT_GT(r.eval_mpg, 3.0);
+                EXPECT_GT(r.updates, 0);
+                // Every reward is a price (<= 0) and a driving truck burns fuel:
+                // a mean of 0 would be no steps summed.
+                EXPECT_LT(r.train_mean_reward, 0.0);
+                EXPECT_GT(r.train_mean_reward, -5.0);
+              }).ok());
   EXPECT_EQ(rows, 2);
   std::vector<std::string> curve = Lines(out + "/curve.csv");
   ASSERT_EQ(curve.size(), 3u);
@@ -74,9 +77,9 @@ TEST(TrainTest, WritesCurvePolicyCheckpointAndTable2) {
   ASSERT_TRUE(p.ok()) << p.status();
   EXPECT_EQ(p->kind, policy::AgentKind::kRpl);
   EXPECT_TRUE(p->residual_active);
-  for (const char* f : {"/checkpoint/networks.rplw", "/checkpoint/learner_state.bin",
-                        "/checkpoint/replay.rplr", "/checkpoint/trainer_state.txt",
-                        "/table2.md", "/table2.json", "/best_policy.rplw"}) {
+  for (const char* f :
+       {"/checkpoint/networks.rplw", "/checkpoint/learner_state.bin", "/checkpoint/replay.rplr",
+        "/checkpoint/trainer_state.txt", "/table2.md", "/table2.json", "/best_policy.rplw"}) {
     EXPECT_TRUE(std::filesystem::exists(out + f)) << f;
   }
   std::vector<std::string> table = Lines(out + "/table2.md");
@@ -284,7 +287,8 @@ TEST(TrainTest, ConfigFileIsStrict) {
   EXPECT_THAT(std::string(c.status().message()), HasSubstr(":4: unknown key 'mpo.num_sample'"));
   std::ofstream(p, std::ios::trunc) << "agent: ppo\n";
   EXPECT_THAT(std::string(LoadTrainConfig(p).status().message()), HasSubstr("'ppo'"));
-  std::ofstream(p, std::ios::trunc) << "cycles: 3\nsim:\n  reward:\n    w_fuel: 2\nmpo:\n  hidden_sizes: [8]\n";
+  std::ofstream(p, std::ios::trunc)
+      << "cycles: 3\nsim:\n  reward:\n    w_fuel: 2\nmpo:\n  hidden_sizes: [8]\n";
   auto ok = LoadTrainConfig(p);
   ASSERT_TRUE(ok.ok()) << ok.status();
   EXPECT_EQ(ok->cycles, 3);
@@ -292,8 +296,7 @@ TEST(TrainTest, ConfigFileIsStrict) {
   EXPECT_EQ(ok->mpo.hidden_sizes, (std::vector<int64_t>{8}));
   // Layer widths are integers in [1, 4096]: a fraction, a number past int64 (once cast, undefined
   // behaviour) or a width that would allocate terabytes is an error naming the field.
-  for (const auto& [sizes, message] :
-       std::vector<std::pair<std::string, std::string>>{
+  for (const auto& [sizes, message] : std::vector<std::pair<std::string, std::string>>{
            {"[32, 1.5]", ":1: mpo.hidden_sizes: expected an integer in the list, got"},
            {"[1e300]", "mpo.hidden_sizes: expected an integer"},
            {"[32, 1000000]", "mpo.hidden_sizes entry (1000000) must be in [1, 4096]"},

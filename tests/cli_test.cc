@@ -375,6 +375,25 @@ TEST(CliTest, TrainThenEvalRoundTripsTheEcoAssistState) {
   // Without --config: the policy's own state.
   Result d = Rpl("eval --policy " + out_dir + " --cycle " + cycle + " --runs 1 --json");
   EXPECT_EQ(d.exit_code, 0) << d.out;
+  // Sampled actions, as the training drives act: the same draws for the same seed, other
+  // actions than the mode's; a built-in rule has nothing to draw from.
+  const std::string sampled = "eval --policy " + out_dir + " --cycle " + cycle +
+                              " --runs 2 --noise --seed 5 --json --sample";
+  Result s1 = Rpl(sampled), s2 = Rpl(sampled);
+  Result mode =
+      Rpl("eval --policy " + out_dir + " --cycle " + cycle + " --runs 2 --noise --seed 5 --json");
+  ASSERT_EQ(s1.exit_code, 0) << s1.out;
+  EXPECT_EQ(s1.out, s2.out);
+  EXPECT_THAT(s1.out, HasSubstr("\"sampled\":true"));
+  EXPECT_THAT(mode.out, HasSubstr("\"sampled\":false"));
+  auto reward = [](const std::string& out) {
+    const size_t at = out.find("\"mean_reward\":");
+    return at == std::string::npos ? 0.0 : std::stod(out.substr(at + 14));
+  };
+  EXPECT_NE(reward(s1.out), reward(mode.out));
+  Result rule = Rpl("eval --policy glide --cycle " + cycle + " --sample");
+  EXPECT_EQ(rule.exit_code, 2) << rule.out;
+  EXPECT_THAT(rule.out, HasSubstr("--sample: glide is a built-in rule"));
 
   const std::string paper = TempPath("paper_sim.yaml");
   std::ofstream(paper) << "observation: paper\n";
@@ -473,8 +492,9 @@ TEST(CliTest, ReportDrawsFigures3And4AndTable2FromTrainingRuns) {
   std::filesystem::create_directories(runs);
   for (const char* run : {"rpl_small", "rl_small"}) {
     std::filesystem::copy(std::filesystem::path(RPL_SOURCE_DIR) / "docs/results/runs" / run,
-                          runs / run, std::filesystem::copy_options::recursive |
-                                          std::filesystem::copy_options::overwrite_existing);
+                          runs / run,
+                          std::filesystem::copy_options::recursive |
+                              std::filesystem::copy_options::overwrite_existing);
   }
   Result r = Rpl("report " + runs.string() + " --cycle ftp75 --window-start 100 --window 100");
   ASSERT_EQ(r.exit_code, 0) << r.out;
