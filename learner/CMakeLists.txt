@@ -18,18 +18,29 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_L
   target_compile_options(rpl_learner_math PUBLIC -Wno-maybe-uninitialized)
 endif()
 
+# Training code over the shared networks (policy/): Adam and the M-step's loss. The vehicles
+# link rpl_policy alone.
+add_library(rpl_learner_optim
+  adam.cc
+  mstep_loss.cc
+)
+target_link_libraries(rpl_learner_optim PUBLIC rpl_policy absl::status absl::statusor
+  absl::strings absl::span)
+
 rpl_test(learner_math_test
   SOURCES
+    adam_test.cc
     mpo_math_test.cc
+    mstep_loss_test.cc
     retrace_test.cc
-  LIBS rpl_learner_math rpl_policy)  # rpl_policy: the Adam-on-duals test only
+  LIBS rpl_learner_math rpl_learner_optim)
 
 # The learner proper: MPO with a Retrace critic, agent evaluation, the training loop.
 add_library(rpl_learner
   agent_eval.cc
   mpo_learner.cc
 )
-target_link_libraries(rpl_learner PUBLIC rpl_learner_math rpl_policy rpl_fleet_observation rpl_fleet_sim rpl_replay)
+target_link_libraries(rpl_learner PUBLIC rpl_learner_math rpl_learner_optim rpl_policy rpl_fleet_observation rpl_fleet_sim rpl_replay)
 
 rpl_test(learner_test
   SOURCES

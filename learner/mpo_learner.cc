@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "common/atomic_file.h"
 #include "common/status_macros.h"
+#include "learner/mstep_loss.h"
 #include "learner/retrace.h"
 #include "policy/agent_policy.h"
 #include "policy/controller.h"
@@ -32,7 +33,7 @@ void Put(std::string* out, const T& v) {
 }
 
 template <typename Scalar>
-void PutAdam(std::string* out, const policy::AdamStateT<Scalar>& s) {
+void PutAdam(std::string* out, const AdamStateT<Scalar>& s) {
   Put<int64_t>(out, s.step);
   Put<uint64_t>(out, s.m.size());
   out->append(reinterpret_cast<const char*>(s.m.data()), s.m.size() * sizeof(Scalar));
@@ -50,7 +51,7 @@ class Reader {
     return absl::OkStatus();
   }
   template <typename Scalar>
-  absl::Status GetAdam(policy::AdamStateT<Scalar>* s, uint64_t expected_size) {
+  absl::Status GetAdam(AdamStateT<Scalar>* s, uint64_t expected_size) {
     uint64_t n;
     RETURN_IF_ERROR(Get(&s->step));
     RETURN_IF_ERROR(Get(&n));
@@ -183,16 +184,16 @@ absl::StatusOr<std::unique_ptr<MpoLearner>> MpoLearner::Create(int obs_size,
   }
   l->target_actor_ = l->actor_;
   l->target_critic_ = l->critic_;
-  policy::AdamOptions a;
+  AdamOptions a;
   a.learning_rate = config.actor_learning_rate;
-  ASSIGN_OR_RETURN(l->actor_opt_, policy::Adam::Create(l->actor_.num_parameters(), a));
+  ASSIGN_OR_RETURN(l->actor_opt_, Adam::Create(l->actor_.num_parameters(), a));
   a.learning_rate = config.critic_learning_rate;
-  ASSIGN_OR_RETURN(l->critic_opt_, policy::Adam::Create(l->critic_.num_parameters(), a));
+  ASSIGN_OR_RETURN(l->critic_opt_, Adam::Create(l->critic_.num_parameters(), a));
   if (config.num_critics == 2) {
-    ASSIGN_OR_RETURN(l->critic2_opt_, policy::Adam::Create(l->critic2_.num_parameters(), a));
+    ASSIGN_OR_RETURN(l->critic2_opt_, Adam::Create(l->critic2_.num_parameters(), a));
   }
   a.learning_rate = config.dual_learning_rate;
-  ASSIGN_OR_RETURN(l->dual_opt_, policy::AdamT<double>::Create(4, a));
+  ASSIGN_OR_RETURN(l->dual_opt_, AdamT<double>::Create(4, a));
   l->dual_raw_ = {
       InverseSoftplus(config.initial_temperature), InverseSoftplus(config.initial_alpha_mean),
       InverseSoftplus(config.initial_alpha_std), InverseSoftplus(config.initial_alpha_gear)};
@@ -256,8 +257,7 @@ Eigen::MatrixXf MpoLearner::EvaluateTargetCritics(const Eigen::MatrixXf& obs,
   return q;
 }
 
-absl::StatusOr<double> MpoLearner::FitCritic(policy::Mlp* net, policy::Adam* opt,
-                                             const Eigen::MatrixXf& x,
+absl::StatusOr<double> MpoLearner::FitCritic(policy::Mlp* net, Adam* opt, const Eigen::MatrixXf& x,
                                              const std::vector<int>& gear_of_column,
                                              const Eigen::ArrayXXd& g_target, int t_len,
                                              double* q_mean, double* grad_norm) {
@@ -276,7 +276,7 @@ absl::StatusOr<double> MpoLearner::FitCritic(policy::Mlp* net, policy::Adam* opt
   }
   net->Backward(dq);
   std::vector<float> grads = net->Gradients();
-  *grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
+  *grad_norm = ClipByGlobalNorm(grads, config_.max_grad_norm);
   RETURN_IF_ERROR(opt->Step(net, grads));
   return loss;
 }
@@ -477,7 +477,7 @@ absl::Status MpoLearner::ImprovePolicy(const UpdateState& u, UpdateStats* st_out
   const Eigen::ArrayXXd gear_q = CategoricalEStep(gear_prior, q_bar, prior_head ? gear_eta : eta);
 
   // 4. M-step.
-  policy::MStepBatch mb;
+  MStepBatch mb;
   mb.torque.resize(bt, m);  // mb.gear stays empty: the gear part is fitted to gear_weights
   mb.weights = e.weights;
   mb.gear_weights = gear_q.transpose();
@@ -493,17 +493,16 @@ absl::Status MpoLearner::ImprovePolicy(const UpdateState& u, UpdateStats* st_out
     mb.target.log_probs.col(k) = target.log_probs.col(c);
     obs_e.col(k) = obs.col(c);
   }
-  policy::MStepMultipliers alpha{Softplus(dual_raw_[1]) + kMinDual,
-                                 Softplus(dual_raw_[2]) + kMinDual,
-                                 Softplus(dual_raw_[3]) + kMinDual};
+  MStepMultipliers alpha{Softplus(dual_raw_[1]) + kMinDual, Softplus(dual_raw_[2]) + kMinDual,
+                         Softplus(dual_raw_[3]) + kMinDual};
   actor_.ZeroGradients();
   Eigen::MatrixXd raw_online = actor_.Forward(obs_e).cast<double>();
   if (residual_) policy::AddSourceGearPriorFromObs(config_.policy, obs_e, raw_online);
-  policy::MStepResult mr = policy::MStepLoss(raw_online, mb, alpha, config_.policy);
+  MStepResult mr = MStepLoss(raw_online, mb, alpha, config_.policy);
   // The prior is a constant shift of the logits: the gradient passes through unchanged.
   actor_.Backward(mr.grad_raw.cast<float>());
   std::vector<float> grads = actor_.Gradients();
-  st.actor_grad_norm = policy::ClipByGlobalNorm(grads, config_.max_grad_norm);
+  st.actor_grad_norm = ClipByGlobalNorm(grads, config_.max_grad_norm);
   RETURN_IF_ERROR(actor_opt_->Step(&actor_, grads));
   {
     const HybridDistribution online = policy::MakeDistribution(raw_online, config_.policy);
@@ -661,8 +660,8 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
           absl::StrCat(path, ": dual variable ", k, " is not finite (", duals[k], ")"));
     }
   }
-  policy::AdamState a_state, c_state, c2_state;
-  policy::AdamStateT<double> d_state;
+  AdamState a_state, c_state, c2_state;
+  AdamStateT<double> d_state;
   RETURN_IF_ERROR(r.GetAdam(&a_state, actor.num_parameters()));
   RETURN_IF_ERROR(r.GetAdam(&c_state, critic.num_parameters()));
   RETURN_IF_ERROR(r.GetAdam(&d_state, 4));
@@ -670,12 +669,12 @@ absl::Status MpoLearner::Restore(const std::string& dir) {
   if (r.pos() + 8 != bytes.size()) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": unexpected trailing bytes"));
   }
-  policy::Adam a_opt = *actor_opt_, c_opt = *critic_opt_;
-  policy::AdamT<double> d_opt = *dual_opt_;
+  Adam a_opt = *actor_opt_, c_opt = *critic_opt_;
+  AdamT<double> d_opt = *dual_opt_;
   RETURN_IF_ERROR(a_opt.ImportState(std::move(a_state)));
   RETURN_IF_ERROR(c_opt.ImportState(std::move(c_state)));
   RETURN_IF_ERROR(d_opt.ImportState(std::move(d_state)));
-  std::optional<policy::Adam> c2_opt = critic2_opt_;
+  std::optional<Adam> c2_opt = critic2_opt_;
   if (config_.num_critics == 2) RETURN_IF_ERROR(c2_opt->ImportState(std::move(c2_state)));
   // Everything checked: commit.
   actor_ = std::move(actor);

@@ -25,8 +25,8 @@
 #include "Eigen/Core"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "learner/adam.h"
 #include "learner/mpo_math.h"
-#include "policy/adam.h"
 #include "policy/hybrid_policy.h"
 #include "policy/mlp.h"
 #include "replay/step_layout.h"
@@ -159,7 +159,7 @@ class MpoLearner {
                                         const std::vector<int>& obs_column,
                                         const Eigen::VectorXf& torque);
   // One critic's regression step toward `g_target`; returns its loss (0.5 x MSE).
-  absl::StatusOr<double> FitCritic(policy::Mlp* net, policy::Adam* opt, const Eigen::MatrixXf& x,
+  absl::StatusOr<double> FitCritic(policy::Mlp* net, Adam* opt, const Eigen::MatrixXf& x,
                                    const std::vector<int>& gear_of_column,
                                    const Eigen::ArrayXXd& g_target, int t_len, double* q_mean,
                                    double* grad_norm);
@@ -188,8 +188,8 @@ class MpoLearner {
   // The second critic of num_critics 2 (empty networks and no optimiser otherwise).
   policy::Mlp critic2_, target_critic2_;
   // Optional only because Adam has no empty state; always set after Create().
-  std::optional<policy::Adam> actor_opt_, critic_opt_, critic2_opt_;
-  std::optional<policy::AdamT<double>> dual_opt_;
+  std::optional<Adam> actor_opt_, critic_opt_, critic2_opt_;
+  std::optional<AdamT<double>> dual_opt_;
   std::vector<double> dual_raw_;  // temperature, alpha_mean, alpha_std, alpha_gear (softplus)
   policy::PolicyRng rng_{1};
   int64_t updates_ = 0;

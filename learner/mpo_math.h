@@ -96,7 +96,7 @@ double Sigmoid(double x);
 // A positive Lagrange multiplier (MPO's temperature eta, or the M-step alphas) parameterised by
 // an unconstrained raw value: value = softplus(raw) + min_value. An optimiser updates raw.
 //
-// With policy/adam.h: the caller keeps the raw values of all its multipliers in one
+// With learner/adam.h: the caller keeps the raw values of all its multipliers in one
 // std::vector<double> (AdamT<double> steps a flat span), and after each step writes them back
 // with set_raw() (or keeps only the vector and uses Softplus / Sigmoid directly):
 //   std::vector<double> raw = {eta.raw(), alpha.raw()};

@@ -9,7 +9,7 @@
 #include "absl/types/span.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "policy/adam.h"
+#include "learner/adam.h"
 
 namespace rpl::learner {
 namespace {
@@ -350,7 +350,7 @@ TEST(MultiplierLossTest, GradientIsEpsilonMinusKl) {
 TEST(MultiplierLossTest, AdamOnRawValuesRaisesAMultiplierWhileItsConstraintIsViolated) {
   // The caller's pattern: raw values in a std::vector<double>, stepped by AdamT<double>.
   SoftplusDual alpha(1.0), eta(1.0);
-  auto adam = policy::AdamT<double>::Create(2, {.learning_rate = 0.01});
+  auto adam = AdamT<double>::Create(2, {.learning_rate = 0.01});
   ASSERT_TRUE(adam.ok()) << adam.status();
   const double epsilon = 0.1;
   for (int step = 0; step < 50; ++step) {

@@ -1,7 +1,6 @@
 find_package(Eigen3 3.4 CONFIG REQUIRED)
 
 add_library(rpl_policy
-  adam.cc
   agent_policy.cc
   controller.cc
   dense_kernel.cc
@@ -29,7 +28,6 @@ endif()
 
 rpl_test(policy_test
   SOURCES
-    adam_test.cc
     agent_policy_test.cc
     controller_test.cc
     dense_kernel_test.cc

@@ -75,7 +75,10 @@ class PolicyRng {
   double Uniform();  // [0, 1)
   double Normal();
   uint64_t state() const { return state_; }
-  void set_state(uint64_t s) { state_ = s; has_spare_ = false; }
+  void set_state(uint64_t s) {
+    state_ = s;
+    has_spare_ = false;
+  }
 
  private:
   uint64_t state_;
@@ -86,41 +89,6 @@ class PolicyRng {
 HybridAction Sample(const HybridDistribution& d, int i, PolicyRng& rng);
 // The most probable action: the mean torque and the most probable gear change.
 HybridAction Mode(const HybridDistribution& d, int i);
-
-// The MPO M-step for B states with M actions each, sampled from the target (old) policy and
-// weighted by the E-step. Decoupled (Abdolmaleki et al. 2018): the mean is fitted with the
-// target's std and the std with the target's mean, each under its own KL constraint; the
-// categorical under a third.
-struct MStepBatch {
-  Eigen::ArrayXXd torque;   // B x M sampled torques
-  Eigen::ArrayXXi gear;     // B x M sampled gear indices
-  Eigen::ArrayXXd weights;  // B x M, each row sums to 1
-  // Optional, kNumGearActions x B, each column summing to 1: the E-step's gear distribution,
-  // fitted instead of the sampled gears' weights (an exact categorical E-step). Empty: the
-  // gears of the samples, weighted by `weights`.
-  Eigen::ArrayXXd gear_weights;
-  HybridDistribution target;
-};
-
-struct MStepMultipliers {
-  double mean = 1.0;  // alpha_mu
-  double std = 1.0;   // alpha_sigma
-  double gear = 1.0;  // alpha_d
-};
-
-struct MStepResult {
-  double loss = 0.0;      // weighted NLL terms + alpha * KL terms, mean over states
-  double nll = 0.0;       // the three weighted negative log-likelihoods, mean over states
-  double kl_mean = 0.0;   // mean over states of KL(target || online) of the mean part
-  double kl_std = 0.0;    // ... of the std part
-  double kl_gear = 0.0;   // ... of the categorical
-  Eigen::MatrixXd grad_raw;  // d loss / d raw online output, kHeadSize x B
-};
-
-// Loss and gradient at the online network's output `raw` (kHeadSize x B). The multipliers
-// are constants here (their own loss is alpha * (epsilon - KL), see learner/).
-MStepResult MStepLoss(const Eigen::Ref<const Eigen::MatrixXd>& raw, const MStepBatch& batch,
-                      const MStepMultipliers& alpha, const HybridPolicyOptions& options);
 
 }  // namespace rpl::policy
 

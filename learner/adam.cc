@@ -1,11 +1,11 @@
-#include "policy/adam.h"
+#include "learner/adam.h"
 
 #include <cmath>
 
 #include "Eigen/Core"
 #include "absl/strings/str_cat.h"
 
-namespace rpl::policy {
+namespace rpl::learner {
 namespace {
 
 template <typename Scalar>
@@ -78,13 +78,13 @@ absl::Status AdamT<Scalar>::Step(absl::Span<Scalar> params, absl::Span<const Sca
 }
 
 template <typename Scalar>
-absl::Status AdamT<Scalar>::Step(MlpT<Scalar>* net) {
+absl::Status AdamT<Scalar>::Step(policy::MlpT<Scalar>* net) {
   net->GetGradients(&scratch_grads_);
   return Step(net, scratch_grads_);
 }
 
 template <typename Scalar>
-absl::Status AdamT<Scalar>::Step(MlpT<Scalar>* net, absl::Span<const Scalar> grads) {
+absl::Status AdamT<Scalar>::Step(policy::MlpT<Scalar>* net, absl::Span<const Scalar> grads) {
   net->GetParameters(&scratch_params_);
   absl::Status s = Step(absl::MakeSpan(scratch_params_), grads);
   if (!s.ok()) return s;
@@ -144,4 +144,4 @@ template class AdamT<double>;
 template double ClipByGlobalNorm<float>(absl::Span<float>, double);
 template double ClipByGlobalNorm<double>(absl::Span<double>, double);
 
-}  // namespace rpl::policy
+}  // namespace rpl::learner

@@ -1,6 +1,6 @@
 // The Adam optimiser over a flat parameter vector, and clipping by global gradient norm.
-#ifndef RPL_POLICY_ADAM_H_
-#define RPL_POLICY_ADAM_H_
+#ifndef RPL_LEARNER_ADAM_H_
+#define RPL_LEARNER_ADAM_H_
 
 #include <cstdint>
 #include <vector>
@@ -10,7 +10,7 @@
 #include "absl/types/span.h"
 #include "policy/mlp.h"
 
-namespace rpl::policy {
+namespace rpl::learner {
 
 struct AdamOptions {
   // Step size alpha; > 0.
@@ -51,8 +51,8 @@ class AdamT {
   absl::Status Step(absl::Span<Scalar> params, absl::Span<const Scalar> grads);
   // Same, on a network's parameters with its accumulated gradients (or with `grads`, e.g.
   // after ClipByGlobalNorm).
-  absl::Status Step(MlpT<Scalar>* net);
-  absl::Status Step(MlpT<Scalar>* net, absl::Span<const Scalar> grads);
+  absl::Status Step(policy::MlpT<Scalar>* net);
+  absl::Status Step(policy::MlpT<Scalar>* net, absl::Span<const Scalar> grads);
 
   const AdamOptions& options() const { return options_; }
   // For schedules; takes effect at the next Step. No validation beyond the caller's.
@@ -91,6 +91,6 @@ double ClipByGlobalNorm(absl::Span<Scalar> grads, double max_norm);
 double ClipByGlobalNorm(std::vector<float>& grads, double max_norm);
 double ClipByGlobalNorm(std::vector<double>& grads, double max_norm);
 
-}  // namespace rpl::policy
+}  // namespace rpl::learner
 
-#endif  // RPL_POLICY_ADAM_H_
+#endif  // RPL_LEARNER_ADAM_H_

@@ -1,4 +1,4 @@
-#include "policy/adam.h"
+#include "learner/adam.h"
 
 #include <cmath>
 #include <vector>
@@ -6,7 +6,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 
-namespace rpl::policy {
+namespace rpl::learner {
 namespace {
 
 using ::testing::HasSubstr;
@@ -68,12 +68,12 @@ TEST(AdamTest, MinimisesAQuadraticToNearItsOptimum) {
 }
 
 TEST(AdamTest, StepsAnMlpWithItsAccumulatedGradients) {
-  auto net = Mlp::Create({2, 3, 1}, {.seed = 1});
+  auto net = policy::Mlp::Create({2, 3, 1}, {.seed = 1});
   ASSERT_TRUE(net.ok());
   auto adam = Adam::Create(net->num_parameters(), {.learning_rate = 0.01});
   ASSERT_TRUE(adam.ok());
-  const Mlp::Matrix x = Mlp::Matrix::Random(2, 8);
-  const Mlp::Matrix target = Mlp::Matrix::Constant(1, 8, 2.0f);
+  const policy::Mlp::Matrix x = policy::Mlp::Matrix::Random(2, 8);
+  const policy::Mlp::Matrix target = policy::Mlp::Matrix::Constant(1, 8, 2.0f);
   auto loss = [&] { return 0.5f * (net->Predict(x) - target).squaredNorm(); };
   const float before = loss();
   for (int i = 0; i < 200; ++i) {
@@ -161,4 +161,4 @@ TEST(ClipByGlobalNormTest, NonPositiveMaxNormDisablesClippingAndNanIsReported) {
 }
 
 }  // namespace
-}  // namespace rpl::policy
+}  // namespace rpl::learner
