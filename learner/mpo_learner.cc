@@ -128,6 +128,8 @@ absl::Status MpoConfig::Validate() const {
   }
   if (target_update_period < 1)
     return fail("mpo.target_update_period", target_update_period, "must be >= 1");
+  if (!std::isfinite(reward_center))
+    return fail("mpo.reward_center", reward_center, "must be finite");
   if (num_critics != 1 && num_critics != 2)
     return fail("mpo.num_critics", num_critics, "must be 1 or 2");
   if (!(initial_std > policy.min_std && initial_std < policy.max_std)) {
@@ -336,7 +338,7 @@ absl::Status MpoLearner::Unpack(const SequenceBatch& batch, UpdateState* u) cons
           std::clamp(static_cast<int>(at(s, t, layout_.gear())), 0, kNumGearActions - 1);
       u->mu_logp[c] = at(s, t, layout_.log_prob());
       if (t < t_len) {
-        u->reward(s, t) = at(s, t, layout_.reward());
+        u->reward(s, t) = at(s, t, layout_.reward()) - config_.reward_center;
         u->disc(s, t) = at(s, t, layout_.discount());
       }
     }

@@ -43,12 +43,20 @@ struct MpoConfig {
   double critic_learning_rate = 1e-4;  // Table 1
   double dual_learning_rate = 1e-2;    // temperature and KL multipliers
   double discount = 0.99;              // gamma, Table 1
-  double retrace_lambda = 0.9;         // Table 1
-  int num_samples = 40;                // M, Table 1
-  double epsilon = 0.1;                // E-step KL bound
-  double epsilon_mean = 0.1;           // Table 1
-  double epsilon_std = 0.001;          // Table 1
-  double epsilon_gear = 0.1;           // Table 1
+  // Reward centering (Naik et al. 2024): a constant subtracted from every transition's reward
+  // before the critic sees it, e.g. the source's mean reward per step. 0: off (the paper's).
+  // A constant does not change which policy is best over a run, but the critic no longer has
+  // to carry |r| / (1 - gamma) in every value (23 at gamma 0.99, 115 at 0.998), and a terminal
+  // state (value 0) is no longer better than driving on. One transition is one plant step here:
+  // with a decision interval of k steps the replayed reward is k steps' (rpl train refuses the
+  // pair; the fleet's actors decide every step by default).
+  double reward_center = 0.0;
+  double retrace_lambda = 0.9;  // Table 1
+  int num_samples = 40;         // M, Table 1
+  double epsilon = 0.1;         // E-step KL bound
+  double epsilon_mean = 0.1;    // Table 1
+  double epsilon_std = 0.001;   // Table 1
+  double epsilon_gear = 0.1;    // Table 1
   double initial_temperature = 1.0;
   double initial_alpha_mean = 1.0;
   double initial_alpha_std = 10.0;

@@ -3,8 +3,9 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
-#include <memory>
 #include <fstream>
+#include <limits>
+#include <memory>
 #include <random>
 
 #include "gmock/gmock.h"
@@ -320,6 +321,47 @@ TEST(MpoLearnerTest, TwoCriticsFindTheOptimumAndCheckpointBoth) {
   std::filesystem::remove_all(dir);
 }
 
+// mpo.reward_center c: a learner that sees every reward raised by c and subtracts c learns what
+// a learner without centering learns from the rewards as they were.
+TEST(MpoLearnerTest, RewardCenterIsSubtractedFromEveryReward) {
+  MpoConfig centred = ToyConfig();
+  centred.reward_center = -0.75;
+  auto a = MpoLearner::Create(2, ToyConfig(), false);
+  auto b = MpoLearner::Create(2, centred, false);
+  ASSERT_TRUE(a.ok() && b.ok());
+  const int reward = (*a)->layout().reward(), width = (*a)->layout().width();
+  policy::PolicyRng rng(17);
+  for (int u = 0; u < 5; ++u) {
+    SequenceBatch batch = ToyBatch(**a, rng, 16);
+    SequenceBatch raised = batch;
+    for (int s = 0; s < raised.num_sequences * raised.length; ++s) {
+      raised.data[size_t(s) * width + reward] -= 0.75f;
+    }
+    auto sa = (*a)->Update(batch);
+    auto sb = (*b)->Update(raised);
+    ASSERT_TRUE(sa.ok() && sb.ok());
+    EXPECT_NEAR(sa->critic_loss, sb->critic_loss, 1e-4 * (1 + sa->critic_loss)) << u;
+    EXPECT_NEAR(sa->q_mean, sb->q_mean, 1e-4) << u;
+  }
+  const std::vector<float> pa = (*a)->actor().Parameters(), pb = (*b)->actor().Parameters();
+  for (size_t i = 0; i < pa.size(); ++i) ASSERT_NEAR(pa[i], pb[i], 1e-4f) << i;
+  // Without the subtraction the raised rewards are another problem: the first update's critic
+  // loss is off by about the shift squared.
+  auto c = MpoLearner::Create(2, ToyConfig(), false);
+  auto d = MpoLearner::Create(2, ToyConfig(), false);
+  ASSERT_TRUE(c.ok() && d.ok());
+  policy::PolicyRng rng2(17);
+  SequenceBatch batch = ToyBatch(**c, rng2, 16);
+  SequenceBatch raised = batch;
+  for (int s = 0; s < raised.num_sequences * raised.length; ++s) {
+    raised.data[size_t(s) * width + reward] -= 0.75f;
+  }
+  auto sc = (*c)->Update(batch);
+  auto sd = (*d)->Update(raised);
+  ASSERT_TRUE(sc.ok() && sd.ok());
+  EXPECT_GT(std::abs(sd->critic_loss - sc->critic_loss), 0.1);
+}
+
 TEST(MpoConfigTest, ValidateNamesTheField) {
   MpoConfig c;
   c.epsilon_std = 0;
@@ -330,6 +372,9 @@ TEST(MpoConfigTest, ValidateNamesTheField) {
   c = MpoConfig();
   c.num_critics = 3;
   EXPECT_THAT(std::string(c.Validate().message()), HasSubstr("mpo.num_critics"));
+  c = MpoConfig();
+  c.reward_center = std::numeric_limits<double>::infinity();
+  EXPECT_THAT(std::string(c.Validate().message()), HasSubstr("mpo.reward_center"));
 }
 
 }  // namespace

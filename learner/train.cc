@@ -157,6 +157,12 @@ absl::Status TrainConfig::Validate() const {
     return absl::InvalidArgumentError("min_replay_sequences must be <= replay_max_sequences");
   }
   RETURN_IF_ERROR(gate.Validate());
+  if (mpo.reward_center != 0.0 && controller.decision_steps > 1) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "mpo.reward_center (", mpo.reward_center,
+        ") is per plant step and controller.decision_steps (", controller.decision_steps,
+        ") stores several steps' reward per transition: use one of them"));
+  }
   if (train_vehicles < 1 || train_vehicles > 256) {
     return absl::InvalidArgumentError(
         absl::StrCat("train_vehicles (", train_vehicles, ") must be in [1, 256]"));
@@ -188,6 +194,7 @@ void ReadMpoConfig(YamlSection mpo, MpoConfig* c) {
   mpo.Read("critic_learning_rate", &c->critic_learning_rate);
   mpo.Read("dual_learning_rate", &c->dual_learning_rate);
   mpo.Read("discount", &c->discount);
+  mpo.Read("reward_center", &c->reward_center);
   mpo.Read("retrace_lambda", &c->retrace_lambda);
   mpo.Read("num_samples", &c->num_samples);
   mpo.Read("epsilon", &c->epsilon);

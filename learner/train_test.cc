@@ -255,7 +255,8 @@ TEST(TrainTest, TheNewKeysAreReadAndBadValuesNamed) {
   auto c = load(
       "train_vehicles: 3\neval_runs: 2\ngate_min_updates: 7\ngate_test: absolute\n"
       "select_max_shift_ratio: 1.5\nmpo:\n  gear_residual: summed\n  source_gear_logit: 2\n"
-      "  gear_temperature: 0.25\n  min_temperature: 0.01\n  min_alpha: 0.01\n");
+      "  gear_temperature: 0.25\n  min_temperature: 0.01\n  min_alpha: 0.01\n"
+      "  reward_center: -0.23\n");
   ASSERT_TRUE(c.ok()) << c.status();
   EXPECT_EQ(c->train_vehicles, 3);
   EXPECT_EQ(c->eval_runs, 2);
@@ -265,12 +266,15 @@ TEST(TrainTest, TheNewKeysAreReadAndBadValuesNamed) {
   EXPECT_EQ(c->mpo.policy.gear_head, policy::GearHead::kSummed);
   EXPECT_DOUBLE_EQ(c->mpo.policy.source_gear_logit, 2.0);
   EXPECT_DOUBLE_EQ(c->mpo.gear_temperature, 0.25);
+  EXPECT_DOUBLE_EQ(c->mpo.reward_center, -0.23);
   for (auto [text, what] : std::vector<std::pair<std::string, std::string>>{
            {"gate_test: sometimes\n", "gate_test 'sometimes'"},
            {"mpo:\n  gear_residual: both\n", "gear_residual 'both'"},
            {"train_vehicles: 0\n", "train_vehicles (0)"},
            {"gate_min_updates: -3\n", "gate_min_updates (-3)"},
-           {"mpo:\n  min_alpha: 5\n", "mpo.min_alpha (5)"}}) {
+           {"mpo:\n  min_alpha: 5\n", "mpo.min_alpha (5)"},
+           {"mpo:\n  reward_center: -0.2\ncontroller:\n  decision_steps: 5\n",
+            "mpo.reward_center (-0.2) is per plant step"}}) {
     auto bad = load(text);
     ASSERT_FALSE(bad.ok()) << text;
     EXPECT_NE(bad.status().message().find(what), std::string::npos) << bad.status();

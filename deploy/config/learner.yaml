@@ -96,6 +96,7 @@ mpo:
   initial_alpha_gear: 1.0
   target_update_period: 100
   num_critics: 1              # 2: clipped double Q (the smaller of two target critics)
+  reward_center: 0            # subtracted from every reward (e.g. the source's mean, -0.23)
   max_grad_norm: 40
   initial_std: 0.2
   initial_keep_gear_logit: 2.0  # summed head only
