@@ -29,148 +29,19 @@
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "cli/dashboard_server.h"
+#include "common/dds_loopback.h"
+#include "common/dev_certs.h"
 #include "common/find_binary.h"
+#include "common/logged_process.h"
 #include "common/metrics.h"
 #include "common/signing.h"
-#include "common/dds_loopback.h"
 #include "common/status_macros.h"
-#include "common/dev_certs.h"
 #include "yaml-cpp/yaml.h"
 
 namespace rpl::cli {
 namespace {
 
 namespace fs = std::filesystem;
-
-// One child process: stdout and stderr in log files, its own process group.
-class Process {
- public:
-  Process(std::string name, const fs::path& log_dir)
-      : name_(std::move(name)),
-        out_path_((log_dir / (name_ + ".out")).string()),
-        err_path_((log_dir / (name_ + ".err")).string()) {}
-  ~Process() { Kill(); }
-
-  absl::Status Spawn(const std::vector<std::string>& args) {
-    std::vector<char*> argv;
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    const int out = open(out_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    const int err = open(err_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    if (out < 0 || err < 0) {
-      if (out >= 0) close(out);
-      if (err >= 0) close(err);
-      return absl::UnavailableError(absl::StrCat(name_, ": cannot open its logs ", out_path_));
-    }
-    sigset_t none;
-    sigemptyset(&none);
-    pid_ = fork();
-    if (pid_ < 0) {
-      close(out);
-      close(err);
-      return absl::UnavailableError(absl::StrCat(name_, ": fork: ", std::strerror(errno)));
-    }
-    if (pid_ == 0) {
-      setpgid(0, 0);  // a terminal's Ctrl-C reaches the launcher only
-      sigprocmask(SIG_SETMASK, &none, nullptr);
-      signal(SIGINT, SIG_DFL);
-      signal(SIGTERM, SIG_DFL);
-      dup2(out, 1);
-      dup2(err, 2);
-      execv(argv[0], argv.data());
-      _exit(127);
-    }
-    close(out);
-    close(err);
-    return absl::OkStatus();
-  }
-
-  // The rest of the first stdout line that starts with `prefix`, waiting up to `timeout`.
-  absl::StatusOr<std::string> WaitForLine(const std::string& prefix, absl::Duration timeout) {
-    const absl::Time deadline = absl::Now() + timeout;
-    while (true) {
-      std::ifstream in(out_path_);
-      std::string line;
-      while (std::getline(in, line)) {
-        if (line.rfind(prefix, 0) == 0 && in) return line.substr(prefix.size());
-      }
-      if (!Alive()) {
-        return absl::UnavailableError(absl::StrCat(name_, " exited (", DescribeExit(), ") before printing '",
-                                                   prefix, "'; see ", err_path_, ": ",
-                                                   LastLines(err_path_, 5)));
-      }
-      if (absl::Now() >= deadline) {
-        return absl::DeadlineExceededError(
-            absl::StrCat(name_, " did not print '", prefix, "' within ",
-                         absl::FormatDuration(timeout), "; see ", err_path_));
-      }
-      absl::SleepFor(absl::Milliseconds(50));
-    }
-  }
-
-  bool Alive() {
-    if (pid_ <= 0) return false;
-    int status = 0;
-    if (waitpid(pid_, &status, WNOHANG) == pid_) {
-      pid_ = -1;
-      status_ = status;
-      return false;
-    }
-    return true;
-  }
-
-  // Sends `sig` and waits up to `timeout` for the exit; SIGKILL after that. The exit code
-  // (128 + signal when killed by one).
-  int Stop(int sig, absl::Duration timeout) {
-    if (Alive()) {
-      kill(pid_, sig);
-      const absl::Time deadline = absl::Now() + timeout;
-      while (Alive() && absl::Now() < deadline) absl::SleepFor(absl::Milliseconds(20));
-      if (Alive()) {
-        std::fprintf(stderr, "rpl fleet: %s did not stop within %s, killing it\n", name_.c_str(),
-                     absl::FormatDuration(timeout).c_str());
-        Kill();
-      }
-    }
-    return ExitCode();
-  }
-
-  void Kill() {
-    if (pid_ <= 0) return;
-    kill(pid_, SIGKILL);
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    status_ = status;
-    pid_ = -1;
-  }
-
-  int ExitCode() const {
-    if (!status_) return -1;
-    return WIFEXITED(*status_) ? WEXITSTATUS(*status_) : 128 + WTERMSIG(*status_);
-  }
-  std::string DescribeExit() const {
-    if (!status_) return "running";
-    if (WIFEXITED(*status_)) return absl::StrCat("exit code ", WEXITSTATUS(*status_));
-    return absl::StrCat("signal ", WTERMSIG(*status_));
-  }
-
-  static std::string LastLines(const std::string& path, int n) {
-    std::ifstream in(path);
-    std::vector<std::string> lines;
-    std::string line;
-    while (std::getline(in, line)) lines.push_back(line);
-    const size_t from = lines.size() > size_t(n) ? lines.size() - n : 0;
-    return absl::StrJoin(lines.begin() + from, lines.end(), " | ");
-  }
-
-  const std::string& name() const { return name_; }
-  const std::string& err_path() const { return err_path_; }
-
- private:
-  std::string name_, out_path_, err_path_;
-  pid_t pid_ = -1;
-  std::optional<int> status_;
-};
 
 // The fleet config: every top-level key and the keys of each section that the fleet sets.
 struct FleetConfig {
@@ -262,8 +133,8 @@ absl::StatusOr<FleetConfig> LoadFleetConfig(const std::string& path) {
           for (const auto& s : v) {
             const std::string k = s.first.as<std::string>();
             if (reserved.at(key).count(k)) {
-              return absl::InvalidArgumentError(absl::StrCat(
-                  Where(path, s.first, key + "." + k), ": is set by the fleet; remove it"));
+              return absl::InvalidArgumentError(absl::StrCat(Where(path, s.first, key + "." + k),
+                                                             ": is set by the fleet; remove it"));
             }
             // The learner's and the actors' sim section: its observation is the fleet's.
             if (k == "sim" && key != "replay") {
@@ -368,8 +239,7 @@ std::string ProgressLine(const FleetSamples& f, absl::Duration elapsed) {
                 "replay: %.0f sequences, %.0f steps in, %.0f rejected | %d vehicles: %.0f "
                 "steps/s, versions %.0f..%.0f, MPG train %s eval %s",
                 absl::ToDoubleSeconds(elapsed), get(learner, "rpl_learner_updates_total"),
-                get(learner, "rpl_learner_policy_version"),
-                get(learner, "rpl_learner_critic_loss"),
+                get(learner, "rpl_learner_policy_version"), get(learner, "rpl_learner_critic_loss"),
                 get(learner, "rpl_learner_residual_active") > 0 ? "on" : "off",
                 get(replay, "rpl_replay_size_sequences"),
                 get(replay, "rpl_replay_steps_accepted_total"), rejects, vehicles, steps_per_s,
@@ -387,25 +257,27 @@ constexpr size_t kMaxCurvePoints = 2000;
 
 absl::Status RunFleet(const FleetOptions& options) {
   if (options.actors < 1 || options.actors > 40) {
-    return absl::InvalidArgumentError(absl::StrCat("--actors (", options.actors, ") must be 1..40"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("--actors (", options.actors, ") must be 1..40"));
   }
   if (options.vehicles_per_actor < 1 || options.vehicles_per_actor > 4096) {
-    return absl::InvalidArgumentError(absl::StrCat("--vehicles-per-actor (",
-                                                   options.vehicles_per_actor, ") must be 1..4096"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("--vehicles-per-actor (", options.vehicles_per_actor, ") must be 1..4096"));
   }
   ASSIGN_OR_RETURN(FleetConfig config, LoadFleetConfig(options.config_path));
   // Absolute: the configs written below name files under it, and each process resolves a
   // relative path against its config file's directory (tls) or its working directory.
-  const fs::path out = fs::absolute(options.out_dir.empty() ? fs::path(config.out_dir)
-                                                            : fs::path(options.out_dir))
-                           .lexically_normal();
+  const fs::path out =
+      fs::absolute(options.out_dir.empty() ? fs::path(config.out_dir) : fs::path(options.out_dir))
+          .lexically_normal();
   const bool with_prometheus = options.prometheus || config.prometheus;
   ASSIGN_OR_RETURN(std::string replay_bin, FindBinary("rpl-replay", "replay", options.bin_dir));
   ASSIGN_OR_RETURN(std::string learner_bin, FindBinary("rpl-learner", "learner", options.bin_dir));
   ASSIGN_OR_RETURN(std::string actor_bin, FindBinary("rpl-actor", "actor", options.bin_dir));
   std::string prometheus_bin = "/usr/bin/prometheus";
   if (with_prometheus && access(prometheus_bin.c_str(), X_OK) != 0) {
-    return absl::NotFoundError("prometheus: /usr/bin/prometheus not found (apt-get install prometheus)");
+    return absl::NotFoundError(
+        "prometheus: /usr/bin/prometheus not found (apt-get install prometheus)");
   }
   std::error_code ec;
   for (const char* sub : {"config", "logs", "replay", "learner", "prometheus"}) {
@@ -434,14 +306,15 @@ absl::Status RunFleet(const FleetOptions& options) {
   signal(SIGINT, SIG_DFL);
   signal(SIGTERM, SIG_DFL);
 
-  const std::string header = "# Written by rpl fleet up; the fleet sets the addresses, ids and domain.\n";
-  std::vector<std::unique_ptr<Process>> actors;
-  std::unique_ptr<Process> replay, learner, prometheus;
+  const std::string header =
+      "# Written by rpl fleet up; the fleet sets the addresses, ids and domain.\n";
+  std::vector<std::unique_ptr<LoggedProcess>> actors;
+  std::unique_ptr<LoggedProcess> replay, learner, prometheus;
   Endpoints endpoints;
   // Stops what is running in the order that loses nothing; the processes that did not exit 0.
   auto stop_all = [&]() {
     std::vector<std::string> unclean;
-    auto stop = [&](Process* p, int sig, absl::Duration timeout) {
+    auto stop = [&](LoggedProcess* p, int sig, absl::Duration timeout) {
       if (p != nullptr && p->Stop(sig, timeout) != 0) {
         unclean.push_back(absl::StrCat(p->name(), " (", p->DescribeExit(), ")"));
       }
@@ -504,7 +377,7 @@ absl::Status RunFleet(const FleetOptions& options) {
     rc["durability"]["dir"] = (out / "replay" / "data").string();
   }
   if (auto s = WriteYaml(rc, out / "config" / "replay.yaml", header); !s.ok()) return fail(s);
-  replay = std::make_unique<Process>("replay", out / "logs");
+  replay = std::make_unique<LoggedProcess>("replay", out / "logs");
   if (auto s = replay->Spawn({replay_bin, "--config", (out / "config" / "replay.yaml").string()});
       !s.ok()) {
     return fail(s);
@@ -558,8 +431,9 @@ absl::Status RunFleet(const FleetOptions& options) {
     lc["fleet"] = options.fleet;
   }
   if (auto s = WriteYaml(lc, out / "config" / "learner.yaml", header); !s.ok()) return fail(s);
-  learner = std::make_unique<Process>("learner", out / "logs");
-  if (auto s = learner->Spawn({learner_bin, "--config", (out / "config" / "learner.yaml").string()});
+  learner = std::make_unique<LoggedProcess>("learner", out / "logs");
+  if (auto s =
+          learner->Spawn({learner_bin, "--config", (out / "config" / "learner.yaml").string()});
       !s.ok()) {
     return fail(s);
   }
@@ -595,7 +469,7 @@ absl::Status RunFleet(const FleetOptions& options) {
     }
     const fs::path path = out / "config" / ("actor-" + id + ".yaml");
     if (auto s = WriteYaml(ac, path, header); !s.ok()) return fail(s);
-    actors.push_back(std::make_unique<Process>("actor-" + id, out / "logs"));
+    actors.push_back(std::make_unique<LoggedProcess>("actor-" + id, out / "logs"));
     if (auto s = actors.back()->Spawn({actor_bin, "--config", path.string()}); !s.ok()) {
       return fail(s);
     }
@@ -622,11 +496,11 @@ absl::Status RunFleet(const FleetOptions& options) {
           << i << "}\n";
     }
     std::ofstream(out / "config" / "prometheus.yml") << cfg.str();
-    prometheus = std::make_unique<Process>("prometheus", out / "logs");
-    if (auto s = prometheus->Spawn(
-            {prometheus_bin, "--config.file=" + (out / "config" / "prometheus.yml").string(),
-             "--storage.tsdb.path=" + (out / "prometheus").string(),
-             "--web.listen-address=" + config.prometheus_address});
+    prometheus = std::make_unique<LoggedProcess>("prometheus", out / "logs");
+    if (auto s = prometheus->Spawn({prometheus_bin,
+                                    "--config.file=" + (out / "config" / "prometheus.yml").string(),
+                                    "--storage.tsdb.path=" + (out / "prometheus").string(),
+                                    "--web.listen-address=" + config.prometheus_address});
         !s.ok()) {
       return fail(s);
     }
@@ -635,7 +509,7 @@ absl::Status RunFleet(const FleetOptions& options) {
       if (!prometheus->Alive() || absl::Now() > deadline) {
         return fail(absl::UnavailableError(absl::StrCat(
             "prometheus did not start on ", config.prometheus_address, "; see ",
-            prometheus->err_path(), ": ", Process::LastLines(prometheus->err_path(), 3))));
+            prometheus->err_path(), ": ", LoggedProcess::LastLines(prometheus->err_path(), 3))));
       }
       absl::SleepFor(absl::Milliseconds(200));
     }
@@ -673,8 +547,9 @@ absl::Status RunFleet(const FleetOptions& options) {
   // One point of the learning curve: mean eval MPG over the vehicles, the learner's version.
   auto record_curve = [&] {
     const FleetSamples now = ScrapeAll(endpoints);
-    const CurvePoint p{absl::ToDoubleSeconds(absl::Now() - start), MeanEvalMpg(now.actors),
-                       FindMetric(now.learner, "rpl_learner_policy_version").value_or(std::nan(""))};
+    const CurvePoint p{
+        absl::ToDoubleSeconds(absl::Now() - start), MeanEvalMpg(now.actors),
+        FindMetric(now.learner, "rpl_learner_policy_version").value_or(std::nan(""))};
     std::lock_guard<std::mutex> lock(history_mu);
     history.push_back(p);
     if (history.size() > kMaxCurvePoints) {  // keep the whole span at half the resolution
@@ -709,8 +584,8 @@ absl::Status RunFleet(const FleetOptions& options) {
               (out / "fleet.json").string().c_str());
   std::fflush(stdout);
 
-  const absl::Time end = options.duration_s > 0 ? start + absl::Seconds(options.duration_s)
-                                                : absl::InfiniteFuture();
+  const absl::Time end =
+      options.duration_s > 0 ? start + absl::Seconds(options.duration_s) : absl::InfiniteFuture();
   absl::Time next_progress = start + absl::Seconds(options.progress_period_s);
   absl::Time next_curve = start;
   absl::Status result = absl::OkStatus();
@@ -728,19 +603,19 @@ absl::Status RunFleet(const FleetOptions& options) {
     }
     // An actor that finished its drives (max_episodes) exits 0; once all have, the fleet
     // stops. Any other exit is an error.
-    std::vector<Process*> all = {replay.get(), learner.get()};
+    std::vector<LoggedProcess*> all = {replay.get(), learner.get()};
     for (auto& a : actors) all.push_back(a.get());
     if (prometheus) all.push_back(prometheus.get());
     int finished_actors = 0;
-    for (Process* p : all) {
+    for (LoggedProcess* p : all) {
       if (p->Alive()) continue;
       if (p->ExitCode() == 0 && p->name().rfind("actor-", 0) == 0) {
         ++finished_actors;
         continue;
       }
-      result = absl::AbortedError(absl::StrCat(p->name(), " exited (", p->DescribeExit(),
-                                               "); see ", p->err_path(), ": ",
-                                               Process::LastLines(p->err_path(), 5)));
+      result = absl::AbortedError(absl::StrCat(p->name(), " exited (", p->DescribeExit(), "); see ",
+                                               p->err_path(), ": ",
+                                               LoggedProcess::LastLines(p->err_path(), 5)));
       break;
     }
     if (!result.ok()) break;

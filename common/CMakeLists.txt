@@ -5,13 +5,16 @@ add_library(rpl_common
   csv.cc
   data_dir.cc
   find_binary.cc
+  logged_process.cc
   yaml_config.cc
 )
 target_include_directories(rpl_common PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(rpl_common PRIVATE RPL_DEFAULT_DATA_DIR="${RPL_DATA_DIR}")
-target_link_libraries(rpl_common PUBLIC absl::status absl::statusor absl::strings yaml-cpp)
+target_link_libraries(rpl_common PUBLIC absl::status absl::statusor absl::strings absl::time
+  yaml-cpp)
 
-rpl_test(common_test SOURCES atomic_dir_test.cc atomic_file_test.cc csv_test.cc yaml_config_test.cc LIBS rpl_common)
+rpl_test(common_test SOURCES atomic_dir_test.cc atomic_file_test.cc csv_test.cc logged_process_test.cc
+  yaml_config_test.cc LIBS rpl_common)
 
 # SHA-256 (OpenSSL EVP) for the policy API's weight digests.
 find_package(OpenSSL REQUIRED)
