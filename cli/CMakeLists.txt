@@ -8,9 +8,10 @@ target_link_libraries(rpl_dashboard_server PUBLIC Threads::Threads)
 rpl_test(dashboard_server_test SOURCES dashboard_server_test.cc
   LIBS rpl_dashboard_server nlohmann_json::nlohmann_json)
 
-add_library(rpl_fleet_launcher fleet.cc)
+add_library(rpl_fleet_launcher fleet.cc fleet_config.cc)
 target_link_libraries(rpl_fleet_launcher PUBLIC rpl_common rpl_tls rpl_metrics rpl_signing rpl_dashboard_server
   absl::status absl::strings absl::str_format absl::time yaml-cpp)
+rpl_test(fleet_config_test SOURCES fleet_config_test.cc LIBS rpl_fleet_launcher)
 
 # rpl report: Figure 3, Figure 4 and Table 2 from training runs (gnuplot).
 add_library(rpl_report report.cc)
