@@ -18,9 +18,13 @@ rpl_test(replay_test
     table_test.cc
   LIBS rpl_replay)
 
-# The DDS reader of the experience stream (replay service side).
-add_library(rpl_replay_dds dds_ingest.cc experience_log.cc)
-target_link_libraries(rpl_replay_dds PUBLIC rpl_replay PRIVATE rpl_dds_types CycloneDDS::ddsc)
+# The ingest core (step accounting, holds, the write-ahead log, snapshots, recovery, acks) with
+# no DDS in it, and the DDS reader of the experience stream over it (replay service side).
+add_library(rpl_replay_ingest ingest_core.cc experience_log.cc)
+target_link_libraries(rpl_replay_ingest PUBLIC rpl_replay absl::time)
+rpl_test(ingest_core_test SOURCES ingest_core_test.cc LIBS rpl_replay_ingest)
+add_library(rpl_replay_dds dds_ingest.cc)
+target_link_libraries(rpl_replay_dds PUBLIC rpl_replay_ingest PRIVATE rpl_dds_types CycloneDDS::ddsc)
 
 # The gRPC ReplayService over a table (and the ingest's counters), and its client.
 find_package(gRPC CONFIG REQUIRED)
@@ -47,5 +51,5 @@ add_executable(rpl-replay replay_main.cc)
 target_link_libraries(rpl-replay PRIVATE rpl_replay_process absl::strings)
 
 # The durability log (segments, framing, torn tails, corruption, compaction).
-rpl_test(experience_log_test SOURCES experience_log_test.cc LIBS rpl_replay_dds)
+rpl_test(experience_log_test SOURCES experience_log_test.cc LIBS rpl_replay_ingest)
 rpl_test(replay_config_test SOURCES replay_config_test.cc LIBS rpl_replay_config)

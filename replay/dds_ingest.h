@@ -53,6 +53,7 @@
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "replay/experience_log.h"
+#include "replay/ingest_core.h"
 #include "replay/sequence_adder.h"
 #include "replay/step_layout.h"
 #include "replay/table.h"
@@ -60,24 +61,6 @@
 struct rpl_ExperienceChunk;  // generated from proto/dds/experience.idl
 
 namespace rpl::replay {
-
-// Why a chunk was rejected.
-enum class RejectReason : int {
-  kVehicleId,        // empty vehicle id
-  kChunkSize,        // no steps (or more than rpl_kMaxChunkSteps)
-  kStepNumber,       // first_step + steps overflows 64 bits
-  kObservationSize,  // an observation of another length than IngestOptions::obs_size
-  kNonFinite,        // a NaN or infinite float (observation, torques, action, log-prob, reward)
-  kGearIndex,        // action_gear outside 0..2
-  kGearChange,       // source or applied gear change outside -1..+1
-  kRewardTerm,       // a reward term outside [0, 1]
-  kPlantSteps,       // plant_steps outside 1..50, or not 1 on a done step
-  kNumReasons
-};
-inline constexpr int kNumRejectReasons = static_cast<int>(RejectReason::kNumReasons);
-// "vehicle_id", "chunk_size", "step_number", "observation_size", "non_finite", "gear_index",
-// "gear_change", "reward_term", "plant_steps": label values for metrics.
-const char* RejectReasonName(RejectReason reason);
 
 // The first problem of `chunk` for a service whose observations have `obs_size` floats, or
 // nullopt if the chunk is valid.
@@ -115,53 +98,9 @@ struct IngestOptions {
 
   // InvalidArgument naming the first bad field and its value.
   absl::Status Validate() const;
+  // The fields the ingest core reads.
+  IngestCoreOptions core() const;
 };
-
-// Counts since Create(), read together.
-struct IngestCounters {
-  int64_t chunks_received = 0;  // valid-data samples taken from the reader
-  int64_t chunks_accepted = 0;  // chunks that contributed at least one step
-  int64_t chunks_rejected = 0;  // chunks that failed validation (sum of rejected_by_reason)
-  std::array<int64_t, kNumRejectReasons> rejected_by_reason{};  // by RejectReason
-  int64_t steps_accepted = 0;                                   // steps turned into rows
-  int64_t sequences_inserted = 0;
-  int64_t insert_failures = 0;   // sequences the table refused (closed, or Stop() while blocked)
-  int64_t gaps = 0;              // chunks that started after the expected step
-  int64_t missing_steps = 0;     // steps skipped by those gaps (saturates at INT64_MAX)
-  int64_t duplicate_chunks = 0;  // chunks whose steps had all been taken already
-  int64_t duplicate_steps = 0;   // steps dropped as already taken (whole or partial
-                                 // overlaps; saturates at INT64_MAX)
-  int64_t vehicles = 0;          // distinct vehicle ids seen in valid chunks
-  int64_t held_chunks = 0;       // out-of-order chunks held now
-  int64_t acks_published = 0;    // ExperienceAck samples written
-  // Durability (zero without a log).
-  int64_t log_bytes = 0;          // bytes in the log's segment files now
-  int64_t log_records = 0;        // records appended since Create()
-  int64_t log_errors = 0;         // appends or fsyncs that failed (those steps are not acked)
-  int64_t snapshots = 0;          // snapshots written since Create()
-  int64_t recovered_chunks = 0;   // log records replayed at Create()
-  int64_t recovered_steps = 0;    // steps (transitions) in them
-  int64_t torn_tail_bytes = 0;    // cut from the log's end at Create() (a torn last write)
-  double recovery_seconds = 0.0;  // time Create() took to load the state and replay the log
-
-  int64_t rejected(RejectReason r) const { return rejected_by_reason[static_cast<int>(r)]; }
-};
-
-// One vehicle's accounting since Create() (with a log: since the data directory was new,
-// restored by recovery): what the integration test compares with the steps
-// the vehicle says it published.
-struct VehicleCounters {
-  int64_t steps_accepted = 0;   // steps turned into rows
-  int64_t missing_steps = 0;    // steps skipped by gaps (saturates at INT64_MAX)
-  int64_t duplicate_steps = 0;  // steps dropped as already taken (saturates at INT64_MAX)
-  uint64_t next_step = 0;       // the step number expected next
-};
-
-// The table of the newest complete snapshot in `log_dir` (Table::Load with `options`), or
-// nullptr when there is none (start from an empty table or a checkpoint). Errors as
-// Table::Load, and Internal naming the directory.
-absl::StatusOr<std::unique_ptr<Table>> LoadSnapshotTable(const std::string& log_dir,
-                                                         const TableOptions& options);
 
 class ExperienceIngest {
  public:
@@ -201,65 +140,25 @@ class ExperienceIngest {
   int matched_writers() const;
 
  private:
-  struct Held {
-    LoggedChunk chunk;
-    absl::Time since;
-  };
   // fuzz/dds_chunk_fuzz.cc: runs ProcessChunk on an ingest without DDS entities.
   friend class ExperienceIngestFuzzPeer;
-  struct VehicleState {
-    explicit VehicleState(int length, int width) : adder(length, width) {}
-    uint64_t next_step = 0;
-    uint64_t episode = 0;
-    SequenceAdder adder;
-    std::map<uint64_t, Held> held;  // by first_step
-    uint64_t acked = 0;             // next_step of the last ack published
-    bool ack_sent = false;
-  };
 
   ExperienceIngest(const IngestOptions& options, Table* table);
   absl::Status Init();
-  absl::Status Recover();
   void Run();
   // Takes everything the reader holds.
   void TakeAll();
+  // Validates a sample and hands it to the core.
   void ProcessChunk(const rpl_ExperienceChunk& chunk);
-  // The vehicle's state, created (expecting `first_step`) when new.
-  VehicleState& Vehicle(const std::string& id, uint64_t first_step, uint64_t episode,
-                        IngestCounters* delta);
-  // Takes a valid chunk: drops what was taken already, holds it when it starts later, else
-  // logs and applies it and then what it unblocks.
-  void Offer(LoggedChunk chunk, IngestCounters* delta, VehicleCounters* vdelta);
-  // Logs (unless recovering) and applies the chunk, which starts at or after v.next_step.
-  void Accept(VehicleState& v, const LoggedChunk& chunk, bool recovering, IngestCounters* delta,
-              VehicleCounters* vdelta);
-  // Accepts the vehicle's held chunks that are due: those no longer after a gap, and with
-  // `expire_now` (or past hold_timeout / max_held_chunks) the oldest despite its gap.
-  void DrainHeld(VehicleState& v, IngestCounters* delta, VehicleCounters* vdelta,
-                 absl::Time now);
-  // Inserts into the table: past the rate limiter when recovering (or stopping with a log).
-  void InsertSequences(std::vector<Sequence>& ready, bool recovering, IngestCounters* delta);
-  void AddCounters(const std::string& id, const IngestCounters& d, const VehicleCounters& vd);
-  // Fsyncs when due and publishes the acks of the vehicles whose durable step moved.
-  void MaybeAck();
   void PublishAck(const std::string& id, uint64_t next_step);
-  absl::Status DoSnapshot();
-  void ExpireHolds();
 
   const IngestOptions options_;
-  const StepLayout layout_;
-  Table* const table_;
   int32_t participant_ = 0, topic_ = 0, reader_ = 0, read_condition_ = 0, guard_ = 0, waitset_ = 0;
   int32_t ack_topic_ = 0, ack_writer_ = 0;
-  std::unique_ptr<ExperienceLog> log_;  // null without options.log.dir
-  bool log_broken_ = false;  // an append or fsync failed: no more acks (reader thread only)
+  std::unique_ptr<IngestCore> core_;  // touched by the reader thread while it runs
   std::thread thread_;
   std::atomic<bool> stopping_{false};
   bool stopped_ = false;  // Stop() has run; touched only by Stop() and the destructor
-
-  // Touched by the reader thread only.
-  std::map<std::string, VehicleState> vehicles_;
-  std::vector<float> row_;
 
   // Snapshot requests to the reader thread.
   std::mutex snap_mu_;
@@ -268,11 +167,6 @@ class ExperienceIngest {
   int64_t snap_completed_ ABSL_GUARDED_BY(snap_mu_) = 0;
   absl::Status snap_status_ ABSL_GUARDED_BY(snap_mu_);
   int64_t snap_completed_unlocked_ = 0;  // the reader thread's copy of snap_completed_
-
-  mutable std::mutex mu_;
-  mutable std::condition_variable received_;
-  IngestCounters counters_ ABSL_GUARDED_BY(mu_);
-  std::map<std::string, VehicleCounters> vehicle_counters_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace rpl::replay
