@@ -38,6 +38,7 @@ rpl_test(learner_math_test
 # The learner proper: MPO with a Retrace critic, agent evaluation, the training loop.
 add_library(rpl_learner
   agent_eval.cc
+  mpo_checkpoint.cc
   mpo_learner.cc
 )
 target_link_libraries(rpl_learner PUBLIC rpl_learner_math rpl_learner_optim rpl_policy rpl_fleet_observation rpl_fleet_sim rpl_replay)
@@ -53,7 +54,7 @@ target_link_libraries(rpl_learner_core PUBLIC rpl_learner rpl_policy_store)
 rpl_test(learner_core_test SOURCES learner_core_test.cc LIBS rpl_learner_core)
 
 # rpl train: the protocol loop over the in-process replay table.
-add_library(rpl_learner_train train.cc)
+add_library(rpl_learner_train train.cc train_config.cc)
 target_link_libraries(rpl_learner_train PUBLIC rpl_learner_core rpl_learner rpl_replay
   rpl_policy_store)
 
