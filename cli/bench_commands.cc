@@ -119,19 +119,27 @@ int RunBenchLearner(const bench::LearnerBenchOptions& options, bool require_pyto
   return require_pytorch && !r->pytorch_ran ? 1 : 0;
 }
 
-}  // namespace
-
-void AddBenchCommands(CLI::App& app, Commands* commands) {
+// Every bench subcommand's --json.
+bool& AsJson() {
   static bool as_json = false;
-  // rpl bench
-  CLI::App* bench = app.add_subcommand("bench", "Benchmarks");
-  bench->require_subcommand(1);
+  return as_json;
+}
+
+// rpl bench sim
+void AddBenchSim(CLI::App* bench, Commands* commands) {
+  bool& as_json = AsJson();
   CLI::App* bench_sim = bench->add_subcommand("sim", "Simulator vehicle-steps per second");
   static std::string bench_config;
   static double min_time_s = 1.0;
   bench_sim->add_option("--config", bench_config, "Simulator config (YAML)");
   bench_sim->add_option("--min-time", min_time_s, "Seconds per benchmark")->capture_default_str();
   bench_sim->add_flag("--json", as_json, "Print JSON");
+  commands->Add(bench_sim, [] { return RunBenchSim(bench_config, min_time_s, AsJson()); });
+}
+
+// rpl bench learner
+void AddBenchLearner(CLI::App* bench, Commands* commands) {
+  bool& as_json = AsJson();
   CLI::App* bench_learner = bench->add_subcommand(
       "learner", "MPO learner updates per second, next to the same update in PyTorch");
   static bench::LearnerBenchOptions learner_options;
@@ -174,7 +182,15 @@ void AddBenchCommands(CLI::App& app, Commands* commands) {
                    "Timed PyTorch iterations (0: from --min-time)")
       ->capture_default_str();
   bench_learner->add_flag("--json", as_json, "Print JSON");
+  commands->Add(bench_learner, [] {
+    learner_options.skip_pytorch = no_pytorch;
+    return RunBenchLearner(learner_options, require_pytorch, AsJson());
+  });
+}
 
+// rpl bench replay, and its publisher processes
+void AddBenchReplay(CLI::App* bench, Commands* commands) {
+  bool& as_json = AsJson();
   // rpl bench replay
   CLI::App* bench_replay = bench->add_subcommand(
       "replay",
@@ -233,7 +249,18 @@ void AddBenchCommands(CLI::App& app, Commands* commands) {
   bench_publisher->add_option("--vehicles", publisher_options.vehicles);
   bench_publisher->add_option("--chunk-steps", publisher_options.chunk_steps);
   bench_publisher->add_option("--seconds", publisher_options.seconds);
+  commands->Add(bench_replay, [] {
+    replay_options.run_ingest = !replay_no_ingest;
+    replay_options.run_ddsperf = !replay_no_ddsperf;
+    replay_options.run_sample = !replay_no_sample;
+    return PrintFigures(bench::RunReplayBench(replay_options), AsJson());
+  });
+  commands->Add(bench_publisher, [] { return bench::RunReplayPublisher(publisher_options); });
+}
 
+// rpl bench policy-api
+void AddBenchPolicyApi(CLI::App* bench, Commands* commands) {
+  bool& as_json = AsJson();
   // rpl bench policy-api
   CLI::App* bench_policy = bench->add_subcommand(
       "policy-api", "Policy service: CheckForUpdate latency and rollout time to a fleet");
@@ -274,7 +301,16 @@ void AddBenchCommands(CLI::App& app, Commands* commands) {
   bench_policy->add_flag("--no-check", policy_no_check, "Skip the CheckForUpdate part");
   bench_policy->add_flag("--no-rollout", policy_no_rollout, "Skip the rollout part");
   bench_policy->add_flag("--json", as_json, "Print JSON");
+  commands->Add(bench_policy, [] {
+    policy_options.run_check = !policy_no_check;
+    policy_options.run_rollout = !policy_no_rollout;
+    return PrintFigures(bench::RunPolicyApiBench(policy_options), AsJson());
+  });
+}
 
+// rpl bench fleet
+void AddBenchFleet(CLI::App* bench, Commands* commands) {
+  bool& as_json = AsJson();
   // rpl bench fleet
   CLI::App* bench_fleet = bench->add_subcommand(
       "fleet",
@@ -314,26 +350,20 @@ void AddBenchCommands(CLI::App& app, Commands* commands) {
   bench_fleet->add_option("--dds-config", fleet_bench_options.dds_config,
                           "Cyclone config file (default: a loopback-only one)");
   bench_fleet->add_flag("--json", as_json, "Print JSON");
-
-  commands->Add(bench_sim, [] { return RunBenchSim(bench_config, min_time_s, as_json); });
-  commands->Add(bench_learner, [] {
-    learner_options.skip_pytorch = no_pytorch;
-    return RunBenchLearner(learner_options, require_pytorch, as_json);
-  });
-  commands->Add(bench_replay, [] {
-    replay_options.run_ingest = !replay_no_ingest;
-    replay_options.run_ddsperf = !replay_no_ddsperf;
-    replay_options.run_sample = !replay_no_sample;
-    return PrintFigures(bench::RunReplayBench(replay_options), as_json);
-  });
-  commands->Add(bench_publisher, [] { return bench::RunReplayPublisher(publisher_options); });
   commands->Add(bench_fleet,
-                [] { return PrintFigures(bench::RunFleetBench(fleet_bench_options), as_json); });
-  commands->Add(bench_policy, [] {
-    policy_options.run_check = !policy_no_check;
-    policy_options.run_rollout = !policy_no_rollout;
-    return PrintFigures(bench::RunPolicyApiBench(policy_options), as_json);
-  });
+                [] { return PrintFigures(bench::RunFleetBench(fleet_bench_options), AsJson()); });
+}
+
+}  // namespace
+
+void AddBenchCommands(CLI::App& app, Commands* commands) {
+  CLI::App* bench = app.add_subcommand("bench", "Benchmarks");
+  bench->require_subcommand(1);
+  AddBenchSim(bench, commands);
+  AddBenchLearner(bench, commands);
+  AddBenchReplay(bench, commands);
+  AddBenchPolicyApi(bench, commands);
+  AddBenchFleet(bench, commands);
 }
 
 }  // namespace rpl::cli
