@@ -211,8 +211,8 @@ absl::Status LearnerConfig::Validate() const {
   }
   if (!fleet.empty()) {
     if (auto id = ParseIdentityUri(IdentityUri({fleet, "learner", "learner"})); !id.ok()) {
-      return Invalid("fleet", absl::StrCat("'", fleet,
-                                           "' has to be 1..64 bytes of letters, digits, _ . -"));
+      return Invalid("fleet",
+                     absl::StrCat("'", fleet, "' has to be 1..64 bytes of letters, digits, _ . -"));
     }
   }
   if (sequence_length < 2) {
@@ -288,264 +288,337 @@ absl::StatusOr<LearnerConfig> LoadLearnerConfig(const std::string& path) {
   return c;
 }
 
-absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* stop,
-                        const LearnerCallbacks& callbacks) {
-  RETURN_IF_ERROR(config.Validate());
-  auto log = [&](const std::string& line) {
-    if (callbacks.on_log) {
-      callbacks.on_log(line);
+namespace {
+
+// One run of rpl-learner: what RunLearner sets up, the sampling loop and the orderly end.
+class LearnerRun {
+ public:
+  LearnerRun(const LearnerConfig& config, const std::atomic<bool>* stop,
+             const LearnerCallbacks& callbacks)
+      : config_(config), stop_(stop), callbacks_(callbacks) {}
+
+  // The store (signing key), the learner, the checkpoint restored, the first version, the
+  // metrics and policy servers, the replay client.
+  absl::Status SetUp();
+  // Samples and updates until stopped or max_updates; then the last checkpoint and shutdown.
+  absl::Status Run();
+
+ private:
+  void Log(const std::string& line) const {
+    if (callbacks_.on_log) {
+      callbacks_.on_log(line);
     } else {
       std::fprintf(stderr, "rpl-learner: %s\n", line.c_str());
     }
-  };
-  auto stopping = [&] { return stop != nullptr && stop->load(); };
+  }
+  bool Stopping() const { return stop_ != nullptr && stop_->load(); }
+  absl::Status OpenStore();
+  absl::Status Restore();
+  absl::Status StartServing();
+  // The three files as one set: written into checkpoint.next, then swapped in
+  // (common/atomic_dir.h).
+  absl::Status Checkpoint();
+  // One batch from the replay service: Ok and a batch, or the error that ends the loop (with
+  // *retry when the next attempt may succeed, after the backoff it waited).
+  absl::StatusOr<replay::ReplayBatch> NextBatch(bool* retry);
+  // The update of one batch, its metrics and the checkpoint when due.
+  absl::Status Learn(replay::ReplayBatch batch);
 
-  // The truck's gearbox: the controller's number of gears, as the published policies carry it.
-  ASSIGN_OR_RETURN(fleet_sim::Gearbox gearbox, fleet_sim::LoadGearbox(config.sim.transmission));
-  policy::ControllerConfig controller = config.controller;
-  controller.num_gears = gearbox.num_gears();
+  const LearnerConfig& config_;
+  const std::atomic<bool>* const stop_;
+  const LearnerCallbacks& callbacks_;
+  std::unique_ptr<PolicyStore> store_;
+  std::unique_ptr<LearnerCore> core_;
+  MpoLearner* learner_ = nullptr;
+  int width_ = 0;
+  std::string ckpt_;
+  ServiceState state_;
+  bool have_ckpt_ = false;
+  std::shared_ptr<const PublishedPolicy> first_;
+  std::unique_ptr<MetricsServer> metrics_server_;
+  std::unique_ptr<LearnerMetrics> metrics_;
+  std::unique_ptr<PolicyServer> server_;
+  std::unique_ptr<replay::ReplayClient> client_;
+  // The sampling loop's state.
+  bool streaming_ = false, failing_ = false;
+  absl::Duration backoff_;
+  RateWindow rate_;
+  int64_t last_checkpoint_ = -1;
+};
 
+absl::Status LearnerRun::OpenStore() {
   std::error_code ec;
-  fs::create_directories(config.out_dir, ec);
+  fs::create_directories(config_.out_dir, ec);
   if (ec) {
     return absl::InvalidArgumentError(
-        absl::StrCat("out_dir: cannot create ", config.out_dir, ": ", ec.message()));
+        absl::StrCat("out_dir: cannot create ", config_.out_dir, ": ", ec.message()));
   }
   std::shared_ptr<const SigningKey> signing_key;
-  if (!config.signing_key_path.empty()) {
-    absl::StatusOr<SigningKey> key = SigningKey::Load(config.signing_key_path);
+  if (!config_.signing_key_path.empty()) {
+    absl::StatusOr<SigningKey> key = SigningKey::Load(config_.signing_key_path);
     if (!key.ok()) {
       return absl::Status(key.status().code(),
                           absl::StrCat("signing_key_path: ", key.status().message()));
     }
     signing_key = std::make_shared<const SigningKey>(*std::move(key));
-    log(absl::StrCat("signing published versions with key ", signing_key->key_id(), " (",
-                     config.signing_key_path, ")"));
+    Log(absl::StrCat("signing published versions with key ", signing_key->key_id(), " (",
+                     config_.signing_key_path, ")"));
   }
-  ASSIGN_OR_RETURN(std::unique_ptr<PolicyStore> store,
-                   PolicyStore::Open({.directory = PolicyVersionsDir(config.out_dir),
-                                      .signing_key = signing_key}));
-  // The state the actors report (sim.observation, validated by LoadLearnerConfig): the
-  // networks' input size and the width of the replay rows asked for.
-  absl::StatusOr<policy::ObservationMode> observation =
-      policy::ParseObservationMode(config.sim.observation);
-  if (!observation.ok()) return InSim(observation.status());
-  MpoConfig mpo = config.mpo;
-  mpo.seed = config.seed;
-  ASSIGN_OR_RETURN(std::unique_ptr<LearnerCore> core,
-                   LearnerCore::Create({.agent = config.agent,
-                                        .observation = *observation,
-                                        .controller = controller,
-                                        .mpo = mpo,
-                                        .gate = config.gate,
-                                        .store = store.get(),
-                                        .publish_every_updates = config.publish_every_updates}));
-  MpoLearner& learner = core->learner();
-  const int width = learner.layout().width();
+  ASSIGN_OR_RETURN(store_, PolicyStore::Open({.directory = PolicyVersionsDir(config_.out_dir),
+                                              .signing_key = signing_key}));
+  return absl::OkStatus();
+}
 
-  // Restore.
-  const std::string ckpt = LearnerCheckpointDir(config.out_dir);
-  ServiceState state;
-  state.agent = config.agent;
+absl::Status LearnerRun::Restore() {
+  ckpt_ = LearnerCheckpointDir(config_.out_dir);
+  state_.agent = config_.agent;
   // A checkpoint interrupted by a crash leaves checkpoint.next beside a complete checkpoint/.
-  ASSIGN_OR_RETURN(std::string recovered, RecoverDirectory(ckpt));
-  if (!recovered.empty()) log(recovered);
-  bool have_ckpt = false;
-  for (const char* f : kCheckpointFiles) have_ckpt = have_ckpt || fs::exists(ckpt + "/" + f, ec);
-  if (have_ckpt) {
-    auto restored = [&]() -> absl::Status {
-      ASSIGN_OR_RETURN(state, LoadState(ckpt + "/" + kStateFile));
-      if (state.agent != config.agent) {
-        return absl::FailedPreconditionError(
-            absl::StrCat(ckpt, "/", kStateFile, ": the checkpoint is of agent ",
-                         policy::AgentKindName(state.agent), ", the config says ",
-                         policy::AgentKindName(config.agent)));
-      }
-      RETURN_IF_ERROR(learner.Restore(ckpt));
-      if (learner.num_updates() != state.updates) {
-        return absl::DataLossError(
-            absl::StrCat(ckpt, ": learner_state.bin holds ", learner.num_updates(), " updates, ",
-                         kStateFile, " ", state.updates, " (mismatched checkpoint files)"));
-      }
-      core->gate().Restore(state.residual_active, state.critic_loss_ema);
-      return absl::OkStatus();
-    }();
-    if (!restored.ok()) {
-      return absl::Status(restored.code(),
-                          absl::StrCat("cannot restore the checkpoint: ", restored.message()));
+  ASSIGN_OR_RETURN(std::string recovered, RecoverDirectory(ckpt_));
+  if (!recovered.empty()) Log(recovered);
+  std::error_code ec;
+  for (const char* f : kCheckpointFiles) have_ckpt_ = have_ckpt_ || fs::exists(ckpt_ + "/" + f, ec);
+  if (!have_ckpt_) return absl::OkStatus();
+  auto restored = [&]() -> absl::Status {
+    ASSIGN_OR_RETURN(state_, LoadState(ckpt_ + "/" + kStateFile));
+    if (state_.agent != config_.agent) {
+      return absl::FailedPreconditionError(
+          absl::StrCat(ckpt_, "/", kStateFile, ": the checkpoint is of agent ",
+                       policy::AgentKindName(state_.agent), ", the config says ",
+                       policy::AgentKindName(config_.agent)));
     }
-    log(absl::StrCat("restored ", ckpt, " at update ", learner.num_updates(), " (residual ",
-                     core->gate().policy_applied() ? "active" : "off", ")"));
-  }
-  // The three files as one set: written into checkpoint.next, then swapped in
-  // (common/atomic_dir.h).
-  auto checkpoint = [&]() -> absl::Status {
-    state.updates = learner.num_updates();
-    state.residual_active = core->gate().open();
-    state.critic_loss_ema = core->gate().critic_loss_ema();
-    RETURN_IF_ERROR(ReplaceDirectoryAtomically(ckpt, [&](const std::string& dir) -> absl::Status {
-      RETURN_IF_ERROR(learner.Save(dir));
-      return WriteFileAtomically(dir + "/" + kStateFile, FormatState(state));
-    }));
-    if (callbacks.on_checkpoint) callbacks.on_checkpoint(learner.num_updates());
+    RETURN_IF_ERROR(learner_->Restore(ckpt_));
+    if (learner_->num_updates() != state_.updates) {
+      return absl::DataLossError(
+          absl::StrCat(ckpt_, ": learner_state.bin holds ", learner_->num_updates(), " updates, ",
+                       kStateFile, " ", state_.updates, " (mismatched checkpoint files)"));
+    }
+    core_->gate().Restore(state_.residual_active, state_.critic_loss_ema);
     return absl::OkStatus();
-  };
-
-  // The current network, at once: vehicles get it and the gate flag before any update.
-  // Over a rollback (`rpl policy rollback` while the learner was stopped) nothing is published
-  // at start: the fleet stays on the rollback until the next scheduled publication.
-  std::shared_ptr<const PublishedPolicy> first = store->Latest();
-  if (first != nullptr && first->rollback) {
-    log(absl::StrCat("holding rollback version ", first->version, " (the weights of version ",
-                     first->rollback_to_version, ") until the next publication"));
-  } else {
-    ASSIGN_OR_RETURN(first, core->Publish());
+  }();
+  if (!restored.ok()) {
+    return absl::Status(restored.code(),
+                        absl::StrCat("cannot restore the checkpoint: ", restored.message()));
   }
+  Log(absl::StrCat("restored ", ckpt_, " at update ", learner_->num_updates(), " (residual ",
+                   core_->gate().policy_applied() ? "active" : "off", ")"));
+  return absl::OkStatus();
+}
 
-  ASSIGN_OR_RETURN(std::unique_ptr<MetricsServer> metrics_server,
-                   MetricsServer::Start(config.metrics_address));
-  std::unique_ptr<LearnerMetrics> metrics_ptr;
+absl::Status LearnerRun::Checkpoint() {
+  state_.updates = learner_->num_updates();
+  state_.residual_active = core_->gate().open();
+  state_.critic_loss_ema = core_->gate().critic_loss_ema();
+  RETURN_IF_ERROR(ReplaceDirectoryAtomically(ckpt_, [&](const std::string& dir) -> absl::Status {
+    RETURN_IF_ERROR(learner_->Save(dir));
+    return WriteFileAtomically(dir + "/" + kStateFile, FormatState(state_));
+  }));
+  if (callbacks_.on_checkpoint) callbacks_.on_checkpoint(learner_->num_updates());
+  return absl::OkStatus();
+}
+
+absl::Status LearnerRun::StartServing() {
+  ASSIGN_OR_RETURN(metrics_server_, MetricsServer::Start(config_.metrics_address));
   try {
-    metrics_ptr = std::make_unique<LearnerMetrics>(metrics_server->registry());
+    metrics_ = std::make_unique<LearnerMetrics>(metrics_server_->registry());
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("metrics: ", e.what()));
   }
-  LearnerMetrics& metrics = *metrics_ptr;
   ASSIGN_OR_RETURN(
-      std::unique_ptr<PolicyServer> server,
-      PolicyServer::Start(store.get(), {.listen_address = config.listen_address,
-                                        .metrics_registry = &metrics_server->registry(),
-                                        .tls = config.tls,
-                                        .fleet = config.fleet}));
-  metrics.updates.Increment(static_cast<double>(learner.num_updates()));
-  metrics.sampled_transitions.Increment(static_cast<double>(state.sampled_transitions));
-  if (core->gate().critic_loss_ema() >= 0) {
-    metrics.critic_loss_ema.Set(core->gate().critic_loss_ema());
+      server_, PolicyServer::Start(store_.get(), {.listen_address = config_.listen_address,
+                                                  .metrics_registry = &metrics_server_->registry(),
+                                                  .tls = config_.tls,
+                                                  .fleet = config_.fleet}));
+  LearnerMetrics& metrics = *metrics_;
+  metrics.updates.Increment(static_cast<double>(learner_->num_updates()));
+  metrics.sampled_transitions.Increment(static_cast<double>(state_.sampled_transitions));
+  if (core_->gate().critic_loss_ema() >= 0) {
+    metrics.critic_loss_ema.Set(core_->gate().critic_loss_ema());
   }
-  metrics.policy_version.Set(static_cast<double>(first->version));
-  metrics.residual_active.Set(first->residual_active ? 1 : 0);
-  log(absl::StrCat("agent ", policy::AgentKindName(config.agent), ", observation ",
-                   config.sim.observation, ", replay ", config.replay_address, ", batches of ",
-                   config.sequences_per_batch(), " x ", config.sequence_length,
-                   " steps, publish every ", config.publish_every_updates, ", checkpoint every ",
-                   config.checkpoint_every_updates, " updates, out_dir ", config.out_dir, ", gRPC ",
-                   TlsSummary(config.tls),
-                   config.fleet.empty() ? "" : absl::StrCat(", fleet ", config.fleet)));
-  if (config.tls.unset()) log(absl::StrCat("warning: gRPC ", TlsSummary(config.tls)));
-  if (callbacks.on_listening) callbacks.on_listening(server->address());
-  if (callbacks.on_metrics) callbacks.on_metrics(metrics_server->address());
-  if (callbacks.on_published) callbacks.on_published(first->version, learner.num_updates());
+  metrics.policy_version.Set(static_cast<double>(first_->version));
+  metrics.residual_active.Set(first_->residual_active ? 1 : 0);
+  Log(absl::StrCat("agent ", policy::AgentKindName(config_.agent), ", observation ",
+                   config_.sim.observation, ", replay ", config_.replay_address, ", batches of ",
+                   config_.sequences_per_batch(), " x ", config_.sequence_length,
+                   " steps, publish every ", config_.publish_every_updates, ", checkpoint every ",
+                   config_.checkpoint_every_updates, " updates, out_dir ", config_.out_dir,
+                   ", gRPC ", TlsSummary(config_.tls),
+                   config_.fleet.empty() ? "" : absl::StrCat(", fleet ", config_.fleet)));
+  if (config_.tls.unset()) Log(absl::StrCat("warning: gRPC ", TlsSummary(config_.tls)));
+  if (callbacks_.on_listening) callbacks_.on_listening(server_->address());
+  if (callbacks_.on_metrics) callbacks_.on_metrics(metrics_server_->address());
+  if (callbacks_.on_published) callbacks_.on_published(first_->version, learner_->num_updates());
+  return absl::OkStatus();
+}
 
-  ASSIGN_OR_RETURN(std::unique_ptr<replay::ReplayClient> client,
-                   replay::ReplayClient::Create(
-                       {.server_address = config.replay_address, .tls = config.tls}));
+absl::Status LearnerRun::SetUp() {
+  // The truck's gearbox: the controller's number of gears, as the published policies carry it.
+  ASSIGN_OR_RETURN(fleet_sim::Gearbox gearbox, fleet_sim::LoadGearbox(config_.sim.transmission));
+  policy::ControllerConfig controller = config_.controller;
+  controller.num_gears = gearbox.num_gears();
+  RETURN_IF_ERROR(OpenStore());
+  // The state the actors report (sim.observation, validated by LoadLearnerConfig): the
+  // networks' input size and the width of the replay rows asked for.
+  absl::StatusOr<policy::ObservationMode> observation =
+      policy::ParseObservationMode(config_.sim.observation);
+  if (!observation.ok()) return InSim(observation.status());
+  MpoConfig mpo = config_.mpo;
+  mpo.seed = config_.seed;
+  ASSIGN_OR_RETURN(core_,
+                   LearnerCore::Create({.agent = config_.agent,
+                                        .observation = *observation,
+                                        .controller = controller,
+                                        .mpo = mpo,
+                                        .gate = config_.gate,
+                                        .store = store_.get(),
+                                        .publish_every_updates = config_.publish_every_updates}));
+  learner_ = &core_->learner();
+  width_ = learner_->layout().width();
+  RETURN_IF_ERROR(Restore());
+  // The current network, at once: vehicles get it and the gate flag before any update.
+  // Over a rollback (`rpl policy rollback` while the learner was stopped) nothing is published
+  // at start: the fleet stays on the rollback until the next scheduled publication.
+  first_ = store_->Latest();
+  if (first_ != nullptr && first_->rollback) {
+    Log(absl::StrCat("holding rollback version ", first_->version, " (the weights of version ",
+                     first_->rollback_to_version, ") until the next publication"));
+  } else {
+    ASSIGN_OR_RETURN(first_, core_->Publish());
+  }
+  RETURN_IF_ERROR(StartServing());
+  ASSIGN_OR_RETURN(client_, replay::ReplayClient::Create(
+                                {.server_address = config_.replay_address, .tls = config_.tls}));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<replay::ReplayBatch> LearnerRun::NextBatch(bool* retry) {
+  *retry = false;
+  const int sequences = config_.sequences_per_batch();
+  if (!streaming_) {
+    const uint32_t request_transitions = static_cast<uint32_t>(sequences) * config_.sequence_length;
+    RETURN_IF_ERROR(client_->StartSampling(request_transitions, config_.sequence_length, width_));
+    streaming_ = true;
+  }
+  absl::StatusOr<replay::ReplayBatch> batch = client_->Next();
+  if (!batch.ok()) {
+    streaming_ = false;
+    if (Stopping()) return absl::CancelledError("stopping");
+    if (absl::IsInvalidArgument(batch.status())) {
+      // The service's table does not fit this learner: retrying cannot help.
+      return absl::FailedPreconditionError(absl::StrCat(
+          "replay service ", config_.replay_address,
+          " rejects the sample request: ", batch.status().message(),
+          " (this learner's rows: agent ", policy::AgentKindName(config_.agent),
+          ", sim.observation ", config_.sim.observation, ": ", learner_->layout().obs_size,
+          " observation floats + 5; the replay service's agent and observation have to be the "
+          "same)"));
+    }
+    metrics_->replay_retries.Increment();
+    Log(absl::StrCat("replay service ", config_.replay_address, ": ", batch.status().ToString(),
+                     "; retrying in ", absl::FormatDuration(backoff_)));
+    failing_ = true;
+    const absl::Time until = absl::Now() + backoff_;
+    while (!Stopping() && absl::Now() < until) absl::SleepFor(absl::Milliseconds(20));
+    backoff_ = std::min(2 * backoff_, config_.replay_retry_max);
+    *retry = true;
+    return batch.status();
+  }
+  if (failing_) {
+    Log(absl::StrCat("replay service ", config_.replay_address, ": sampling again"));
+    failing_ = false;
+  }
+  backoff_ = config_.replay_retry_initial;
+  if (batch->num_sequences != sequences || batch->length != config_.sequence_length ||
+      batch->width != width_) {
+    return absl::DataLossError(
+        absl::StrCat("replay service ", config_.replay_address, " sent a batch of ",
+                     batch->num_sequences, " x ", batch->length, " x ", batch->width,
+                     ", asked for ", sequences, " x ", config_.sequence_length, " x ", width_));
+  }
+  return batch;
+}
+
+absl::Status LearnerRun::Learn(replay::ReplayBatch batch) {
+  SequenceBatch sb;
+  sb.num_sequences = batch.num_sequences;
+  sb.length = batch.length;
+  sb.data = std::move(batch.data);
+  std::shared_ptr<const PublishedPolicy> published;
+  ASSIGN_OR_RETURN(const UpdateStats st, core_->Update(sb, &published));
+  const int64_t updates = learner_->num_updates();
+  const int64_t transitions = int64_t{sb.num_sequences} * (sb.length - 1);
+  state_.sampled_transitions += transitions;
+  LearnerMetrics& metrics = *metrics_;
+  metrics.updates.Increment();
+  metrics.sampled_transitions.Increment(static_cast<double>(transitions));
+  metrics.updates_per_second.Set(rate_.Add(updates));
+  metrics.critic_loss.Set(st.critic_loss);
+  metrics.critic_loss_ema.Set(core_->gate().critic_loss_ema());
+  metrics.temperature.Set(st.temperature);
+  metrics.kl_mean.Set(st.alpha_mean);
+  metrics.kl_std.Set(st.alpha_std);
+  metrics.kl_gear.Set(st.alpha_gear);
+  metrics.kl_value_mean.Set(st.kl_mean);
+  metrics.kl_value_std.Set(st.kl_std);
+  metrics.kl_value_gear.Set(st.kl_gear);
+  metrics.gear_entropy.Set(st.gear_entropy);
+  metrics.gear_off_source.Set(st.gear_off_source);
+  if (published != nullptr) {
+    metrics.policy_version.Set(static_cast<double>(published->version));
+    metrics.residual_active.Set(published->residual_active ? 1 : 0);
+    if (callbacks_.on_published) callbacks_.on_published(published->version, updates);
+  }
+  if (updates % config_.checkpoint_every_updates == 0) {
+    RETURN_IF_ERROR(Checkpoint());
+    last_checkpoint_ = updates;
+  }
+  return absl::OkStatus();
+}
+
+absl::Status LearnerRun::Run() {
   // Wakes a Next() that waits for the replay service (e.g. on its rate limiter) once stopping.
   std::atomic<bool> loop_done{false};
   std::thread interrupter([&] {
     while (!loop_done.load()) {
-      if (stopping()) client->Interrupt();
+      if (Stopping()) client_->Interrupt();
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
   });
-  const int sequences = config.sequences_per_batch();
-  const uint32_t request_transitions = static_cast<uint32_t>(sequences) * config.sequence_length;
-  absl::Duration backoff = config.replay_retry_initial;
-  bool streaming = false, failing = false;
-  RateWindow rate;
-  int64_t last_checkpoint = have_ckpt ? learner.num_updates() : -1;
+  backoff_ = config_.replay_retry_initial;
+  last_checkpoint_ = have_ckpt_ ? learner_->num_updates() : -1;
   absl::Status result;
-  while (!stopping() && (config.max_updates == 0 || learner.num_updates() < config.max_updates)) {
-    if (!streaming) {
-      result = client->StartSampling(request_transitions, config.sequence_length, width);
-      if (!result.ok()) break;
-      streaming = true;
-    }
-    absl::StatusOr<replay::ReplayBatch> batch = client->Next();
+  while (!Stopping() &&
+         (config_.max_updates == 0 || learner_->num_updates() < config_.max_updates)) {
+    bool retry = false;
+    absl::StatusOr<replay::ReplayBatch> batch = NextBatch(&retry);
+    if (retry) continue;
     if (!batch.ok()) {
-      streaming = false;
-      if (stopping()) break;
-      if (absl::IsInvalidArgument(batch.status())) {
-        // The service's table does not fit this learner: retrying cannot help.
-        result = absl::FailedPreconditionError(absl::StrCat(
-            "replay service ", config.replay_address,
-            " rejects the sample request: ", batch.status().message(),
-            " (this learner's rows: agent ", policy::AgentKindName(config.agent),
-            ", sim.observation ", config.sim.observation, ": ", learner.layout().obs_size,
-            " observation floats + 5; the replay service's agent and observation have to be the "
-            "same)"));
-        break;
-      }
-      metrics.replay_retries.Increment();
-      log(absl::StrCat("replay service ", config.replay_address, ": ", batch.status().ToString(),
-                       "; retrying in ", absl::FormatDuration(backoff)));
-      failing = true;
-      const absl::Time until = absl::Now() + backoff;
-      while (!stopping() && absl::Now() < until) absl::SleepFor(absl::Milliseconds(20));
-      backoff = std::min(2 * backoff, config.replay_retry_max);
-      continue;
-    }
-    if (failing) {
-      log(absl::StrCat("replay service ", config.replay_address, ": sampling again"));
-      failing = false;
-    }
-    backoff = config.replay_retry_initial;
-    if (batch->num_sequences != sequences || batch->length != config.sequence_length ||
-        batch->width != width) {
-      result = absl::DataLossError(
-          absl::StrCat("replay service ", config.replay_address, " sent a batch of ",
-                       batch->num_sequences, " x ", batch->length, " x ", batch->width,
-                       ", asked for ", sequences, " x ", config.sequence_length, " x ", width));
+      if (!absl::IsCancelled(batch.status()) || !Stopping()) result = batch.status();
       break;
     }
-    SequenceBatch sb;
-    sb.num_sequences = batch->num_sequences;
-    sb.length = batch->length;
-    sb.data = std::move(batch->data);
-    std::shared_ptr<const PublishedPolicy> published;
-    absl::StatusOr<UpdateStats> st = core->Update(sb, &published);
-    if (!st.ok()) {
-      result = st.status();
-      break;
-    }
-    const int64_t updates = learner.num_updates();
-    const int64_t transitions = int64_t{sb.num_sequences} * (sb.length - 1);
-    state.sampled_transitions += transitions;
-    metrics.updates.Increment();
-    metrics.sampled_transitions.Increment(static_cast<double>(transitions));
-    metrics.updates_per_second.Set(rate.Add(updates));
-    metrics.critic_loss.Set(st->critic_loss);
-    metrics.critic_loss_ema.Set(core->gate().critic_loss_ema());
-    metrics.temperature.Set(st->temperature);
-    metrics.kl_mean.Set(st->alpha_mean);
-    metrics.kl_std.Set(st->alpha_std);
-    metrics.kl_gear.Set(st->alpha_gear);
-    metrics.kl_value_mean.Set(st->kl_mean);
-    metrics.kl_value_std.Set(st->kl_std);
-    metrics.kl_value_gear.Set(st->kl_gear);
-    metrics.gear_entropy.Set(st->gear_entropy);
-    metrics.gear_off_source.Set(st->gear_off_source);
-    if (published != nullptr) {
-      metrics.policy_version.Set(static_cast<double>(published->version));
-      metrics.residual_active.Set(published->residual_active ? 1 : 0);
-      if (callbacks.on_published) callbacks.on_published(published->version, updates);
-    }
-    if (updates % config.checkpoint_every_updates == 0) {
-      result = checkpoint();
-      if (!result.ok()) break;
-      last_checkpoint = updates;
-    }
+    result = Learn(*std::move(batch));
+    if (!result.ok()) break;
   }
   loop_done.store(true);
   interrupter.join();
-  if (streaming) client->Cancel();
+  if (streaming_) client_->Cancel();
   if (result.ok()) {
-    log(absl::StrCat(stopping() ? "stopping" : "reached max_updates", " at update ",
-                     learner.num_updates()));
-    if (last_checkpoint != learner.num_updates()) result = checkpoint();
+    Log(absl::StrCat(Stopping() ? "stopping" : "reached max_updates", " at update ",
+                     learner_->num_updates()));
+    if (last_checkpoint_ != learner_->num_updates()) result = Checkpoint();
   }
-  server->Shutdown();
-  store->Close();
+  server_->Shutdown();
+  store_->Close();
   return result;
+}
+
+}  // namespace
+
+absl::Status RunLearner(const LearnerConfig& config, const std::atomic<bool>* stop,
+                        const LearnerCallbacks& callbacks) {
+  RETURN_IF_ERROR(config.Validate());
+  LearnerRun run(config, stop, callbacks);
+  RETURN_IF_ERROR(run.SetUp());
+  return run.Run();
 }
 
 }  // namespace rpl::learner
