@@ -59,9 +59,6 @@ absl::Status AdamT<Scalar>::Step(absl::Span<Scalar> params, absl::Span<const Sca
     return absl::InvalidArgumentError(
         absl::StrCat("Adam::Step: non-finite gradient at step ", step_ + 1));
   }
-  ArrayMap<Scalar> p(params.data(), n);
-  ArrayMap<Scalar> m(m_.data(), n);
-  ArrayMap<Scalar> v(v_.data(), n);
   ++step_;
   const double t = static_cast<double>(step_);
   const double bias1 = 1.0 - std::pow(options_.beta1, t);
@@ -71,9 +68,21 @@ absl::Status AdamT<Scalar>::Step(absl::Span<Scalar> params, absl::Span<const Sca
   const auto step_size = static_cast<Scalar>(options_.learning_rate / bias1);
   const auto inv_bias2 = static_cast<Scalar>(1.0 / bias2);
   const auto eps = static_cast<Scalar>(options_.epsilon);
-  m = b1 * m + (Scalar(1) - b1) * g;
-  v = b2 * v + (Scalar(1) - b2) * g.square();
-  p -= step_size * m / ((v * inv_bias2).sqrt() + eps);
+  // One plain loop, not an Eigen expression over these buffers: Eigen vectorises a Map of
+  // memory it did not allocate after a scalar head up to the first aligned address, and its
+  // packet sqrt (EIGEN_FAST_MATH) and the compiler's scalar code (fused multiply-adds) round
+  // differently, so the update depended on where the heap put the vectors, and rpl train's
+  // curves on its --out path. The compiler vectorises this loop the same way for every element.
+  const Scalar one_b1 = Scalar(1) - b1, one_b2 = Scalar(1) - b2;
+  Scalar* const p = params.data();
+  Scalar* const m = m_.data();
+  Scalar* const v = v_.data();
+  const Scalar* const gr = grads.data();
+  for (Eigen::Index i = 0; i < n; ++i) {
+    m[i] = b1 * m[i] + one_b1 * gr[i];
+    v[i] = b2 * v[i] + one_b2 * (gr[i] * gr[i]);
+    p[i] -= step_size * m[i] / (std::sqrt(v[i] * inv_bias2) + eps);
+  }
   return absl::OkStatus();
 }
 
