@@ -244,12 +244,16 @@ int RunFetchPolicy(const std::string& server, const std::string& vehicle, const 
   return 0;
 }
 
-}  // namespace
-
-void AddPolicyCommands(CLI::App& app, Commands* commands) {
+// Every subcommand's --json here.
+bool& AsJson() {
   static bool as_json = false;
+  return as_json;
+}
+
+void AddServePolicy(CLI::App* app, Commands* commands) {
+  bool& as_json = AsJson();
   // rpl serve-policy
-  CLI::App* serve = app.add_subcommand(
+  CLI::App* serve = app->add_subcommand(
       "serve-policy", "Publish a policy file (version 1) and serve it over gRPC until Ctrl-C");
   static std::string serve_policy, listen = "127.0.0.1:0", store_dir;
   serve->add_option("--policy", serve_policy, "Policy file (.rplw) or training directory")
@@ -261,9 +265,15 @@ void AddPolicyCommands(CLI::App& app, Commands* commands) {
   static ServeSecurityFlags serve_security;
   AddServeSecurityOptions(serve, &serve_security);
   serve->add_flag("--json", as_json, "Print the bound address as JSON");
+  commands->Add(serve, [] {
+    return RunServePolicy(serve_policy, listen, store_dir, serve_security, AsJson());
+  });
+}
 
+void AddFetchPolicy(CLI::App* app, Commands* commands) {
+  bool& as_json = AsJson();
   // rpl fetch-policy
-  CLI::App* fetch = app.add_subcommand("fetch-policy", "Download a policy version to a file");
+  CLI::App* fetch = app->add_subcommand("fetch-policy", "Download a policy version to a file");
   static std::string fetch_server, vehicle, fetch_out;
   static uint64_t fetch_version = 0;
   static double fetch_timeout_s = 5.0;
@@ -284,10 +294,17 @@ void AddPolicyCommands(CLI::App& app, Commands* commands) {
                     "Require a signature that verifies under this public key "
                     "(policy_signing_key.pub.pem of `rpl keygen`; repeatable)");
   fetch->add_flag("--json", as_json, "Print JSON");
+  commands->Add(fetch, [] {
+    return RunFetchPolicy(fetch_server, vehicle, fetch_out, fetch_version, fetch_timeout_s,
+                          fetch_tls, fetch_public_keys, AsJson());
+  });
+}
 
+void AddKeygen(CLI::App* app, Commands* commands) {
+  bool& as_json = AsJson();
   // rpl keygen
   CLI::App* keygen =
-      app.add_subcommand("keygen", "Make an Ed25519 policy signing key pair (docs/security.md)");
+      app->add_subcommand("keygen", "Make an Ed25519 policy signing key pair (docs/security.md)");
   static std::string keygen_out;
   static bool keygen_force = false;
   keygen
@@ -296,9 +313,13 @@ void AddPolicyCommands(CLI::App& app, Commands* commands) {
       ->required();
   keygen->add_flag("--force", keygen_force, "Replace an existing key");
   keygen->add_flag("--json", as_json, "Print JSON");
+  commands->Add(keygen, [] { return RunKeygen(keygen_out, keygen_force, AsJson()); });
+}
 
+void AddPolicyStoreCommands(CLI::App* app, Commands* commands) {
+  bool& as_json = AsJson();
   // rpl policy rollback | list
-  CLI::App* policy_cmd = app.add_subcommand("policy", "A learner's policy store");
+  CLI::App* policy_cmd = app->add_subcommand("policy", "A learner's policy store");
   policy_cmd->require_subcommand(1);
   CLI::App* rollback = policy_cmd->add_subcommand(
       "rollback",
@@ -319,9 +340,15 @@ void AddPolicyCommands(CLI::App& app, Commands* commands) {
   list->add_option("--store", policy_store_dir, "The store directory")->required();
   list->add_option("--key", policy_key, "Verify every version's signature with this key");
   list->add_flag("--json", as_json, "Print JSON");
+  commands->Add(rollback, [] {
+    return RunPolicyRollback(policy_store_dir, rollback_to, policy_key, AsJson());
+  });
+  commands->Add(list, [] { return RunPolicyList(policy_store_dir, policy_key, AsJson()); });
+}
 
+void AddCerts(CLI::App* app, Commands* commands) {
   // rpl certs
-  CLI::App* certs = app.add_subcommand(
+  CLI::App* certs = app->add_subcommand(
       "certs",
       "Development mode: make a fleet CA and the server and client certificates of a "
       "fleet (OpenSSL; keys 0600)");
@@ -349,19 +376,6 @@ void AddPolicyCommands(CLI::App& app, Commands* commands) {
   certs->add_option("--days", certs_options.validity_days, "Validity of every certificate")
       ->capture_default_str();
   certs->add_flag("--force", certs_options.overwrite, "Replace an existing CA in --out");
-
-  commands->Add(serve, [] {
-    return RunServePolicy(serve_policy, listen, store_dir, serve_security, as_json);
-  });
-  commands->Add(fetch, [] {
-    return RunFetchPolicy(fetch_server, vehicle, fetch_out, fetch_version, fetch_timeout_s,
-                          fetch_tls, fetch_public_keys, as_json);
-  });
-  commands->Add(keygen, [] { return RunKeygen(keygen_out, keygen_force, as_json); });
-  commands->Add(rollback, [] {
-    return RunPolicyRollback(policy_store_dir, rollback_to, policy_key, as_json);
-  });
-  commands->Add(list, [] { return RunPolicyList(policy_store_dir, policy_key, as_json); });
   commands->Add(certs, [] {
     std::vector<std::string> ids;
     for (int i = 0; i < certs_actors; ++i) ids.push_back("a" + std::to_string(i));
@@ -374,6 +388,16 @@ void AddPolicyCommands(CLI::App& app, Commands* commands) {
         certs_options.fleet.c_str(), ids.size(), certs_options.out_dir.c_str());
     return 0;
   });
+}
+
+}  // namespace
+
+void AddPolicyCommands(CLI::App& app, Commands* commands) {
+  AddServePolicy(&app, commands);
+  AddFetchPolicy(&app, commands);
+  AddKeygen(&app, commands);
+  AddPolicyStoreCommands(&app, commands);
+  AddCerts(&app, commands);
 }
 
 }  // namespace rpl::cli
