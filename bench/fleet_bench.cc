@@ -22,9 +22,10 @@
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "bench/child_process.h"
-#include "common/find_binary.h"
 #include "common/dds_loopback.h"
+#include "common/find_binary.h"
 #include "common/metrics.h"
+#include "common/status_macros.h"
 #include "learner/policy_service.h"
 #include "learner/policy_store.h"
 #include "policy/agent_policy.h"
@@ -67,15 +68,14 @@ struct Service {
 
   absl::Status Start(const std::string& binary, const std::string& config) {
     // exec keeps the pid: `child.pid()` is the service itself.
-    auto c = ChildProcess::Start({"/bin/sh", "-c", "exec \"$0\" \"$@\" 2>>\"" + log + "\"",
-                                  binary, "--config", config});
+    auto c = ChildProcess::Start(
+        {"/bin/sh", "-c", "exec \"$0\" \"$@\" 2>>\"" + log + "\"", binary, "--config", config});
     if (!c.ok()) return c.status();
     child = std::move(*c);
     return absl::OkStatus();
   }
   absl::Status Failed(const std::string& what) const {
-    return absl::UnavailableError(
-        absl::StrCat(name, ": ", what, "; stderr: ", LastLines(log, 6)));
+    return absl::UnavailableError(absl::StrCat(name, ": ", what, "; stderr: ", LastLines(log, 6)));
   }
   void Keep(const std::string& line) {
     if (line.rfind("episode ", 0) != 0) lines.push_back(line);
@@ -85,7 +85,8 @@ struct Service {
     const absl::Time deadline = absl::Now() + timeout;
     while (true) {
       auto line = child.ReadLine(std::max(absl::Milliseconds(1), deadline - absl::Now()));
-      if (!line.ok()) return Failed(absl::StrCat("no '", prefix, "' line (", line.status().message(), ")"));
+      if (!line.ok())
+        return Failed(absl::StrCat("no '", prefix, "' line (", line.status().message(), ")"));
       Keep(*line);
       if (line->rfind(prefix, 0) == 0) return *line;
     }
@@ -162,15 +163,193 @@ absl::Status FleetBenchOptions::Validate() const {
     }
   }
   if (chunk_steps < 1 || chunk_steps > 4096) {
-    return absl::InvalidArgumentError(absl::StrCat("chunk_steps (", chunk_steps, ") has to be 1..4096"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("chunk_steps (", chunk_steps, ") has to be 1..4096"));
   }
   if (!(seconds > 0) || !(warmup_seconds >= 0)) {
     return absl::InvalidArgumentError("seconds have to be > 0 (warm-up >= 0)");
   }
   if (table_max_size < 1) return absl::InvalidArgumentError("table size has to be >= 1");
-  if (domain_id < 0 || domain_id > 229) return absl::InvalidArgumentError("domain has to be 0..229");
+  if (domain_id < 0 || domain_id > 229)
+    return absl::InvalidArgumentError("domain has to be 0..229");
   return absl::OkStatus();
 }
+
+namespace {
+
+// The benchmark's policy: an actor of o.hidden_sizes on `observation`, the residual on.
+absl::StatusOr<policy::AgentPolicy> MakeBenchPolicy(const FleetBenchOptions& o,
+                                                    policy::ObservationMode observation) {
+  policy::AgentPolicy agent;
+  agent.kind = policy::AgentKind::kRpl;
+  std::vector<int64_t> sizes = {policy::ObservationSize(agent.kind, observation)};
+  sizes.insert(sizes.end(), o.hidden_sizes.begin(), o.hidden_sizes.end());
+  sizes.push_back(policy::kHeadSize);
+  auto mlp = policy::Mlp::Create(sizes, {.seed = o.seed});
+  if (!mlp.ok()) return mlp.status();
+  agent.actor = std::move(*mlp);
+  agent.residual_active = true;
+  return agent;
+}
+
+// rpl-replay's config in `dir`: no checkpoint, sampling from the first sequence.
+std::string WriteReplayConfig(const std::string& dir, int domain, const std::string& topic,
+                              int64_t table_max_size, policy::ObservationMode observation) {
+  const std::string replay_config = dir + "/replay.yaml";
+  std::ofstream(replay_config) << "listen_address: 127.0.0.1:0\n"
+                               << "metrics_address: 127.0.0.1:0\n"
+                               << "dds: {domain_id: " << domain << ", topic: " << topic << "}\n"
+                               << "agent: rpl\n"
+                               << "observation: " << policy::ObservationModeName(observation)
+                               << "\n"
+                               << "sequence_length: 16\n"
+                               << "table: {max_size: " << table_max_size << "}\n"
+                               << "rate_limiter: {min_size_to_sample: 1, samples_per_insert: 0, "
+                                  "error_buffer: 0}\n"
+                               << "checkpoint: {path: \"\"}\n";
+  return replay_config;
+}
+
+// Actor i's config in `dir`: the fleet's variation, noisy FTP-75+HUDDS drives without end.
+std::string WriteActorConfig(const std::string& dir, int i, const std::string& id,
+                             const FleetBenchOptions& o, const std::string& policy_address,
+                             int domain, const std::string& topic,
+                             policy::ObservationMode observation) {
+  const std::string config = absl::StrCat(dir, "/actor", i, ".yaml");
+  std::ofstream(config) << "actor_id: " << id << "\n"
+                        << "vehicles: " << o.vehicles_per_actor << "\n"
+                        << "agent: rpl\n"
+                        << "policy_address: " << policy_address << "\n"
+                        << "metrics_address: 127.0.0.1:0\n"
+                        << "dds: {domain_id: " << domain << ", topic: " << topic
+                        << ", telemetry_topic: " << topic << "_telemetry}\n"
+                        << "chunk_steps: " << o.chunk_steps << "\n"
+                        << "routes: [ftp75+hudds]\n"
+                        << "noise: true\n"
+                        << "eval_every_episodes: 0\n"
+                        << "max_episodes: 0\n"
+                        << "realtime_factor: 0\n"
+                        << "seed: " << o.seed << "\n"
+                        << "sim:\n"
+                        << "  dt_s: 0.2\n"
+                        << "  observation: " << policy::ObservationModeName(observation) << "\n"
+                        << "  fleet:\n"
+                        << "    mass_kg: [8000, 14000]\n"
+                        << "    rolling_resistance: [0.012, 0.018]\n"
+                        << "    drag_coefficient: [0.7, 0.9]\n";
+  return config;
+}
+
+// Each actor's metrics address, and every actor on version 1 (every measured step runs the
+// residual).
+absl::Status WaitUntilDriving(std::vector<Service>& actors) {
+  for (Service& a : actors) {
+    auto l = a.WaitForLine("metrics on ", absl::Seconds(30));
+    if (!l.ok()) return l.status();
+    a.metrics_address = l->substr(11);
+  }
+  for (Service& a : actors) {
+    if (auto l = a.WaitForLine("applied policy version 1", absl::Seconds(60)); !l.ok()) {
+      return l.status();
+    }
+  }
+  return absl::OkStatus();
+}
+
+// The measured window: after the warm-up, o.seconds of driving between two snapshots.
+struct Measured {
+  Snapshot s0, s1;
+  double elapsed_s = 0, steps = 0, actor_cpu_s = 0;
+  std::vector<double> per_actor;  // vehicle-steps per second of each actor
+};
+
+absl::StatusOr<Measured> Measure(std::vector<Service>& actors, Service& replay,
+                                 const FleetBenchOptions& o) {
+  auto idle = [&](absl::Duration d) {
+    const absl::Time end = absl::Now() + d;
+    while (absl::Now() < end) {
+      for (Service& a : actors) a.Drain();
+      absl::SleepFor(std::min(absl::Milliseconds(50), end - absl::Now()));
+    }
+  };
+  Measured m;
+  idle(absl::Seconds(o.warmup_seconds));
+  m.s0 = Take(actors, replay);
+  idle(absl::Seconds(o.seconds));
+  m.s1 = Take(actors, replay);
+  m.elapsed_s = absl::ToDoubleSeconds(m.s1.t - m.s0.t);
+  for (int i = 0; i < o.actors; ++i) {
+    if (m.s0.actor_steps[i] < 0 || m.s1.actor_steps[i] < 0) {
+      return actors[i].Failed("its metrics could not be read");
+    }
+    const double d = m.s1.actor_steps[i] - m.s0.actor_steps[i];
+    m.steps += d;
+    m.per_actor.push_back(d / m.elapsed_s);
+    m.actor_cpu_s += m.s1.actor_cpu_s[i] - m.s0.actor_cpu_s[i];
+  }
+  if (m.s0.replay_steps < 0 || m.s1.replay_steps < 0) {
+    return replay.Failed("its metrics could not be read");
+  }
+  return m;
+}
+
+// What the actors' "final" lines say, per vehicle and in all.
+struct FinalLines {
+  std::map<std::string, int64_t> experience;  // vehicle -> experience steps written
+  int64_t experience_total = 0, vehicle_steps_total = 0;
+};
+
+// SIGINT to every actor; reads their final lines and checks their exit.
+absl::Status StopActors(std::vector<Service>& actors, FinalLines* f) {
+  for (Service& a : actors) kill(a.child.pid(), SIGINT);
+  for (Service& a : actors) {
+    const absl::Time deadline = absl::Now() + absl::Seconds(30);
+    while (absl::Now() < deadline) {
+      auto line = a.child.ReadLine(absl::Milliseconds(100));
+      if (!line.ok() && absl::IsOutOfRange(line.status())) break;  // exited
+      if (line.ok()) a.Keep(*line);
+    }
+    const int rc = Stop(a.child, absl::Seconds(10));
+    if (rc != 0) return a.Failed(absl::StrCat("exit status ", rc, " after SIGINT"));
+    for (const std::string& l : a.lines) {
+      // "final VEHICLE steps S experience_steps E episodes N"
+      std::vector<std::string> w = absl::StrSplit(l, ' ');
+      int64_t s = 0, e = 0;
+      if (w.size() == 8 && w[0] == "final" && absl::SimpleAtoi(w[3], &s) &&
+          absl::SimpleAtoi(w[5], &e)) {
+        f->experience[w[1]] = e;
+        f->experience_total += e;
+        f->vehicle_steps_total += s;
+      }
+    }
+  }
+  return absl::OkStatus();
+}
+
+// The replay's metrics once it has taken `expected` steps, or once its count has been steady
+// for 2 s (30 s at most); *accepted: the steps it took.
+std::vector<MetricSample> WaitForReplay(const std::string& metrics_address, int64_t expected,
+                                        double* accepted) {
+  std::vector<MetricSample> rs;
+  double last = -2;
+  absl::Time last_change = absl::Now();
+  const absl::Time give_up = absl::Now() + absl::Seconds(30);
+  while (absl::Now() < give_up) {
+    rs = Scrape(metrics_address);
+    *accepted = SumMetric(rs, "rpl_replay_vehicle_steps_accepted_total");
+    if (*accepted >= expected) break;
+    if (*accepted != last) {
+      last = *accepted;
+      last_change = absl::Now();
+    } else if (absl::Now() - last_change > absl::Seconds(2)) {
+      break;
+    }
+    absl::SleepFor(absl::Milliseconds(100));
+  }
+  return rs;
+}
+
+}  // namespace
 
 absl::StatusOr<json> RunFleetBench(const FleetBenchOptions& options) {
   if (absl::Status s = options.Validate(); !s.ok()) return s;
@@ -194,15 +373,9 @@ absl::StatusOr<json> RunFleetBench(const FleetBenchOptions& options) {
   // The policy: the paper's actor size by default, residual on, on the default sim config's
   // state (eco_assist), which the replay service and the actors are told too.
   const policy::ObservationMode observation = policy::ObservationMode::kEcoAssist;
-  policy::AgentPolicy agent;
-  agent.kind = policy::AgentKind::kRpl;
-  std::vector<int64_t> sizes = {policy::ObservationSize(agent.kind, observation)};
-  sizes.insert(sizes.end(), o.hidden_sizes.begin(), o.hidden_sizes.end());
-  sizes.push_back(policy::kHeadSize);
-  auto mlp = policy::Mlp::Create(sizes, {.seed = o.seed});
-  if (!mlp.ok()) return mlp.status();
-  agent.actor = std::move(*mlp);
-  agent.residual_active = true;
+  auto made = MakeBenchPolicy(o, observation);
+  if (!made.ok()) return made.status();
+  policy::AgentPolicy agent = *std::move(made);
   auto store = learner::PolicyStore::Open({});
   if (!store.ok()) return store.status();
   auto v1 = (*store)->Publish(agent);
@@ -212,18 +385,8 @@ absl::StatusOr<json> RunFleetBench(const FleetBenchOptions& options) {
 
   // The replay service.
   Service replay{.name = "rpl-replay", .log = tmp->path() + "/replay.err"};
-  const std::string replay_config = tmp->path() + "/replay.yaml";
-  std::ofstream(replay_config) << "listen_address: 127.0.0.1:0\n"
-                               << "metrics_address: 127.0.0.1:0\n"
-                               << "dds: {domain_id: " << domain << ", topic: " << topic << "}\n"
-                               << "agent: rpl\n"
-                               << "observation: " << policy::ObservationModeName(observation)
-                               << "\n"
-                               << "sequence_length: 16\n"
-                               << "table: {max_size: " << o.table_max_size << "}\n"
-                               << "rate_limiter: {min_size_to_sample: 1, samples_per_insert: 0, "
-                                  "error_buffer: 0}\n"
-                               << "checkpoint: {path: \"\"}\n";
+  const std::string replay_config =
+      WriteReplayConfig(tmp->path(), domain, topic, o.table_max_size, observation);
   if (absl::Status s = replay.Start(*replay_bin, replay_config); !s.ok()) return s;
   if (auto l = replay.WaitForLine("metrics on ", absl::Seconds(30)); l.ok()) {
     replay.metrics_address = l->substr(11);
@@ -239,114 +402,32 @@ absl::StatusOr<json> RunFleetBench(const FleetBenchOptions& options) {
     a.name = absl::StrCat("rpl-actor ", i);
     a.log = absl::StrCat(tmp->path(), "/actor", i, ".err");
     actor_ids.push_back(absl::StrCat("b", i));
-    const std::string config = absl::StrCat(tmp->path(), "/actor", i, ".yaml");
-    std::ofstream(config) << "actor_id: " << actor_ids.back() << "\n"
-                          << "vehicles: " << o.vehicles_per_actor << "\n"
-                          << "agent: rpl\n"
-                          << "policy_address: " << (*server)->address() << "\n"
-                          << "metrics_address: 127.0.0.1:0\n"
-                          << "dds: {domain_id: " << domain << ", topic: " << topic
-                          << ", telemetry_topic: " << topic << "_telemetry}\n"
-                          << "chunk_steps: " << o.chunk_steps << "\n"
-                          << "routes: [ftp75+hudds]\n"
-                          << "noise: true\n"
-                          << "eval_every_episodes: 0\n"
-                          << "max_episodes: 0\n"
-                          << "realtime_factor: 0\n"
-                          << "seed: " << o.seed << "\n"
-                          << "sim:\n"
-                          << "  dt_s: 0.2\n"
-                          << "  observation: " << policy::ObservationModeName(observation) << "\n"
-                          << "  fleet:\n"
-                          << "    mass_kg: [8000, 14000]\n"
-                          << "    rolling_resistance: [0.012, 0.018]\n"
-                          << "    drag_coefficient: [0.7, 0.9]\n";
+    const std::string config = WriteActorConfig(tmp->path(), i, actor_ids.back(), o,
+                                                (*server)->address(), domain, topic, observation);
     if (absl::Status s = a.Start(*actor_bin, config); !s.ok()) return s;
   }
-  for (Service& a : actors) {
-    auto l = a.WaitForLine("metrics on ", absl::Seconds(30));
-    if (!l.ok()) return l.status();
-    a.metrics_address = l->substr(11);
-  }
-  // Every measured step runs the residual: wait for version 1 everywhere.
-  for (Service& a : actors) {
-    if (auto l = a.WaitForLine("applied policy version 1", absl::Seconds(60)); !l.ok()) {
-      return l.status();
-    }
-  }
+  RETURN_IF_ERROR(WaitUntilDriving(actors));
 
-  auto idle = [&](absl::Duration d) {
-    const absl::Time end = absl::Now() + d;
-    while (absl::Now() < end) {
-      for (Service& a : actors) a.Drain();
-      absl::SleepFor(std::min(absl::Milliseconds(50), end - absl::Now()));
-    }
-  };
-  idle(absl::Seconds(o.warmup_seconds));
-  const Snapshot s0 = Take(actors, replay);
-  idle(absl::Seconds(o.seconds));
-  const Snapshot s1 = Take(actors, replay);
-  const double elapsed = absl::ToDoubleSeconds(s1.t - s0.t);
-
-  double steps = 0, actor_cpu = 0;
-  std::vector<double> per_actor;
-  for (int i = 0; i < o.actors; ++i) {
-    if (s0.actor_steps[i] < 0 || s1.actor_steps[i] < 0) {
-      return actors[i].Failed("its metrics could not be read");
-    }
-    const double d = s1.actor_steps[i] - s0.actor_steps[i];
-    steps += d;
-    per_actor.push_back(d / elapsed);
-    actor_cpu += s1.actor_cpu_s[i] - s0.actor_cpu_s[i];
-  }
-  if (s0.replay_steps < 0 || s1.replay_steps < 0) return replay.Failed("its metrics could not be read");
+  ASSIGN_OR_RETURN(const Measured m, Measure(actors, replay, o));
+  const double elapsed = m.elapsed_s, steps = m.steps, actor_cpu = m.actor_cpu_s;
+  const std::vector<double>& per_actor = m.per_actor;
+  const Snapshot& s0 = m.s0;
+  const Snapshot& s1 = m.s1;
 
   // Stop the actors: they flush and print their final lines.
-  std::map<std::string, int64_t> experience;  // vehicle -> experience steps written
-  int64_t experience_total = 0, vehicle_steps_total = 0;
-  for (Service& a : actors) kill(a.child.pid(), SIGINT);
-  for (Service& a : actors) {
-    const absl::Time deadline = absl::Now() + absl::Seconds(30);
-    while (absl::Now() < deadline) {
-      auto line = a.child.ReadLine(absl::Milliseconds(100));
-      if (!line.ok() && absl::IsOutOfRange(line.status())) break;  // exited
-      if (line.ok()) a.Keep(*line);
-    }
-    const int rc = Stop(a.child, absl::Seconds(10));
-    if (rc != 0) return a.Failed(absl::StrCat("exit status ", rc, " after SIGINT"));
-    for (const std::string& l : a.lines) {
-      // "final VEHICLE steps S experience_steps E episodes N"
-      std::vector<std::string> f = absl::StrSplit(l, ' ');
-      int64_t s = 0, e = 0;
-      if (f.size() == 8 && f[0] == "final" && absl::SimpleAtoi(f[3], &s) &&
-          absl::SimpleAtoi(f[5], &e)) {
-        experience[f[1]] = e;
-        experience_total += e;
-        vehicle_steps_total += s;
-      }
-    }
-  }
+  FinalLines finals;
+  if (absl::Status s = StopActors(actors, &finals); !s.ok()) return s;
+  const std::map<std::string, int64_t>& experience = finals.experience;
+  const int64_t experience_total = finals.experience_total;
+  const int64_t vehicle_steps_total = finals.vehicle_steps_total;
   if (experience.size() != static_cast<size_t>(o.actors) * o.vehicles_per_actor) {
     return absl::InternalError(absl::StrCat("final lines of ", experience.size(), " vehicles, ",
                                             o.actors * o.vehicles_per_actor, " expected"));
   }
   // Wait for the replay to take what was acknowledged (steady for 2 s, or all of it).
-  std::vector<MetricSample> rs;
-  double accepted = -1, last = -2;
-  absl::Time last_change = absl::Now();
-  const absl::Time give_up = absl::Now() + absl::Seconds(30);
-  while (absl::Now() < give_up) {
-    rs = Scrape(replay.metrics_address);
-    accepted = SumMetric(rs, "rpl_replay_vehicle_steps_accepted_total");
-    if (accepted >= experience_total) break;
-    if (accepted != last) {
-      last = accepted;
-      last_change = absl::Now();
-    } else if (absl::Now() - last_change > absl::Seconds(2)) {
-      break;
-    }
-    absl::SleepFor(absl::Milliseconds(100));
-  }
+  double accepted = -1;
+  const std::vector<MetricSample> rs =
+      WaitForReplay(replay.metrics_address, experience_total, &accepted);
   int64_t lost = 0;
   for (const auto& [vehicle, e] : experience) {
     const double got =
