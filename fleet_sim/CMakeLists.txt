@@ -8,6 +8,7 @@ add_library(rpl_fleet_sim
   gear_oracle.cc
   gearbox.cc
   preview_dp.cc
+  preview_dp_cost.cc
   road.cc
   trace.cc
   vecto_engine.cc
