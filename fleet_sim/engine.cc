@@ -65,6 +65,109 @@ void MakeStrictlyIncreasing(std::vector<double>& v) {
   }
 }
 
+// The map's axes, table and full-load curve fit together, and the config's clean-region
+// torque, idle and governed speeds lie inside the map; InvalidArgument naming what does not.
+absl::Status CheckMapInputs(const EngineConfig& config, const std::vector<double>& rpm,
+                            const std::vector<double>& torque_nm,
+                            const std::vector<double>& fuel_g_per_s,
+                            const std::vector<double>& full_load_rpm,
+                            const std::vector<double>& full_load_nm) {
+  const int nr = static_cast<int>(rpm.size());
+  const int nts = static_cast<int>(torque_nm.size());
+  if (nr < 2 || nts < 3)
+    return absl::InvalidArgumentError("the map needs >= 2 speeds, >= 3 torques");
+  if (fuel_g_per_s.size() != size_t(nr) * nts) {
+    return absl::InvalidArgumentError("fuel table size does not match the axes");
+  }
+  if (full_load_rpm.size() < 2 || full_load_rpm.size() != full_load_nm.size()) {
+    return absl::InvalidArgumentError("the full-load curve needs >= 2 points");
+  }
+  const double dt = torque_nm[1] - torque_nm[0];
+  for (int j = 1; j < nts; ++j) {
+    if (std::abs(torque_nm[j] - torque_nm[j - 1] - dt) > 1e-6 * std::max(1.0, dt) || dt <= 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("torque axis is not uniform at ", torque_nm[j], " N*m"));
+    }
+  }
+  for (int i = 1; i < nr; ++i) {
+    if (rpm[i] <= rpm[i - 1]) return absl::InvalidArgumentError("rpm axis is not increasing");
+  }
+  if (config.clean_region_min_torque_nm <= torque_nm.front() ||
+      config.clean_region_min_torque_nm > torque_nm.back()) {
+    return absl::InvalidArgumentError(absl::StrCat("engine.clean_region_min_torque_nm (",
+                                                   config.clean_region_min_torque_nm,
+                                                   ") must lie inside the map's torque axis (",
+                                                   torque_nm.front(), ", ", torque_nm.back(), "]"));
+  }
+
+  // The map's own speed grid may sit a fraction of an rpm off round numbers (the Cat file's
+  // 699.963 ... 2399.738 rpm), hence the 1 rpm tolerance.
+  if (config.idle_rpm < rpm.front() - 1.0 || config.governed_rpm > rpm.back() + 1.0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "engine.idle_rpm (", config.idle_rpm, ") and engine.governed_rpm (", config.governed_rpm,
+        ") must lie within the map's speeds [", rpm.front(), ", ", rpm.back(), "] rpm"));
+  }
+  return absl::OkStatus();
+}
+
+// Repairs one uniform-speed column of the fuel map in place (rows from torque t0 in steps of
+// dt; the clean region from row jc) and adds to the report: 1. the clean region monotone, then
+// strictly increasing; 3. below it, the Willans line from (motoring torque, 0) to its first
+// point; 4. diagnostics: the Willans fit and the BSFC of the clean region at or below full load.
+void RepairColumn(int jc, double t0, double dt, double tmot, double max_torque, double rpm,
+                  std::vector<double>* column, EngineRepairReport* report) {
+  std::vector<double>& col = *column;
+  EngineRepairReport& rep = *report;
+  const int nt = static_cast<int>(col.size());
+  const double tc = t0 + jc * dt;
+  // 1. Clean region: monotone, then strictly increasing.
+  std::vector<double> clean(col.begin() + jc, col.end());
+  std::vector<double> before = clean;
+  MakeNonDecreasing(clean);
+  MakeStrictlyIncreasing(clean);
+  for (size_t k = 0; k < clean.size(); ++k) {
+    double change = std::abs(clean[k] - before[k]);
+    if (change > 1e-12) {
+      ++rep.dip_cells_changed;
+      rep.max_dip_change_g_per_s = std::max(rep.max_dip_change_g_per_s, change);
+    }
+    col[jc + k] = clean[k];
+  }
+  // 3. Low region: Willans line from (T_mot, 0) to the first clean point.
+  for (int j = 0; j < jc; ++j) {
+    double t = t0 + j * dt;
+    col[j] = col[jc] * std::max(0.0, (t - tmot) / (tc - tmot));
+    ++rep.low_region_cells_replaced;
+  }
+  // 4. Diagnostics: Willans fit and BSFC of the clean region at or below full load.
+  const double omega = rpm * std::numbers::pi / 30.0;
+  double sx = 0, sy = 0, sxx = 0, sxy = 0;
+  int n = 0;
+  for (int j = jc; j < nt; ++j) {
+    double t = t0 + j * dt;
+    if (t > max_torque) break;
+    sx += t;
+    sy += col[j];
+    sxx += t * t;
+    sxy += t * col[j];
+    ++n;
+    double bsfc = col[j] / (t * omega) * 3.6e6;
+    if (bsfc < rep.min_bsfc_g_per_kwh) {
+      rep.min_bsfc_g_per_kwh = bsfc;
+      rep.min_bsfc_rpm = rpm;
+      rep.min_bsfc_torque_nm = t;
+    }
+  }
+  // A column whose fuel does not rise with torque has no Willans line (a flat map, say).
+  const double spread = n * sxx - sx * sx;
+  const double slope = n >= 2 && spread > 0 ? (n * sxy - sx * sy) / spread : 0.0;  // g/s per N*m
+  if (slope > 0) {
+    const double eff = omega / (slope * kLowerHeatingValueJPerG);
+    rep.willans_efficiency_min = std::min(rep.willans_efficiency_min, eff);
+    rep.willans_efficiency_max = std::max(rep.willans_efficiency_max, eff);
+  }
+}
+
 }  // namespace
 
 absl::StatusOr<EngineModel> EngineModel::Load(const EngineConfig& config) {
@@ -134,41 +237,11 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
                                                const std::vector<double>& fuel_g_per_s,
                                                const std::vector<double>& full_load_rpm,
                                                const std::vector<double>& full_load_nm) {
+  RETURN_IF_ERROR(
+      CheckMapInputs(config, rpm, torque_nm, fuel_g_per_s, full_load_rpm, full_load_nm));
   const int nr = static_cast<int>(rpm.size());
   const int nts = static_cast<int>(torque_nm.size());
-  if (nr < 2 || nts < 3)
-    return absl::InvalidArgumentError("the map needs >= 2 speeds, >= 3 torques");
-  if (fuel_g_per_s.size() != size_t(nr) * nts) {
-    return absl::InvalidArgumentError("fuel table size does not match the axes");
-  }
-  if (full_load_rpm.size() < 2 || full_load_rpm.size() != full_load_nm.size()) {
-    return absl::InvalidArgumentError("the full-load curve needs >= 2 points");
-  }
   const double dt = torque_nm[1] - torque_nm[0];
-  for (int j = 1; j < nts; ++j) {
-    if (std::abs(torque_nm[j] - torque_nm[j - 1] - dt) > 1e-6 * std::max(1.0, dt) || dt <= 0) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("torque axis is not uniform at ", torque_nm[j], " N*m"));
-    }
-  }
-  for (int i = 1; i < nr; ++i) {
-    if (rpm[i] <= rpm[i - 1]) return absl::InvalidArgumentError("rpm axis is not increasing");
-  }
-  if (config.clean_region_min_torque_nm <= torque_nm.front() ||
-      config.clean_region_min_torque_nm > torque_nm.back()) {
-    return absl::InvalidArgumentError(absl::StrCat("engine.clean_region_min_torque_nm (",
-                                                   config.clean_region_min_torque_nm,
-                                                   ") must lie inside the map's torque axis (",
-                                                   torque_nm.front(), ", ", torque_nm.back(), "]"));
-  }
-
-  // The map's own speed grid may sit a fraction of an rpm off round numbers (the Cat file's
-  // 699.963 ... 2399.738 rpm), hence the 1 rpm tolerance.
-  if (config.idle_rpm < rpm.front() - 1.0 || config.governed_rpm > rpm.back() + 1.0) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "engine.idle_rpm (", config.idle_rpm, ") and engine.governed_rpm (", config.governed_rpm,
-        ") must lie within the map's speeds [", rpm.front(), ", ", rpm.back(), "] rpm"));
-  }
   EngineModel m;
   m.idle_rpm_ = config.idle_rpm;
   m.governed_rpm_ = config.governed_rpm;
@@ -211,7 +284,6 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
   m.inv_dt_ = 1.0 / dt;
   const int jc = ext + static_cast<int>(std::ceil(
                            (config.clean_region_min_torque_nm - torque_nm.front()) / dt - 1e-9));
-  const double tc = m.t0_ + jc * dt;
 
   m.fuel_.assign(size_t(nr) * m.nt_, 0.0);
   EngineRepairReport& rep = m.report_;
@@ -234,53 +306,7 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
     if (i == 0) rep.source_idle_fuel_g_per_s = col[ext];
     if (top) col[ext + nts] = 2 * col[ext + nts - 1] - col[ext + nts - 2];
 
-    // 1. Clean region: monotone, then strictly increasing.
-    std::vector<double> clean(col.begin() + jc, col.end());
-    std::vector<double> before = clean;
-    MakeNonDecreasing(clean);
-    MakeStrictlyIncreasing(clean);
-    for (size_t k = 0; k < clean.size(); ++k) {
-      double change = std::abs(clean[k] - before[k]);
-      if (change > 1e-12) {
-        ++rep.dip_cells_changed;
-        rep.max_dip_change_g_per_s = std::max(rep.max_dip_change_g_per_s, change);
-      }
-      col[jc + k] = clean[k];
-    }
-    // 3. Low region: Willans line from (T_mot, 0) to the first clean point.
-    const double tmot = m.motoring_torque_[i];
-    for (int j = 0; j < jc; ++j) {
-      double t = m.t0_ + j * dt;
-      col[j] = col[jc] * std::max(0.0, (t - tmot) / (tc - tmot));
-      ++rep.low_region_cells_replaced;
-    }
-    // 4. Diagnostics: Willans fit and BSFC of the clean region at or below full load.
-    const double omega = urpm[i] * std::numbers::pi / 30.0;
-    double sx = 0, sy = 0, sxx = 0, sxy = 0;
-    int n = 0;
-    for (int j = jc; j < m.nt_; ++j) {
-      double t = m.t0_ + j * dt;
-      if (t > m.max_torque_[i]) break;
-      sx += t;
-      sy += col[j];
-      sxx += t * t;
-      sxy += t * col[j];
-      ++n;
-      double bsfc = col[j] / (t * omega) * 3.6e6;
-      if (bsfc < rep.min_bsfc_g_per_kwh) {
-        rep.min_bsfc_g_per_kwh = bsfc;
-        rep.min_bsfc_rpm = urpm[i];
-        rep.min_bsfc_torque_nm = t;
-      }
-    }
-    // A column whose fuel does not rise with torque has no Willans line (a flat map, say).
-    const double spread = n * sxx - sx * sx;
-    const double slope = n >= 2 && spread > 0 ? (n * sxy - sx * sy) / spread : 0.0;  // g/s per N*m
-    if (slope > 0) {
-      const double eff = omega / (slope * kLowerHeatingValueJPerG);
-      rep.willans_efficiency_min = std::min(rep.willans_efficiency_min, eff);
-      rep.willans_efficiency_max = std::max(rep.willans_efficiency_max, eff);
-    }
+    RepairColumn(jc, m.t0_, dt, m.motoring_torque_[i], m.max_torque_[i], urpm[i], &col, &rep);
     std::copy(col.begin(), col.end(), m.fuel_.begin() + size_t(i) * m.nt_);
   }
 
