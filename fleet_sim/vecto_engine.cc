@@ -161,6 +161,98 @@ absl::StatusOr<double> Cell(const VectoCsv& csv, size_t row, int col) {
   return v;
 }
 
+// The full-load curve: >= 2 points with increasing speeds, each with a motoring torque <= 0
+// below full load, and PT1 time constants (if any) for every point.
+absl::Status CheckVectoCurves(const std::vector<double>& full_load_rpm,
+                              const std::vector<double>& full_load_nm,
+                              const std::vector<double>& motoring_nm,
+                              const std::vector<double>& pt1_s) {
+  const size_t nfl = full_load_rpm.size();
+  if (nfl < 2 || full_load_nm.size() != nfl || motoring_nm.size() != nfl ||
+      (!pt1_s.empty() && pt1_s.size() != nfl)) {
+    return absl::InvalidArgumentError(
+        "the full-load curve needs >= 2 points, each with full-load and motoring torque");
+  }
+  for (size_t i = 0; i < nfl; ++i) {
+    if (i > 0 && !(full_load_rpm[i] > full_load_rpm[i - 1])) {
+      return absl::InvalidArgumentError("the full-load curve's speeds must increase");
+    }
+    if (!(motoring_nm[i] <= 0) || !(full_load_nm[i] > motoring_nm[i])) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "at ", full_load_rpm[i], " rpm the motoring torque must be <= 0 and below full load"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+// One speed's column of the grid, in g/s, from the map in g/h: inside the envelope the map's
+// interpolation (or VECTO's extrapolation where it has no points), outside it the column
+// continued linearly beyond the edges.
+void ResampleColumn(const DelaunayMap& fuel_g_per_h, double rpm, double tfl, double tmot, double t0,
+                    double dt, int nt, double* column, VectoMapReport* report) {
+  VectoMapReport& vr = *report;
+  // Nodes outside the envelope are never looked up, only blended into the cells its edges
+  // cross: continue this speed's column linearly beyond the edges (slope of the last
+  // piece), so that the blend there is the map's value on the edge.
+  const double delta = std::min(kEdgeSlopeDeltaNm, 0.5 * (tfl - tmot));
+  const double f_top = fuel_g_per_h.Evaluate(rpm, tfl);
+  const double slope_top = (f_top - fuel_g_per_h.Evaluate(rpm, tfl - delta)) / delta;
+  const double f_bottom = fuel_g_per_h.Evaluate(rpm, tmot);
+  const double slope_bottom = (fuel_g_per_h.Evaluate(rpm, tmot + delta) - f_bottom) / delta;
+  for (int j = 0; j < nt; ++j) {
+    const double t = t0 + j * dt;
+    double z;
+    if (t > tfl) {
+      z = f_top + (t - tfl) * slope_top;
+      ++vr.grid_nodes_outside_envelope;
+    } else if (t < tmot) {
+      z = f_bottom + (t - tmot) * slope_bottom;
+      ++vr.grid_nodes_outside_envelope;
+    } else if (std::optional<double> inside = fuel_g_per_h.Interpolate(rpm, t)) {
+      z = *inside;
+    } else {
+      // Where the engine runs but the map has no points: what VECTO computes there.
+      z = fuel_g_per_h.Extrapolate(rpm, t);
+      ++vr.envelope_nodes_extrapolated;
+    }
+    column[j] = z / 3600.0;
+  }
+}
+
+// The resampled grid's error against the map: at the map's own points inside the envelope and
+// at kRandomErrorPoints random points of it.
+void MeasureResamplingError(const EngineModel& m, const DelaunayMap& fuel_g_per_h, double r0,
+                            double r1, VectoMapReport* report) {
+  VectoMapReport& vr = *report;
+  // Resampling error at the map's own points inside the envelope ...
+  for (const DelaunayMap::Point& p : fuel_g_per_h.points()) {
+    if (p.x < r0 || p.x > r1) continue;
+    const EngineModel::SpeedIndex s = m.Index(p.x);
+    if (!(p.y > m.MotoringTorqueAt(s)) || p.y > m.MaxTorqueAt(s)) continue;
+    const double truth = p.z / 3600.0, err = std::abs(m.FuelRateAt(s, p.y) - truth);
+    ++vr.error_points;
+    vr.max_error_at_map_points_g_per_s = std::max(vr.max_error_at_map_points_g_per_s, err);
+    if (truth > 0)
+      vr.max_rel_error_at_map_points = std::max(vr.max_rel_error_at_map_points, err / truth);
+  }
+  // ... and at random points.
+  std::mt19937_64 rng(kRandomErrorSeed);
+  auto uniform = [&rng] { return (rng() >> 11) * 0x1.0p-53; };
+  double sum2 = 0;
+  for (int k = 0; k < kRandomErrorPoints; ++k) {
+    const double rpm = r0 + uniform() * (r1 - r0);
+    const EngineModel::SpeedIndex s = m.Index(rpm);
+    const double lo = m.MotoringTorqueAt(s), hi = m.MaxTorqueAt(s);
+    const double t = hi - uniform() * (hi - lo);  // in (lo, hi]
+    if (!(t > lo)) continue;
+    const double err = std::abs(m.FuelRateAt(s, t) - fuel_g_per_h.Evaluate(rpm, t) / 3600.0);
+    vr.max_error_random_g_per_s = std::max(vr.max_error_random_g_per_s, err);
+    sum2 += err * err;
+    ++vr.random_points;
+  }
+  if (vr.random_points > 0) vr.rms_error_random_g_per_s = std::sqrt(sum2 / vr.random_points);
+}
+
 }  // namespace
 
 absl::StatusOr<std::vector<VectoFuelMapPoint>> ReadVectoFuelMap(const std::string& path) {
@@ -285,21 +377,8 @@ absl::StatusOr<EngineModel> EngineModel::BuildVecto(const EngineConfig& config,
                                                     const std::vector<double>& full_load_nm,
                                                     const std::vector<double>& motoring_nm,
                                                     const std::vector<double>& pt1_s) {
+  RETURN_IF_ERROR(CheckVectoCurves(full_load_rpm, full_load_nm, motoring_nm, pt1_s));
   const size_t nfl = full_load_rpm.size();
-  if (nfl < 2 || full_load_nm.size() != nfl || motoring_nm.size() != nfl ||
-      (!pt1_s.empty() && pt1_s.size() != nfl)) {
-    return absl::InvalidArgumentError(
-        "the full-load curve needs >= 2 points, each with full-load and motoring torque");
-  }
-  for (size_t i = 0; i < nfl; ++i) {
-    if (i > 0 && !(full_load_rpm[i] > full_load_rpm[i - 1])) {
-      return absl::InvalidArgumentError("the full-load curve's speeds must increase");
-    }
-    if (!(motoring_nm[i] <= 0) || !(full_load_nm[i] > motoring_nm[i])) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "at ", full_load_rpm[i], " rpm the motoring torque must be <= 0 and below full load"));
-    }
-  }
   const double drpm_step = config.vecto_grid_rpm_step, dt = config.vecto_grid_torque_step_nm;
   if (!(drpm_step > 0) || !(dt > 0)) {
     return absl::InvalidArgumentError(
@@ -346,32 +425,7 @@ absl::StatusOr<EngineModel> EngineModel::BuildVecto(const EngineConfig& config,
     const double tmot = Interp(full_load_rpm, motoring_nm, rpm);
     m.max_torque_[i] = tfl;
     m.motoring_torque_[i] = tmot;
-    // Nodes outside the envelope are never looked up, only blended into the cells its edges
-    // cross: continue this speed's column linearly beyond the edges (slope of the last
-    // piece), so that the blend there is the map's value on the edge.
-    const double delta = std::min(kEdgeSlopeDeltaNm, 0.5 * (tfl - tmot));
-    const double f_top = fuel_g_per_h.Evaluate(rpm, tfl);
-    const double slope_top = (f_top - fuel_g_per_h.Evaluate(rpm, tfl - delta)) / delta;
-    const double f_bottom = fuel_g_per_h.Evaluate(rpm, tmot);
-    const double slope_bottom = (fuel_g_per_h.Evaluate(rpm, tmot + delta) - f_bottom) / delta;
-    for (int j = 0; j < m.nt_; ++j) {
-      const double t = t0 + j * dt;
-      double z;
-      if (t > tfl) {
-        z = f_top + (t - tfl) * slope_top;
-        ++vr.grid_nodes_outside_envelope;
-      } else if (t < tmot) {
-        z = f_bottom + (t - tmot) * slope_bottom;
-        ++vr.grid_nodes_outside_envelope;
-      } else if (std::optional<double> inside = fuel_g_per_h.Interpolate(rpm, t)) {
-        z = *inside;
-      } else {
-        // Where the engine runs but the map has no points: what VECTO computes there.
-        z = fuel_g_per_h.Extrapolate(rpm, t);
-        ++vr.envelope_nodes_extrapolated;
-      }
-      m.fuel_[size_t(i) * m.nt_ + j] = z / 3600.0;
-    }
+    ResampleColumn(fuel_g_per_h, rpm, tfl, tmot, t0, dt, m.nt_, &m.fuel_[size_t(i) * m.nt_], &vr);
   }
 
   // Diagnostics of the resampled map, as for a repaired one.
@@ -433,33 +487,7 @@ absl::StatusOr<EngineModel> EngineModel::BuildVecto(const EngineConfig& config,
     vr.pt1_min_s = *std::min_element(pt1_s.begin(), pt1_s.end());
     vr.pt1_max_s = *std::max_element(pt1_s.begin(), pt1_s.end());
   }
-  // Resampling error at the map's own points inside the envelope ...
-  for (const DelaunayMap::Point& p : fuel_g_per_h.points()) {
-    if (p.x < r0 || p.x > r1) continue;
-    const SpeedIndex s = m.Index(p.x);
-    if (!(p.y > m.MotoringTorqueAt(s)) || p.y > m.MaxTorqueAt(s)) continue;
-    const double truth = p.z / 3600.0, err = std::abs(m.FuelRateAt(s, p.y) - truth);
-    ++vr.error_points;
-    vr.max_error_at_map_points_g_per_s = std::max(vr.max_error_at_map_points_g_per_s, err);
-    if (truth > 0)
-      vr.max_rel_error_at_map_points = std::max(vr.max_rel_error_at_map_points, err / truth);
-  }
-  // ... and at random points.
-  std::mt19937_64 rng(kRandomErrorSeed);
-  auto uniform = [&rng] { return (rng() >> 11) * 0x1.0p-53; };
-  double sum2 = 0;
-  for (int k = 0; k < kRandomErrorPoints; ++k) {
-    const double rpm = r0 + uniform() * (r1 - r0);
-    const SpeedIndex s = m.Index(rpm);
-    const double lo = m.MotoringTorqueAt(s), hi = m.MaxTorqueAt(s);
-    const double t = hi - uniform() * (hi - lo);  // in (lo, hi]
-    if (!(t > lo)) continue;
-    const double err = std::abs(m.FuelRateAt(s, t) - fuel_g_per_h.Evaluate(rpm, t) / 3600.0);
-    vr.max_error_random_g_per_s = std::max(vr.max_error_random_g_per_s, err);
-    sum2 += err * err;
-    ++vr.random_points;
-  }
-  if (vr.random_points > 0) vr.rms_error_random_g_per_s = std::sqrt(sum2 / vr.random_points);
+  MeasureResamplingError(m, fuel_g_per_h, r0, r1, &vr);
   return m;
 }
 
