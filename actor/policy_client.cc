@@ -11,6 +11,7 @@
 #include "absl/strings/str_join.h"
 #include "common/policy_manifest.h"
 #include "common/sha256.h"
+#include "common/status_macros.h"
 #include "policy/weights.h"
 
 namespace rpl::actor {
@@ -54,13 +55,12 @@ absl::Status FromGrpc(const grpc::Status& s, absl::string_view what) {
                       absl::StrCat(what, ": ", s.error_message()));
 }
 
-absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& m,
-                                                  const PolicyTrust* trust) {
-  const std::string where = absl::StrCat("policy version ", m.version());
-  if (m.version() == 0) {
-    return Reason(absl::FailedPreconditionError("policy version 0 is not valid"), kRejectMalformed);
-  }
-  // The signature first: nothing of an unauthenticated message is looked at further.
+namespace {
+
+// The manifest's signature under the vehicle's trusted keys: whether it verified (false for an
+// unsigned version that the vehicle accepts); PermissionDenied naming the key otherwise.
+absl::StatusOr<bool> CheckSignature(const rpl::v1::PolicyVersion& m, const PolicyTrust* trust,
+                                    const std::string& where) {
   bool verified = false;
   if (trust != nullptr && !trust->keys.empty()) {
     PolicyManifest manifest;
@@ -101,6 +101,13 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
                       kRejectBadSignature);
     }
   }
+  return verified;
+}
+
+// The weight bytes: present, of the signed size, with the advertised sha256 (written to *sha),
+// parsed, of the message's version.
+absl::StatusOr<policy::WeightSet> CheckWeightBytes(const rpl::v1::PolicyVersion& m, bool verified,
+                                                   const std::string& where, std::string* sha) {
   if (m.weights().empty()) {
     return Reason(absl::DataLossError(absl::StrCat(where, ": no weight bytes")), kRejectMalformed);
   }
@@ -110,10 +117,10 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
                                                    m.weights().size(), " bytes")),
                   kRejectSha256);
   }
-  const std::string sha = Sha256Hex(m.weights());
-  if (sha != m.weights_sha256()) {
+  *sha = Sha256Hex(m.weights());
+  if (*sha != m.weights_sha256()) {
     return Reason(absl::DataLossError(absl::StrCat(where, ": sha256 mismatch: advertised '",
-                                                   m.weights_sha256(), "', computed '", sha, "'")),
+                                                   m.weights_sha256(), "', computed '", *sha, "'")),
                   kRejectSha256);
   }
   absl::StatusOr<policy::WeightSet> w = policy::ParseWeights(m.weights(), where);
@@ -127,9 +134,17 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
                       absl::StrCat(where, ": the weights hold version ", w->version)),
                   kRejectMetadata);
   }
+  return *std::move(w);
+}
+
+// The policy the weights hold against what the message says of it: rollback mark, agent kind,
+// layer sizes, residual flag; and every parameter finite.
+absl::StatusOr<policy::AgentPolicy> CheckPolicy(const rpl::v1::PolicyVersion& m,
+                                                const policy::WeightSet& weights,
+                                                const std::string& where) {
   // The rollback mark inside the weights (PolicyStore's "rollback_to_version") and the message's.
   uint64_t rollback_to = 0;
-  if (auto r = w->metadata.find("rollback_to_version"); r != w->metadata.end()) {
+  if (auto r = weights.metadata.find("rollback_to_version"); r != weights.metadata.end()) {
     if (!absl::SimpleAtoi(r->second, &rollback_to)) rollback_to = 0;
   }
   if (m.rollback() != (rollback_to != 0) || m.rollback_to_version() != rollback_to) {
@@ -138,7 +153,7 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
                       ", the weights' metadata says ", rollback_to)),
                   kRejectMetadata);
   }
-  absl::StatusOr<policy::AgentPolicy> p = policy::PolicyFromWeights(*w);
+  absl::StatusOr<policy::AgentPolicy> p = policy::PolicyFromWeights(weights);
   if (!p.ok()) {
     return Reason(absl::FailedPreconditionError(absl::StrCat(where, ": ", p.status().message())),
                   kRejectMalformed);
@@ -171,12 +186,28 @@ absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& 
           kRejectNonFinite);
     }
   }
+  return *std::move(p);
+}
+
+}  // namespace
+
+absl::StatusOr<FetchedPolicy> VerifyPolicyVersion(const rpl::v1::PolicyVersion& m,
+                                                  const PolicyTrust* trust) {
+  const std::string where = absl::StrCat("policy version ", m.version());
+  if (m.version() == 0) {
+    return Reason(absl::FailedPreconditionError("policy version 0 is not valid"), kRejectMalformed);
+  }
+  // The signature first: nothing of an unauthenticated message is looked at further.
+  ASSIGN_OR_RETURN(const bool verified, CheckSignature(m, trust, where));
+  std::string sha;
+  ASSIGN_OR_RETURN(const policy::WeightSet w, CheckWeightBytes(m, verified, where, &sha));
+  ASSIGN_OR_RETURN(policy::AgentPolicy p, CheckPolicy(m, w, where));
   FetchedPolicy out;
   out.version = m.version();
   out.create_time_unix_ms = m.create_time_unix_ms();
   out.weights = m.weights();
   out.weights_sha256 = sha;
-  out.policy = *std::move(p);
+  out.policy = std::move(p);
   out.rollback = m.rollback();
   out.rollback_to_version = m.rollback_to_version();
   out.signing_key_id = m.signing_key_id();
