@@ -239,17 +239,10 @@ std::string FindPytorchReference() {
   return std::string();
 }
 
-absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o) {
-  if (o.batch_transitions < 1 || o.sequence_length < 2 || o.num_samples < 1 || o.obs_size < 1 ||
-      o.threads < 1 || !(o.min_time_s > 0) || o.hidden_sizes.empty() ||
-      o.critic_block_columns < 0 || o.pytorch_iterations < 0 || o.pytorch_warmup < 0) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "learner bench: need batch_transitions >= 1 (", o.batch_transitions,
-        "), sequence_length >= 2 (", o.sequence_length, "), num_samples >= 1 (", o.num_samples,
-        "), obs_size >= 1 (", o.obs_size, "), threads >= 1 (", o.threads, "), min_time_s > 0 (",
-        o.min_time_s, "), critic_block_columns >= 0 (", o.critic_block_columns,
-        "), hidden sizes and non-negative PyTorch iterations"));
-  }
+namespace {
+
+// The run's shape, before any timing.
+LearnerBenchResult Describe(const LearnerBenchOptions& o) {
   LearnerBenchResult r;
   r.sequence_length = o.sequence_length;
   // As learner/train.cc draws a batch: sequences of sequence_length - 1 transitions.
@@ -267,6 +260,40 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
 #endif
   r.dense_kernel = policy::DenseKernelAvailable();
 
+  return r;
+}
+
+// The timed figures of the Google Benchmark run into *r.
+void ReadFigures(const CollectingReporter& reporter, LearnerBenchResult* result) {
+  LearnerBenchResult& r = *result;
+  for (const auto& f : reporter.figures) {
+    if (f.name.starts_with("learner/update")) {
+      r.ms_per_update = 1e3 * f.seconds_per_iteration;
+      r.updates_per_s = f.seconds_per_iteration > 0 ? 1.0 / f.seconds_per_iteration : 0.0;
+      r.update_iterations = f.iterations;
+    } else if (f.name.starts_with("learner/estep_critic_forward")) {
+      r.estep_critic_forward_ms = 1e3 * f.seconds_per_iteration;
+      r.estep_critic_forward_iterations = f.iterations;
+    } else if (f.name.starts_with("learner/eigen_estep_critic_forward")) {
+      r.eigen_estep_critic_forward_ms = 1e3 * f.seconds_per_iteration;
+    }
+  }
+}
+
+}  // namespace
+
+absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o) {
+  if (o.batch_transitions < 1 || o.sequence_length < 2 || o.num_samples < 1 || o.obs_size < 1 ||
+      o.threads < 1 || !(o.min_time_s > 0) || o.hidden_sizes.empty() ||
+      o.critic_block_columns < 0 || o.pytorch_iterations < 0 || o.pytorch_warmup < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "learner bench: need batch_transitions >= 1 (", o.batch_transitions,
+        "), sequence_length >= 2 (", o.sequence_length, "), num_samples >= 1 (", o.num_samples,
+        "), obs_size >= 1 (", o.obs_size, "), threads >= 1 (", o.threads, "), min_time_s > 0 (",
+        o.min_time_s, "), critic_block_columns >= 0 (", o.critic_block_columns,
+        "), hidden sizes and non-negative PyTorch iterations"));
+  }
+  LearnerBenchResult r = Describe(o);
   MpoConfig config;
   config.hidden_sizes = o.hidden_sizes;
   config.num_samples = o.num_samples;
@@ -342,18 +369,7 @@ absl::StatusOr<LearnerBenchResult> RunLearnerBench(const LearnerBenchOptions& o)
   Eigen::setNbThreads(previous_threads);
   RETURN_IF_ERROR(update_status);
 
-  for (const auto& f : reporter.figures) {
-    if (f.name.starts_with("learner/update")) {
-      r.ms_per_update = 1e3 * f.seconds_per_iteration;
-      r.updates_per_s = f.seconds_per_iteration > 0 ? 1.0 / f.seconds_per_iteration : 0.0;
-      r.update_iterations = f.iterations;
-    } else if (f.name.starts_with("learner/estep_critic_forward")) {
-      r.estep_critic_forward_ms = 1e3 * f.seconds_per_iteration;
-      r.estep_critic_forward_iterations = f.iterations;
-    } else if (f.name.starts_with("learner/eigen_estep_critic_forward")) {
-      r.eigen_estep_critic_forward_ms = 1e3 * f.seconds_per_iteration;
-    }
-  }
+  ReadFigures(reporter, &r);
   if (r.update_iterations == 0 || r.estep_critic_forward_iterations == 0) {
     return absl::InternalError("learner bench: Google Benchmark reported no runs");
   }
