@@ -45,15 +45,10 @@ rpl::policy::AgentPolicy SmallPolicy(rpl::policy::AgentKind kind, rpl::policy::O
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  if (argc != 2) {
-    std::fprintf(stderr, "usage: %s OUT_DIR\n", argv[0]);
-    return 2;
-  }
-  out_dir = argv[1];
+// weights, policy_version, policy_state: policy files of both agent kinds on both states.
+bool WritePolicySeeds() {
   using rpl::policy::AgentKind;
   using rpl::policy::ObservationMode;
-
   // weights, policy_version: policy files of both agent kinds, on both states (the paper's
   // keep the names they had before the eco_assist state).
   for (AgentKind kind : {AgentKind::kRpl, AgentKind::kRl})
@@ -95,6 +90,13 @@ int main(int argc, char** argv) {
       Write("policy_state", name + "_message",
             std::string(1, '\1') + versioned + m.SerializeAsString());
     }
+  return true;
+}
+
+// weights, learner_checkpoint: a learner checkpoint (its networks file holds four networks).
+bool WriteLearnerCheckpointSeeds() {
+  using rpl::policy::AgentKind;
+  using rpl::policy::ObservationMode;
   // A learner checkpoint's networks file holds four networks.
   {
     rpl::learner::MpoConfig c;
@@ -103,7 +105,7 @@ int main(int argc, char** argv) {
     c.seed = 3;
     auto learner = *rpl::learner::MpoLearner::Create(2, c, false);
     const std::string dir = out_dir + "/.learner_tmp";
-    if (!learner->Save(dir).ok()) return 1;
+    if (!learner->Save(dir).ok()) return false;
     const std::string networks = Read(dir + "/networks.rplw");
     Write("weights", "learner_networks.rplw", networks);
     // First byte: 0 the input is learner_state.bin, 1 it is networks.rplw.
@@ -111,6 +113,13 @@ int main(int argc, char** argv) {
     Write("learner_checkpoint", "networks", std::string(1, '\1') + networks);
     fs::remove_all(dir);
   }
+  return true;
+}
+
+// table_checkpoint: tables of spec {4, 11} (empty, and holding 3 sequences).
+bool WriteTableSeeds() {
+  using rpl::policy::AgentKind;
+  using rpl::policy::ObservationMode;
   // table_checkpoint: tables of spec {4, 11} (empty, and holding 3 sequences).
   for (int n : {0, 3}) {
     rpl::replay::TableOptions o;
@@ -123,13 +132,20 @@ int main(int argc, char** argv) {
       s.width = 11;
       s.data.assign(44, 0.1f * i);
       s.source = "truck-" + std::to_string(i);
-      if (!table->Insert(std::move(s), absl::ZeroDuration()).ok()) return 1;
+      if (!table->Insert(std::move(s), absl::ZeroDuration()).ok()) return false;
     }
     const std::string path = out_dir + "/table_" + std::to_string(n) + ".tmp";
-    if (!table->Save(path).ok()) return 1;
+    if (!table->Save(path).ok()) return false;
     Write("table_checkpoint", "table_" + std::to_string(n) + ".ckpt", Read(path));
     fs::remove(path);
   }
+  return true;
+}
+
+// replay_requests: first byte 0 Sample, 1 GetInfo; then the request.
+bool WriteReplayRequestSeeds() {
+  using rpl::policy::AgentKind;
+  using rpl::policy::ObservationMode;
   // replay_requests: first byte 0 Sample, 1 GetInfo; then the request.
   {
     rpl::v1::SampleRequest r;
@@ -143,6 +159,14 @@ int main(int argc, char** argv) {
     Write("replay_requests", "sample_bad_length", std::string(1, '\0') + r.SerializeAsString());
     Write("replay_requests", "get_info", std::string(1, '\1'));
   }
+  return true;
+}
+
+// policy_requests: first byte 0 GetLatestPolicy, 1 GetPolicy, 2 CheckForUpdate,
+// 3 ListVersions, 4 WatchPolicies; then the request.
+bool WritePolicyRequestSeeds() {
+  using rpl::policy::AgentKind;
+  using rpl::policy::ObservationMode;
   // policy_requests: first byte 0 GetLatestPolicy, 1 GetPolicy, 2 CheckForUpdate,
   // 3 ListVersions, 4 WatchPolicies; then the request.
   {
@@ -165,6 +189,13 @@ int main(int argc, char** argv) {
     watch.set_after_version(1);
     Write("policy_requests", "watch", std::string(1, '\4') + watch.SerializeAsString());
   }
+  return true;
+}
+
+// dds_chunk: the target builds chunks from any bytes; a few fixed pseudo-random inputs.
+bool WriteDdsChunkSeeds() {
+  using rpl::policy::AgentKind;
+  using rpl::policy::ObservationMode;
   // dds_chunk: the target builds chunks from any bytes; a few fixed pseudo-random inputs.
   std::mt19937 rng(1);
   for (int i = 0; i < 4; ++i) {
@@ -172,5 +203,20 @@ int main(int argc, char** argv) {
     for (char& ch : bytes) ch = static_cast<char>(rng());
     Write("dds_chunk", "random_" + std::to_string(i), bytes);
   }
+  return true;
+}
+
+int main(int argc, char** argv) {
+  if (argc != 2) {
+    std::fprintf(stderr, "usage: %s OUT_DIR\n", argv[0]);
+    return 2;
+  }
+  out_dir = argv[1];
+  if (!WritePolicySeeds()) return 1;
+  if (!WriteLearnerCheckpointSeeds()) return 1;
+  if (!WriteTableSeeds()) return 1;
+  if (!WriteReplayRequestSeeds()) return 1;
+  if (!WritePolicyRequestSeeds()) return 1;
+  if (!WriteDdsChunkSeeds()) return 1;
   return 0;
 }
