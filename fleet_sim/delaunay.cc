@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 
 namespace rpl::fleet_sim {
 namespace {
@@ -56,16 +57,15 @@ double ConvexHullArea(std::vector<Xy> p) {
   return 0.5 * area2;
 }
 
-}  // namespace
-
-absl::StatusOr<DelaunayMap> DelaunayMap::Triangulate(const std::vector<Point>& points) {
+// At least 3 points, all finite, no two at the same (x, y); InvalidArgument naming them.
+absl::Status CheckPoints(const std::vector<DelaunayMap::Point>& points) {
   const int n = static_cast<int>(points.size());
   if (n < 3) {
     return absl::InvalidArgumentError(
         absl::StrCat("a triangulation needs at least 3 points, got ", n));
   }
   for (int i = 0; i < n; ++i) {
-    const Point& p = points[i];
+    const DelaunayMap::Point& p = points[i];
     if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) {
       return absl::InvalidArgumentError(absl::StrCat("point ", i, " is not finite"));
     }
@@ -76,14 +76,105 @@ absl::StatusOr<DelaunayMap> DelaunayMap::Triangulate(const std::vector<Point>& p
     return points[a].x < points[b].x || (points[a].x == points[b].x && points[a].y < points[b].y);
   });
   for (int k = 1; k < n; ++k) {
-    const Point& a = points[order[k - 1]];
-    const Point& b = points[order[k]];
+    const DelaunayMap::Point& a = points[order[k - 1]];
+    const DelaunayMap::Point& b = points[order[k]];
     if (a.x == b.x && a.y == b.y) {
       int i = std::min(order[k - 1], order[k]), j = std::max(order[k - 1], order[k]);
       return absl::InvalidArgumentError(
           absl::StrCat("points ", i, " and ", j, " have the same (x, y) = (", a.x, ", ", a.y, ")"));
     }
   }
+
+  return absl::OkStatus();
+}
+
+// Bowyer-Watson over the normalised points q[0..n-1], whose super-triangle's corners are
+// q[n], q[n + 1], q[n + 2]: the triangles, the super-triangle's among them.
+absl::StatusOr<std::vector<std::array<int, 3>>> BowyerWatson(const std::vector<Xy>& q, int n) {
+  // Every triangle whose circumcircle holds the new point is removed; the
+  // hole's boundary edges are joined to the point.
+  std::vector<std::array<int, 3>> tris = {{n, n + 1, n + 2}};
+  std::vector<std::array<int, 3>> kept;
+  std::map<std::pair<int, int>, int> edge_count;
+  std::vector<std::pair<int, int>> edges;
+  for (int k = 0; k < n; ++k) {
+    const Xy& p = q[k];
+    kept.clear();
+    edges.clear();
+    edge_count.clear();
+    for (const auto& t : tris) {
+      if (InCircle(q[t[0]], q[t[1]], q[t[2]], p) > 0) {
+        for (int e = 0; e < 3; ++e) {
+          int a = t[e], b = t[(e + 1) % 3];
+          edges.push_back({a, b});
+          ++edge_count[{std::min(a, b), std::max(a, b)}];
+        }
+      } else {
+        kept.push_back(t);
+      }
+    }
+    for (const auto& [a, b] : edges) {
+      if (edge_count[{std::min(a, b), std::max(a, b)}] != 1) continue;
+      if (!(Orient(q[a], q[b], p) > 0)) {
+        return absl::InternalError(absl::StrCat("triangulation failed inserting point ", k,
+                                                ": a degenerate triangle (rounding)"));
+      }
+      kept.push_back({a, b, k});
+    }
+    tris.swap(kept);
+    // m = 2n - 2 - h with n = k + 1 + 3 points and h = 3 (the super-triangle) on the hull.
+    if (static_cast<int>(tris.size()) != 2 * (k + 1 + 3) - 2 - 3) {
+      return absl::InternalError(absl::StrCat("triangulation failed inserting point ", k, ": ",
+                                              tris.size(), " triangles, expected ",
+                                              2 * (k + 1 + 3) - 2 - 3));
+    }
+  }
+
+  return tris;
+}
+
+// The boundary of a triangulation: the edges of exactly one triangle, chained
+// counter-clockwise; Internal when they do not make one closed line.
+absl::StatusOr<std::vector<int>> Boundary(const std::vector<std::array<int, 3>>& triangles) {
+  std::map<std::pair<int, int>, int> edge_count;
+  std::vector<int> hull;
+  for (const auto& t : triangles) {
+    for (int e = 0; e < 3; ++e) {
+      int a = t[e], b = t[(e + 1) % 3];
+      ++edge_count[{std::min(a, b), std::max(a, b)}];
+    }
+  }
+  std::map<int, int> next;
+  for (const auto& t : triangles) {
+    for (int e = 0; e < 3; ++e) {
+      int a = t[e], b = t[(e + 1) % 3];
+      if (edge_count[{std::min(a, b), std::max(a, b)}] != 1) continue;
+      if (!next.emplace(a, b).second) {
+        return absl::InternalError(
+            absl::StrCat("triangulation failed: the boundary touches itself at point ", a));
+      }
+    }
+  }
+  int start = next.begin()->first, v = start;
+  do {
+    hull.push_back(v);
+    auto it = next.find(v);
+    if (it == next.end() || hull.size() > next.size()) {
+      return absl::InternalError("triangulation failed: the boundary is not one closed line");
+    }
+    v = it->second;
+  } while (v != start);
+  if (hull.size() != next.size()) {
+    return absl::InternalError("triangulation failed: the boundary is not one closed line");
+  }
+  return hull;
+}
+
+}  // namespace
+
+absl::StatusOr<DelaunayMap> DelaunayMap::Triangulate(const std::vector<Point>& points) {
+  RETURN_IF_ERROR(CheckPoints(points));
+  const int n = static_cast<int>(points.size());
 
   DelaunayMap m;
   m.points_ = points;
@@ -129,44 +220,8 @@ absl::StatusOr<DelaunayMap> DelaunayMap::Triangulate(const std::vector<Point>& p
   q[n + 1] = {3 * kSuperSize, -kSuperSize};
   q[n + 2] = {-kSuperSize, 3 * kSuperSize};
 
-  // Bowyer-Watson: every triangle whose circumcircle holds the new point is removed; the
-  // hole's boundary edges are joined to the point.
-  std::vector<std::array<int, 3>> tris = {{n, n + 1, n + 2}};
-  std::vector<std::array<int, 3>> kept;
-  std::map<std::pair<int, int>, int> edge_count;
-  std::vector<std::pair<int, int>> edges;
-  for (int k = 0; k < n; ++k) {
-    const Xy& p = q[k];
-    kept.clear();
-    edges.clear();
-    edge_count.clear();
-    for (const auto& t : tris) {
-      if (InCircle(q[t[0]], q[t[1]], q[t[2]], p) > 0) {
-        for (int e = 0; e < 3; ++e) {
-          int a = t[e], b = t[(e + 1) % 3];
-          edges.push_back({a, b});
-          ++edge_count[{std::min(a, b), std::max(a, b)}];
-        }
-      } else {
-        kept.push_back(t);
-      }
-    }
-    for (const auto& [a, b] : edges) {
-      if (edge_count[{std::min(a, b), std::max(a, b)}] != 1) continue;
-      if (!(Orient(q[a], q[b], p) > 0)) {
-        return absl::InternalError(absl::StrCat("triangulation failed inserting point ", k,
-                                                ": a degenerate triangle (rounding)"));
-      }
-      kept.push_back({a, b, k});
-    }
-    tris.swap(kept);
-    // m = 2n - 2 - h with n = k + 1 + 3 points and h = 3 (the super-triangle) on the hull.
-    if (static_cast<int>(tris.size()) != 2 * (k + 1 + 3) - 2 - 3) {
-      return absl::InternalError(absl::StrCat("triangulation failed inserting point ", k, ": ",
-                                              tris.size(), " triangles, expected ",
-                                              2 * (k + 1 + 3) - 2 - 3));
-    }
-  }
+  using Triangles = std::vector<std::array<int, 3>>;
+  ASSIGN_OR_RETURN(const Triangles tris, BowyerWatson(q, n));
 
   for (const auto& t : tris) {
     if (t[0] >= n || t[1] >= n || t[2] >= n) continue;
@@ -180,37 +235,7 @@ absl::StatusOr<DelaunayMap> DelaunayMap::Triangulate(const std::vector<Point>& p
   }
   if (m.triangles_.empty()) return collinear;
 
-  // The boundary: edges of exactly one triangle, chained counter-clockwise.
-  edge_count.clear();
-  for (const auto& t : m.triangles_) {
-    for (int e = 0; e < 3; ++e) {
-      int a = t[e], b = t[(e + 1) % 3];
-      ++edge_count[{std::min(a, b), std::max(a, b)}];
-    }
-  }
-  std::map<int, int> next;
-  for (const auto& t : m.triangles_) {
-    for (int e = 0; e < 3; ++e) {
-      int a = t[e], b = t[(e + 1) % 3];
-      if (edge_count[{std::min(a, b), std::max(a, b)}] != 1) continue;
-      if (!next.emplace(a, b).second) {
-        return absl::InternalError(
-            absl::StrCat("triangulation failed: the boundary touches itself at point ", a));
-      }
-    }
-  }
-  int start = next.begin()->first, v = start;
-  do {
-    m.hull_.push_back(v);
-    auto it = next.find(v);
-    if (it == next.end() || m.hull_.size() > next.size()) {
-      return absl::InternalError("triangulation failed: the boundary is not one closed line");
-    }
-    v = it->second;
-  } while (v != start);
-  if (m.hull_.size() != next.size()) {
-    return absl::InternalError("triangulation failed: the boundary is not one closed line");
-  }
+  ASSIGN_OR_RETURN(m.hull_, Boundary(m.triangles_));
   return m;
 }
 
