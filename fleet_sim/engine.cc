@@ -140,32 +140,8 @@ void RepairColumn(int jc, double t0, double dt, double tmot, double max_torque, 
     ++rep.low_region_cells_replaced;
   }
   // 4. Diagnostics: Willans fit and BSFC of the clean region at or below full load.
-  const double omega = rpm * std::numbers::pi / 30.0;
-  double sx = 0, sy = 0, sxx = 0, sxy = 0;
-  int n = 0;
-  for (int j = jc; j < nt; ++j) {
-    double t = t0 + j * dt;
-    if (t > max_torque) break;
-    sx += t;
-    sy += col[j];
-    sxx += t * t;
-    sxy += t * col[j];
-    ++n;
-    double bsfc = col[j] / (t * omega) * 3.6e6;
-    if (bsfc < rep.min_bsfc_g_per_kwh) {
-      rep.min_bsfc_g_per_kwh = bsfc;
-      rep.min_bsfc_rpm = rpm;
-      rep.min_bsfc_torque_nm = t;
-    }
-  }
-  // A column whose fuel does not rise with torque has no Willans line (a flat map, say).
-  const double spread = n * sxx - sx * sx;
-  const double slope = n >= 2 && spread > 0 ? (n * sxy - sx * sy) / spread : 0.0;  // g/s per N*m
-  if (slope > 0) {
-    const double eff = omega / (slope * kLowerHeatingValueJPerG);
-    rep.willans_efficiency_min = std::min(rep.willans_efficiency_min, eff);
-    rep.willans_efficiency_max = std::max(rep.willans_efficiency_max, eff);
-  }
+  internal::AddColumnDiagnostics(col.data(), jc, nt, t0, dt, max_torque, rpm,
+                                 kLowerHeatingValueJPerG, &rep);
 }
 
 }  // namespace
@@ -322,5 +298,42 @@ absl::StatusOr<EngineModel> EngineModel::Build(const EngineConfig& config,
   rep.motoring_torque_at_governed_nm = m.MotoringTorqueNm(config.governed_rpm);
   return m;
 }
+
+namespace internal {
+
+void AddColumnDiagnostics(const double* fuel_g_per_s, int j0, int nt, double t0, double dt,
+                          double max_torque_nm, double rpm, double lhv_j_per_g,
+                          EngineRepairReport* report) {
+  EngineRepairReport& rep = *report;
+  const double omega = rpm * std::numbers::pi / 30.0;
+  double sx = 0, sy = 0, sxx = 0, sxy = 0;
+  int n = 0;
+  for (int j = j0; j < nt; ++j) {
+    const double t = t0 + j * dt, f = fuel_g_per_s[j];
+    if (t > max_torque_nm) break;
+    sx += t;
+    sy += f;
+    sxx += t * t;
+    sxy += t * f;
+    ++n;
+    if (t <= 0) continue;
+    const double bsfc = f / (t * omega) * 3.6e6;
+    if (bsfc < rep.min_bsfc_g_per_kwh) {
+      rep.min_bsfc_g_per_kwh = bsfc;
+      rep.min_bsfc_rpm = rpm;
+      rep.min_bsfc_torque_nm = t;
+    }
+  }
+  // A column whose fuel does not rise with torque has no Willans line (a flat map, say).
+  const double spread = n * sxx - sx * sx;
+  const double slope = n >= 2 && spread > 0 ? (n * sxy - sx * sy) / spread : 0.0;  // g/s per N*m
+  if (slope > 0) {
+    const double eff = omega / (slope * lhv_j_per_g);
+    rep.willans_efficiency_min = std::min(rep.willans_efficiency_min, eff);
+    rep.willans_efficiency_max = std::max(rep.willans_efficiency_max, eff);
+  }
+}
+
+}  // namespace internal
 
 }  // namespace rpl::fleet_sim

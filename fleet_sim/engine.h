@@ -193,6 +193,17 @@ class EngineModel {
   VectoMapReport vecto_report_;
 };
 
+namespace internal {
+
+// Adds one uniform-speed column's diagnostics to `report`: the least BSFC over rows j0 .. nt-1
+// of positive torque at or below `max_torque_nm` (row j at t0 + j * dt), and the Willans line's
+// efficiency (fuel energy at `lhv_j_per_g` over work) fitted over the same rows.
+void AddColumnDiagnostics(const double* fuel_g_per_s, int j0, int nt, double t0, double dt,
+                          double max_torque_nm, double rpm, double lhv_j_per_g,
+                          EngineRepairReport* report);
+
+}  // namespace internal
+
 }  // namespace rpl::fleet_sim
 
 #endif  // RPL_FLEET_SIM_ENGINE_H_

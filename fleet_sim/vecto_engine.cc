@@ -437,33 +437,9 @@ absl::StatusOr<EngineModel> EngineModel::BuildVecto(const EngineConfig& config,
   rep.willans_efficiency_max = 0.0;
   for (int i = 0; i < m.nr_; ++i) {
     const double rpm = r0 + i * drpm;
-    const double omega = rpm * std::numbers::pi / 30.0;
-    double sx = 0, sy = 0, sxx = 0, sxy = 0;
-    int n = 0;
-    for (int j = static_cast<int>(below_zero_rows); j < m.nt_; ++j) {
-      const double t = t0 + j * dt, f = m.fuel_[size_t(i) * m.nt_ + j];
-      if (t > m.max_torque_[i]) break;
-      sx += t;
-      sy += f;
-      sxx += t * t;
-      sxy += t * f;
-      ++n;
-      if (t <= 0) continue;
-      const double bsfc = f / (t * omega) * 3.6e6;
-      if (bsfc < rep.min_bsfc_g_per_kwh) {
-        rep.min_bsfc_g_per_kwh = bsfc;
-        rep.min_bsfc_rpm = rpm;
-        rep.min_bsfc_torque_nm = t;
-      }
-    }
-    // A column whose fuel does not rise with torque has no Willans line (a flat map, say).
-    const double spread = n * sxx - sx * sx;
-    const double slope = n >= 2 && spread > 0 ? (n * sxy - sx * sy) / spread : 0.0;  // g/s per N*m
-    if (slope > 0) {
-      const double eff = omega / (slope * kVectoDieselLhvJPerG);
-      rep.willans_efficiency_min = std::min(rep.willans_efficiency_min, eff);
-      rep.willans_efficiency_max = std::max(rep.willans_efficiency_max, eff);
-    }
+    internal::AddColumnDiagnostics(&m.fuel_[size_t(i) * m.nt_], static_cast<int>(below_zero_rows),
+                                   m.nt_, t0, dt, m.max_torque_[i], rpm, kVectoDieselLhvJPerG,
+                                   &rep);
     m.peak_torque_nm_ = std::max(m.peak_torque_nm_, m.max_torque_[i]);
     m.max_fuel_g_per_s_ = std::max(m.max_fuel_g_per_s_, m.FuelRateGPerS(rpm, m.max_torque_[i]));
   }
