@@ -82,14 +82,21 @@ absl::StatusOr<std::string> ReadFileToString(const std::string& path, absl::stri
     const int err = errno;
     if (err == ENOENT)
       return absl::NotFoundError(absl::StrCat(Prefixed(what, path), ": no such file"));
+    if (err == EACCES) {
+      return absl::PermissionDeniedError(
+          absl::StrCat(Prefixed(what, path), ": cannot open: ", std::strerror(err)));
+    }
     return absl::InternalError(
         absl::StrCat(Prefixed(what, path), ": cannot open: ", std::strerror(err)));
   }
   std::string out;
   struct stat st;
-  if (::fstat(fd, &st) == 0 && S_ISDIR(st.st_mode)) {
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    const bool dir = S_ISDIR(st.st_mode);
     ::close(fd);
-    return absl::InternalError(absl::StrCat(Prefixed(what, path), ": is a directory"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(Prefixed(what, path),
+                     dir ? ": is a directory, not a regular file" : ": not a regular file"));
   }
   if (st.st_size > 0) out.reserve(static_cast<size_t>(st.st_size));
   char buf[1 << 16];

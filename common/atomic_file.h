@@ -23,8 +23,9 @@ absl::Status WriteFileAtomically(const std::string& path, absl::string_view byte
                                  mode_t mode = 0644);
 
 // The whole content of `path`. NotFound ("PATH: no such file") when it does not exist,
-// Internal for any other failure to read it; `what` (e.g. "signing key") prefixes the message
-// when given.
+// PermissionDenied when it may not be read, InvalidArgument when it is not a regular file (a
+// directory, a FIFO), Internal for any other failure to read it; `what` (e.g. "signing key")
+// prefixes the message when given.
 absl::StatusOr<std::string> ReadFileToString(const std::string& path, absl::string_view what = "");
 
 }  // namespace rpl

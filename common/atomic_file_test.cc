@@ -82,6 +82,12 @@ TEST_F(AtomicFileTest, ReadingNamesWhatIsMissingOrWrong) {
   auto dir = ReadFileToString(dir_.string());
   EXPECT_FALSE(dir.ok());
   EXPECT_THAT(std::string(dir.status().message()), HasSubstr("is a directory"));
+  EXPECT_EQ(dir.status().code(), absl::StatusCode::kInvalidArgument);
+  if (::geteuid() != 0) {  // root reads any file
+    const std::string locked = Path("locked");
+    ASSERT_TRUE(WriteFileAtomically(locked, "x", 0000).ok());
+    EXPECT_EQ(ReadFileToString(locked).status().code(), absl::StatusCode::kPermissionDenied);
+  }
 }
 
 }  // namespace

@@ -18,6 +18,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "common/atomic_file.h"
+#include "common/status_macros.h"
 
 namespace rpl::policy {
 namespace {
@@ -331,32 +332,7 @@ absl::Status SaveWeights(const std::string& path, const WeightSet& weights) {
 }
 
 absl::StatusOr<WeightSet> LoadWeights(const std::string& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) {
-    const int err = errno;
-    return absl::NotFoundError(
-        absl::StrCat(path, ": cannot open weights file: ", std::strerror(err)));
-  }
-  struct stat st;
-  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-    ::close(fd);
-    return absl::InvalidArgumentError(absl::StrCat(path, ": not a regular file"));
-  }
-  std::string bytes;
-  bytes.reserve(static_cast<size_t>(st.st_size));
-  char buf[1 << 16];
-  while (true) {
-    const ssize_t n = ::read(fd, buf, sizeof(buf));
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      const int err = errno;
-      ::close(fd);
-      return absl::InternalError(absl::StrCat(path, ": read: ", std::strerror(err)));
-    }
-    if (n == 0) break;
-    bytes.append(buf, static_cast<size_t>(n));
-  }
-  ::close(fd);
+  ASSIGN_OR_RETURN(const std::string bytes, ReadFileToString(path, "weights file"));
   return ParseWeights(bytes, path);
 }
 

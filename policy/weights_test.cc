@@ -206,7 +206,7 @@ TEST(WeightsTest, MissingFileIsNotFound) {
   TempDir dir;
   auto w = LoadWeights(dir.File("absent.rplw"));
   EXPECT_EQ(w.status().code(), absl::StatusCode::kNotFound);
-  EXPECT_THAT(w.status().message(), HasSubstr("absent.rplw: cannot open"));
+  EXPECT_THAT(w.status().message(), HasSubstr("weights file " + dir.File("absent.rplw") + ": no such file"));
 }
 
 TEST(WeightsTest, ADirectoryIsNotAWeightsFile) {

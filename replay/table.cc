@@ -255,36 +255,6 @@ absl::StatusOr<Snapshot> Parse(absl::string_view bytes, absl::string_view source
   return snap;
 }
 
-absl::StatusOr<std::string> ReadFile(const std::string& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) {
-    const int err = errno;
-    return absl::NotFoundError(
-        absl::StrCat(path, ": cannot open replay checkpoint: ", std::strerror(err)));
-  }
-  struct stat st;
-  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-    ::close(fd);
-    return absl::InvalidArgumentError(absl::StrCat(path, ": not a regular file"));
-  }
-  std::string bytes;
-  bytes.reserve(static_cast<size_t>(st.st_size));
-  char buf[1 << 16];
-  while (true) {
-    const ssize_t n = ::read(fd, buf, sizeof(buf));
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      const int err = errno;
-      ::close(fd);
-      return absl::InternalError(absl::StrCat(path, ": read: ", std::strerror(err)));
-    }
-    if (n == 0) break;
-    bytes.append(buf, static_cast<size_t>(n));
-  }
-  ::close(fd);
-  return bytes;
-}
-
 }  // namespace
 
 absl::Status TableOptions::Validate() const {
@@ -317,7 +287,7 @@ absl::StatusOr<std::unique_ptr<Table>> Table::Create(const TableOptions& options
 absl::StatusOr<std::unique_ptr<Table>> Table::Load(const std::string& path,
                                                    const TableOptions& options) {
   RETURN_IF_ERROR(options.Validate());
-  ASSIGN_OR_RETURN(const std::string bytes, ReadFile(path));
+  ASSIGN_OR_RETURN(const std::string bytes, ReadFileToString(path, "replay checkpoint"));
   ASSIGN_OR_RETURN(Snapshot snap, Parse(bytes, path, options));
   std::unique_ptr<Table> table(new Table(options));
   {
@@ -368,8 +338,7 @@ absl::StatusOr<std::vector<Sequence>> Table::TrySample(int n) {
   return SampleImpl(n, absl::ZeroDuration(), /*wait=*/false);
 }
 
-absl::Status Table::InsertImpl(Sequence sequence, absl::Duration timeout, bool wait,
-                              bool limit) {
+absl::Status Table::InsertImpl(Sequence sequence, absl::Duration timeout, bool wait, bool limit) {
   RETURN_IF_ERROR(ValidateSequence(sequence, options_.spec));
   auto item = std::make_shared<Sequence>(std::move(sequence));
   std::unique_lock<std::mutex> lock(mu_);
