@@ -173,6 +173,14 @@ class Trainer {
   };
   // The trucks of `cycle` drive the training route; the learner updates on the way.
   absl::StatusOr<DriveStats> Drive(int cycle);
+  // The noise-free runs every cycle's evaluation and the source's are made on.
+  EvalOptions EvalRuns() const {
+    EvalOptions eo;
+    eo.cycle = config_.eval_cycle;
+    eo.runs = config_.eval_runs;
+    eo.noise = false;
+    return eo;
+  }
   // The paper's ratio per truck: updates every learn_every_steps of each truck's steps.
   absl::Status LearnWhenDue();
   // Evaluates, appends the curve row, writes the policies and the checkpoint when due (and
@@ -280,11 +288,7 @@ absl::Status Trainer::SetUp(bool resume) {
   seq_per_batch_ =
       (config_.batch_transitions + config_.sequence_length - 2) / (config_.sequence_length - 1);
   // The source's own evaluation on the same runs: what version selection compares with.
-  EvalOptions eo;
-  eo.cycle = config_.eval_cycle;
-  eo.runs = config_.eval_runs;
-  eo.noise = false;
-  ASSIGN_OR_RETURN(source_eval_, RunEvaluation(config_.sim, eo));
+  ASSIGN_OR_RETURN(source_eval_, RunEvaluation(config_.sim, EvalRuns()));
   start_ = std::chrono::steady_clock::now();
   last_.temperature = mpo_.initial_temperature;
   return absl::OkStatus();
@@ -411,11 +415,7 @@ absl::StatusOr<Trainer::DriveStats> Trainer::Drive(int cycle) {
 
 absl::StatusOr<CurveRow> Trainer::EndCycle(int cycle, const DriveStats& drives, bool* stopping) {
   AgentPolicy agent = core_->CurrentAgent();
-  EvalOptions eo;
-  eo.cycle = config_.eval_cycle;
-  eo.runs = config_.eval_runs;
-  eo.noise = false;
-  ASSIGN_OR_RETURN(EvalResult eval, EvaluateAgent(config_.sim, agent, eo));
+  ASSIGN_OR_RETURN(EvalResult eval, EvaluateAgent(config_.sim, agent, EvalRuns()));
   // Publishes the current actor with the residual gate's flag (publishing off: nothing).
   RETURN_IF_ERROR(core_->Publish().status());
   CurveRow row;
