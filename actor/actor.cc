@@ -296,6 +296,7 @@ absl::Status ActorLoop::Run() {
                  agent_->residual_active ? "on" : "off");
     Print(absl::StrCat("restored policy version ", version_, " from ",
                        PolicyStatePath(config_.state_dir)));
+    restored_.reset();  // its weight bytes and message copy are not needed any more
   }
   os_ = policy::ObservationSize(kind_, observation_);
   src_torque_.assign(n_, 0.0);
