@@ -19,7 +19,8 @@ root="$(pwd)"
 asan_tests=(common_test metrics_test fleet_sim_test policy_test replay_test learner_math_test
   learner_test learner_core_test policy_store_test learner_service_config_test policy_api_test
   dds_experience_test replay_service_test actor_test train_publish_test learner_train_test
-  signing_test policy_state_test safety_envelope_test actor_state_test policy_signing_test)
+  signing_test policy_state_test safety_envelope_test actor_state_test policy_signing_test
+  ingest_core_test)
 # ctest -E: tests of those binaries that run too long under ASan for CI (tests/README.md).
 asan_exclude='NOT_BUILT|MpoLearnerTest\.LearnsTheSameOptimumThroughBootstrappedMultiStepReturns'
 
