@@ -128,8 +128,7 @@ namespace {
 // with opt.reconstruct, the trajectory back from it.
 class PreviewDpSolver {
  public:
-  PreviewDpSolver(const PreviewDpInput& in, const PreviewDpOptions& opt)
-      : in_(in), opt_(opt), w_(*in.world) {}
+  PreviewDpSolver(const PreviewDpInput& in, const PreviewDpOptions& opt) : in_(in), opt_(opt) {}
 
   absl::StatusOr<PreviewDpResult> Solve();
 
@@ -154,8 +153,8 @@ class PreviewDpSolver {
 
   const PreviewDpInput& in_;
   const PreviewDpOptions& opt_;
-  const World& w_;
-  int m_ = 0;  // plant steps per stage
+  const World* w_ = nullptr;  // in_.world, once in_ is validated
+  int m_ = 0;                 // plant steps per stage
   int64_t steps_ = 0, full_stages_ = 0;
   int rest_steps_ = 0;
   Grid grid_;
@@ -187,9 +186,9 @@ absl::Status PreviewDpSolver::MakeGrid() {
   grid_.stage_s = m_ * in_.dt_s;
   grid_.last_s = rest_steps_ * in_.dt_s;
   grid_.dx = 0.5 * grid_.dv * grid_.stage_s;
-  const double v_cap = opt_.max_speed_mps > 0.0 ? opt_.max_speed_mps : w_.max_road_speed_mps();
+  const double v_cap = opt_.max_speed_mps > 0.0 ? opt_.max_speed_mps : w_->max_road_speed_mps();
   grid_.n = static_cast<int>(std::ceil(v_cap / grid_.dv - 1e-9)) + 1;
-  grid_.idle_g_per_s = ApplyTorque(w_, 1, 0.0, 0.0).fuel_rate_g_per_s;
+  grid_.idle_g_per_s = ApplyTorque(*w_, 1, 0.0, 0.0).fuel_rate_g_per_s;
   n_ = grid_.n;
   if (n_ > kMaxSpeeds) {
     return InvalidField("speed_step_mps",
@@ -323,7 +322,7 @@ absl::Status PreviewDpSolver::ChooseEnd() {
   const double x_lo_end = in_.lead_pos_m[steps_] - in_.gap_hi_m[steps_] - grid_.dx;
   const double x_hi_end = in_.lead_pos_m[steps_] - in_.gap_lo_m[steps_] + grid_.dx;
   double best_mpg = -1.0, best_fuel = 0.0, best_x = 0.0;
-  const double density = w_.config().engine.fuel_density_g_per_l;
+  const double density = w_->config().engine.fuel_density_g_per_l;
   const bool lead_moves = in_.lead_pos_m[steps_] > in_.lead_pos_m[0] + 1e-9;
   for (int i = 0; i < n_; ++i) {
     if (cur_.flo[i] > cur_.fhi[i]) continue;
@@ -399,8 +398,9 @@ absl::StatusOr<PreviewDpResult> PreviewDpSolver::Solve() {
   const auto t_start = std::chrono::steady_clock::now();
   RETURN_IF_ERROR(opt_.Validate());
   RETURN_IF_ERROR(in_.Validate());
+  w_ = in_.world;
   RETURN_IF_ERROR(MakeGrid());
-  tables_ = std::make_unique<CostTables>(w_, in_.params, *in_.road, grid_, opt_.grade_sin_step);
+  tables_ = std::make_unique<CostTables>(*w_, in_.params, *in_.road, grid_, opt_.grade_sin_step);
   cand_lo_.resize(n_);
   cand_hi_.resize(n_);
   {
