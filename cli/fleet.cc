@@ -130,9 +130,8 @@ std::string ProgressLine(const FleetSamples& f, absl::Duration elapsed) {
 constexpr absl::Duration kCurvePeriod = absl::Seconds(2);
 constexpr size_t kMaxCurvePoints = 2000;
 
-// One `rpl fleet up`: the processes it started, in start-up order, and what it learnt of
-// them. Each Start* step writes a component's config and starts it; any error stops what runs
-// (StopAll) and is returned.
+// One `rpl fleet up`: its processes in start-up order, each Start* step writing a component's
+// config and starting it; an error stops what runs (StopAll) and is returned.
 class FleetLauncher {
  public:
   FleetLauncher(const FleetOptions& options, FleetConfig config, fs::path out)
@@ -149,6 +148,12 @@ class FleetLauncher {
   absl::Status Prepare();
   absl::Status WriteCertificates();
   YAML::Node TlsNode(const std::string& name) const;
+  // Writes OUT/config/NAME.yaml, starts `binary` on it into *process and reads the addresses
+  // it announces (gRPC within `listen_timeout`, then metrics).
+  absl::Status StartService(const std::string& name, const std::string& binary,
+                            const YAML::Node& config, absl::Duration listen_timeout,
+                            std::unique_ptr<LoggedProcess>* process, std::string* address,
+                            std::string* metrics);
   absl::Status StartReplay();
   absl::Status PrepareSigningKey();
   absl::Status StartLearner();
@@ -206,8 +211,7 @@ absl::Status FleetLauncher::Prepare() {
   return absl::OkStatus();
 }
 
-// Transport security: a dev-mode fleet CA and certificates under OUT/certs (made afresh each
-// run), or plaintext with --insecure.
+// Transport security: a dev-mode fleet CA and certificates (OUT/certs, afresh), or --insecure.
 absl::Status FleetLauncher::WriteCertificates() {
   if (options_.insecure) {
     std::printf("rpl fleet: plaintext gRPC (--insecure)\n");
@@ -238,6 +242,19 @@ YAML::Node FleetLauncher::TlsNode(const std::string& name) const {
   return n;
 }
 
+absl::Status FleetLauncher::StartService(const std::string& name, const std::string& binary,
+                                         const YAML::Node& config, absl::Duration listen_timeout,
+                                         std::unique_ptr<LoggedProcess>* process,
+                                         std::string* address, std::string* metrics) {
+  const fs::path path = out_ / "config" / (name + ".yaml");
+  RETURN_IF_ERROR(WriteYaml(config, path, header_));
+  *process = std::make_unique<LoggedProcess>(name, out_ / "logs");  // StopAll stops it
+  RETURN_IF_ERROR((*process)->Spawn({binary, "--config", path.string()}));
+  ASSIGN_OR_RETURN(*address, (*process)->WaitForLine("listening on ", listen_timeout));
+  ASSIGN_OR_RETURN(*metrics, (*process)->WaitForLine("metrics on ", absl::Seconds(10)));
+  return absl::OkStatus();
+}
+
 absl::Status FleetLauncher::StartReplay() {
   YAML::Node rc = config_.replay;
   rc["tls"] = TlsNode("server");
@@ -254,13 +271,8 @@ absl::Status FleetLauncher::StartReplay() {
   if (!rc["durability"] || !rc["durability"]["dir"]) {
     rc["durability"]["dir"] = (out_ / "replay" / "data").string();
   }
-  const fs::path path = out_ / "config" / "replay.yaml";
-  RETURN_IF_ERROR(WriteYaml(rc, path, header_));
-  replay_ = std::make_unique<LoggedProcess>("replay", out_ / "logs");
-  RETURN_IF_ERROR(replay_->Spawn({replay_bin_, "--config", path.string()}));
-  ASSIGN_OR_RETURN(replay_address_, replay_->WaitForLine("listening on ", absl::Seconds(60)));
-  ASSIGN_OR_RETURN(endpoints_.replay_metrics,
-                   replay_->WaitForLine("metrics on ", absl::Seconds(10)));
+  RETURN_IF_ERROR(StartService("replay", replay_bin_, rc, absl::Seconds(60), &replay_,
+                               &replay_address_, &endpoints_.replay_metrics));
   std::printf("rpl fleet: replay on %s (metrics %s)\n", replay_address_.c_str(),
               endpoints_.replay_metrics.c_str());
   return absl::OkStatus();
@@ -305,13 +317,8 @@ absl::Status FleetLauncher::StartLearner() {
     lc["tls"]["client_key"] = (certs_dir_ / "learner.key").string();
     lc["fleet"] = options_.fleet;
   }
-  const fs::path path = out_ / "config" / "learner.yaml";
-  RETURN_IF_ERROR(WriteYaml(lc, path, header_));
-  learner_ = std::make_unique<LoggedProcess>("learner", out_ / "logs");
-  RETURN_IF_ERROR(learner_->Spawn({learner_bin_, "--config", path.string()}));
-  ASSIGN_OR_RETURN(policy_address_, learner_->WaitForLine("listening on ", absl::Seconds(120)));
-  ASSIGN_OR_RETURN(endpoints_.learner_metrics,
-                   learner_->WaitForLine("metrics on ", absl::Seconds(10)));
+  RETURN_IF_ERROR(StartService("learner", learner_bin_, lc, absl::Seconds(120), &learner_,
+                               &policy_address_, &endpoints_.learner_metrics));
   std::printf("rpl fleet: learner policy API on %s (metrics %s)\n", policy_address_.c_str(),
               endpoints_.learner_metrics.c_str());
   return absl::OkStatus();
