@@ -330,13 +330,16 @@ TEST(MpoLearnerTest, RewardCenterIsSubtractedFromEveryReward) {
   auto b = MpoLearner::Create(2, centred, false);
   ASSERT_TRUE(a.ok() && b.ok());
   const int reward = (*a)->layout().reward(), width = (*a)->layout().width();
+  // The batch with every reward moved by the centre (-0.75).
+  auto shifted = [&](SequenceBatch b) {
+    for (int s = 0; s < b.num_sequences * b.length; ++s)
+      b.data[size_t(s) * width + reward] -= 0.75f;
+    return b;
+  };
   policy::PolicyRng rng(17);
   for (int u = 0; u < 5; ++u) {
     SequenceBatch batch = ToyBatch(**a, rng, 16);
-    SequenceBatch raised = batch;
-    for (int s = 0; s < raised.num_sequences * raised.length; ++s) {
-      raised.data[size_t(s) * width + reward] -= 0.75f;
-    }
+    SequenceBatch raised = shifted(batch);
     auto sa = (*a)->Update(batch);
     auto sb = (*b)->Update(raised);
     ASSERT_TRUE(sa.ok() && sb.ok());
@@ -352,10 +355,7 @@ TEST(MpoLearnerTest, RewardCenterIsSubtractedFromEveryReward) {
   ASSERT_TRUE(c.ok() && d.ok());
   policy::PolicyRng rng2(17);
   SequenceBatch batch = ToyBatch(**c, rng2, 16);
-  SequenceBatch raised = batch;
-  for (int s = 0; s < raised.num_sequences * raised.length; ++s) {
-    raised.data[size_t(s) * width + reward] -= 0.75f;
-  }
+  SequenceBatch raised = shifted(batch);
   auto sc = (*c)->Update(batch);
   auto sd = (*d)->Update(raised);
   ASSERT_TRUE(sc.ok() && sd.ok());
